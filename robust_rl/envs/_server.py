@@ -1,0 +1,149 @@
+"""Env server: a small torch-free process that holds one gymnasium env and can fork exact copies of itself.
+
+Box2D worlds have no state API and refuse ``deepcopy``; ``os.fork`` of the process that holds the world is
+an exact O(1) copy of everything (Box2D's C memory, the wrappers, the RNGs). The layout is:
+
+    main process --(socket)--> zygote  (``python -m robust_rl.envs._server FD``; imports gymnasium + Box2D)
+        "make"  -> zygote forks a server holding a fresh env, passes the server's socket back (SCM_RIGHTS)
+    main process --(socket)--> server (one env)
+        "reset" / "step" / "attr" / "close"
+        "fork"  -> the server forks; the child is an exact copy serving on a new socket, passed back
+
+Messages are length-prefixed pickles. This module must never import torch (fork-safety, start-up time).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import socket
+import struct
+import sys
+import traceback
+
+_HEADER = struct.Struct("!I")
+
+
+def send_msg(sock: socket.socket, obj) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    sock.sendall(_HEADER.pack(len(data)) + data)
+
+
+def _recv_exact(sock: socket.socket, n: int) -> bytes:
+    buf = bytearray()
+    while len(buf) < n:
+        chunk = sock.recv(n - len(buf))
+        if not chunk:
+            raise EOFError("env server connection closed")
+        buf += chunk
+    return bytes(buf)
+
+
+def recv_msg(sock: socket.socket):
+    (n,) = _HEADER.unpack(_recv_exact(sock, _HEADER.size))
+    return pickle.loads(_recv_exact(sock, n))
+
+
+def send_fd(sock: socket.socket, fd: int) -> None:
+    socket.send_fds(sock, [b"F"], [fd])
+
+
+def recv_fd(sock: socket.socket) -> int:
+    msg, fds, _flags, _addr = socket.recv_fds(sock, 1, 1)
+    if msg != b"F" or len(fds) != 1:
+        raise EOFError("env server did not pass a socket")
+    return fds[0]
+
+
+def _fork_child(sock: socket.socket) -> socket.socket | None:
+    """Fork this process. In the child returns the child's new socket; in the parent passes the peer end
+    back over ``sock`` and returns None."""
+    mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    pid = os.fork()
+    if pid == 0:
+        sock.close()
+        theirs.close()
+        return mine
+    mine.close()
+    send_fd(sock, theirs.fileno())
+    theirs.close()
+    send_msg(sock, ("ok", pid))
+    return None
+
+
+def _serve_env(sock: socket.socket, env) -> None:
+    """Command loop of one env server (and of every forked copy of it)."""
+    while True:
+        try:
+            msg = recv_msg(sock)
+        except (EOFError, ConnectionError, OSError):
+            break
+        cmd = msg[0]
+        try:
+            if cmd == "step":
+                obs, reward, terminated, truncated, info = env.step(msg[1])
+                send_msg(sock, ("ok", (obs, float(reward), bool(terminated), bool(truncated), info)))
+            elif cmd == "reset":
+                send_msg(sock, ("ok", env.reset(seed=msg[1], options=msg[2])))
+            elif cmd == "fork":
+                child = _fork_child(sock)
+                if child is not None:
+                    sock = child
+            elif cmd == "attr":
+                target = env
+                for part in msg[1].split("."):
+                    target = getattr(target, part)
+                send_msg(sock, ("ok", target(*msg[2], **msg[3]) if msg[4] else target))
+            elif cmd == "close":  # no reply: the caller has already let go of its end
+                break
+            else:
+                send_msg(sock, ("err", f"unknown command {cmd!r}"))
+        except (BrokenPipeError, ConnectionError):
+            break
+        except Exception as exc:  # report to the caller, keep serving
+            try:
+                send_msg(sock, ("err", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+            except OSError:
+                break
+    os._exit(0)  # no env.close(): a forked copy must not tear down state it shares with its parent
+
+
+def _zygote(sock: socket.socket) -> None:
+    import gymnasium as gym
+
+    # Pre-import the simulators so that every forked server starts warm.
+    for mod in ("gymnasium.envs.box2d", "gymnasium.envs.classic_control"):
+        try:
+            __import__(mod)
+        except Exception:  # pragma: no cover - optional simulators
+            pass
+    while True:
+        try:
+            msg = recv_msg(sock)
+        except (EOFError, ConnectionError, OSError):
+            return
+        if msg[0] != "make":
+            send_msg(sock, ("err", f"zygote: unknown command {msg[0]!r}"))
+            continue
+        _cmd, env_id, kwargs = msg
+        try:
+            env = gym.make(env_id, **kwargs)
+        except Exception as exc:
+            send_msg(sock, ("err", f"{type(exc).__name__}: {exc}"))
+            continue
+        child = _fork_child(sock)
+        if child is not None:  # the env server
+            _serve_env(child, env)
+        env.close()
+
+
+def main() -> None:
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # forked copies are reaped automatically
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the main process, which closes us
+    sock = socket.socket(fileno=int(sys.argv[1]))
+    _zygote(sock)
+
+
+if __name__ == "__main__":
+    main()

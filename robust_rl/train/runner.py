@@ -1,0 +1,258 @@
+"""``train()``: one recipe + one env id -> a reproducible, resumable run folder.
+
+A run folder keeps everything needed to reproduce and audit it (rl-zoo habit)::
+
+    <out>/<algo>-<env_id>-s<seed>/
+      config.yaml        resolved hyperparameters, seed, timesteps, adversary
+      command.txt        the exact command line
+      model.zip          final model            vecnormalize.pkl   VecNormalize statistics (if used)
+      evaluations.npz    evaluation curve (SB3 EvalCallback format)
+      checkpoints/step-<n>/   last checkpoints (model, statistics, replay buffer); a killed run resumes here
+      done.json          written last: timesteps, wall time
+
+Every file is written to a temporary name and renamed, so a kill never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from robust_rl.agents.registry import algo_class, canonical_algo
+from robust_rl.train.recipes import RecipeError, resolve_recipe, split_recipe
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def run_name(algo: str, env_id: str, seed: int) -> str:
+    return f"{canonical_algo(algo)}-{env_id}-s{seed}"
+
+
+def _normalize_kwargs(value: Any) -> dict[str, Any] | None:
+    if value in (None, False):
+        return None
+    if value is True:
+        return {}
+    if isinstance(value, dict):
+        unknown = set(value) - {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
+        if unknown:
+            raise RecipeError(f"normalize: unknown keys {sorted(unknown)}; allowed: norm_obs, norm_reward, "
+                              "clip_obs, clip_reward, gamma, epsilon")
+        return dict(value)
+    raise RecipeError(f"normalize: expected true/false or a mapping, got {value!r}")
+
+
+def build_vec_env(env_id: str, *, n_envs: int, seed: int, env_kwargs: dict | None = None,
+                  vec_env: str = "dummy", exact: bool = False):
+    """SB3 VecEnv of ``n_envs`` monitored envs. ``exact=True`` builds them with ``robust_rl.envs.make_env``
+    (exact snapshots, needed by a LAS adversary in the loop)."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from robust_rl.envs import check_env_id
+
+    check_env_id(env_id)
+    if vec_env not in ("dummy", "subproc"):
+        raise RecipeError(f"vec_env: expected 'dummy' or 'subproc', got {vec_env!r}")
+    cls = SubprocVecEnv if vec_env == "subproc" else DummyVecEnv
+    if exact:
+        from robust_rl.envs import make_env
+
+        def factory(**kw):
+            return make_env(env_id, **kw)
+
+        return make_vec_env(factory, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls)
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls)
+
+
+class _Checkpointer:
+    """Atomic checkpoints under ``run_dir/checkpoints``; keeps the newest ``keep``."""
+
+    def __init__(self, run_dir: Path, keep: int = 2):
+        self.dir = run_dir / "checkpoints"
+        self.keep = keep
+
+    def latest(self) -> Path | None:
+        if not self.dir.is_dir():
+            return None
+        done = sorted(p for p in self.dir.glob("step-*") if (p / "meta.json").is_file())
+        return done[-1] if done else None
+
+    def save(self, model, wall_s: float) -> Path:
+        from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+        self.dir.mkdir(parents=True, exist_ok=True)
+        step = int(model.num_timesteps)
+        tmp = self.dir / f".tmp-step-{step:010d}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        model.save(tmp / "model.zip")
+        venv = model.get_vec_normalize_env()
+        if venv is not None:
+            venv.save(str(tmp / "vecnormalize.pkl"))
+        if isinstance(model, OffPolicyAlgorithm):
+            model.save_replay_buffer(tmp / "replay_buffer.pkl")
+        (tmp / "meta.json").write_text(json.dumps({"num_timesteps": step, "wall_s": wall_s}))
+        final = self.dir / f"step-{step:010d}"
+        shutil.rmtree(final, ignore_errors=True)
+        os.replace(tmp, final)
+        for old in sorted(p for p in self.dir.glob("step-*"))[: -self.keep]:
+            shutil.rmtree(old, ignore_errors=True)
+        return final
+
+
+def _callbacks(run_dir: Path, model_env, eval_env, runner: dict, n_envs: int, checkpointer: _Checkpointer,
+               wall_offset: float, prior_evals: dict | None):
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    class Checkpoint(BaseCallback):
+        def __init__(self, every: int):
+            super().__init__()
+            self.every, self.t0 = every, time.time()
+            self.next = None
+
+        def _on_training_start(self) -> None:
+            self.next = (self.num_timesteps // self.every + 1) * self.every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next:
+                checkpointer.save(self.model, wall_offset + time.time() - self.t0)
+                self.next += self.every
+            return True
+
+    eval_cb = EvalCallback(
+        eval_env,
+        n_eval_episodes=int(runner.get("eval_episodes", 5)),
+        eval_freq=max(int(runner.get("eval_freq", 25_000)) // n_envs, 1),
+        log_path=str(run_dir),
+        deterministic=True,
+        verbose=0,
+    )
+    if prior_evals:
+        eval_cb.evaluations_timesteps = list(prior_evals["timesteps"])
+        eval_cb.evaluations_results = [list(r) for r in prior_evals["results"]]
+        eval_cb.evaluations_length = [list(r) for r in prior_evals["ep_lengths"]]
+    return [Checkpoint(int(runner.get("checkpoint_freq", 50_000))), eval_cb]
+
+
+def train(
+    recipe: str | Path,
+    env_id: str,
+    *,
+    seed: int = 0,
+    timesteps: int | None = None,
+    out: str | Path = "runs",
+    name: str | None = None,
+    tensorboard: str | Path | None = None,
+    adversary: dict[str, Any] | None = None,
+    init_from: str | Path | None = None,
+    progress: bool = True,
+    threads: int | None = 1,
+    verbose: int = 0,
+) -> Path:
+    """Train ``recipe``'s algorithm on ``env_id``; returns the run folder (resumes one left by a kill).
+
+    ``adversary`` (e.g. ``{"attack": "las", "budget": 4, "horizon": 5, "prob": 0.5}``) puts an attack in
+    the loop; ``init_from`` starts from an existing model (fine-tuning a vanilla agent into a hardened one).
+    """
+    import torch
+
+    if threads:
+        torch.set_num_threads(int(threads))
+    hp = resolve_recipe(recipe, env_id)
+    if adversary:
+        hp["adversary"] = {**(hp.get("adversary") or {}), **adversary}
+    algo = canonical_algo(hp.pop("algo"))
+    cls = algo_class(algo)
+    runner, algo_kwargs = split_recipe(hp, cls)
+    total = int(timesteps if timesteps is not None else runner.get("n_timesteps", 0))
+    if total <= 0:
+        raise RecipeError(f"n_timesteps must be a positive integer, got {total}; pass --timesteps N")
+    n_envs = int(runner.get("n_envs", 1))
+    run_dir = Path(out) / (name or run_name(algo, env_id, seed))
+    if (run_dir / "done.json").is_file():
+        return run_dir
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config = {"algo": algo, "env_id": env_id, "seed": seed, "n_timesteps": total,
+              "recipe_file": str(recipe), "hyperparameters": hp, "init_from": str(init_from) if init_from else None}
+    _atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(config, sort_keys=False))
+    _atomic_write_text(run_dir / "command.txt", shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]) + "\n")
+
+    adv_cfg = runner.get("adversary")
+    venv = build_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=runner.get("env_kwargs"),
+                         vec_env=runner.get("vec_env", "dummy"), exact=bool(adv_cfg))
+    eval_env = build_vec_env(env_id, n_envs=1, seed=seed + 10_000, env_kwargs=runner.get("env_kwargs"))
+    norm = _normalize_kwargs(runner.get("normalize"))
+    checkpointer = _Checkpointer(run_dir)
+    latest = checkpointer.latest()
+
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if norm is not None:
+        stats = (latest / "vecnormalize.pkl") if latest else None
+        if stats is None and init_from is not None and (Path(init_from).parent / "vecnormalize.pkl").is_file():
+            stats = Path(init_from).parent / "vecnormalize.pkl"
+        if stats is not None and stats.is_file():
+            venv = VecNormalize.load(str(stats), venv)
+            venv.training = True
+        else:
+            venv = VecNormalize(venv, **norm)
+        eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
+                                **{k: v for k, v in norm.items() if k in ("clip_obs", "epsilon")})
+    if adv_cfg:
+        from robust_rl.train.adversarial import wrap_adversary
+
+        venv = wrap_adversary(venv, adv_cfg, seed=seed)
+
+    wall_offset, prior = 0.0, None
+    tb = str(tensorboard) if tensorboard else None
+    if latest is not None:
+        model = cls.load(latest / "model.zip", env=venv, tensorboard_log=tb, device="cpu")
+        if (latest / "replay_buffer.pkl").is_file():
+            model.load_replay_buffer(latest / "replay_buffer.pkl")
+        meta = json.loads((latest / "meta.json").read_text())
+        wall_offset = float(meta["wall_s"])
+        if (run_dir / "evaluations.npz").is_file():
+            prior = dict(np.load(run_dir / "evaluations.npz"))
+    elif init_from is not None:
+        model = cls.load(init_from, env=venv, tensorboard_log=tb, device="cpu",
+                         custom_objects={k: v for k, v in algo_kwargs.items()
+                                         if k in ("learning_rate", "clip_range", "ent_coef")})
+        model.set_random_seed(seed)
+    else:
+        model = cls(env=venv, seed=seed, tensorboard_log=tb, verbose=verbose, device="cpu", **algo_kwargs)
+    callbacks = _callbacks(run_dir, venv, eval_env, runner, n_envs, checkpointer, wall_offset, prior)
+    if adv_cfg:
+        from robust_rl.train.adversarial import adversary_callbacks
+
+        callbacks = adversary_callbacks(adv_cfg, env_id=env_id, seed=seed) + callbacks
+    remaining = total - int(model.num_timesteps if latest is not None else 0)
+    t0 = time.time()
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress,
+                    reset_num_timesteps=latest is None, tb_log_name=run_dir.name)
+    wall = wall_offset + time.time() - t0
+    model.save(run_dir / "model.tmp.zip")
+    os.replace(run_dir / "model.tmp.zip", run_dir / "model.zip")
+    vn = model.get_vec_normalize_env()
+    if vn is not None:
+        vn.save(str(run_dir / "vecnormalize.pkl.tmp"))
+        os.replace(run_dir / "vecnormalize.pkl.tmp", run_dir / "vecnormalize.pkl")
+    _atomic_write_text(run_dir / "done.json", json.dumps(
+        {"num_timesteps": int(model.num_timesteps), "wall_s": round(wall, 1)}, indent=1))
+    venv.close()
+    eval_env.close()
+    return run_dir

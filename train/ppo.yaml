@@ -1,0 +1,90 @@
+# PPO recipes, keyed by env id (rl-baselines3-zoo's tuned hyperparameters, ported to the v3/v5 envs).
+# Reproduce a zoo agent:  robust-rl train train/ppo.yaml --env <ENV_ID> --seed 0 --out runs
+default:
+  policy: MlpPolicy
+  eval_freq: 50000
+  eval_episodes: 5
+  checkpoint_freq: 100000
+
+LunarLanderContinuous-v3:
+  n_timesteps: 1000000
+  n_envs: 16
+  n_steps: 1024
+  batch_size: 64
+  gae_lambda: 0.98
+  gamma: 0.999
+  n_epochs: 4
+  ent_coef: 0.01
+
+BipedalWalker-v3:
+  normalize: true
+  n_timesteps: 5000000
+  n_envs: 32
+  n_steps: 2048
+  batch_size: 64
+  gae_lambda: 0.95
+  gamma: 0.999
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: 3.0e-4
+  clip_range: 0.18
+
+Hopper-v5:
+  normalize: true
+  n_timesteps: 2000000
+  n_envs: 1
+  batch_size: 32
+  n_steps: 512
+  gamma: 0.999
+  learning_rate: 9.80828e-05
+  ent_coef: 0.00229519
+  clip_range: 0.2
+  n_epochs: 5
+  gae_lambda: 0.99
+  max_grad_norm: 0.7
+  vf_coef: 0.835671
+  policy_kwargs:
+    log_std_init: -2
+    ortho_init: false
+    activation_fn: relu
+    net_arch: {pi: [256, 256], vf: [256, 256]}
+
+HalfCheetah-v5:
+  normalize: true
+  n_timesteps: 1000000
+  n_envs: 1
+  batch_size: 64
+  n_steps: 512
+  gamma: 0.98
+  learning_rate: 2.0633e-05
+  ent_coef: 0.000401762
+  clip_range: 0.1
+  n_epochs: 20
+  gae_lambda: 0.92
+  max_grad_norm: 0.8
+  vf_coef: 0.58096
+  policy_kwargs:
+    log_std_init: -2
+    ortho_init: false
+    activation_fn: relu
+    net_arch: {pi: [256, 256], vf: [256, 256]}
+
+Walker2d-v5:
+  normalize: true
+  n_timesteps: 1000000
+  n_envs: 1
+  batch_size: 32
+  n_steps: 512
+  gamma: 0.99
+  learning_rate: 5.05041e-05
+  ent_coef: 0.000585045
+  clip_range: 0.1
+  n_epochs: 20
+  gae_lambda: 0.95
+  max_grad_norm: 1.0
+  vf_coef: 0.871923
+  policy_kwargs:
+    log_std_init: -2
+    ortho_init: false
+    activation_fn: relu
+    net_arch: {pi: [256, 256], vf: [256, 256]}
