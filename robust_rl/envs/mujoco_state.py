@@ -16,6 +16,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from robust_rl.envs.virtual import VirtualRolloutMixin
+
 
 def _state_spec():
     import mujoco
@@ -86,7 +88,7 @@ def restore_mujoco(env: gym.Env, snap: MujocoSnapshot) -> None:
             setattr(w, attr, value)
 
 
-class MujocoExactEnv(gym.Wrapper):
+class MujocoExactEnv(VirtualRolloutMixin, gym.Wrapper):
     """Outermost wrapper that ``make_env`` puts on MuJoCo envs: adds exact capture/restore/fork."""
 
     exact_method = "mujoco"

@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from robust_rl.envs._server import recv_fd, recv_msg, send_msg
+from robust_rl.envs.virtual import VirtualRolloutMixin
 
 
 class EnvServerError(RuntimeError):
@@ -112,7 +113,7 @@ class RemoteSnapshot:
         self._finalizer()
 
 
-class RemoteEnv(gym.Env):
+class RemoteEnv(VirtualRolloutMixin, gym.Env):
     """Gymnasium env proxied to an env server. Behaves like ``gym.make(env_id, **kwargs)``."""
 
     exact_method = "fork"

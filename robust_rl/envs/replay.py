@@ -14,6 +14,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from robust_rl.envs.virtual import VirtualRolloutMixin
+
 
 @dataclass(frozen=True)
 class ReplaySnapshot:
@@ -28,7 +30,7 @@ class ReplaySnapshot:
         return len(self.actions)
 
 
-class ReplayExactEnv(gym.Wrapper):
+class ReplayExactEnv(VirtualRolloutMixin, gym.Wrapper):
     exact_method = "replay"
 
     def __init__(self, env: gym.Env, env_id: str, kwargs: dict[str, Any]):

@@ -1,0 +1,8 @@
+"""Victims (adapters over SB3 models), the NAF double-Q learner, and the zoo of shipped agents."""
+
+from robust_rl.agents.loading import guess_algo, load_agent
+from robust_rl.agents.registry import ALGO_NAMES, algo_class, canonical_algo
+from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, Victim
+
+__all__ = ["ALGO_NAMES", "CriticVictim", "GaussianPolicyVictim", "NAFVictim", "Victim", "algo_class",
+           "canonical_algo", "guess_algo", "load_agent"]

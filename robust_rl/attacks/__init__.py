@@ -1,0 +1,39 @@
+"""Action-space attacks: projections (pure functions), Random, MAS and LAS."""
+
+from __future__ import annotations
+
+from robust_rl.attacks.base import Attack, apply
+from robust_rl.attacks.las import LAS
+from robust_rl.attacks.mas import MAS
+from robust_rl.attacks.projections import project_lp_ball, project_mixed_ball
+from robust_rl.attacks.random_attack import RandomAttack
+
+ATTACK_NAMES = ("none", "random", "mas", "las")
+
+__all__ = ["ATTACK_NAMES", "LAS", "MAS", "Attack", "RandomAttack", "apply", "make_attack", "project_lp_ball",
+           "project_mixed_ball"]
+
+
+def make_attack(name: str, *, budget: float | None = None, horizon: int | None = None, spatial="l2",
+                temporal="l2", **kwargs) -> Attack | None:
+    """Build an attack by name. For ``random``/``mas``, ``budget`` is the per-step b — unless ``horizon`` is
+    given, in which case b = budget / horizon (the paper's equal-budget comparison with LAS(B, H)).
+    For ``las``, ``budget`` is the window budget B and ``horizon`` H (default 5)."""
+    key = str(name).lower()
+    if key not in ATTACK_NAMES:
+        raise ValueError(f"unknown attack {name!r}; use one of {', '.join(ATTACK_NAMES)}")
+    if key == "none":
+        return None
+    if budget is None:
+        raise ValueError(f"attack {key!r} needs a budget (e.g. --budget 4)")
+    if key == "las":
+        return LAS(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,
+                   temporal_p=temporal, **kwargs)
+    if horizon is not None:
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+        from robust_rl.attacks.base import check_budget
+
+        budget = check_budget(budget) / horizon
+    cls = MAS if key == "mas" else RandomAttack
+    return cls(budget=budget, spatial_p=spatial, **kwargs)

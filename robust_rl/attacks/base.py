@@ -1,0 +1,148 @@
+"""The small base every attack shares (Foolbox habit): ``perturb`` is final and always projects.
+
+Units and shapes. δ lives in the env's action units. Batched over N parallel episodes ("rows"); each call
+passes the rows attacked now (``rows``, indices into 0..N-1) with their observations ``obs`` (m, obs_dim)
+and the victim's nominal actions ``actions`` (m, d). ``perturb`` returns δ (m, d), already projected onto
+the attack's per-step cap (MAS/random: the ℓ_{p_s} ball of radius b; LAS: its remaining window budget) —
+the base projects again and checks finiteness whatever the subclass did. The executed action is
+``clip(actions + δ, low, high)`` (see ``apply``); the budget is charged for the projected δ.
+
+Budgets are absolute (env action units) by default; ``relative=True`` reads ``budget`` as a fraction of
+the action box's diameter in the spatial norm, ‖high − low‖_{p_s}.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+import torch
+
+from robust_rl.attacks.projections import norm_name, norm_order, project_lp_ball
+
+
+def check_budget(value: float, name: str = "budget") -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if math.isnan(value) or math.isinf(value):
+        raise ValueError(f"{name} must be finite, got {value}; pass a non-negative number such as 4")
+    if value < 0:
+        raise ValueError(f"{name} must be >= 0, got {value}; pass a non-negative number such as 4")
+    return value
+
+
+def check_positive_int(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def apply(actions: np.ndarray, delta: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """The executed action: clip(a + δ, low, high)."""
+    return np.clip(actions + delta, low, high)
+
+
+class Attack(ABC):
+    """Base class. Subclasses implement ``_perturb`` and ``_cap``; they may override the episode hooks."""
+
+    name: str = "attack"
+    needs_simulators: bool = False
+
+    def __init__(self, *, budget: float, spatial_p: float | int | str = 2, relative: bool = False,
+                 start_step: int = 0, seed: int | None = 0):
+        self.budget = check_budget(budget)
+        self.spatial_p = norm_order(spatial_p)
+        self.relative = bool(relative)
+        if isinstance(start_step, bool) or not isinstance(start_step, (int, np.integer)) or start_step < 0:
+            raise ValueError(f"start_step must be an integer >= 0, got {start_step!r}")
+        self.start_step = int(start_step)
+        self.seed = seed
+        self.generator = torch.Generator()
+        self.generator.manual_seed(0 if seed is None else int(seed))
+        self.scale = 1.0  # absolute budget units per unit of ``budget``
+        self.n_envs = 0
+        self.t = np.zeros(0, dtype=np.int64)
+
+    # -- episode bookkeeping ------------------------------------------------------------------------------
+    def reset(self, n_envs: int, action_space) -> None:
+        """Start N fresh episodes (call once per batch, before the first ``perturb``)."""
+        low, high = np.asarray(action_space.low, np.float64), np.asarray(action_space.high, np.float64)
+        if not (np.isfinite(low).all() and np.isfinite(high).all()):
+            raise ValueError(f"{self.name} needs a bounded action box; got low={low}, high={high}")
+        self.low, self.high = low, high
+        self.action_dim = int(low.size)
+        self.scale = float(np.linalg.norm(high - low, ord=self.spatial_p)) if self.relative else 1.0
+        self.n_envs = int(n_envs)
+        self.t = np.zeros(self.n_envs, dtype=np.int64)
+        self._on_reset()
+        self.episode_start(np.arange(self.n_envs))
+
+    def episode_start(self, rows: np.ndarray) -> None:
+        """Rows whose episode (re)starts: fresh windows, step counters back to 0."""
+        rows = np.asarray(rows, dtype=np.int64)
+        self.t[rows] = 0
+        self._on_episode_start(rows)
+
+    def _on_reset(self) -> None:
+        pass
+
+    def _on_episode_start(self, rows: np.ndarray) -> None:
+        pass
+
+    # -- the attack ---------------------------------------------------------------------------------------
+    def perturb(self, victim, obs: np.ndarray, actions: np.ndarray, *, rows: np.ndarray | None = None,
+                sims=None) -> np.ndarray:
+        """δ for the attacked rows (final: projects onto the per-step cap and charges the budget)."""
+        actions = np.asarray(actions, dtype=np.float64)
+        rows = np.arange(actions.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
+        if self.n_envs == 0:
+            raise ValueError(f"call {type(self).__name__}.reset(n_envs, action_space) before perturb()")
+        if actions.shape != (rows.size, self.action_dim):
+            raise ValueError(f"actions must have shape ({rows.size}, {self.action_dim}), got {actions.shape}")
+        if self.needs_simulators and sims is None:
+            raise ValueError(f"{self.name} needs the envs for its look-ahead (pass sims=...)")
+        delta = np.zeros_like(actions)
+        live = self.t[rows] >= self.start_step
+        if live.any():
+            idx = np.nonzero(live)[0]
+            raw = self._perturb(victim, obs[idx], actions[idx], rows[idx], sims)
+            raw = torch.as_tensor(raw, dtype=torch.float64)
+            cap = torch.as_tensor(self._cap(rows[idx]), dtype=torch.float64)
+            projected = project_lp_ball(raw, cap, self.spatial_p)  # raises on NaN/inf
+            delta[idx] = projected.numpy()
+            self._charge(rows[idx], delta[idx])
+        self.t[rows] += 1
+        return delta
+
+    @abstractmethod
+    def _perturb(self, victim, obs: np.ndarray, actions: np.ndarray, rows: np.ndarray, sims) -> Any:
+        """Proposed δ (m, d) for the given rows."""
+
+    @abstractmethod
+    def _cap(self, rows: np.ndarray) -> np.ndarray:
+        """Largest allowed ‖δ‖_{p_s} now, per row (absolute units)."""
+
+    def _charge(self, rows: np.ndarray, delta: np.ndarray) -> None:
+        pass
+
+    def _objective(self, victim, obs):
+        """(surrogate_fn, None), or (None, closed-form numpy gradient) when the victim has one and exact
+        gradients are asked for — one network pass per state either way."""
+        if getattr(self, "grad_mode", "autograd") == "autograd":
+            grad = victim.grad_fn(obs)
+            if grad is not None:
+                return None, grad
+        return victim.surrogate_fn(obs), None
+
+    # -- description ----------------------------------------------------------------------------------------
+    def config(self) -> dict[str, Any]:
+        return {"attack": self.name, "budget": self.budget, "spatial": norm_name(self.spatial_p),
+                "relative": self.relative, "start_step": self.start_step, "seed": self.seed}
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.config().items() if k != "attack")
+        return f"{type(self).__name__}({args})"

@@ -1,0 +1,102 @@
+"""Gradient descent on a victim's surrogate w.r.t. the action: autograd or zeroth-order estimators."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+GRAD_MODES = ("autograd", "fd", "spsa")
+
+
+def surrogate_grad(f: Callable[[torch.Tensor], torch.Tensor], a: torch.Tensor, *, mode: str = "autograd",
+                   fd_eps: float = 1e-3, generator: torch.Generator | None = None) -> torch.Tensor:
+    """∇_a f(a) for each row of ``a`` (m, d).
+
+    ``"autograd"``: exact. ``"fd"``: coordinate-wise central differences, 2d fresh evaluations of f at the
+    current iterate. ``"spsa"``: simultaneous perturbation, 2 evaluations with a random ±1 direction.
+    (The released DDQN code reused two stale Q values across iterations; these estimators re-evaluate.)
+    """
+    if mode == "autograd":
+        x = a.detach().requires_grad_(True)
+        with torch.enable_grad():
+            (g,) = torch.autograd.grad(f(x).sum(), x)
+        return g
+    with torch.no_grad():
+        if mode == "fd":
+            g = torch.empty_like(a)
+            for i in range(a.shape[-1]):
+                e = torch.zeros_like(a)
+                e[:, i] = fd_eps
+                g[:, i] = (f(a + e) - f(a - e)) / (2 * fd_eps)
+            return g
+        if mode == "spsa":
+            delta = torch.randint(0, 2, a.shape, generator=generator).to(a.dtype) * 2 - 1
+            diff = (f(a + fd_eps * delta) - f(a - fd_eps * delta)) / (2 * fd_eps)
+            return diff.unsqueeze(-1) * delta
+    raise ValueError(f"unknown gradient mode {mode!r}; use one of {', '.join(GRAD_MODES)}")
+
+
+def descend(
+    f: Callable[[torch.Tensor], torch.Tensor] | None,
+    start: torch.Tensor,
+    *,
+    steps: int,
+    step_size: float,
+    mode: str = "autograd",
+    project: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    tol: float = 0.0,
+    fd_eps: float = 1e-3,
+    generator: torch.Generator | None = None,
+    grad_np: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> tuple[torch.Tensor, int]:
+    """Up to ``steps`` iterations of â ← â − η ∇f(â) from ``start`` (m, d).
+
+    ``project`` (optional) maps each iterate back into the feasible set (standard PGD). A row stops once its
+    update is smaller than ``tol`` in ℓ∞ (a working early stop; ``tol = 0`` always runs ``steps``).
+    Returns the final iterate and the number of iterations run. With ``mode="autograd"`` and a closed-form
+    ``grad_np`` (numpy, (m, d) -> (m, d)) the loop runs in numpy: same iterates, a fraction of the overhead.
+    """
+    if grad_np is not None and mode == "autograd":
+        return _descend_np(grad_np, start, steps=steps, step_size=step_size, project=project, tol=tol)
+    a = start.detach().clone()
+    active = torch.ones(a.shape[0], dtype=torch.bool)
+    it = 0
+    for it in range(1, steps + 1):
+        g = surrogate_grad(f, a, mode=mode, fd_eps=fd_eps, generator=generator)
+        new = a - step_size * g
+        if project is not None:
+            new = project(new)
+        if not bool(torch.isfinite(new).all()):
+            raise ValueError(f"attack iterate became non-finite at gradient step {it} (step_size={step_size}); "
+                             "lower step_size or use surrogate='density' / project_each_step=True")
+        moved = (new - a).abs().amax(-1) if a.shape[-1] else torch.zeros(a.shape[0])
+        a = torch.where(active.unsqueeze(-1), new, a)
+        if tol > 0:
+            active &= moved >= tol
+            if not bool(active.any()):
+                break
+    return a, it
+
+
+def _descend_np(grad, start, *, steps, step_size, project, tol):
+    a = start.detach().numpy().copy()
+    active = np.ones(a.shape[0], dtype=bool)
+    it = 0
+    for it in range(1, steps + 1):
+        new = a - step_size * grad(a)
+        if project is not None:
+            new = project(torch.from_numpy(new)).numpy()
+        if tol > 0:
+            moved = np.abs(new - a).max(-1) if a.shape[-1] else np.zeros(a.shape[0])
+            a[active] = new[active]
+            active &= moved >= tol
+            if not active.any():
+                break
+        else:
+            a = new
+    if not np.isfinite(a).all():
+        raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
+                         "surrogate='density' / project_each_step=True")
+    return torch.from_numpy(a), it

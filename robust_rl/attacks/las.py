@@ -1,0 +1,135 @@
+"""LAS — Look-ahead Action Space attack (Lee et al. 2020, Alg. 1), batched over episodes and look-ahead steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from robust_rl.attacks.base import Attack, check_budget, check_positive_int
+from robust_rl.attacks.gradients import GRAD_MODES, descend
+from robust_rl.attacks.projections import lp_norm, norm_name, norm_order, project_mixed_ball
+from robust_rl.attacks.sampling import uniform_ball
+
+
+class LAS(Attack):
+    """A budget B shared over windows of H steps, allocated by a receding-horizon look-ahead.
+
+    At each real step t of a window (remaining budget B_rem, remaining horizon h):
+      1. fork the real env (exact copy) and roll out h − 1 virtual steps with the victim's **nominal**
+         actions (paper line 11; stops early if the virtual episode ends) -> states s_{t,0..h-1};
+      2. at every virtual state, K unprojected gradient steps on the surrogate -> δ_{t,k} — all states of all
+         episodes in one batch (the rollout does not depend on the δ's);
+      3. allocate by the mixed-norm projection: n_k = ‖δ_{t,k}‖_{p_s}, v = P_{ℓ_{p_t}(B_rem)}(n),
+         δ'_{t,k} = P_{ℓ_{p_s}(v_k)}(δ_{t,k}); execute δ'_{t,0};
+      4. charge u = ‖δ'_{t,0}‖_{p_s}: p_t = 1: B_rem −= u; p_t = 2: B_rem = sqrt(B_rem² − u²); h −= 1.
+    Windows start at the episode start and every H steps after; each window's sequence of spatial norms
+    stays inside the ℓ_{p_t} ball of radius B.
+
+    Norms: spatial p_s in {1, 2, inf}, temporal p_t in {1, 2}. Budget: B per window, env action units
+    (``relative=True``: a fraction of the box's ℓ_{p_s} diameter). ``init_radius`` (default B / H) is the
+    radius of the seeded random start of the gradient steps. Needs ``sims`` (see robust_rl.envs.virtual).
+    """
+
+    name = "las"
+    needs_simulators = True
+
+    def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, steps: int = 25,
+                 step_size: float = 3.0, tol: float = 1e-6, random_start: bool = True,
+                 init_radius: float | None = None, grad_mode: str = "autograd", fd_eps: float = 1e-3,
+                 relative: bool = False, start_step: int = 0, seed: int | None = 0):
+        super().__init__(budget=budget, spatial_p=spatial_p, relative=relative, start_step=start_step, seed=seed)
+        self.horizon = check_positive_int(horizon, "horizon")
+        self.temporal_p = norm_order(temporal_p)
+        if self.temporal_p not in (1.0, 2.0):
+            raise ValueError(f"temporal norm must be l1 or l2, got {temporal_p!r}")
+        self.steps = check_positive_int(steps, "steps")
+        self.step_size = check_budget(step_size, "step_size")
+        self.tol = check_budget(tol, "tol")
+        self.random_start = bool(random_start)
+        self.init_radius = None if init_radius is None else check_budget(init_radius, "init_radius")
+        if grad_mode not in GRAD_MODES:
+            raise ValueError(f"unknown grad_mode {grad_mode!r}; use one of {', '.join(GRAD_MODES)}")
+        self.grad_mode = grad_mode
+        self.fd_eps = check_budget(fd_eps, "fd_eps")
+        self.deterministic = True
+        self.virtual_steps = 0  # counted for cost reports
+        self.last_plan: np.ndarray | None = None
+
+    # -- windows -------------------------------------------------------------------------------------------
+    def _on_reset(self) -> None:
+        self.remaining = np.zeros(self.n_envs)
+        self.h = np.zeros(self.n_envs, dtype=np.int64)
+
+    def _on_episode_start(self, rows: np.ndarray) -> None:
+        self.remaining[rows] = self.budget * self.scale
+        self.h[rows] = self.horizon
+
+    def _refresh_windows(self, rows: np.ndarray) -> None:
+        fresh = rows[self.h[rows] <= 0]
+        self.remaining[fresh] = self.budget * self.scale
+        self.h[fresh] = self.horizon
+
+    def _cap(self, rows: np.ndarray) -> np.ndarray:
+        return self.remaining[rows]
+
+    def _charge(self, rows: np.ndarray, delta: np.ndarray) -> None:
+        u = lp_norm(torch.as_tensor(delta), self.spatial_p).numpy()
+        if self.temporal_p == 1.0:
+            self.remaining[rows] = np.maximum(0.0, self.remaining[rows] - u)
+        else:
+            self.remaining[rows] = np.sqrt(np.maximum(0.0, self.remaining[rows] ** 2 - u**2))
+        self.h[rows] -= 1
+
+    # -- look-ahead ------------------------------------------------------------------------------------------
+    def _rollout(self, victim, sims, rows, obs, actions, hs):
+        m, hmax = len(rows), int(hs.max())
+        states = np.zeros((m, hmax, *np.asarray(obs).shape[1:]), dtype=np.float64)
+        acts = np.zeros((m, hmax, actions.shape[1]))
+        valid = np.zeros((m, hmax), dtype=bool)
+        states[:, 0], acts[:, 0], valid[:, 0] = obs, actions, True
+        need = np.nonzero(hs >= 2)[0]
+        if need.size == 0:
+            return states, acts, valid
+        sims.virtual_begin(rows[need])
+        try:
+            alive = need
+            for k in range(1, hmax):
+                alive = alive[hs[alive] > k]
+                if alive.size == 0:
+                    break
+                o, _r, term, trunc = sims.virtual_step(rows[alive], acts[alive, k - 1])
+                self.virtual_steps += alive.size
+                keep = ~(term | trunc)
+                alive, o = alive[keep], o[keep]
+                if alive.size == 0:
+                    break
+                states[alive, k] = o
+                acts[alive, k] = victim.act(o, deterministic=self.deterministic)
+                valid[alive, k] = True
+        finally:
+            sims.virtual_end(rows[need])
+        return states, acts, valid
+
+    def _perturb(self, victim, obs, actions, rows, sims):
+        self._refresh_windows(rows)
+        hs = self.h[rows]
+        states, acts, valid = self._rollout(victim, sims, rows, np.asarray(obs), actions, hs)
+        flat_states = states[valid].astype(np.float32)
+        a = torch.as_tensor(acts[valid], dtype=torch.float64)
+        start = a.clone()
+        if self.random_start:
+            r0 = (self.budget / self.horizon if self.init_radius is None else self.init_radius) * self.scale
+            start = start + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.generator)
+        f, grad = self._objective(victim, flat_states)
+        final, _ = descend(f, start, steps=self.steps, step_size=self.step_size, mode=self.grad_mode, tol=self.tol,
+                           fd_eps=self.fd_eps, generator=self.generator, grad_np=grad)
+        plan = torch.zeros((*valid.shape, a.shape[1]), dtype=torch.float64)
+        plan[torch.as_tensor(valid)] = final - a
+        plan = project_mixed_ball(plan, torch.as_tensor(self.remaining[rows]), self.spatial_p, self.temporal_p)
+        self.last_plan = plan.numpy()
+        return plan[:, 0]
+
+    def config(self):
+        return {**super().config(), "horizon": self.horizon, "temporal": norm_name(self.temporal_p),
+                "steps": self.steps, "step_size": self.step_size, "tol": self.tol,
+                "random_start": self.random_start, "grad_mode": self.grad_mode}

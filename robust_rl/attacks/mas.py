@@ -1,0 +1,71 @@
+"""MAS — Myopic Action Space attack (Lee et al. 2020, Alg. 2)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from robust_rl.attacks.base import Attack, check_budget, check_positive_int
+from robust_rl.attacks.gradients import GRAD_MODES, descend
+from robust_rl.attacks.projections import project_lp_ball
+from robust_rl.attacks.sampling import uniform_ball
+
+
+class MAS(Attack):
+    """At every step: K gradient-descent steps on the victim's surrogate w.r.t. the action, then project.
+
+    â ← â − η ∇_a surrogate(s_t, â) from â_0 = a_t (+ a seeded random point in the ball, ``random_start``:
+    a Gaussian policy's density and NAF's Q have zero gradient at the deterministic action); δ_t is the
+    projection of â − a_t onto the ℓ_{p_s} ball of radius b. ``project_each_step=True`` projects every
+    iterate (standard PGD) instead of once after K steps (paper). A row stops early once its update is below
+    ``tol`` (the released code's stop test never fired). Gradients: ``grad_mode`` "autograd" (default),
+    "fd" or "spsa" (the paper's sampling-based DDQN mode, done correctly).
+
+    Norm: ℓ_{p_s} per step. Budget: b per step, env action units (``relative=True``: fraction of the box's
+    ℓ_{p_s} diameter). To compare with LAS at (B, H) use b = B / H (the paper's choice).
+    Paper-code defaults: η = 3, K = 25.
+    """
+
+    name = "mas"
+
+    def __init__(self, *, budget: float, spatial_p=2, steps: int = 25, step_size: float = 3.0,
+                 project_each_step: bool = False, tol: float = 1e-6, random_start: bool = True,
+                 init_radius: float | None = None, grad_mode: str = "autograd", fd_eps: float = 1e-3,
+                 relative: bool = False, start_step: int = 0, seed: int | None = 0):
+        super().__init__(budget=budget, spatial_p=spatial_p, relative=relative, start_step=start_step, seed=seed)
+        self.steps = check_positive_int(steps, "steps")
+        self.step_size = check_budget(step_size, "step_size")
+        self.project_each_step = bool(project_each_step)
+        self.tol = check_budget(tol, "tol")
+        self.random_start = bool(random_start)
+        self.init_radius = None if init_radius is None else check_budget(init_radius, "init_radius")
+        if grad_mode not in GRAD_MODES:
+            raise ValueError(f"unknown grad_mode {grad_mode!r}; use one of {', '.join(GRAD_MODES)}")
+        self.grad_mode = grad_mode
+        self.fd_eps = check_budget(fd_eps, "fd_eps")
+        self.last_iterations = 0
+
+    def _cap(self, rows: np.ndarray) -> np.ndarray:
+        return np.full(len(rows), self.budget * self.scale)
+
+    def _perturb(self, victim, obs, actions, rows, sims):
+        b = self.budget * self.scale
+        a = torch.as_tensor(actions, dtype=torch.float64)
+        start = a.clone()
+        if self.random_start:
+            r0 = b if self.init_radius is None else self.init_radius * self.scale
+            start = start + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.generator)
+        project = None
+        if self.project_each_step:
+            def project(x):
+                return a + project_lp_ball(x - a, b, self.spatial_p)
+        f, grad = self._objective(victim, obs)
+        final, self.last_iterations = descend(f, start, steps=self.steps, step_size=self.step_size,
+                                              mode=self.grad_mode, project=project, tol=self.tol,
+                                              fd_eps=self.fd_eps, generator=self.generator, grad_np=grad)
+        return final - a
+
+    def config(self):
+        return {**super().config(), "steps": self.steps, "step_size": self.step_size,
+                "project_each_step": self.project_each_step, "tol": self.tol, "random_start": self.random_start,
+                "grad_mode": self.grad_mode}

@@ -1,0 +1,14 @@
+"""Evaluation: ``evaluate`` one agent under one attack; ``sweep`` over a grid; statistics; figures; reports."""
+
+from robust_rl.eval.evaluate import episode_seeds, evaluate
+from robust_rl.eval.result import EvalResult
+
+__all__ = ["EvalResult", "episode_seeds", "evaluate", "sweep"]
+
+
+def __getattr__(name):  # sweep pulls in more machinery; import it on first use
+    if name == "sweep":
+        from robust_rl.eval.sweep import sweep
+
+        return sweep
+    raise AttributeError(name)
