@@ -121,7 +121,10 @@ def _dispatch(args) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, one line already printed)
+        return int(exc.code or 0)
     try:
         return _dispatch(args)
     except (ValueError, FileNotFoundError) as exc:

@@ -9,6 +9,8 @@ from robust_rl.attacks.projections import project_lp_ball, project_mixed_ball
 from robust_rl.attacks.random_attack import RandomAttack
 
 ATTACK_NAMES = ("none", "random", "mas", "las")
+GRADIENT_OPTIONS = frozenset({"steps", "step_size", "tol", "random_start", "init_radius", "grad_mode", "fd_eps",
+                              "project_each_step"})
 
 __all__ = ["ATTACK_NAMES", "LAS", "MAS", "Attack", "RandomAttack", "apply", "make_attack", "project_lp_ball",
            "project_mixed_ball"]
@@ -35,5 +37,8 @@ def make_attack(name: str, *, budget: float | None = None, horizon: int | None =
         from robust_rl.attacks.base import check_budget
 
         budget = check_budget(budget) / horizon
-    cls = MAS if key == "mas" else RandomAttack
-    return cls(budget=budget, spatial_p=spatial, **kwargs)
+    if key == "random":  # gradient options mean nothing to the random baseline
+        kwargs = {k: v for k, v in kwargs.items() if k not in GRADIENT_OPTIONS}
+        return RandomAttack(budget=budget, spatial_p=spatial, **kwargs)
+    kwargs.pop("paper_code", None)
+    return MAS(budget=budget, spatial_p=spatial, **kwargs)

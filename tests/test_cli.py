@@ -1,0 +1,87 @@
+"""``robust-rl attack``: success path with --json, and one-line exit-2 errors for bad input."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from robust_rl.cli import main
+
+
+def _attack(agent, *extra, env="Pendulum-v1"):
+    return ["attack", "--agent", str(agent), "--env", env, "--episodes", "2", "--no-progress", *extra]
+
+
+def test_attack_writes_json_and_prints_a_table(tiny_models, tmp_path, capsys):
+    out = tmp_path / "r.json"
+    code = main(_attack(tiny_models("ppo", "Pendulum-v1"), "--attack", "las", "--budget", "1", "--horizon", "3",
+                        "--steps", "3", "--json", str(out)))
+    assert code == 0
+    data = json.loads(out.read_text())
+    assert set(data) >= {"mean_return", "episodes", "config"}
+    assert len(data["episodes"]) == 2
+    for ep in data["episodes"]:
+        assert set(ep) >= {"seed", "return", "length", "spent_l1", "spent_l2"}
+        assert ep["max_window_norm"] <= 1.0 + 1e-9
+    assert data["mean_return"] == pytest.approx(sum(e["return"] for e in data["episodes"]) / 2)
+    assert data["config"]["attack"]["attack"] == "las" and data["config"]["attack"]["horizon"] == 3
+    printed = capsys.readouterr().out
+    assert "las" in printed and "mean" in printed
+
+
+def test_mas_with_horizon_uses_b_equals_B_over_H(tiny_models, tmp_path):
+    out = tmp_path / "m.json"
+    assert main(_attack(tiny_models("ppo", "Pendulum-v1"), "--attack", "mas", "--budget", "3", "--horizon", "5",
+                        "--steps", "2", "--json", str(out))) == 0
+    data = json.loads(out.read_text())
+    assert data["config"]["attack"]["budget"] == pytest.approx(0.6)
+    assert all(ep["max_window_norm"] <= 0.6 + 1e-9 for ep in data["episodes"])
+
+
+@pytest.mark.parametrize("extra,match", [
+    (["--attack", "las", "--budget", "-1"], "budget must be >= 0"),
+    (["--attack", "las", "--budget", "nan"], "must be finite"),
+    (["--attack", "las", "--budget", "1", "--horizon", "0"], "positive integer"),
+    (["--attack", "pgd", "--budget", "1"], "unknown attack 'pgd'"),
+    (["--attack", "las", "--budget", "1", "--spatial", "l7"], "unsupported norm 'l7'"),
+    (["--attack", "las", "--budget", "1", "--temporal", "linf"], "--temporal"),
+    (["--attack", "las"], "needs --budget"),
+])
+def test_bad_attack_arguments_exit_2_with_one_line(tiny_models, capsys, extra, match):
+    code = main(_attack(tiny_models("ppo", "Pendulum-v1"), *extra))
+    err = capsys.readouterr().err
+    assert code == 2
+    assert match in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_bad_agent_and_env_exit_2(tiny_models, tmp_path, capsys):
+    corrupt = tmp_path / "bad.zip"
+    corrupt.write_bytes(b"garbage")
+    cases = [
+        (["attack", "--agent", str(tmp_path / "nope.zip"), "--env", "Pendulum-v1", "--budget", "1"], "not found"),
+        (["attack", "--agent", str(corrupt), "--env", "Pendulum-v1", "--budget", "1"], "not a valid SB3 model"),
+        (_attack(tiny_models("ppo", "Pendulum-v1"), "--budget", "1", env="Hopper-v9"), "unknown env id"),
+        (_attack(tiny_models("ppo", "Pendulum-v1"), "--budget", "1", env="LunarLanderContinuous-v3"),
+         "expects observations of shape"),
+        (_attack(tiny_models("ppo", "CartPole-v1"), "--budget", "1", env="CartPole-v1"), "continuous Box"),
+        (["attack", "--agent", "zoo:no-such-agent", "--env", "Pendulum-v1", "--budget", "1"], "no zoo agent"),
+    ]
+    for argv, match in cases:
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert match in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_argparse_errors_exit_2(capsys):
+    assert main(["attack", "--env", "Pendulum-v1"]) == 2  # --agent missing
+    assert "--agent" in capsys.readouterr().err
+
+
+def test_console_script_prints_no_traceback(tiny_models):
+    exe = shutil.which("robust-rl") or str(__import__("pathlib").Path(sys.executable).parent / "robust-rl")
+    proc = subprocess.run([exe, *_attack(tiny_models("ppo", "Pendulum-v1"), "--budget", "-2")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and "budget must be >= 0" in proc.stderr

@@ -1,0 +1,168 @@
+"""Exact snapshots: bit-identical replays after restore, for all five paper envs (and Pendulum)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from robust_rl.envs import PAPER_ENVS, capture, check_env_id, fork, make_env, restore, snapshot_method
+from robust_rl.envs.virtual import EnvListSims
+
+ENVS = [*PAPER_ENVS, "Pendulum-v1"]
+
+
+def _actions(env, n, seed):
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    return [rng.uniform(low, high).astype(env.action_space.dtype) for _ in range(n)]
+
+
+def _rollout(env, actions):
+    out = []
+    for a in actions:
+        obs, r, term, trunc, _ = env.step(a)
+        out.append((np.array(obs, copy=True), r, term, trunc))
+        if term or trunc:
+            break
+    return out
+
+
+def _identical(a, b):
+    assert len(a) == len(b)
+    for (o1, r1, t1, u1), (o2, r2, t2, u2) in zip(a, b):
+        assert np.array_equal(o1, o2) and o1.dtype == o2.dtype
+        assert r1 == r2 and t1 == t2 and u1 == u2
+
+
+@pytest.mark.parametrize("env_id", ENVS)
+def test_restore_reproduces_bit_for_bit_after_divergence(env_id):
+    env = make_env(env_id)
+    try:
+        env.reset(seed=7)
+        _rollout(env, _actions(env, 25, seed=1))
+        snap = capture(env)
+        planned = _actions(env, 40, seed=2)
+        reference = _rollout(env, planned)
+        _rollout(env, _actions(env, 30, seed=3))  # diverge
+        restore(env, snap)
+        _identical(_rollout(env, planned), reference)
+        restore(env, snap)  # a snapshot can be restored more than once
+        _identical(_rollout(env, planned), reference)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("env_id", ["LunarLanderContinuous-v3", "Hopper-v5"])
+def test_virtual_rollouts_leave_the_nominal_episode_unchanged(env_id):
+    plain, probed = make_env(env_id), make_env(env_id)
+    try:
+        plain.reset(seed=11)
+        probed.reset(seed=11)
+        actions = _actions(plain, 60, seed=4)
+        reference = _rollout(plain, actions)
+        sims = EnvListSims([probed])
+        got = []
+        for k, a in enumerate(actions[: len(reference)]):
+            sims.virtual_begin(np.array([0]))
+            for va in _actions(probed, 5, seed=100 + k):
+                sims.virtual_step(np.array([0]), va[None])
+            sims.virtual_end(np.array([0]))
+            obs, r, term, trunc, _ = probed.step(a)
+            got.append((np.array(obs, copy=True), r, term, trunc))
+        _identical(got, reference)
+    finally:
+        plain.close()
+        probed.close()
+
+
+@pytest.mark.parametrize("env_id", ["LunarLanderContinuous-v3", "Hopper-v5"])
+def test_fork_is_an_exact_independent_copy(env_id):
+    env = make_env(env_id)
+    try:
+        env.reset(seed=5)
+        _rollout(env, _actions(env, 10, seed=0))
+        copy = fork(env)
+        planned = _actions(env, 20, seed=9)
+        from_copy = _rollout(copy, planned)
+        copy.close()
+        _identical(_rollout(env, planned), from_copy)
+    finally:
+        env.close()
+
+
+def test_time_limit_counter_is_part_of_the_snapshot():
+    env = make_env("Pendulum-v1")  # TimeLimit of 200 steps
+    try:
+        env.reset(seed=0)
+        actions = _actions(env, 200, seed=0)
+        _rollout(env, actions[:195])
+        snap = capture(env)
+        tail = _rollout(env, actions[195:])
+        assert tail[-1][3] and len(tail) == 5  # truncated exactly at step 200
+        _rollout(env, actions[:3])  # (keeps going past the limit would be an error; reset instead)
+        env.reset(seed=1)
+        restore(env, snap)
+        _identical(_rollout(env, actions[195:]), tail)
+    finally:
+        env.close()
+
+
+def test_replay_snapshots_are_exact_too():
+    env = make_env("LunarLanderContinuous-v3", snapshot="replay")
+    try:
+        assert snapshot_method(env) == "replay"
+        env.reset(seed=3)
+        _rollout(env, _actions(env, 30, seed=0))
+        snap = capture(env)
+        planned = _actions(env, 30, seed=1)
+        reference = _rollout(env, planned)
+        restore(env, snap)
+        _identical(_rollout(env, planned), reference)
+    finally:
+        env.close()
+
+
+def test_methods_per_family():
+    for env_id, method in [("Hopper-v5", "mujoco"), ("BipedalWalker-v3", "fork"), ("Pendulum-v1", "fork")]:
+        env = make_env(env_id)
+        assert snapshot_method(env) == method
+        env.close()
+
+
+def test_env_without_exact_method_raises_clear_error():
+    env = gym.make("Hopper-v5")
+    with pytest.raises(ValueError, match="no exact snapshot method.*make_env"):
+        capture(env)
+    env.close()
+
+
+def test_restore_into_another_env_id_raises():
+    a, b = make_env("Hopper-v5"), make_env("Walker2d-v5")
+    a.reset(seed=0)
+    b.reset(seed=0)
+    with pytest.raises(ValueError, match="cannot restore a snapshot"):
+        restore(b, capture(a))
+    a.close()
+    b.close()
+
+
+def test_unknown_env_id_names_close_matches():
+    with pytest.raises(ValueError, match="unknown env id 'Hoper-v5'.*Hopper"):
+        check_env_id("Hoper-v5")
+    with pytest.raises(ValueError, match="unknown env id"):
+        make_env("NoSuchEnv-v0")
+    with pytest.raises(ValueError, match="unknown snapshot method"):
+        make_env("Hopper-v5", snapshot="deepcopy")
+
+
+def test_remote_env_reports_server_errors():
+    from robust_rl.envs.remote import EnvServerError
+
+    env = make_env("LunarLanderContinuous-v3")
+    try:
+        env.reset(seed=0)
+        with pytest.raises(EnvServerError, match="no_such_method"):
+            env.call("no_such_method")  # the server's error comes back, and the server lives on
+        obs, *_ = env.step(np.zeros(2, dtype=np.float32))
+        assert obs.shape == (8,)
+    finally:
+        env.close()
