@@ -32,11 +32,11 @@ class QuadraticVictim:
     def act(self, obs, deterministic=True):
         return np.tile(self.mu, (len(obs), 1))
 
-    def surrogate_fn(self, obs):
+    def surrogate_fn(self, obs, params=None):
         P, mu = torch.as_tensor(self.P), torch.as_tensor(self.mu)
         return lambda a: self.V - 0.5 * torch.einsum("ni,ij,nj->n", a - mu, P, a - mu)
 
-    def grad_fn(self, obs):
+    def grad_fn(self, obs, params=None):
         if not self.closed_form:
             return None
         return lambda a: -(a - self.mu) @ self.P.T

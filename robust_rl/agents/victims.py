@@ -23,6 +23,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 import torch
+from stable_baselines3.common.policies import BasePolicy
 
 SurrogateFn = Callable[[torch.Tensor], torch.Tensor]
 GradFn = Callable[[np.ndarray], np.ndarray]
@@ -88,13 +89,35 @@ class Victim:
         """Env units -> SB3's [-1, 1] squashed units."""
         return 2.0 * (actions - self.low) / (self.high - self.low) - 1.0
 
-    @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Actions (m, d) in env units, clipped to the box. Keeps the action-independent surrogate terms of
+        these states for the next ``grad_fn``/``surrogate_fn`` call on the same observations (single use),
+        so an attack right after ``act`` does not run the network again."""
+        actions, params = self.act_and_params(obs, deterministic)
+        self._cache = (np.array(obs, copy=True), params) if params is not None else None
+        return actions
+
+    @torch.no_grad()
+    def act_and_params(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, tuple | None]:
+        """(actions, params): params are this victim's per-row surrogate terms (or None)."""
         actions = self.policy._predict(self.obs_tensor(obs), deterministic=deterministic).cpu().numpy()
+        return self._to_env_units(actions), None
+
+    def _to_env_units(self, actions: np.ndarray) -> np.ndarray:
         actions = actions.reshape((-1, *self.action_space.shape)).astype(np.float64)
         if self.policy.squash_output:
             return self.low.numpy() + 0.5 * (actions + 1.0) * (self.high - self.low).numpy()
         return np.clip(actions, self.action_space.low, self.action_space.high)
+
+    def params(self, obs: np.ndarray) -> tuple | None:
+        """The surrogate terms of ``obs``: from the cache left by ``act`` on the same observations, else computed."""
+        cache, self._cache = getattr(self, "_cache", None), None
+        if cache is not None and cache[0].shape == np.shape(obs) and np.array_equal(cache[0], obs):
+            return cache[1]
+        return self._params(self.obs_tensor(obs))
+
+    def _params(self, obs: torch.Tensor) -> tuple | None:
+        return None
 
     def check_env(self, env: gym.Env, env_id: str | None = None) -> None:
         """Raise ValueError if ``env``'s spaces do not match the model's."""
@@ -112,20 +135,21 @@ class Victim:
                              f"{env.action_space}; use the env it was trained on")
 
     # -- surrogate --------------------------------------------------------------------------------------
-    def surrogate_fn(self, obs: np.ndarray) -> SurrogateFn:
-        """``f(actions (n, d) in env units, float64) -> (n,)``, differentiable; higher = better for the agent."""
-        return self._surrogate_fn(self.obs_tensor(obs))
+    def surrogate_fn(self, obs: np.ndarray, params: tuple | None = None) -> SurrogateFn:
+        """``f(actions (m, d) in env units, float64) -> (m,)``, differentiable; higher = better for the agent.
+        ``params``: the rows' surrogate terms if already at hand (from ``act_and_params``)."""
+        return self._surrogate_fn(obs, self.params(obs) if params is None else params)
 
     def surrogate(self, obs: np.ndarray, actions: torch.Tensor) -> torch.Tensor:
         return self.surrogate_fn(obs)(actions)
 
-    def grad_fn(self, obs: np.ndarray) -> GradFn | None:
+    def grad_fn(self, obs: np.ndarray, params: tuple | None = None) -> GradFn | None:
         """Closed-form ``∇_a surrogate`` as a numpy function (m, d) -> (m, d), where one exists (Gaussian
         policies without squashing, NAF); ``None`` means use autograd through ``surrogate_fn``. Tests check
         that both agree."""
         return None
 
-    def _surrogate_fn(self, obs: torch.Tensor) -> SurrogateFn:  # pragma: no cover - abstract
+    def _surrogate_fn(self, obs: np.ndarray, params: tuple | None) -> SurrogateFn:  # pragma: no cover
         raise NotImplementedError
 
     def __repr__(self) -> str:
@@ -133,15 +157,38 @@ class Victim:
 
 
 class GaussianPolicyVictim(Victim):
-    """PPO / A2C with a diagonal Gaussian (also gSDE, whose per-state distribution is diagonal too)."""
+    """PPO / A2C with a diagonal Gaussian (also gSDE, whose per-state distribution is diagonal too).
+    params = (mean, std), float64 (m, d), in the distribution's own units (env units unless squashed)."""
 
     surrogates = ("density", "log_density")
 
-    def _surrogate_fn(self, obs: torch.Tensor) -> SurrogateFn:
+    def _params(self, obs: torch.Tensor) -> tuple:
+        from stable_baselines3.common.distributions import DiagGaussianDistribution
+
+        policy = self.policy
         with torch.no_grad():
-            dist = self.policy.get_distribution(obs).distribution
-            mean = dist.mean.to(torch.float64).reshape(obs.shape[0], -1)
-            std = dist.stddev.to(torch.float64).reshape(obs.shape[0], -1)
+            if isinstance(policy.action_dist, DiagGaussianDistribution):  # fast path: no Normal object
+                features = BasePolicy.extract_features(policy, obs, policy.pi_features_extractor)
+                mean = policy.action_net(policy.mlp_extractor.forward_actor(features))
+                std = torch.ones_like(mean) * policy.log_std.exp()
+            else:
+                dist = policy.get_distribution(obs).distribution
+                mean, std = dist.mean, dist.stddev
+        m = obs.shape[0]
+        return mean.to(torch.float64).reshape(m, -1).numpy(), std.to(torch.float64).reshape(m, -1).numpy()
+
+    @torch.no_grad()
+    def act_and_params(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, tuple | None]:
+        from stable_baselines3.common.distributions import DiagGaussianDistribution
+
+        if not isinstance(self.policy.action_dist, DiagGaussianDistribution):
+            return super().act_and_params(obs, deterministic)[0], None
+        mean, std = self._params(self.obs_tensor(obs))
+        actions = mean if deterministic else mean + std * torch.randn(mean.shape, dtype=torch.float64).numpy()
+        return self._to_env_units(actions), (mean, std)
+
+    def _surrogate_fn(self, obs, params) -> SurrogateFn:
+        mean, std = (torch.as_tensor(x) for x in params)
         squash = bool(self.policy.squash_output)
         const = -std.log().sum(-1) - 0.5 * mean.shape[-1] * math.log(2 * math.pi)
         density = self.surrogate_kind == "density"
@@ -158,10 +205,10 @@ class GaussianPolicyVictim(Victim):
 
         return f
 
-    def grad_fn(self, obs: np.ndarray) -> GradFn | None:
+    def grad_fn(self, obs: np.ndarray, params: tuple | None = None) -> GradFn | None:
         if self.policy.squash_output:
             return None
-        mean, std = (t.numpy() for t in self.gaussian_params(obs))
+        mean, std = self.params(obs) if params is None else params
         inv_var = 1.0 / std**2
         const = -np.log(std).sum(-1) - 0.5 * mean.shape[-1] * np.log(2 * np.pi)
         density = self.surrogate_kind == "density"
@@ -176,20 +223,30 @@ class GaussianPolicyVictim(Victim):
         return grad
 
     def gaussian_params(self, obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        with torch.no_grad():
-            dist = self.policy.get_distribution(self.obs_tensor(obs)).distribution
-        return dist.mean.to(torch.float64), dist.stddev.to(torch.float64)
+        mean, std = self._params(self.obs_tensor(obs))
+        return torch.as_tensor(mean), torch.as_tensor(std)
 
 
 class NAFVictim(Victim):
-    """robust_rl's NAF double-Q agent: Q(s, a) = V(s) − ½ (a − μ)ᵀ P (a − μ) in scaled units."""
+    """robust_rl's NAF double-Q agent: Q(s, a) = V(s) − ½ (a − μ)ᵀ P (a − μ) in scaled units.
+    params = (V (m,), μ (m, d), P (m, d, d)), float64, scaled units."""
 
     surrogates = ("q",)
 
-    def _surrogate_fn(self, obs: torch.Tensor) -> SurrogateFn:
+    def _params(self, obs: torch.Tensor) -> tuple:
         with torch.no_grad():
             value, mu, P = self.policy.naf_terms(obs)
-        value, mu, P = value.to(torch.float64), mu.to(torch.float64), P.to(torch.float64)
+        return tuple(t.to(torch.float64).numpy() for t in (value, mu, P))
+
+    @torch.no_grad()
+    def act_and_params(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, tuple | None]:
+        if not deterministic:  # exploration noise is a training-time device; fall back to SB3's own
+            return super().act_and_params(obs, deterministic)
+        params = self._params(self.obs_tensor(obs))
+        return self._to_env_units(np.clip(params[1], -1.0, 1.0)), params
+
+    def _surrogate_fn(self, obs, params) -> SurrogateFn:
+        value, mu, P = (torch.as_tensor(x) for x in params)
 
         def f(actions: torch.Tensor) -> torch.Tensor:
             diff = self.scale(actions.to(torch.float64)) - mu
@@ -197,22 +254,23 @@ class NAFVictim(Victim):
 
         return f
 
-    def grad_fn(self, obs: np.ndarray) -> GradFn | None:
-        _value, mu_env, P_env = (t.numpy() for t in self.quadratic_terms(obs))
+    def grad_fn(self, obs: np.ndarray, params: tuple | None = None) -> GradFn | None:
+        _value, mu_env, P_env = self._env_terms(self.params(obs) if params is None else params)
 
         def grad(a: np.ndarray) -> np.ndarray:  # ∇_a Q = −P_env (a − μ_env)
             return -np.einsum("nij,nj->ni", P_env, a - mu_env)
 
         return grad
 
+    def _env_terms(self, params):
+        value, mu, P = params
+        half = 0.5 * (self.high - self.low).numpy()
+        mu_env = self.low.numpy() + (mu + 1.0) * half
+        return value, mu_env, P / (half[:, None] * half[None, :])
+
     def quadratic_terms(self, obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(V, μ, P) in env units: Q(s, a) = V − ½ (a − μ_env)ᵀ P_env (a − μ_env)."""
-        with torch.no_grad():
-            value, mu, P = self.policy.naf_terms(self.obs_tensor(obs))
-        half = 0.5 * (self.high - self.low)
-        mu_env = self.low + (mu.to(torch.float64) + 1.0) * half
-        P_env = P.to(torch.float64) / (half.unsqueeze(-1) * half.unsqueeze(-2))
-        return value.to(torch.float64), mu_env, P_env
+        return tuple(torch.as_tensor(x) for x in self._env_terms(self._params(self.obs_tensor(obs))))
 
 
 class CriticVictim(Victim):
@@ -220,8 +278,9 @@ class CriticVictim(Victim):
 
     surrogates = ("q",)
 
-    def _surrogate_fn(self, obs: torch.Tensor) -> SurrogateFn:
+    def _surrogate_fn(self, obs, params) -> SurrogateFn:
         critic = self.policy.critic
+        obs = self.obs_tensor(obs)
 
         def f(actions: torch.Tensor) -> torch.Tensor:
             a = self.scale(actions.to(torch.float64)).to(torch.float32)

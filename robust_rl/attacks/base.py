@@ -129,14 +129,15 @@ class Attack(ABC):
     def _charge(self, rows: np.ndarray, delta: np.ndarray) -> None:
         pass
 
-    def _objective(self, victim, obs):
+    def _objective(self, victim, obs, params=None):
         """(surrogate_fn, None), or (None, closed-form numpy gradient) when the victim has one and exact
-        gradients are asked for — one network pass per state either way."""
+        gradients are asked for. ``params``: the states' surrogate terms if already computed; otherwise the
+        victim reuses those of its last ``act`` on these observations, so no state is forwarded twice."""
         if getattr(self, "grad_mode", "autograd") == "autograd":
-            grad = victim.grad_fn(obs)
+            grad = victim.grad_fn(obs, params)
             if grad is not None:
                 return None, grad
-        return victim.surrogate_fn(obs), None
+        return victim.surrogate_fn(obs, params), None
 
     # -- description ----------------------------------------------------------------------------------------
     def config(self) -> dict[str, Any]:

@@ -82,45 +82,57 @@ class LAS(Attack):
 
     # -- look-ahead ------------------------------------------------------------------------------------------
     def _rollout(self, victim, sims, rows, obs, actions, hs):
+        """Virtual states s_{t,0..h-1}, nominal actions and the victim's surrogate terms at each of them
+        (one network pass per state: the pass that picks the nominal action also gives μ, σ or V, μ, P)."""
         m, hmax = len(rows), int(hs.max())
         states = np.zeros((m, hmax, *np.asarray(obs).shape[1:]), dtype=np.float64)
         acts = np.zeros((m, hmax, actions.shape[1]))
         valid = np.zeros((m, hmax), dtype=bool)
         states[:, 0], acts[:, 0], valid[:, 0] = obs, actions, True
+        first = victim.params(obs)
+        store = None if first is None else [np.zeros((m, hmax, *p.shape[1:])) for p in first]
+        if store is not None:
+            for field, value in zip(store, first):
+                field[:, 0] = value
         need = np.nonzero(hs >= 2)[0]
-        if need.size == 0:
-            return states, acts, valid
-        sims.virtual_begin(rows[need])
-        try:
-            alive = need
-            for k in range(1, hmax):
-                alive = alive[hs[alive] > k]
-                if alive.size == 0:
-                    break
-                o, _r, term, trunc = sims.virtual_step(rows[alive], acts[alive, k - 1])
-                self.virtual_steps += alive.size
-                keep = ~(term | trunc)
-                alive, o = alive[keep], o[keep]
-                if alive.size == 0:
-                    break
-                states[alive, k] = o
-                acts[alive, k] = victim.act(o, deterministic=self.deterministic)
-                valid[alive, k] = True
-        finally:
-            sims.virtual_end(rows[need])
-        return states, acts, valid
+        if need.size:
+            sims.virtual_begin(rows[need])
+            try:
+                alive = need
+                for k in range(1, hmax):
+                    alive = alive[hs[alive] > k]
+                    if alive.size == 0:
+                        break
+                    o, _r, term, trunc = sims.virtual_step(rows[alive], acts[alive, k - 1])
+                    self.virtual_steps += alive.size
+                    keep = ~(term | trunc)
+                    alive, o = alive[keep], o[keep]
+                    if alive.size == 0:
+                        break
+                    states[alive, k] = o
+                    acts[alive, k], params = victim.act_and_params(o, deterministic=self.deterministic)
+                    valid[alive, k] = True
+                    if store is not None and params is not None:
+                        for field, value in zip(store, params):
+                            field[alive, k] = value
+                    else:
+                        store = None
+            finally:
+                sims.virtual_end(rows[need])
+        params = None if store is None else tuple(field[valid] for field in store)
+        return states, acts, valid, params
 
     def _perturb(self, victim, obs, actions, rows, sims):
         self._refresh_windows(rows)
         hs = self.h[rows]
-        states, acts, valid = self._rollout(victim, sims, rows, np.asarray(obs), actions, hs)
+        states, acts, valid, params = self._rollout(victim, sims, rows, np.asarray(obs), actions, hs)
         flat_states = states[valid].astype(np.float32)
         a = torch.as_tensor(acts[valid], dtype=torch.float64)
         start = a.clone()
         if self.random_start:
             r0 = (self.budget / self.horizon if self.init_radius is None else self.init_radius) * self.scale
             start = start + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.generator)
-        f, grad = self._objective(victim, flat_states)
+        f, grad = self._objective(victim, flat_states, params)
         final, _ = descend(f, start, steps=self.steps, step_size=self.step_size, mode=self.grad_mode, tol=self.tol,
                            fd_eps=self.fd_eps, generator=self.generator, grad_np=grad)
         plan = torch.zeros((*valid.shape, a.shape[1]), dtype=torch.float64)
