@@ -90,6 +90,16 @@ def _print_result(result) -> None:
 def cmd_zoo(args) -> int:
     from robust_rl.agents.zoo import list_zoo
 
+    if args.zoo_command == "add":
+        from robust_rl.agents.zoo_card import add_to_zoo
+
+        dest = add_to_zoo(args.run, args.name, episodes=args.episodes, seed=args.seed, target=args.target,
+                          notes=args.notes, progress=True)
+        card = __import__("json").loads((dest / "card.json").read_text())
+        print(f"zoo:{args.name}: {card['mean_return']:.1f} ± {card['std_return']:.1f} over {card['episodes']} "
+              f"episodes -> {dest}")
+        return 0
+
     cards = list_zoo()
     cols = ("name", "algo", "env_id", "timesteps", "mean_return", "std_return", "episodes", "target", "wall_s")
     if args.markdown:

@@ -93,6 +93,13 @@ def build_parser() -> argparse.ArgumentParser:
     zsub = z.add_subparsers(dest="zoo_command", required=True, parser_class=_Parser)
     zl = zsub.add_parser("list", help="list zoo agents")
     zl.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    za = zsub.add_parser("add", help="evaluate a finished run (100 fixed-seed episodes) and publish it in the zoo")
+    za.add_argument("run", help="a run folder written by `robust-rl train`")
+    za.add_argument("--name", required=True, help="zoo name, e.g. ppo-LunarLanderContinuous-v3")
+    za.add_argument("--episodes", type=_positive_int, default=100)
+    za.add_argument("--seed", type=int, default=0)
+    za.add_argument("--target", type=_float, default=None, help="the return this agent is meant to reach")
+    za.add_argument("--notes", default="")
     return p
 
 

@@ -1,0 +1,133 @@
+"""Cost of the attacks relative to a nominal step, and of exact snapshots relative to replay-from-reset.
+
+Everything is measured in one run, interleaved (config A, B, C, A, B, C, ...) and summarised by the median,
+so that the ratios are meaningful on a shared, noisy machine. Usage:
+
+    python benchmarks/las_cost.py                      # Hopper-v5 and LunarLanderContinuous-v3, zoo PPO agents
+    python benchmarks/las_cost.py --envs Hopper-v5 --max-steps 1000 --repeats 3 --json benchmarks/results/las_cost.json
+
+Reported per env: seconds per real env step for nominal, MAS (b = B/H), LAS (H = 5, 10) with the exact
+snapshot method, and LAS (H = 5) with replay-from-reset snapshots (the authors' approach); the LAS floor
+(1 + virtual steps per real step); and the cost of one restore at t = 100/500/1000 by snapshot vs replay.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from robust_rl.agents import load_agent
+from robust_rl.agents.zoo import zoo_names
+from robust_rl.attacks import make_attack
+from robust_rl.envs import capture, make_env, restore
+from robust_rl.eval import evaluate
+
+BUDGETS = {"Hopper-v5": 3.0, "LunarLanderContinuous-v3": 4.0}
+
+
+def _victim(env_id: str):
+    name = f"ppo-{env_id}"
+    if name in zoo_names():
+        return load_agent(f"zoo:{name}"), f"zoo:{name}"
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", gym.make(env_id), policy_kwargs={"net_arch": [256, 256]}, seed=0, device="cpu")
+    path = Path("/tmp") / f"untrained-ppo-{env_id}.zip"
+    model.save(path)
+    return load_agent(path), "untrained PPO [256, 256] (no zoo agent found)"
+
+
+def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed):
+    attack = None if attack_name == "none" else make_attack(attack_name, budget=B, horizon=H)
+    t0 = time.perf_counter()
+    result = evaluate(victim, env_id, attack, episodes=1, seed=seed, n_envs=1, max_steps=max_steps,
+                      snapshot=snapshot)
+    wall = time.perf_counter() - t0
+    steps = result.config["env_steps"]
+    return {"s_per_step": wall / steps, "steps": steps, "virtual_per_step": result.config["virtual_steps"] / steps,
+            "return": result.mean_return, "wall_s": wall}
+
+
+def _restore_cost(env_id: str, snapshot: str, t: int, reps: int) -> float:
+    """Seconds per restore of a state reached after t steps (the same seeded random actions for both
+    methods; the episode is not reset when it ends, so replay always re-applies exactly t actions)."""
+    import warnings
+
+    env = make_env(env_id, snapshot=snapshot)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for _ in range(t):
+            env.step(rng.uniform(env.action_space.low, env.action_space.high).astype(env.action_space.dtype))
+        snap = capture(env)
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            restore(env, snap)
+        cost = (time.perf_counter() - t0) / reps
+    env.close()
+    return cost
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", nargs="+", default=["Hopper-v5", "LunarLanderContinuous-v3"])
+    parser.add_argument("--max-steps", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    report = {}
+    for env_id in args.envs:
+        victim, agent = _victim(env_id)
+        B = BUDGETS.get(env_id, 3.0)
+        configs = {"nominal": ("none", B, 5, "auto"), "MAS (b=B/5)": ("mas", B, 5, "auto"),
+                   "LAS H=5": ("las", B, 5, "auto"), "LAS H=10": ("las", B, 10, "auto"),
+                   "LAS H=5, replay snapshots": ("las", B, 5, "replay")}
+        runs = {k: [] for k in configs}
+        for rep in range(args.repeats):
+            for key, (name, b, h, snap) in configs.items():
+                if snap == "replay" and rep > 0:
+                    continue  # O(T^2): once is enough (and it dominates the run time)
+                runs[key].append(_time_config(victim, env_id, name, b, h, args.max_steps, snap, seed=rep))
+        med = {k: statistics.median(r["s_per_step"] for r in v) for k, v in runs.items()}
+        rows = {k: {"ms_per_step": med[k] * 1e3, "x_nominal": med[k] / med["nominal"],
+                    "virtual_steps_per_step": statistics.median(r["virtual_per_step"] for r in runs[k]),
+                    "episode_steps": [r["steps"] for r in runs[k]],
+                    "returns": [round(r["return"], 1) for r in runs[k]]} for k in runs}
+        method = "mujoco" if "mujoco" in make_env(env_id).__class__.__name__.lower() else "fork"
+        restores = {t: {"snapshot_ms": _restore_cost(env_id, "auto", t, 50) * 1e3,
+                        "replay_ms": _restore_cost(env_id, "replay", t, 3) * 1e3} for t in (100, 500, 1000)}
+        report[env_id] = {"agent": agent, "budget": B, "snapshot_method": method, "attacks": rows,
+                          "replay_vs_exact_LAS": med["LAS H=5, replay snapshots"] / med["LAS H=5"],
+                          "restore": restores}
+        _print(env_id, report[env_id])
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report, indent=1))
+
+
+def _print(env_id: str, rep: dict) -> None:
+    print(f"\n## {env_id} — {rep['agent']}, B = {rep['budget']}, snapshots: {rep['snapshot_method']}\n")
+    print("| config | ms / real step | × nominal | virtual steps / real step | episode steps |")
+    print("|---|---:|---:|---:|---|")
+    for key, row in rep["attacks"].items():
+        print(f"| {key} | {row['ms_per_step']:.2f} | {row['x_nominal']:.2f} | "
+              f"{row['virtual_steps_per_step']:.2f} | {row['episode_steps']} |")
+    print(f"\nLAS H=5 with replay snapshots costs {rep['replay_vs_exact_LAS']:.1f}× LAS H=5 with exact snapshots.\n")
+    print("| restore at step t | exact snapshot (ms) | replay from reset (ms) | ratio |")
+    print("|---:|---:|---:|---:|")
+    for t, row in rep["restore"].items():
+        print(f"| {t} | {row['snapshot_ms']:.3f} | {row['replay_ms']:.2f} | "
+              f"{row['replay_ms'] / row['snapshot_ms']:.0f}× |")
+
+
+if __name__ == "__main__":
+    main()

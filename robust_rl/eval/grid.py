@@ -1,0 +1,228 @@
+"""Benchmark grids (``eval/*.yaml``): parsing, validation and expansion into cells.
+
+A grid::
+
+    name: paper-lunarlander
+    agents:                       # zoo names, paths, or mappings {agent, algo, env, name}
+      - zoo:ppo-LunarLanderContinuous-v3
+    attacks: [none, random, mas, las]
+    spatial: [l1, l2]             # norm across action dimensions (random, MAS, LAS)
+    temporal: [l1, l2]            # norm across steps (LAS only)
+    budgets: [3, 4, 5]            # window budget B
+    horizons: [5, 10]             # window H
+    step_budget: B/H              # per-step budget b of random/MAS cells: B/H (paper), B/sqrt(H) or B
+    episodes: 10
+    seed: 0
+    deterministic: true           # nominal actions: policy mean (true) or sampled (false)
+    relative: false               # budgets in env action units (false) or fractions of the box diameter
+    attack_options: {steps: 25, step_size: 3.0}
+    trace: [las]                  # attacks whose cells record per-step δ (true = all, false = none)
+    max_steps: null               # optional cap on episode length
+
+Every cell of an agent uses the same episode seed list, so attacks are compared on the same initial states.
+Unknown keys and bad values are errors that name the key.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from robust_rl.attacks import ATTACK_NAMES, GRADIENT_OPTIONS
+from robust_rl.attacks.base import check_budget
+from robust_rl.attacks.projections import norm_name, norm_order
+
+STEP_BUDGET_RULES = {"B/H": lambda B, H: B / H, "B/sqrt(H)": lambda B, H: B / math.sqrt(H), "B": lambda B, H: B}
+GRID_KEYS = {"name", "agents", "attacks", "spatial", "temporal", "budgets", "horizons", "step_budget", "episodes",
+             "seed", "deterministic", "relative", "attack_options", "trace", "max_steps", "n_envs", "description"}
+ATTACK_OPTION_KEYS = GRADIENT_OPTIONS | {"paper_code", "start_step"}
+
+
+class GridError(ValueError):
+    """A grid file is malformed; the message names the key and the fix."""
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    agent: str
+    env_id: str
+    algo: str | None = None
+    name: str | None = None
+
+    @property
+    def label(self) -> str:
+        return self.name or (self.agent[4:] if self.agent.startswith("zoo:") else Path(self.agent).stem)
+
+
+@dataclass
+class Grid:
+    name: str
+    agents: list[AgentSpec]
+    attacks: list[str]
+    spatial: list[str] = field(default_factory=lambda: ["l2"])
+    temporal: list[str] = field(default_factory=lambda: ["l2"])
+    budgets: list[float] = field(default_factory=lambda: [4.0])
+    horizons: list[int] = field(default_factory=lambda: [5])
+    step_budget: str = "B/H"
+    episodes: int = 10
+    seed: int = 0
+    deterministic: bool = True
+    relative: bool = False
+    attack_options: dict[str, Any] = field(default_factory=dict)
+    trace: list[str] = field(default_factory=list)
+    max_steps: int | None = None
+    n_envs: int | None = None
+    description: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _list(value, key, cast, check=None):
+    items = value if isinstance(value, list) else [value]
+    out = []
+    for item in items:
+        try:
+            v = cast(item)
+        except (TypeError, ValueError):
+            raise GridError(f"grid key {key!r}: bad value {item!r}") from None
+        if check is not None:
+            try:
+                check(v, key)
+            except GridError:
+                raise
+            except ValueError as exc:
+                raise GridError(f"grid key {key!r}: {exc}") from None
+        out.append(v)
+    if not out:
+        raise GridError(f"grid key {key!r} is empty; give at least one value")
+    return out
+
+
+def _agent(entry, index) -> AgentSpec:
+    if isinstance(entry, str):
+        entry = {"agent": entry}
+    if not isinstance(entry, dict) or "agent" not in entry:
+        raise GridError(f"agents[{index}]: expected a zoo name/path or a mapping with 'agent', got {entry!r}")
+    unknown = set(entry) - {"agent", "algo", "env", "name"}
+    if unknown:
+        raise GridError(f"agents[{index}]: unknown keys {sorted(unknown)}; allowed: agent, algo, env, name")
+    agent = str(entry["agent"])
+    env_id = entry.get("env")
+    if env_id is None and agent.startswith("zoo:"):
+        from robust_rl.agents.zoo import zoo_card
+
+        env_id = zoo_card(agent[4:]).get("env_id")
+    if not env_id:
+        raise GridError(f"agents[{index}] ({agent}): say which env it runs in with 'env: <EnvId>'")
+    from robust_rl.envs import check_env_id
+
+    check_env_id(env_id)
+    return AgentSpec(agent=agent, env_id=str(env_id), algo=entry.get("algo"), name=entry.get("name"))
+
+
+def _check_norm(value, key):
+    norm_order(value)
+
+
+def load_grid(path: str | Path) -> Grid:
+    path = Path(path)
+    if not path.is_file():
+        raise GridError(f"grid file {str(path)!r} not found; grids live in eval/*.yaml")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise GridError(f"grid file {str(path)!r} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    if not isinstance(raw, dict):
+        raise GridError(f"grid file {str(path)!r} must be a mapping of keys ({', '.join(sorted(GRID_KEYS))})")
+    return parse_grid(raw, default_name=path.stem)
+
+
+def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
+    unknown = set(raw) - GRID_KEYS
+    if unknown:
+        raise GridError(f"unknown grid key(s) {sorted(unknown)}; allowed: {', '.join(sorted(GRID_KEYS))}")
+    if not raw.get("agents"):
+        raise GridError("grid key 'agents' is missing; list zoo:<name> entries or {agent: path, env: EnvId}")
+    agents = [_agent(a, i) for i, a in enumerate(raw["agents"] if isinstance(raw["agents"], list) else [raw["agents"]])]
+    attacks = _list(raw.get("attacks", ["none", "random", "mas", "las"]), "attacks", lambda s: str(s).lower())
+    for a in attacks:
+        if a not in ATTACK_NAMES:
+            raise GridError(f"grid key 'attacks': unknown attack {a!r}; use {', '.join(ATTACK_NAMES)}")
+    spatial = [norm_name(v) for v in _list(raw.get("spatial", ["l2"]), "spatial", str, _check_norm)]
+    temporal = [norm_name(v) for v in _list(raw.get("temporal", ["l2"]), "temporal", str, _check_norm)]
+    if "linf" in temporal:
+        raise GridError("grid key 'temporal': LAS temporal norms are l1 or l2")
+    budgets = _list(raw.get("budgets", [4.0]), "budgets", float, lambda v, k: check_budget(v, k))
+    horizons = _list(raw.get("horizons", [5]), "horizons", int)
+    if any(h < 1 for h in horizons):
+        raise GridError(f"grid key 'horizons': every H must be >= 1, got {horizons}")
+    rule = str(raw.get("step_budget", "B/H"))
+    if rule not in STEP_BUDGET_RULES:
+        raise GridError(f"grid key 'step_budget': {rule!r}; use one of {', '.join(STEP_BUDGET_RULES)}")
+    episodes = int(raw.get("episodes", 10))
+    if episodes < 1:
+        raise GridError(f"grid key 'episodes' must be >= 1, got {episodes}")
+    options = dict(raw.get("attack_options") or {})
+    bad = set(options) - ATTACK_OPTION_KEYS
+    if bad:
+        raise GridError(f"grid key 'attack_options': unknown {sorted(bad)}; allowed {sorted(ATTACK_OPTION_KEYS)}")
+    trace = raw.get("trace", ["las"])
+    trace = list(ATTACK_NAMES) if trace is True else [] if trace in (False, None) else \
+        _list(trace, "trace", lambda s: str(s).lower())
+    max_steps = raw.get("max_steps")
+    return Grid(name=str(raw.get("name", default_name)), agents=agents, attacks=attacks, spatial=spatial,
+                temporal=temporal, budgets=budgets, horizons=horizons, step_budget=rule, episodes=episodes,
+                seed=int(raw.get("seed", 0)), deterministic=bool(raw.get("deterministic", True)),
+                relative=bool(raw.get("relative", False)), attack_options=options, trace=trace,
+                max_steps=None if max_steps is None else int(max_steps),
+                n_envs=None if raw.get("n_envs") is None else int(raw["n_envs"]),
+                description=str(raw.get("description", "")))
+
+
+def expand(grid: Grid) -> list[dict[str, Any]]:
+    """One dict per cell: what to run and the tidy-table keys it reports under. Expensive cells first."""
+    cells = []
+    rule = STEP_BUDGET_RULES[grid.step_budget]
+    for spec in grid.agents:
+        common = {"agent": spec.label, "agent_path": spec.agent, "algo": spec.algo, "env_id": spec.env_id,
+                  "episodes": grid.episodes, "seed": grid.seed, "deterministic": grid.deterministic,
+                  "relative": grid.relative, "max_steps": grid.max_steps, "n_envs": grid.n_envs,
+                  "budget_units": "relative" if grid.relative else "absolute"}
+        for attack in grid.attacks:
+            trace = attack in grid.trace
+            if attack == "none":
+                cells.append({**common, "attack": "none", "spatial": "", "temporal": "", "budget": 0.0,
+                              "horizon": 0, "step_budget": 0.0, "options": {}, "trace": trace})
+                continue
+            for B in grid.budgets:
+                for H in grid.horizons:
+                    for ps in grid.spatial:
+                        temporals = grid.temporal if attack == "las" else [""]
+                        for pt in temporals:
+                            cells.append({**common, "attack": attack, "spatial": ps, "temporal": pt,
+                                          "budget": float(B), "horizon": int(H), "step_budget": float(rule(B, H)),
+                                          "options": dict(grid.attack_options), "trace": trace})
+    order = {"las": 0, "mas": 1, "random": 2, "none": 3}
+    cells.sort(key=lambda c: order[c["attack"]])
+    for c in cells:
+        c["cell"] = cell_id(c)
+    return cells
+
+
+def cell_id(cell: dict[str, Any]) -> str:
+    """Readable and unique: the keys, plus a hash of the full configuration (changed options = new cell)."""
+    payload = json.dumps({k: v for k, v in cell.items() if k != "cell"}, sort_keys=True, default=str)
+    digest = hashlib.sha256(payload.encode()).hexdigest()[:10]
+    parts = [cell["agent"], cell["attack"]]
+    if cell["attack"] != "none":
+        parts += [cell["spatial"] + (f"-{cell['temporal']}" if cell["temporal"] else ""),
+                  f"B{cell['budget']:g}", f"H{cell['horizon']}"]
+    slug = "_".join(parts).replace("/", "-").replace(":", "-")
+    return f"{slug}_{digest}"

@@ -1,0 +1,274 @@
+"""``sweep()``: run every cell of a grid, resumably, in local worker processes (or on Ray).
+
+Layout of the output folder::
+
+    DIR/sweep.json        the grid, its expanded cells, versions, the command line
+    DIR/cells/<id>.json   one finished cell: its config, per-episode records, traces (written atomically)
+    DIR/results.csv       tidy table, one row per episode (also results.jsonl); rebuilt from cells/ at the end
+    DIR/traces.csv        per-step δ for the cells the grid traces
+
+A cell is skipped when its file exists with the same configuration, so rerunning the same command after a
+kill resumes where it stopped and recomputes nothing. Within a worker, loaded agents are cached and a cell's
+episodes run as one vectorised batch.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from robust_rl.eval.grid import Grid, expand, load_grid
+
+_VICTIMS: dict[tuple, Any] = {}
+_QUEUE = None
+
+
+def _atomic_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, default=float))
+    os.replace(tmp, path)
+
+
+def _victim(cell):
+    from robust_rl.agents import load_agent
+
+    key = (cell["agent_path"], cell["algo"])
+    if key not in _VICTIMS:
+        _VICTIMS[key] = load_agent(cell["agent_path"], cell["algo"])
+    return _VICTIMS[key]
+
+
+def _attack(cell):
+    from robust_rl.attacks import make_attack
+
+    if cell["attack"] == "none":
+        return None
+    opts = dict(cell["options"])
+    common = {"seed": cell["seed"], "relative": cell["relative"], **opts}
+    if cell["attack"] == "las":
+        return make_attack("las", budget=cell["budget"], horizon=cell["horizon"], spatial=cell["spatial"],
+                           temporal=cell["temporal"], **common)
+    return make_attack(cell["attack"], budget=cell["step_budget"], spatial=cell["spatial"], **common)
+
+
+def run_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
+    """Evaluate one cell and write ``cells/<id>.json``. Runs in a worker process (or in-process)."""
+    from robust_rl.eval.evaluate import evaluate
+
+    import torch
+
+    torch.set_num_threads(1)
+    progress = None
+    if _QUEUE is not None:
+        def progress(done, total, _q=_QUEUE):
+            _q.put(1)
+    t0 = time.perf_counter()
+    result = evaluate(_victim(cell), cell["env_id"], _attack(cell), episodes=cell["episodes"], seed=cell["seed"],
+                      deterministic=cell["deterministic"], n_envs=cell["n_envs"], max_steps=cell["max_steps"],
+                      trace=cell["trace"], progress=progress or False, agent_name=cell["agent"])
+    data = {"config": cell, "records": result.records, "traces": result.traces, "eval_config": result.config,
+            "wall_s": time.perf_counter() - t0}
+    _atomic_json(Path(out_dir) / "cells" / f"{cell['cell']}.json", data)
+    return {"cell": cell["cell"], "wall_s": data["wall_s"], "mean_return": result.mean_return}
+
+
+def _init_worker(queue) -> None:
+    global _QUEUE
+    _QUEUE = queue
+
+
+def _finished(out: Path, cell: dict[str, Any]) -> bool:
+    path = out / "cells" / f"{cell['cell']}.json"
+    if not path.is_file():
+        return False
+    try:
+        return json.loads(path.read_text())["config"] == json.loads(json.dumps(cell, default=float))
+    except (json.JSONDecodeError, KeyError, OSError):
+        return False  # a torn or foreign file: recompute
+
+
+def sweep(grid: str | Path | Grid, out: str | Path, *, workers: int = 1, backend: str = "local",
+          progress: bool = True, ray_local_mode: bool = False) -> Path:
+    """Run ``grid`` into ``out`` (resuming finished cells) and write the tidy results. Returns ``out``."""
+    if backend not in ("local", "ray"):
+        raise ValueError(f"unknown backend {backend!r}; use 'local' or 'ray'")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    grid = grid if isinstance(grid, Grid) else load_grid(grid)
+    out = Path(out)
+    (out / "cells").mkdir(parents=True, exist_ok=True)
+    cells = expand(grid)
+    _write_manifest(out, grid, cells)
+    todo = [c for c in cells if not _finished(out, c)]
+    total_eps = sum(c["episodes"] for c in todo)
+    bars = _Bars(progress, len(cells), len(cells) - len(todo), total_eps)
+    try:
+        if not todo:
+            pass
+        elif backend == "ray":
+            _run_ray(todo, out, workers, bars, ray_local_mode)
+        elif workers == 1:
+            global _QUEUE
+            _QUEUE = bars.live_queue()
+            try:
+                for cell in todo:
+                    run_cell(cell, str(out))
+                    bars.cell_done()
+            finally:
+                _QUEUE = None
+        else:
+            _run_pool(todo, out, workers, bars)
+    finally:
+        bars.close()
+    write_results(out, cells)
+    return out
+
+
+def _run_pool(todo, out, workers, bars) -> None:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # torch is loaded here; spawn keeps workers clean
+    queue = ctx.Manager().Queue() if bars.enabled else None
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                initargs=(queue,)) as pool:
+        pending = {pool.submit(run_cell, c, str(out)) for c in todo}
+        while pending:
+            done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
+            bars.drain(queue)
+            for fut in done:
+                fut.result()  # re-raise a worker's error here (finished cells stay saved)
+                bars.cell_done()
+        bars.drain(queue)
+
+
+def _run_ray(todo, out, workers, bars, local_mode) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("the ray backend needs Ray: pip install 'robust-rl[ray]' (or use --backend local)") from None
+    if not ray.is_initialized():
+        ray.init(num_cpus=workers, local_mode=local_mode, include_dashboard=False, ignore_reinit_error=True,
+                 log_to_driver=False)
+    remote = ray.remote(num_cpus=1)(run_cell)
+    refs = [remote.remote(c, str(out)) for c in todo]
+    while refs:
+        done, refs = ray.wait(refs, num_returns=1)
+        ray.get(done)
+        bars.cell_done(episodes=True)
+
+
+class _Bars:
+    """Progress over cells and episodes (tqdm), fed by workers through a queue."""
+
+    def __init__(self, enabled: bool, n_cells: int, already: int, episodes: int):
+        self.enabled = bool(enabled)
+        self.queue = None
+        self.episodes_left = episodes
+        if not self.enabled:
+            return
+        import queue as q
+
+        from tqdm.auto import tqdm
+
+        self.queue = q.SimpleQueue()
+        self.cells = tqdm(total=n_cells, initial=already, desc="cells", unit="cell", position=0)
+        self.eps = tqdm(total=episodes, desc="episodes", unit="ep", position=1, leave=False)
+
+    def live_queue(self):
+        """For in-process runs: a queue-like object whose put() advances the episode bar at once."""
+        if not self.enabled:
+            return None
+        bar = self.eps
+
+        class _Live:
+            def put(self, n):
+                bar.update(n)
+
+        return _Live()
+
+    def drain(self, queue=None) -> None:
+        queue = queue or self.queue
+        if not self.enabled or queue is None:
+            return
+        n = 0
+        while True:
+            try:
+                n += queue.get_nowait()
+            except Exception:
+                break
+        if n:
+            self.eps.update(n)
+
+    def cell_done(self, episodes: bool = False) -> None:
+        if self.enabled:
+            self.drain()
+            self.cells.update(1)
+
+    def close(self) -> None:
+        if self.enabled:
+            self.cells.close()
+            self.eps.close()
+
+
+def _write_manifest(out: Path, grid: Grid, cells: list[dict]) -> None:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    import robust_rl
+
+    manifest = {"name": grid.name, "grid": grid.to_dict(), "cells": cells, "episodes": grid.episodes,
+                "seed": grid.seed, "deterministic": grid.deterministic,
+                "budget_units": "relative" if grid.relative else "absolute",
+                "versions": {"robust_rl": robust_rl.__version__, "stable_baselines3": stable_baselines3.__version__,
+                             "gymnasium": gymnasium.__version__, "torch": torch.__version__},
+                "command": shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]])}
+    _atomic_json(out / "sweep.json", manifest)
+
+
+KEY_COLUMNS = ["agent", "env_id", "attack", "spatial", "temporal", "budget", "horizon", "step_budget",
+               "budget_units", "deterministic", "cell"]
+
+
+def write_results(out: str | Path, cells: list[dict] | None = None) -> Path:
+    """(Re)build results.csv / results.jsonl / traces.csv from the finished cell files."""
+    import pandas as pd
+
+    out = Path(out)
+    if cells is None:
+        cells = json.loads((out / "sweep.json").read_text())["cells"]
+    rows, traces = [], []
+    for cell in cells:
+        path = out / "cells" / f"{cell['cell']}.json"
+        if not path.is_file():
+            continue
+        data = json.loads(path.read_text())
+        keys = {k: cell[k] for k in KEY_COLUMNS}
+        for r in data["records"]:
+            row = {**keys, **{k: v for k, v in r.items() if k != "mass"}}
+            row.update({f"mass_{i}": m for i, m in enumerate(r["mass"])})
+            rows.append(row)
+        for t in data.get("traces", []):
+            delta = t["delta"]
+            trow = {k: keys[k] for k in ("cell", "agent", "env_id", "attack", "spatial", "temporal", "budget",
+                                         "horizon")}
+            trow.update({"episode": t["episode"], "t": t["t"], "reward": t["reward"],
+                         "delta_l1": sum(abs(x) for x in delta), "delta_l2": sum(x * x for x in delta) ** 0.5,
+                         "delta_linf": max((abs(x) for x in delta), default=0.0)})
+            trow.update({f"delta_{i}": x for i, x in enumerate(delta)})
+            traces.append(trow)
+    frame = pd.DataFrame(rows)
+    for name, df in (("results.csv", frame), ("traces.csv", pd.DataFrame(traces))):
+        tmp = out / f".{name}.tmp"
+        df.to_csv(tmp, index=False)
+        os.replace(tmp, out / name)
+    tmp = out / ".results.jsonl.tmp"
+    frame.to_json(tmp, orient="records", lines=True)
+    os.replace(tmp, out / "results.jsonl")
+    return out / "results.csv"

@@ -1,0 +1,127 @@
+"""Sweeps: grid validation, expansion, resumable cells, identical results across worker counts."""
+
+import json
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+import yaml
+
+from robust_rl.eval.grid import GridError, expand, load_grid, parse_grid
+from robust_rl.eval.sweep import sweep
+
+
+def _grid(tmp_path, agent, **over):
+    raw = {"name": "t", "agents": [{"agent": str(agent), "env": "Pendulum-v1", "name": "tiny"}],
+           "attacks": ["none", "mas", "las"], "spatial": ["l2"], "temporal": ["l1", "l2"], "budgets": [1.0],
+           "horizons": [3], "episodes": 2, "seed": 0, "max_steps": 15, "attack_options": {"steps": 3},
+           "trace": ["las"]}
+    raw.update(over)
+    path = tmp_path / "grid.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def test_expansion_counts_and_step_budgets(tiny_models, tmp_path):
+    grid = load_grid(_grid(tmp_path, tiny_models("ppo", "Pendulum-v1"), attacks=["none", "random", "mas", "las"],
+                           spatial=["l1", "l2"], budgets=[1, 2], horizons=[2, 4]))
+    cells = expand(grid)
+    counts = pd.Series([c["attack"] for c in cells]).value_counts().to_dict()
+    assert counts == {"none": 1, "random": 8, "mas": 8, "las": 16}
+    mas = [c for c in cells if c["attack"] == "mas" and c["budget"] == 2 and c["horizon"] == 4]
+    assert all(c["step_budget"] == 0.5 for c in mas)  # b = B / H
+    assert len({c["cell"] for c in cells}) == len(cells)
+    assert cells[0]["attack"] == "las"  # expensive cells first
+
+
+@pytest.mark.parametrize("over,match", [
+    ({"budgts": [1]}, "unknown grid key"),
+    ({"attacks": ["pgd"]}, "unknown attack 'pgd'"),
+    ({"spatial": ["l3"]}, "unsupported norm"),
+    ({"temporal": ["linf"]}, "temporal"),
+    ({"budgets": [-1]}, "budgets must be >= 0"),
+    ({"horizons": [0]}, "horizons"),
+    ({"step_budget": "B*H"}, "step_budget"),
+    ({"attack_options": {"stepz": 3}}, "attack_options"),
+    ({"agents": [{"agent": "x.zip"}]}, "say which env"),
+    ({"agents": []}, "agents"),
+])
+def test_bad_grids_name_the_key(tiny_models, tmp_path, over, match):
+    with pytest.raises(GridError, match=match):
+        load_grid(_grid(tmp_path, tiny_models("ppo", "Pendulum-v1"), **over))
+
+
+def test_sweep_results_table(tiny_models, tmp_path):
+    out = sweep(_grid(tmp_path, tiny_models("ppo", "Pendulum-v1")), tmp_path / "out", progress=False)
+    df = pd.read_csv(out / "results.csv", keep_default_na=False)
+    assert len(df) == 4 * 2  # (none, mas, las l1, las l2) x 2 episodes
+    assert df.groupby("cell")["seed"].apply(tuple).nunique() == 1  # same seeds in every cell
+    las = df[df.attack == "las"]
+    assert (las.max_window_norm <= 1.0 + 1e-9).all()
+    mas = df[df.attack == "mas"]
+    assert (abs(mas.step_budget - 1 / 3) < 1e-12).all() and (mas.max_window_norm <= 1 / 3 + 1e-9).all()
+    assert {"mass_0", "spent_l1", "spent_l2", "clip_loss", "budget_units"} <= set(df.columns)
+    traces = pd.read_csv(out / "traces.csv", keep_default_na=False)
+    assert set(traces.attack) == {"las"} and len(traces) == las.length.sum()
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert len(manifest["cells"]) == 4 and manifest["budget_units"] == "absolute"
+
+
+def test_rerun_recomputes_only_missing_cells(tiny_models, tmp_path, monkeypatch):
+    grid = _grid(tmp_path, tiny_models("ppo", "Pendulum-v1"))
+    out = sweep(grid, tmp_path / "out", progress=False)
+    files = sorted((out / "cells").glob("*.json"))
+    mtimes = {f.name: f.stat().st_mtime_ns for f in files}
+    files[0].unlink()
+    calls = []
+    import robust_rl.eval.sweep as sw
+
+    real = sw.run_cell
+    monkeypatch.setattr(sw, "run_cell", lambda cell, out_dir: calls.append(cell["cell"]) or real(cell, out_dir))
+    sweep(grid, out, progress=False)
+    assert calls == [files[0].stem]
+    for f in files[1:]:
+        assert f.stat().st_mtime_ns == mtimes[f.name]
+    assert len(pd.read_csv(out / "results.csv")) == 8
+
+
+def test_killed_sweep_resumes_without_recomputing(tiny_models, tmp_path):
+    grid = _grid(tmp_path, tiny_models("ppo", "Pendulum-v1"), budgets=[0.5, 1.0], max_steps=60)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "robust_rl.cli", "sweep", str(grid), "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list((out / "cells").glob("*.json")):
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait()
+    before = {f.name: f.stat().st_mtime_ns for f in (out / "cells").glob("*.json")}
+    assert before, "no cell finished before the kill"
+    assert subprocess.run(cmd, capture_output=True, timeout=300).returncode == 0
+    after = {f.name: f.stat().st_mtime_ns for f in (out / "cells").glob("*.json")}
+    assert all(after[name] == t for name, t in before.items())  # finished cells were not recomputed
+    assert len(after) == 7 and len(pd.read_csv(out / "results.csv")) == 14
+
+
+def test_two_workers_give_the_same_results(tiny_models, tmp_path):
+    grid = _grid(tmp_path, tiny_models("ppo", "Pendulum-v1"))
+    one = pd.read_csv(sweep(grid, tmp_path / "a", progress=False) / "results.csv", keep_default_na=False)
+    two = pd.read_csv(sweep(grid, tmp_path / "b", workers=2, progress=False) / "results.csv",
+                      keep_default_na=False)
+    cols = ["cell", "episode", "return", "length", "spent_l2"]
+    pd.testing.assert_frame_equal(one[cols].sort_values(["cell", "episode"]).reset_index(drop=True),
+                                  two[cols].sort_values(["cell", "episode"]).reset_index(drop=True))
+
+
+def test_ray_backend_in_local_mode(tiny_models, tmp_path):
+    pytest.importorskip("ray")
+    grid = _grid(tmp_path, tiny_models("ppo", "Pendulum-v1"), attacks=["none", "mas"])
+    out = sweep(grid, tmp_path / "r", backend="ray", ray_local_mode=True, progress=False)
+    assert len(pd.read_csv(out / "results.csv")) == 4
+
+
+def test_parse_grid_defaults():
+    grid = parse_grid({"agents": [{"agent": "a.zip", "env": "Pendulum-v1"}]})
+    assert grid.attacks == ["none", "random", "mas", "las"] and grid.step_budget == "B/H"
