@@ -37,6 +37,7 @@ RUNNER_KEYS = {
     "env_kwargs": "keyword arguments for gymnasium.make",
     "vec_env": "dummy or subproc",
     "adversary": "in-loop adversary (see robust_rl.train.adversarial)",
+    "init_from": "start from this model (path or zoo:NAME): fine-tuning, e.g. hardening a vanilla agent",
 }
 
 ACTIVATIONS = {"relu": "ReLU", "tanh": "Tanh", "elu": "ELU", "leaky_relu": "LeakyReLU", "gelu": "GELU",

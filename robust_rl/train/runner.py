@@ -175,7 +175,10 @@ def train(
     hp = resolve_recipe(recipe, env_id)
     if adversary:
         hp["adversary"] = {**(hp.get("adversary") or {}), **adversary}
-    algo = canonical_algo(hp.pop("algo"))
+    try:
+        algo = canonical_algo(hp.pop("algo"))
+    except ValueError as exc:
+        raise RecipeError(f"{exc} (recipe {str(recipe)!r}: set 'algo:' in it or name the file <algo>.yaml)") from None
     cls = algo_class(algo)
     runner, algo_kwargs = split_recipe(hp, cls)
     total = int(timesteps if timesteps is not None else runner.get("n_timesteps", 0))
@@ -198,6 +201,15 @@ def train(
     norm = _normalize_kwargs(runner.get("normalize"))
     checkpointer = _Checkpointer(run_dir)
     latest = checkpointer.latest()
+    init_from = init_from or runner.get("init_from")
+    if init_from is not None:
+        from robust_rl.agents.loading import resolve_agent_path
+
+        init_from = resolve_agent_path(init_from)
+    if adv_cfg:  # below VecNormalize: the adversary sees raw observations, like the evaluator
+        from robust_rl.train.adversarial import wrap_adversary
+
+        venv = wrap_adversary(venv, adv_cfg, seed=seed)
 
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -212,11 +224,6 @@ def train(
             venv = VecNormalize(venv, **norm)
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                                 **{k: v for k, v in norm.items() if k in ("clip_obs", "epsilon")})
-    if adv_cfg:
-        from robust_rl.train.adversarial import wrap_adversary
-
-        venv = wrap_adversary(venv, adv_cfg, seed=seed)
-
     wall_offset, prior = 0.0, None
     tb = str(tensorboard) if tensorboard else None
     if latest is not None:
@@ -238,7 +245,7 @@ def train(
     if adv_cfg:
         from robust_rl.train.adversarial import adversary_callbacks
 
-        callbacks = adversary_callbacks(adv_cfg, env_id=env_id, seed=seed) + callbacks
+        callbacks = adversary_callbacks(adv_cfg, env_id=env_id, seed=seed, run_dir=run_dir) + callbacks
     remaining = total - int(model.num_timesteps if latest is not None else 0)
     t0 = time.time()
     if remaining > 0:
