@@ -16,8 +16,8 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/robust-rl attack --agent zoo:ppo-LunarLanderContinuous-v3 --env LunarLanderContinuous-v3 \
-		--attack las --budget 4 --horizon 5 --episodes 5
+	$(VENV)/bin/robust-rl sweep eval/demo.yaml --out runs/demo --workers 2
+	$(VENV)/bin/robust-rl report runs/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n $(PYTEST_WORKERS)

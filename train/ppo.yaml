@@ -29,24 +29,26 @@ BipedalWalker-v3:
   learning_rate: 3.0e-4
   clip_range: 0.18
 
+# rl-zoo's tuned Hopper-v3 entry converged to standing still (return 989.9 = the healthy bonus, std 0.09) by
+# 550k steps with seed 0 here, as reported in rl-baselines3-zoo issue #376 for all its seeds. This entry trades
+# tuning for exploration: 8 envs, larger batches, tanh nets, a wider initial std and a small entropy bonus.
 Hopper-v5:
-  normalize: true
-  n_timesteps: 2000000
-  n_envs: 1
-  batch_size: 32
+  normalize: {norm_obs: true, norm_reward: true, gamma: 0.99}
+  n_timesteps: 3000000
+  n_envs: 8
   n_steps: 512
-  gamma: 0.999
-  learning_rate: 9.80828e-05
-  ent_coef: 0.00229519
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: {schedule: linear, initial: 3.0e-4}
   clip_range: 0.2
-  n_epochs: 5
-  gae_lambda: 0.99
-  max_grad_norm: 0.7
-  vf_coef: 0.835671
+  ent_coef: 0.001
+  vf_coef: 0.5
+  max_grad_norm: 0.5
   policy_kwargs:
-    log_std_init: -2
-    ortho_init: false
-    activation_fn: relu
+    log_std_init: -0.5
+    activation_fn: tanh
     net_arch: {pi: [256, 256], vf: [256, 256]}
 
 HalfCheetah-v5:
