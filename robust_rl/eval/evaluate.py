@@ -206,7 +206,7 @@ def _progress(progress, total):
         return lambda done, total: None
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=total, unit="ep", desc="episodes", leave=False)
+    bar = tqdm(total=total, unit="ep", desc="episodes", leave=False, mininterval=1.0)
 
     def update(done, _total):
         bar.n = done
