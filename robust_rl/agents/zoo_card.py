@@ -68,6 +68,7 @@ def make_card(run_dir: str | Path, name: str, *, episodes: int = 100, seed: int 
         "episodes": episodes, "eval_seed": seed, "deterministic": True, "target": target,
         "meets_target": None if target is None else bool(s["mean"] >= target),
         "eval_wall_s": round(time.time() - t0, 1), "notes": notes,
+        "returns": [round(float(r), 3) for r in result.returns],
         "sha256": {"model.zip": sha256(model)},
         "versions": _versions(), "created": time.strftime("%Y-%m-%d"),
     }

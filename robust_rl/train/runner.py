@@ -248,6 +248,10 @@ def train(
         callbacks = adversary_callbacks(adv_cfg, env_id=env_id, seed=seed, run_dir=run_dir) + callbacks
     remaining = total - int(model.num_timesteps if latest is not None else 0)
     t0 = time.time()
+    import warnings
+
+    # EvalCallback compares wrapper types of the train and eval envs; the adversary wrapper differs on purpose.
+    warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress,
                     reset_num_timesteps=latest is None, tb_log_name=run_dir.name)
