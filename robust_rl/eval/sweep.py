@@ -58,9 +58,9 @@ def _attack(cell):
 
 def run_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
     """Evaluate one cell and write ``cells/<id>.json``. Runs in a worker process (or in-process)."""
-    from robust_rl.eval.evaluate import evaluate
-
     import torch
+
+    from robust_rl.eval.evaluate import evaluate
 
     torch.set_num_threads(1)
     progress = None
