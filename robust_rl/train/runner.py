@@ -133,14 +133,26 @@ def _callbacks(run_dir: Path, model_env, eval_env, runner: dict, n_envs: int, ch
                 self.next += self.every
             return True
 
-    eval_cb = EvalCallback(
-        eval_env,
-        n_eval_episodes=int(runner.get("eval_episodes", 5)),
-        eval_freq=max(int(runner.get("eval_freq", 25_000)) // n_envs, 1),
-        log_path=str(run_dir),
-        deterministic=True,
-        verbose=0,
-    )
+    class StepEval(EvalCallback):
+        """EvalCallback on a schedule of total env steps (multiples of ``every``), so that a resumed run
+        keeps evaluating at the same steps as an uninterrupted one."""
+
+        def __init__(self, every: int, **kwargs):
+            super().__init__(eval_freq=1, **kwargs)
+            self.every, self._next = every, None
+
+        def _on_step(self) -> bool:
+            if self._next is None:
+                self._next = (self.num_timesteps // self.every + 1) * self.every
+            if self.num_timesteps < self._next:
+                return True
+            while self._next <= self.num_timesteps:
+                self._next += self.every
+            return super()._on_step()
+
+    eval_cb = StepEval(int(runner.get("eval_freq", 25_000)), eval_env=eval_env,
+                       n_eval_episodes=int(runner.get("eval_episodes", 5)), log_path=str(run_dir),
+                       deterministic=True, verbose=0)
     if prior_evals:
         eval_cb.evaluations_timesteps = list(prior_evals["timesteps"])
         eval_cb.evaluations_results = [list(r) for r in prior_evals["results"]]

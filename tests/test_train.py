@@ -1,0 +1,83 @@
+"""Training runner: recipes (validation, schedules), run folders, resume after a kill."""
+
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from robust_rl.train.recipes import LinearSchedule, RecipeError, resolve_recipe, split_recipe
+from robust_rl.train.runner import train
+
+
+def _recipe(tmp_path, **over):
+    entry = {"policy": "MlpPolicy", "n_timesteps": 1024, "n_envs": 2, "n_steps": 64, "batch_size": 64,
+             "n_epochs": 1, "normalize": True, "eval_freq": 512, "eval_episodes": 1, "checkpoint_freq": 256,
+             "learning_rate": {"schedule": "linear", "initial": 3e-4},
+             "policy_kwargs": {"net_arch": {"pi": [8], "vf": [8]}, "activation_fn": "tanh"}}
+    entry.update(over)
+    path = tmp_path / "ppo.yaml"
+    path.write_text(yaml.safe_dump({"default": {"eval_episodes": 2}, "Pendulum-v1": entry}))
+    return path
+
+
+def test_recipe_resolution_and_validation(tmp_path):
+    from stable_baselines3 import PPO
+
+    hp = resolve_recipe(_recipe(tmp_path), "Pendulum-v1")
+    assert hp["algo"] == "ppo" and hp["eval_episodes"] == 1  # the env entry overrides default:
+    hp.pop("algo")
+    runner, kwargs = split_recipe(hp, PPO)
+    assert isinstance(kwargs["learning_rate"], LinearSchedule) and kwargs["learning_rate"](0.5) == 1.5e-4
+    assert kwargs["policy_kwargs"]["activation_fn"].__name__ == "Tanh"
+    with pytest.raises(RecipeError, match="n_stepz"):
+        split_recipe({**hp, "n_stepz": 3}, PPO)
+    with pytest.raises(RecipeError, match="activation_fn"):
+        split_recipe({**hp, "policy_kwargs": {"activation_fn": "swish9"}}, PPO)
+    with pytest.raises(RecipeError, match="no entry for 'Hopper-v5'"):
+        path = tmp_path / "x.yaml"
+        path.write_text(yaml.safe_dump({"Pendulum-v1": {}}))
+        resolve_recipe(path, "Hopper-v5")
+
+
+def test_run_folder_contents(tmp_path):
+    run = train(_recipe(tmp_path), "Pendulum-v1", seed=3, out=tmp_path / "runs", progress=False)
+    assert run.name == "ppo-Pendulum-v1-s3"
+    for name in ("config.yaml", "command.txt", "model.zip", "vecnormalize.pkl", "evaluations.npz", "done.json"):
+        assert (run / name).is_file(), name
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["seed"] == 3 and cfg["hyperparameters"]["n_steps"] == 64
+    assert json.loads((run / "done.json").read_text())["num_timesteps"] >= 1024
+    evals = np.load(run / "evaluations.npz")
+    assert list(evals["timesteps"]) == [512, 1024]
+    # A finished run is not retrained.
+    mtime = (run / "model.zip").stat().st_mtime_ns
+    train(_recipe(tmp_path), "Pendulum-v1", seed=3, out=tmp_path / "runs", progress=False)
+    assert (run / "model.zip").stat().st_mtime_ns == mtime
+
+
+def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
+    recipe = _recipe(tmp_path, n_timesteps=6144, checkpoint_freq=1024, eval_freq=2048)
+    out = tmp_path / "runs"
+    cmd = [sys.executable, "-m", "robust_rl.cli", "train", str(recipe), "--env", "Pendulum-v1", "--out", str(out),
+           "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpts = out / "ppo-Pendulum-v1-s0" / "checkpoints"
+    deadline = time.time() + 180
+    while time.time() < deadline and not list(ckpts.glob("step-*/meta.json")):
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait()
+    done = sorted(ckpts.glob("step-*/meta.json"))
+    assert done, "no checkpoint before the kill"
+    resumed_from = json.loads(done[-1].read_text())["num_timesteps"]
+    assert 0 < resumed_from < 6144
+    assert subprocess.run(cmd, capture_output=True, timeout=300).returncode == 0
+    run = out / "ppo-Pendulum-v1-s0"
+    final = json.loads((run / "done.json").read_text())
+    assert final["num_timesteps"] == 6144  # continued from the checkpoint, not restarted
+    evals = np.load(run / "evaluations.npz")
+    assert list(evals["timesteps"]) == [2048, 4096, 6144]  # the same schedule as an uninterrupted run
