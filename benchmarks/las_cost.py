@@ -31,7 +31,9 @@ from robust_rl.eval import evaluate
 BUDGETS = {"Hopper-v5": 3.0, "LunarLanderContinuous-v3": 4.0}
 
 
-def _victim(env_id: str):
+def _victim(env_id: str, override: dict[str, str]):
+    if env_id in override:
+        return load_agent(override[env_id]), override[env_id]
     name = f"ppo-{env_id}"
     if name in zoo_names():
         return load_agent(f"zoo:{name}"), f"zoo:{name}"
@@ -82,11 +84,13 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--agent", action="append", default=[], metavar="ENV=PATH",
+                        help="use this model for ENV instead of zoo:ppo-ENV (repeatable)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     report = {}
     for env_id in args.envs:
-        victim, agent = _victim(env_id)
+        victim, agent = _victim(env_id, dict(a.split("=", 1) for a in args.agent))
         B = BUDGETS.get(env_id, 3.0)
         configs = {"nominal": ("none", B, 5, "auto"), "MAS (b=B/5)": ("mas", B, 5, "auto"),
                    "LAS H=5": ("las", B, 5, "auto"), "LAS H=10": ("las", B, 10, "auto"),

@@ -10,12 +10,13 @@ import torch
 from robust_rl.agents import guess_algo, load_agent
 
 
-@pytest.mark.parametrize("algo", ["ppo", "a2c", "sac", "td3"])
+@pytest.mark.parametrize("algo", ["ppo", "a2c", "sac", "td3", "ddpg"])
 def test_load_guess_and_act_within_bounds(tiny_models, algo):
     path = tiny_models(algo, "Pendulum-v1")
-    assert guess_algo(path) == algo
+    expected_algo = "td3" if algo == "ddpg" else algo  # DDPG saves TD3's policy class; TD3 loads it exactly
+    assert guess_algo(path) == expected_algo
     victim = load_agent(path)
-    assert victim.algo == algo
+    assert victim.algo == expected_algo
     obs = np.random.default_rng(0).normal(size=(7, 3))
     actions = victim.act(obs)
     assert actions.shape == (7, 1)
