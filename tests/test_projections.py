@@ -3,6 +3,7 @@
 import itertools
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -167,3 +168,21 @@ def test_mixed_l1_spatial_is_the_papers_two_step_heuristic():
     Y = project_mixed_ball(X, r, 1, 2)
     v = project_lp_ball(lp_norm(X, 1), r, 2)
     assert torch.allclose(lp_norm(Y, 1), torch.minimum(v, lp_norm(X, 1)), atol=1e-12)
+
+
+@pytest.mark.parametrize("p", P_VALUES)
+def test_numpy_twins_are_bit_identical(p):
+    from robust_rl.attacks.projections import project_lp_ball_np, project_mixed_ball_np
+
+    x = _random_points(400, 4, seed=7)
+    r = torch.linspace(0.0, 3.0, 400, dtype=torch.float64)
+    # Same algorithm; the ℓ2 norm's summation order may differ in the last bit between numpy and torch.
+    assert np.allclose(project_lp_ball_np(x.numpy(), r.numpy(), p), project_lp_ball(x, r, p).numpy(),
+                       rtol=1e-14, atol=0)
+    X = _mixed_points(64, 5, 3, seed=8)
+    R = torch.linspace(0.0, 4.0, 64, dtype=torch.float64)
+    for pt in (1, 2):
+        assert np.allclose(project_mixed_ball_np(X.numpy(), R.numpy(), p, pt),
+                           project_mixed_ball(X, R, p, pt).numpy(), rtol=1e-14, atol=1e-15)
+    with pytest.raises(ValueError, match="NaN"):
+        project_lp_ball_np(np.array([[np.nan, 1.0]]), 1.0, p)

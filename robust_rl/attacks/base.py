@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from robust_rl.attacks.projections import norm_name, norm_order, project_lp_ball
+from robust_rl.attacks.projections import norm_name, norm_order, project_lp_ball_np
 
 
 def check_budget(value: float, name: str = "budget") -> float:
@@ -110,10 +110,8 @@ class Attack(ABC):
         if live.any():
             idx = np.nonzero(live)[0]
             raw = self._perturb(victim, obs[idx], actions[idx], rows[idx], sims)
-            raw = torch.as_tensor(raw, dtype=torch.float64)
-            cap = torch.as_tensor(self._cap(rows[idx]), dtype=torch.float64)
-            projected = project_lp_ball(raw, cap, self.spatial_p)  # raises on NaN/inf
-            delta[idx] = projected.numpy()
+            raw = raw.numpy() if torch.is_tensor(raw) else np.asarray(raw, dtype=np.float64)
+            delta[idx] = project_lp_ball_np(raw, self._cap(rows[idx]), self.spatial_p)  # raises on NaN/inf
             self._charge(rows[idx], delta[idx])
         self.t[rows] += 1
         return delta

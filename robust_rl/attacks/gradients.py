@@ -40,34 +40,34 @@ def surrogate_grad(f: Callable[[torch.Tensor], torch.Tensor], a: torch.Tensor, *
 
 def descend(
     f: Callable[[torch.Tensor], torch.Tensor] | None,
-    start: torch.Tensor,
+    start: np.ndarray,
     *,
     steps: int,
     step_size: float,
     mode: str = "autograd",
-    project: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    project: Callable[[np.ndarray], np.ndarray] | None = None,
     tol: float = 0.0,
     fd_eps: float = 1e-3,
     generator: torch.Generator | None = None,
     grad_np: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> tuple[torch.Tensor, int]:
-    """Up to ``steps`` iterations of â ← â − η ∇f(â) from ``start`` (m, d).
+) -> tuple[np.ndarray, int]:
+    """Up to ``steps`` iterations of â ← â − η ∇f(â) from ``start`` (m, d), float64 numpy in and out.
 
-    ``project`` (optional) maps each iterate back into the feasible set (standard PGD). A row stops once its
+    ``project`` (optional, numpy) maps each iterate back into the feasible set (standard PGD). A row stops once its
     update is smaller than ``tol`` in ℓ∞ (a working early stop; ``tol = 0`` always runs ``steps``).
     Returns the final iterate and the number of iterations run. With ``mode="autograd"`` and a closed-form
     ``grad_np`` (numpy, (m, d) -> (m, d)) the loop runs in numpy: same iterates, a fraction of the overhead.
     """
     if grad_np is not None and mode == "autograd":
         return _descend_np(grad_np, start, steps=steps, step_size=step_size, project=project, tol=tol)
-    a = start.detach().clone()
+    a = torch.as_tensor(np.asarray(start, dtype=np.float64)).clone()
     active = torch.ones(a.shape[0], dtype=torch.bool)
     it = 0
     for it in range(1, steps + 1):
         g = surrogate_grad(f, a, mode=mode, fd_eps=fd_eps, generator=generator)
         new = a - step_size * g
         if project is not None:
-            new = project(new)
+            new = torch.from_numpy(project(new.numpy()))
         if not bool(torch.isfinite(new).all()):
             raise ValueError(f"attack iterate became non-finite at gradient step {it} (step_size={step_size}); "
                              "lower step_size or use surrogate='density' / project_each_step=True")
@@ -77,17 +77,17 @@ def descend(
             active &= moved >= tol
             if not bool(active.any()):
                 break
-    return a, it
+    return a.numpy(), it
 
 
 def _descend_np(grad, start, *, steps, step_size, project, tol):
-    a = start.detach().numpy().copy()
+    a = np.array(start, dtype=np.float64)
     active = np.ones(a.shape[0], dtype=bool)
     it = 0
     for it in range(1, steps + 1):
         new = a - step_size * grad(a)
         if project is not None:
-            new = project(torch.from_numpy(new)).numpy()
+            new = project(new)
         if tol > 0:
             moved = np.abs(new - a).max(-1) if a.shape[-1] else np.zeros(a.shape[0])
             a[active] = new[active]
@@ -99,4 +99,4 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
     if not np.isfinite(a).all():
         raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
                          "surrogate='density' / project_each_step=True")
-    return torch.from_numpy(a), it
+    return a, it

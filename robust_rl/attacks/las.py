@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from robust_rl.attacks.base import Attack, check_budget, check_positive_int
 from robust_rl.attacks.gradients import GRAD_MODES, descend
-from robust_rl.attacks.projections import lp_norm, norm_name, norm_order, project_mixed_ball
+from robust_rl.attacks.projections import norm_name, norm_order, project_mixed_ball_np
 from robust_rl.attacks.sampling import uniform_ball
 
 
@@ -73,7 +72,7 @@ class LAS(Attack):
         return self.remaining[rows]
 
     def _charge(self, rows: np.ndarray, delta: np.ndarray) -> None:
-        u = lp_norm(torch.as_tensor(delta), self.spatial_p).numpy()
+        u = np.linalg.norm(delta, ord=self.spatial_p, axis=-1)
         if self.temporal_p == 1.0:
             self.remaining[rows] = np.maximum(0.0, self.remaining[rows] - u)
         else:
@@ -127,18 +126,18 @@ class LAS(Attack):
         hs = self.h[rows]
         states, acts, valid, params = self._rollout(victim, sims, rows, np.asarray(obs), actions, hs)
         flat_states = states[valid].astype(np.float32)
-        a = torch.as_tensor(acts[valid], dtype=torch.float64)
-        start = a.clone()
+        a = acts[valid]
+        start = a
         if self.random_start:
             r0 = (self.budget / self.horizon if self.init_radius is None else self.init_radius) * self.scale
-            start = start + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.generator)
+            start = a + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.generator).numpy()
         f, grad = self._objective(victim, flat_states, params)
         final, _ = descend(f, start, steps=self.steps, step_size=self.step_size, mode=self.grad_mode, tol=self.tol,
                            fd_eps=self.fd_eps, generator=self.generator, grad_np=grad)
-        plan = torch.zeros((*valid.shape, a.shape[1]), dtype=torch.float64)
-        plan[torch.as_tensor(valid)] = final - a
-        plan = project_mixed_ball(plan, torch.as_tensor(self.remaining[rows]), self.spatial_p, self.temporal_p)
-        self.last_plan = plan.numpy()
+        plan = np.zeros((*valid.shape, a.shape[1]))
+        plan[valid] = final - a
+        plan = project_mixed_ball_np(plan, self.remaining[rows], self.spatial_p, self.temporal_p)
+        self.last_plan = plan
         return plan[:, 0]
 
     def config(self):

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from robust_rl.attacks.base import Attack, check_budget, check_positive_int
 from robust_rl.attacks.gradients import GRAD_MODES, descend
-from robust_rl.attacks.projections import project_lp_ball
+from robust_rl.attacks.projections import project_lp_ball_np
 from robust_rl.attacks.sampling import uniform_ball
 
 
@@ -50,15 +49,15 @@ class MAS(Attack):
 
     def _perturb(self, victim, obs, actions, rows, sims):
         b = self.budget * self.scale
-        a = torch.as_tensor(actions, dtype=torch.float64)
-        start = a.clone()
+        a = np.asarray(actions, dtype=np.float64)
+        start = a
         if self.random_start:
             r0 = b if self.init_radius is None else self.init_radius * self.scale
-            start = start + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.generator)
+            start = a + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.generator).numpy()
         project = None
         if self.project_each_step:
             def project(x):
-                return a + project_lp_ball(x - a, b, self.spatial_p)
+                return a + project_lp_ball_np(x - a, b, self.spatial_p)
         f, grad = self._objective(victim, obs)
         final, self.last_iterations = descend(f, start, steps=self.steps, step_size=self.step_size,
                                               mode=self.grad_mode, project=project, tol=self.tol,

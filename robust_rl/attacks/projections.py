@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 _NAMES = {"l1": 1.0, "1": 1.0, "l2": 2.0, "2": 2.0, "linf": math.inf, "inf": math.inf}
@@ -85,6 +86,45 @@ def project_lp_ball(x: torch.Tensor, radius: float | torch.Tensor, p: float | in
     return torch.where(inside, x, projected)
 
 
+def project_lp_ball_np(x: np.ndarray, radius: float | np.ndarray, p: float | int | str) -> np.ndarray:
+    """NumPy twin of ``project_lp_ball`` (same algorithm; equal up to the rounding of the ℓ2 norm; tested),
+    for the per-step hot path where a handful of torch calls on tiny arrays would dominate the cost."""
+    order = norm_order(p)
+    x = np.asarray(x, dtype=np.float64)
+    if not np.isfinite(x).all():
+        raise ValueError(f"input to project_lp_ball contains {'NaN' if np.isnan(x).any() else 'inf'}; "
+                         "check the victim's outputs and the attack's step size")
+    r = np.broadcast_to(np.asarray(radius, dtype=np.float64), x.shape[:-1])
+    if not np.isfinite(r).all() or (r < 0).any():
+        raise ValueError(f"radius must be finite and >= 0, got {np.min(r)}; budgets are non-negative")
+    if x.shape[-1] == 0:
+        return x.copy()
+    if order == math.inf:
+        return np.clip(x, -r[..., None], r[..., None])
+    if order == 2.0:
+        norm = np.sqrt((x * x).sum(-1))
+        out = x.copy()
+        outside = norm > r
+        if outside.any():
+            out[outside] = x[outside] * (r[outside] / norm[outside])[..., None]
+        return out
+    norm = np.abs(x).sum(-1)
+    outside = norm > r
+    out = x.copy()
+    if outside.any():
+        xo, ro = x[outside], r[outside]
+        u = -np.sort(-np.abs(xo), axis=-1)
+        css = np.cumsum(u, axis=-1)
+        j = np.arange(1, x.shape[-1] + 1)
+        cond = u - (css - ro[:, None]) / j > 0
+        last = np.argmax(cond * j, axis=-1)
+        theta = (css[np.arange(len(xo)), last] - ro) / (last + 1)
+        proj = np.sign(xo) * np.maximum(np.abs(xo) - theta[:, None], 0.0)
+        proj[ro == 0] = 0.0
+        out[outside] = proj
+    return out
+
+
 def mixed_norm(X: torch.Tensor, spatial_p: float | int | str, temporal_p: float | int | str) -> torch.Tensor:
     """‖(‖δ_k‖_{p_s})_k‖_{p_t} for ``X`` of shape (..., H, d) -> (...)."""
     return lp_norm(lp_norm(X, spatial_p), temporal_p)
@@ -106,6 +146,17 @@ def project_mixed_ball(
     n = lp_norm(X, spatial_p)
     v = project_lp_ball(n, radius, temporal_p)
     return project_lp_ball(X, v, spatial_p)
+
+
+def project_mixed_ball_np(X: np.ndarray, radius, spatial_p, temporal_p) -> np.ndarray:
+    """NumPy twin of ``project_mixed_ball`` (same results; tested)."""
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim < 2:
+        raise ValueError(f"X must have shape (..., H, action_dim), got {X.shape}")
+    ps, pt = norm_order(spatial_p), norm_order(temporal_p)
+    n = np.linalg.norm(X, ord=ps, axis=-1) if ps != 2.0 else np.sqrt((X * X).sum(-1))
+    v = project_lp_ball_np(n, radius, pt)
+    return project_lp_ball_np(X, v, ps)
 
 
 def dual_order(p: float | int | str) -> float:

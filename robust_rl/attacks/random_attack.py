@@ -32,7 +32,7 @@ class RandomAttack(Attack):
         m, d = actions.shape
         b = self.budget * self.scale
         if not self.paper_code:
-            return b * uniform_sphere(m, d, self.spatial_p, self.generator)
+            return b * uniform_sphere(m, d, self.spatial_p, self.generator).numpy()
         ints = torch.randint(-10, 11, (m, d), generator=self.generator).to(torch.float64)
         ints[ints.abs().sum(-1) == 0, 0] = 1.0
         radius = torch.rand(m, 1, generator=self.generator, dtype=torch.float64) * b

@@ -46,7 +46,10 @@ class EvalResult:
             row = {k: v for k, v in r.items() if k != "mass"}
             row.update({f"mass_{i}": m for i, m in enumerate(r["mass"])})
             row.update({"agent": self.config.get("agent"), "env_id": self.config.get("env_id"),
-                        "attack": attack.get("attack", "none"), "deterministic": self.config.get("deterministic")})
+                        "attack": attack.get("attack", "none"), "spatial": attack.get("spatial", ""),
+                        "temporal": attack.get("temporal", ""), "budget": attack.get("budget", 0.0),
+                        "horizon": attack.get("horizon", 0), "budget_units": self.config.get("budget_units"),
+                        "deterministic": self.config.get("deterministic")})
             rows.append(row)
         return pd.DataFrame(rows)
 
