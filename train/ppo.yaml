@@ -32,16 +32,17 @@ BipedalWalker-v3:
 # rl-zoo's tuned Hopper-v3 entry converged to standing still (return 989.9 = the healthy bonus, std 0.09) by
 # 550k steps with seed 0 here, as reported in rl-baselines3-zoo issue #376 for all its seeds. This entry trades
 # tuning for exploration: 8 envs, larger batches, tanh nets, a wider initial std and a small entropy bonus.
+# (The zoo agent was cut at 1M steps of a 3M-step run; 1M steps with LR 3e-4 -> 2e-4 is that same schedule.)
 Hopper-v5:
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.99}
-  n_timesteps: 3000000
+  n_timesteps: 1000000
   n_envs: 8
   n_steps: 512
   batch_size: 256
   n_epochs: 10
   gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: {schedule: linear, initial: 3.0e-4}
+  learning_rate: {schedule: linear, initial: 3.0e-4, final: 2.0e-4}
   clip_range: 0.2
   ent_coef: 0.001
   vf_coef: 0.5
@@ -71,22 +72,23 @@ HalfCheetah-v5:
     activation_fn: relu
     net_arch: {pi: [256, 256], vf: [256, 256]}
 
+# Same style as Hopper-v5 above (rl-zoo's Walker2d-v3 entry runs 320 minibatch updates per 512 env steps,
+# about 4x the compute per step of this one).
 Walker2d-v5:
-  normalize: true
-  n_timesteps: 1000000
-  n_envs: 1
-  batch_size: 32
+  normalize: {norm_obs: true, norm_reward: true, gamma: 0.99}
+  n_timesteps: 2000000
+  n_envs: 8
   n_steps: 512
+  batch_size: 256
+  n_epochs: 10
   gamma: 0.99
-  learning_rate: 5.05041e-05
-  ent_coef: 0.000585045
-  clip_range: 0.1
-  n_epochs: 20
   gae_lambda: 0.95
-  max_grad_norm: 1.0
-  vf_coef: 0.871923
+  learning_rate: {schedule: linear, initial: 3.0e-4}
+  clip_range: 0.2
+  ent_coef: 0.001
+  vf_coef: 0.5
+  max_grad_norm: 0.5
   policy_kwargs:
-    log_std_init: -2
-    ortho_init: false
-    activation_fn: relu
+    log_std_init: -0.5
+    activation_fn: tanh
     net_arch: {pi: [256, 256], vf: [256, 256]}
