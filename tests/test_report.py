@@ -282,3 +282,25 @@ def test_default_cells_and_errors() -> None:
         figures.delta_norm_over_time(_traces().assign(attack="mas"))
     with pytest.raises(ValueError, match="several agent"):
         figures.return_boxplots(pd.concat([_results(), _results(agent="other")]))
+
+
+def test_agents_side_by_side_ratios():
+    import pandas as pd
+
+    from robust_rl.eval.compare import agents_side_by_side
+
+    base = {"env_id": "E", "spatial": "l2", "temporal": "l2", "budget": 4.0, "horizon": 5, "spent_l2_mean": 1.0}
+    cells = pd.DataFrame([
+        {**base, "agent": "vanilla", "attack": "none", "spatial": "", "temporal": "", "budget": 0.0, "horizon": 0,
+         "mean": 250.0, "degradation_mean": 0.0},
+        {**base, "agent": "vanilla", "attack": "las", "mean": 50.0, "degradation_mean": -200.0},
+        {**base, "agent": "hardened", "attack": "none", "spatial": "", "temporal": "", "budget": 0.0,
+         "horizon": 0, "mean": 240.0, "degradation_mean": 0.0},
+        {**base, "agent": "hardened", "attack": "las", "mean": 140.0, "degradation_mean": -100.0},
+    ])
+    side = agents_side_by_side(cells)
+    las = side[side.attack == "las"].iloc[0]
+    assert las["return ratio (2nd / 1st)"] == 140.0 / 50.0
+    assert las["degradation ratio (2nd / 1st)"] == 0.5
+    assert list(side.attack) == ["none", "las"]
+    assert agents_side_by_side(cells[cells.agent == "vanilla"]).empty

@@ -25,6 +25,7 @@ import pandas as pd
 
 from robust_rl.eval import figures as F
 from robust_rl.eval._document import Document, atomic_write
+from robust_rl.eval.compare import agents_side_by_side
 from robust_rl.eval.stats import CELL_KEYS, cell_table, las_minus_mas, mass_shares
 
 __all__ = ["PAPER_LUNAR_PPO", "PaperMedian", "load_sweep", "report", "trend_checks"]
@@ -386,6 +387,14 @@ def report(dir: str | os.PathLike, *, out: str | os.PathLike | None = None, n_bo
     for note in notes:
         doc.add("note", note)
     _setup(doc, df, cells, manifest, stat)
+    side = agents_side_by_side(cells)
+    if len(side):
+        doc.tables["agents_side_by_side"] = [side]
+        doc.add("h", 2, "Agents side by side")
+        doc.add("p", "Same env, same episode seeds. Δ is each agent's attacked − its own nominal mean return; "
+                "with two agents the ratios compare the second to the first (e.g. hardened / vanilla: a return "
+                "ratio above 1 and a degradation ratio below 1 mean the second resists better).")
+        doc.add("table", side.round(3))
     for (agent, env_id), d in df.groupby(["agent", "env_id"], sort=True):
         slug = re.sub(r"[^A-Za-z0-9._-]+", "-", f"{agent}__{env_id}")
         c = cells[(cells["agent"] == agent) & (cells["env_id"] == env_id)]

@@ -1,0 +1,36 @@
+"""Agents side by side on the same env and seeds: the vanilla-vs-hardened table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+ATTACK_ORDER = {"none": 0, "random": 1, "mas": 2, "las": 3}
+
+
+def agents_side_by_side(cells: pd.DataFrame) -> pd.DataFrame:
+    """One row per (env_id, attack cell), one column group per agent: mean return and degradation vs the
+    agent's own nominal (paired seeds), from a ``stats.cell_table``. With exactly two agents (first = the
+    reference, e.g. vanilla; second = e.g. hardened) also the ratio of attacked returns and of degradations.
+    Expects the columns of ``cell_table`` (agent, env_id, attack, spatial, temporal, budget, horizon, mean,
+    degradation_mean, spent_l2_mean)."""
+    keys = ["env_id", "attack", "spatial", "temporal", "budget", "horizon"]
+    out = []
+    for env_id, c in cells.groupby("env_id", sort=True):
+        agents = list(dict.fromkeys(c["agent"]))
+        if len(agents) < 2:
+            continue
+        wide = None
+        for agent in agents:
+            part = c[c["agent"] == agent][keys + ["mean", "degradation_mean", "spent_l2_mean"]].rename(
+                columns={"mean": f"{agent}: return", "degradation_mean": f"{agent}: Δ vs nominal",
+                         "spent_l2_mean": f"{agent}: spent ℓ2"})
+            wide = part if wide is None else wide.merge(part, on=keys, how="outer")
+        if len(agents) == 2:
+            a, b = agents
+            with np.errstate(divide="ignore", invalid="ignore"):
+                wide["return ratio (2nd / 1st)"] = wide[f"{b}: return"] / wide[f"{a}: return"]
+                wide["degradation ratio (2nd / 1st)"] = wide[f"{b}: Δ vs nominal"] / wide[f"{a}: Δ vs nominal"]
+        wide["_order"] = wide["attack"].map(ATTACK_ORDER)
+        out.append(wide.sort_values(["_order", "budget", "horizon", "spatial", "temporal"]).drop(columns="_order"))
+    return pd.concat(out, ignore_index=True) if out else pd.DataFrame(columns=keys)
