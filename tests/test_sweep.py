@@ -125,3 +125,19 @@ def test_ray_backend_in_local_mode(tiny_models, tmp_path):
 def test_parse_grid_defaults():
     grid = parse_grid({"agents": [{"agent": "a.zip", "env": "Pendulum-v1"}]})
     assert grid.attacks == ["none", "random", "mas", "las"] and grid.step_budget == "B/H"
+    assert parse_grid({"agents": [{"agent": "a.zip", "env": "Pendulum-v1"}], "trace": []}).trace == []
+    assert parse_grid({"agents": [{"agent": "a.zip", "env": "Pendulum-v1"}], "trace": True}).trace == [
+        "none", "random", "mas", "las"]
+
+
+def test_every_shipped_grid_parses():
+    from pathlib import Path
+
+    from robust_rl.agents.zoo import zoo_names
+
+    for path in sorted(Path(__file__).resolve().parents[1].glob("eval/*.yaml")):
+        raw = yaml.safe_load(path.read_text())
+        missing = [a for a in raw["agents"] if isinstance(a, str) and a[4:] not in zoo_names()]
+        if missing:  # grids for zoo agents still training are checked once the agent ships
+            continue
+        assert expand(load_grid(path)), path

@@ -29,6 +29,7 @@ def make_attack(name: str, *, budget: float | None = None, horizon: int | None =
     if budget is None:
         raise ValueError(f"attack {key!r} needs a budget (e.g. --budget 4)")
     if key == "las":
+        kwargs.pop("paper_code", None)  # a random-baseline option; LAS has no paper-code variant
         return LAS(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,
                    temporal_p=temporal, **kwargs)
     if horizon is not None:

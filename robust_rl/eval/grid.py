@@ -174,7 +174,7 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
     if bad:
         raise GridError(f"grid key 'attack_options': unknown {sorted(bad)}; allowed {sorted(ATTACK_OPTION_KEYS)}")
     trace = raw.get("trace", ["las"])
-    trace = list(ATTACK_NAMES) if trace is True else [] if trace in (False, None) else \
+    trace = list(ATTACK_NAMES) if trace is True else [] if trace in (False, None, []) else \
         _list(trace, "trace", lambda s: str(s).lower())
     max_steps = raw.get("max_steps")
     return Grid(name=str(raw.get("name", default_name)), agents=agents, attacks=attacks, spatial=spatial,
