@@ -52,9 +52,10 @@ Hopper-v5:
     activation_fn: tanh
     net_arch: {pi: [256, 256], vf: [256, 256]}
 
+# (Constant hyperparameters: the zoo agent is the 500k-step checkpoint of a 1M-step run, i.e. this schedule.)
 HalfCheetah-v5:
   normalize: true
-  n_timesteps: 1000000
+  n_timesteps: 500000
   n_envs: 1
   batch_size: 64
   n_steps: 512
@@ -73,17 +74,18 @@ HalfCheetah-v5:
     net_arch: {pi: [256, 256], vf: [256, 256]}
 
 # Same style as Hopper-v5 above (rl-zoo's Walker2d-v3 entry runs 320 minibatch updates per 512 env steps,
-# about 4x the compute per step of this one).
+# about 4x the compute per step of this one). The zoo agent is the 1M-step checkpoint of a 2M-step run; its LR
+# went 3e-4 -> 1.5e-4 over those steps, which is this schedule.
 Walker2d-v5:
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.99}
-  n_timesteps: 2000000
+  n_timesteps: 1000000
   n_envs: 8
   n_steps: 512
   batch_size: 256
   n_epochs: 10
   gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: {schedule: linear, initial: 3.0e-4}
+  learning_rate: {schedule: linear, initial: 3.0e-4, final: 1.5e-4}
   clip_range: 0.2
   ent_coef: 0.001
   vf_coef: 0.5
