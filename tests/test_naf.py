@@ -244,6 +244,16 @@ def test_recipe_file_entries_are_valid_naf_arguments():
             NAF(env=env_id, **{**kwargs, "buffer_size": 1000})
 
 
+def test_runner_trains_and_saves_a_naf_model(tmp_path):
+    from robust_rl.train.runner import train
+
+    run = train(RECIPE, "Pendulum-v1", seed=0, timesteps=1100, out=tmp_path, progress=False)
+    assert (run / "done.json").is_file()
+    model = NAF.load(run / "model.zip", device="cpu")
+    assert model.num_timesteps == 1100 and model._n_updates == 100
+    assert model.policy.optimizer.defaults["foreach"] is True  # policy_kwargs.optimizer_kwargs from the recipe
+
+
 # --- learning ---------------------------------------------------------------------------------------------
 
 

@@ -18,7 +18,8 @@ default:
   loss: huber
   max_grad_norm: 10.0
   exploration_std: 0.1
-  policy_kwargs: {net_arch: [256, 256], activation_fn: relu}
+  # foreach Adam: same update, about 20% less optimizer overhead per gradient step on CPU
+  policy_kwargs: {net_arch: [256, 256], activation_fn: relu, optimizer_kwargs: {foreach: true}}
 
 Pendulum-v1:
   n_timesteps: 20000
@@ -29,7 +30,8 @@ Pendulum-v1:
   loss: mse
 
 LunarLanderContinuous-v3:
-  n_timesteps: 400000
+  n_timesteps: 300000
+  learning_rate: {schedule: linear, initial: 1.0e-3, final: 1.0e-4}
   exploration_std: 0.2
   exploration_final_std: 0.05
   exploration_fraction: 0.5
@@ -41,4 +43,4 @@ BipedalWalker-v3:
   gamma: 0.98
   buffer_size: 300000
   exploration_std: 0.1
-  policy_kwargs: {net_arch: [400, 300], activation_fn: relu}
+  policy_kwargs: {net_arch: [400, 300], activation_fn: relu, optimizer_kwargs: {foreach: true}}
