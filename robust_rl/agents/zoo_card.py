@@ -60,6 +60,7 @@ def make_card(run_dir: str | Path, name: str, *, episodes: int = 100, seed: int 
     card = {
         "name": name, "algo": config.get("algo"), "env_id": env_id, "seed": config.get("seed"),
         "timesteps": done.get("num_timesteps", config.get("n_timesteps")), "wall_s": done.get("wall_s"),
+        "cpu_s": done.get("cpu_s"),
         "recipe_file": config.get("recipe_file"), "hyperparameters": config.get("hyperparameters"),
         "init_from": config.get("init_from"),
         "command": (run / "command.txt").read_text().strip() if (run / "command.txt").is_file() else None,

@@ -91,7 +91,7 @@ class _Checkpointer:
         done = sorted(p for p in self.dir.glob("step-*") if (p / "meta.json").is_file())
         return done[-1] if done else None
 
-    def save(self, model, wall_s: float) -> Path:
+    def save(self, model, wall_s: float, cpu_s: float = 0.0) -> Path:
         from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -105,7 +105,7 @@ class _Checkpointer:
             venv.save(str(tmp / "vecnormalize.pkl"))
         if isinstance(model, OffPolicyAlgorithm):
             model.save_replay_buffer(tmp / "replay_buffer.pkl")
-        (tmp / "meta.json").write_text(json.dumps({"num_timesteps": step, "wall_s": wall_s}))
+        (tmp / "meta.json").write_text(json.dumps({"num_timesteps": step, "wall_s": wall_s, "cpu_s": cpu_s}))
         final = self.dir / f"step-{step:010d}"
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
@@ -115,13 +115,13 @@ class _Checkpointer:
 
 
 def _callbacks(run_dir: Path, model_env, eval_env, runner: dict, n_envs: int, checkpointer: _Checkpointer,
-               wall_offset: float, prior_evals: dict | None):
+               wall_offset: float, prior_evals: dict | None, cpu_offset: float = 0.0):
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
     class Checkpoint(BaseCallback):
         def __init__(self, every: int):
             super().__init__()
-            self.every, self.t0 = every, time.time()
+            self.every, self.t0, self.c0 = every, time.time(), time.process_time()
             self.next = None
 
         def _on_training_start(self) -> None:
@@ -129,7 +129,8 @@ def _callbacks(run_dir: Path, model_env, eval_env, runner: dict, n_envs: int, ch
 
         def _on_step(self) -> bool:
             if self.num_timesteps >= self.next:
-                checkpointer.save(self.model, wall_offset + time.time() - self.t0)
+                checkpointer.save(self.model, wall_offset + time.time() - self.t0,
+                                  cpu_offset + time.process_time() - self.c0)
                 self.next += self.every
             return True
 
@@ -236,7 +237,7 @@ def train(
             venv = VecNormalize(venv, **norm)
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                                 **{k: v for k, v in norm.items() if k in ("clip_obs", "epsilon")})
-    wall_offset, prior = 0.0, None
+    wall_offset, cpu_offset, prior = 0.0, 0.0, None
     tb = str(tensorboard) if tensorboard else None
     if latest is not None:
         model = cls.load(latest / "model.zip", env=venv, tensorboard_log=tb, device="cpu")
@@ -244,6 +245,7 @@ def train(
             model.load_replay_buffer(latest / "replay_buffer.pkl")
         meta = json.loads((latest / "meta.json").read_text())
         wall_offset = float(meta["wall_s"])
+        cpu_offset = float(meta.get("cpu_s", 0.0))
         if (run_dir / "evaluations.npz").is_file():
             prior = dict(np.load(run_dir / "evaluations.npz"))
     elif init_from is not None:
@@ -253,13 +255,13 @@ def train(
         model.set_random_seed(seed)
     else:
         model = cls(env=venv, seed=seed, tensorboard_log=tb, verbose=verbose, device="cpu", **algo_kwargs)
-    callbacks = _callbacks(run_dir, venv, eval_env, runner, n_envs, checkpointer, wall_offset, prior)
+    callbacks = _callbacks(run_dir, venv, eval_env, runner, n_envs, checkpointer, wall_offset, prior, cpu_offset)
     if adv_cfg:
         from robust_rl.train.adversarial import adversary_callbacks
 
         callbacks = adversary_callbacks(adv_cfg, env_id=env_id, seed=seed, run_dir=run_dir) + callbacks
     remaining = total - int(model.num_timesteps if latest is not None else 0)
-    t0 = time.time()
+    t0, c0 = time.time(), time.process_time()
     import warnings
 
     # EvalCallback compares wrapper types of the train and eval envs; the adversary wrapper differs on purpose.
@@ -268,6 +270,7 @@ def train(
         model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress,
                     reset_num_timesteps=latest is None, tb_log_name=run_dir.name)
     wall = wall_offset + time.time() - t0
+    cpu = cpu_offset + time.process_time() - c0  # this process only (env servers of Box2D envs not included)
     model.save(run_dir / "model.tmp.zip")
     os.replace(run_dir / "model.tmp.zip", run_dir / "model.zip")
     vn = model.get_vec_normalize_env()
@@ -275,7 +278,7 @@ def train(
         vn.save(str(run_dir / "vecnormalize.pkl.tmp"))
         os.replace(run_dir / "vecnormalize.pkl.tmp", run_dir / "vecnormalize.pkl")
     _atomic_write_text(run_dir / "done.json", json.dumps(
-        {"num_timesteps": int(model.num_timesteps), "wall_s": round(wall, 1)}, indent=1))
+        {"num_timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1)}, indent=1))
     venv.close()
     eval_env.close()
     return run_dir
