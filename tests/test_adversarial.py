@@ -147,6 +147,21 @@ def test_cli_training_logs_documented_keys_to_tensorboard(tmp_path):
     assert ea.Tags().get("tensors") or "hparams" in str(ea.PluginTagToContent("hparams"))  # logged once
 
 
+def test_normalized_env_with_adversary_runs_the_standard_eval(tmp_path):
+    # Regression: VecNormalize + adversary + SB3's EvalCallback (which syncs statistics along both chains).
+    import numpy as np
+
+    from robust_rl.train.runner import train
+
+    recipe = tmp_path / "ppo.yaml"
+    recipe.write_text(yaml.safe_dump({"Pendulum-v1": {
+        "algo": "ppo", "policy": "MlpPolicy", "n_timesteps": 512, "n_envs": 2, "n_steps": 64, "batch_size": 64,
+        "n_epochs": 1, "normalize": True, "eval_freq": 256, "eval_episodes": 1, "policy_kwargs": {"net_arch": [8]},
+        "adversary": {"attack": "mas", "budget": 0.5, "steps": 2, "eval_freq": 100000}}}))
+    run = train(recipe, "Pendulum-v1", out=tmp_path / "runs", progress=False)
+    assert list(np.load(run / "evaluations.npz")["timesteps"]) == [256, 512]
+
+
 def test_robust_eval_callback_validates_specs():
     with pytest.raises(ValueError, match="unknown attack"):
         RobustEvalCallback("Pendulum-v1", [{"attack": "pgd", "budget": 1}])

@@ -135,6 +135,17 @@ class AdversarialActionVecEnv(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
+class MirrorVecEnv(VecEnvWrapper):
+    """A do-nothing layer that gives an eval env the same wrapper depth as an adversarial training env (SB3's
+    ``sync_envs_normalization`` walks both chains in lockstep)."""
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        return self.venv.step_wait()
+
+
 def find_adversary(env) -> AdversarialActionVecEnv | None:
     layer = env
     while layer is not None:

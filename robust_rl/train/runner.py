@@ -220,9 +220,11 @@ def train(
 
         init_from = resolve_agent_path(init_from)
     if adv_cfg:  # below VecNormalize: the adversary sees raw observations, like the evaluator
-        from robust_rl.train.adversarial import wrap_adversary
+        from robust_rl.train.adversarial import MirrorVecEnv, wrap_adversary
 
         venv = wrap_adversary(venv, adv_cfg, seed=seed)
+        # SB3's EvalCallback copies VecNormalize statistics by walking both wrapper chains in lockstep.
+        eval_env = MirrorVecEnv(eval_env)
 
     from stable_baselines3.common.vec_env import VecNormalize
 
