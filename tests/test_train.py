@@ -81,3 +81,19 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
     assert final["num_timesteps"] == 6144  # continued from the checkpoint, not restarted
     evals = np.load(run / "evaluations.npz")
     assert list(evals["timesteps"]) == [2048, 4096, 6144]  # the same schedule as an uninterrupted run
+
+
+def test_fine_tuning_applies_the_recipe_to_the_loaded_model(tmp_path):
+    from stable_baselines3 import PPO
+
+    base = train(_recipe(tmp_path), "Pendulum-v1", seed=0, out=tmp_path / "runs", progress=False)
+    tuned_recipe = tmp_path / "tune.yaml"
+    tuned_recipe.write_text(yaml.safe_dump({"Pendulum-v1": {
+        "algo": "ppo", "policy": "MlpPolicy", "n_timesteps": 256, "n_envs": 2, "n_steps": 32, "batch_size": 32,
+        "n_epochs": 3, "normalize": True, "eval_freq": 256, "eval_episodes": 1, "learning_rate": 1e-5,
+        "init_from": str(base / "model.zip")}}))
+    run = train(tuned_recipe, "Pendulum-v1", seed=0, out=tmp_path / "runs", name="tuned", progress=False)
+    model = PPO.load(run / "model.zip")
+    assert model.n_steps == 32 and model.n_epochs == 3 and model.learning_rate == 1e-5
+    assert model.num_timesteps == 256  # counted from the start of the fine-tuning
+    assert (run / "vecnormalize.pkl").is_file()  # statistics carried over from the base run, then updated

@@ -251,9 +251,14 @@ def train(
         if (run_dir / "evaluations.npz").is_file():
             prior = dict(np.load(run_dir / "evaluations.npz"))
     elif init_from is not None:
-        model = cls.load(init_from, env=venv, tensorboard_log=tb, device="cpu",
-                         custom_objects={k: v for k, v in algo_kwargs.items()
-                                         if k in ("learning_rate", "clip_range", "ent_coef")})
+        # Fine-tuning: the saved network, with the recipe's hyperparameters (SB3's load(**kwargs) sets them and
+        # rebuilds buffers and schedules); exploration noise is rebuilt from the recipe too.
+        from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+        load_kwargs = {k: v for k, v in algo_kwargs.items() if k not in ("policy", "policy_kwargs")}
+        if issubclass(cls, OffPolicyAlgorithm):
+            load_kwargs.setdefault("action_noise", None)
+        model = cls.load(init_from, env=venv, tensorboard_log=tb, device="cpu", **load_kwargs)
         model.set_random_seed(seed)
     else:
         model = cls(env=venv, seed=seed, tensorboard_log=tb, verbose=verbose, device="cpu", **algo_kwargs)
