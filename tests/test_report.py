@@ -285,6 +285,7 @@ def test_default_cells_and_errors() -> None:
 
 
 def test_agents_side_by_side_ratios():
+    import numpy as np
     import pandas as pd
 
     from robust_rl.eval.compare import agents_side_by_side
@@ -304,3 +305,18 @@ def test_agents_side_by_side_ratios():
     assert las["degradation ratio (2nd / 1st)"] == 0.5
     assert list(side.attack) == ["none", "las"]
     assert agents_side_by_side(cells[cells.agent == "vanilla"]).empty
+    neg = cells.assign(mean=cells["mean"].where(cells.attack == "none", -10.0))
+    assert np.isnan(agents_side_by_side(neg).query("attack == 'las'")["return ratio (2nd / 1st)"].iloc[0])
+
+
+def test_tables_with_missing_values_render():
+    import numpy as np
+    import pandas as pd
+
+    from robust_rl.eval._document import Document
+
+    doc = Document()
+    doc.add("table", pd.DataFrame({"a": [1.5, np.nan], "b": ["x|y", None]}))
+    md = doc.markdown()
+    assert "| 1.5 | x\\|y |" in md and "| — | — |" in md
+    assert "<table" in doc.html("t")

@@ -35,6 +35,17 @@ def _inline(text: str) -> str:
     return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", out)
 
 
+def _cell_text(value: Any) -> str:
+    if value is None or (isinstance(value, float) and value != value):
+        return "—"
+    return str(value)
+
+
+def _strings(df: pd.DataFrame) -> pd.DataFrame:
+    """Every cell as text, NaN/None as "—" (pandas 3's astype(str) keeps NaN as a float)."""
+    return df.map(_cell_text).astype(object)
+
+
 def _markdown(blocks: list[tuple]) -> str:
     parts = []
     for kind, *a in blocks:
@@ -47,7 +58,7 @@ def _markdown(blocks: list[tuple]) -> str:
         elif kind == "ul":
             parts.append("\n".join(f"- {item}" for item in a[0]))
         elif kind == "table":
-            df = a[0].astype(str).apply(lambda s: s.str.replace("|", "\\|"))
+            df = _strings(a[0]).apply(lambda s: s.str.replace("|", "\\|"))
             lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * df.shape[1]]
             parts.append("\n".join(lines + ["| " + " | ".join(row) + " |" for row in df.to_numpy().tolist()]))
         elif kind == "img":

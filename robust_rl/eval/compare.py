@@ -11,7 +11,8 @@ ATTACK_ORDER = {"none": 0, "random": 1, "mas": 2, "las": 3}
 def agents_side_by_side(cells: pd.DataFrame) -> pd.DataFrame:
     """One row per (env_id, attack cell), one column group per agent: mean return and degradation vs the
     agent's own nominal (paired seeds), from a ``stats.cell_table``. With exactly two agents (first = the
-    reference, e.g. vanilla; second = e.g. hardened) also the ratio of attacked returns and of degradations.
+    reference, e.g. vanilla; second = e.g. hardened) also the ratio of attacked returns (NaN unless both are
+    positive) and of degradations.
     Expects the columns of ``cell_table`` (agent, env_id, attack, spatial, temporal, budget, horizon, mean,
     degradation_mean, spent_l2_mean)."""
     keys = ["env_id", "attack", "spatial", "temporal", "budget", "horizon"]
@@ -29,7 +30,9 @@ def agents_side_by_side(cells: pd.DataFrame) -> pd.DataFrame:
         if len(agents) == 2:
             a, b = agents
             with np.errstate(divide="ignore", invalid="ignore"):
-                wide["return ratio (2nd / 1st)"] = wide[f"{b}: return"] / wide[f"{a}: return"]
+                ratio = wide[f"{b}: return"] / wide[f"{a}: return"]
+                # "twice the attacked return" only means something for positive returns
+                wide["return ratio (2nd / 1st)"] = ratio.where((wide[f"{a}: return"] > 0) & (wide[f"{b}: return"] > 0))
                 wide["degradation ratio (2nd / 1st)"] = wide[f"{b}: Δ vs nominal"] / wide[f"{a}: Δ vs nominal"]
         wide["_order"] = wide["attack"].map(ATTACK_ORDER)
         out.append(wide.sort_values(["_order", "budget", "horizon", "spatial", "temporal"]).drop(columns="_order"))
