@@ -106,11 +106,12 @@ def cmd_zoo(args) -> int:
         print("| agent | algo | env | timesteps | return (mean ± std) | episodes | target | train time |")
         print("|---|---|---|---:|---:|---:|---:|---:|")
         for c in cards:
-            wall = c.get("wall_s")
+            wall, target = c.get("wall_s"), c.get("target")
+            target_text = "—" if target is None else f"≥ {target:g}"
+            wall_text = "" if wall is None else f"{wall / 60:.0f} min"
             print(f"| `zoo:{c.get('name')}` | {c.get('algo', '')} | {c.get('env_id', '')} | "
                   f"{c.get('timesteps', 0):,} | {c.get('mean_return', float('nan')):.1f} ± "
-                  f"{c.get('std_return', float('nan')):.1f} | {c.get('episodes', '')} | "
-                  f"{c.get('target', '')} | {'' if wall is None else f'{wall / 60:.0f} min'} |")
+                  f"{c.get('std_return', float('nan')):.1f} | {c.get('episodes', '')} | {target_text} | {wall_text} |")
         return 0
     from rich.table import Table
 
