@@ -274,4 +274,4 @@ def test_learns_pendulum():
                 policy_kwargs={"net_arch": [256, 256]}, seed=0, device="cpu")
     model.learn(6000)
     mean_return, _ = evaluate_policy(model, make_vec_env("Pendulum-v1", n_envs=1, seed=123), n_eval_episodes=10)
-    assert mean_return > -600, mean_return  # a random policy gets about -1200
+    assert mean_return > -400, mean_return  # a random policy gets about -1200; seeds 0-2 give about -140
