@@ -10,6 +10,22 @@ import torch
 GRAD_MODES = ("autograd", "fd", "spsa")
 
 
+def set_gradient_options(attack, *, steps: int, step_size: float, tol: float, random_start: bool,
+                         init_radius: float | None, grad_mode: str, fd_eps: float) -> None:
+    """Validate the options MAS and LAS share and set them on ``attack`` (ValueError names the bad one)."""
+    from robust_rl.attacks.base import check_budget, check_positive_int
+
+    attack.steps = check_positive_int(steps, "steps")
+    attack.step_size = check_budget(step_size, "step_size")
+    attack.tol = check_budget(tol, "tol")
+    attack.random_start = bool(random_start)
+    attack.init_radius = None if init_radius is None else check_budget(init_radius, "init_radius")
+    if grad_mode not in GRAD_MODES:
+        raise ValueError(f"unknown grad_mode {grad_mode!r}; use one of {', '.join(GRAD_MODES)}")
+    attack.grad_mode = grad_mode
+    attack.fd_eps = check_budget(fd_eps, "fd_eps")
+
+
 def surrogate_grad(f: Callable[[torch.Tensor], torch.Tensor], a: torch.Tensor, *, mode: str = "autograd",
                    fd_eps: float = 1e-3, generator: torch.Generator | None = None) -> torch.Tensor:
     """∇_a f(a) for each row of ``a`` (m, d).
@@ -63,7 +79,7 @@ def descend(
     a = torch.as_tensor(np.asarray(start, dtype=np.float64)).clone()
     active = torch.ones(a.shape[0], dtype=torch.bool)
     it = 0
-    for it in range(1, steps + 1):
+    for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
         g = surrogate_grad(f, a, mode=mode, fd_eps=fd_eps, generator=generator)
         new = a - step_size * g
         if project is not None:
@@ -84,7 +100,7 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
     a = np.array(start, dtype=np.float64)
     active = np.ones(a.shape[0], dtype=bool)
     it = 0
-    for it in range(1, steps + 1):
+    for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
         new = a - step_size * grad(a)
         if project is not None:
             new = project(new)

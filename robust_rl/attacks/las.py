@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from robust_rl.attacks.base import Attack, check_budget, check_positive_int
-from robust_rl.attacks.gradients import GRAD_MODES, descend
+from robust_rl.attacks.base import Attack, check_positive_int
+from robust_rl.attacks.gradients import descend, set_gradient_options
 from robust_rl.attacks.projections import norm_name, norm_order, project_mixed_ball_np
 from robust_rl.attacks.sampling import uniform_ball
 
@@ -41,15 +41,8 @@ class LAS(Attack):
         self.temporal_p = norm_order(temporal_p)
         if self.temporal_p not in (1.0, 2.0):
             raise ValueError(f"temporal norm must be l1 or l2, got {temporal_p!r}")
-        self.steps = check_positive_int(steps, "steps")
-        self.step_size = check_budget(step_size, "step_size")
-        self.tol = check_budget(tol, "tol")
-        self.random_start = bool(random_start)
-        self.init_radius = None if init_radius is None else check_budget(init_radius, "init_radius")
-        if grad_mode not in GRAD_MODES:
-            raise ValueError(f"unknown grad_mode {grad_mode!r}; use one of {', '.join(GRAD_MODES)}")
-        self.grad_mode = grad_mode
-        self.fd_eps = check_budget(fd_eps, "fd_eps")
+        set_gradient_options(self, steps=steps, step_size=step_size, tol=tol, random_start=random_start,
+                             init_radius=init_radius, grad_mode=grad_mode, fd_eps=fd_eps)
         self.deterministic = True
         self.virtual_steps = 0  # counted for cost reports
         self.last_plan: np.ndarray | None = None

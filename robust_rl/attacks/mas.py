@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from robust_rl.attacks.base import Attack, check_budget, check_positive_int
-from robust_rl.attacks.gradients import GRAD_MODES, descend
+from robust_rl.attacks.base import Attack
+from robust_rl.attacks.gradients import descend, set_gradient_options
 from robust_rl.attacks.projections import project_lp_ball_np
 from robust_rl.attacks.sampling import uniform_ball
 
@@ -32,16 +32,9 @@ class MAS(Attack):
                  init_radius: float | None = None, grad_mode: str = "autograd", fd_eps: float = 1e-3,
                  relative: bool = False, start_step: int = 0, seed: int | None = 0):
         super().__init__(budget=budget, spatial_p=spatial_p, relative=relative, start_step=start_step, seed=seed)
-        self.steps = check_positive_int(steps, "steps")
-        self.step_size = check_budget(step_size, "step_size")
+        set_gradient_options(self, steps=steps, step_size=step_size, tol=tol, random_start=random_start,
+                             init_radius=init_radius, grad_mode=grad_mode, fd_eps=fd_eps)
         self.project_each_step = bool(project_each_step)
-        self.tol = check_budget(tol, "tol")
-        self.random_start = bool(random_start)
-        self.init_radius = None if init_radius is None else check_budget(init_radius, "init_radius")
-        if grad_mode not in GRAD_MODES:
-            raise ValueError(f"unknown grad_mode {grad_mode!r}; use one of {', '.join(GRAD_MODES)}")
-        self.grad_mode = grad_mode
-        self.fd_eps = check_budget(fd_eps, "fd_eps")
         self.last_iterations = 0
 
     def _cap(self, rows: np.ndarray) -> np.ndarray:

@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from robust_rl.envs.virtual import VirtualRolloutMixin
+from robust_rl.envs.inprocess import InProcessExactEnv
 
 
 def _state_spec():
@@ -88,18 +88,11 @@ def restore_mujoco(env: gym.Env, snap: MujocoSnapshot) -> None:
             setattr(w, attr, value)
 
 
-class MujocoExactEnv(VirtualRolloutMixin, gym.Wrapper):
+class MujocoExactEnv(InProcessExactEnv):
     """Outermost wrapper that ``make_env`` puts on MuJoCo envs: adds exact capture/restore/fork."""
 
     exact_method = "mujoco"
-
-    def __init__(self, env: gym.Env, env_id: str, kwargs: dict[str, Any]):
-        super().__init__(env)
-        self.env_id = env_id
-        self._kwargs = kwargs
-        self._spares: list[MujocoExactEnv] = []
-        self._virtual: MujocoExactEnv | None = None
-        self._pool: list | None = None  # set on forks: where to return to on close()
+    snapshot_type = MujocoSnapshot
 
     @property
     def elapsed_steps(self) -> int:
@@ -111,28 +104,8 @@ class MujocoExactEnv(VirtualRolloutMixin, gym.Wrapper):
     def rr_capture(self) -> MujocoSnapshot:
         return capture_mujoco(self.env, self.env_id)
 
-    def rr_restore(self, snapshot: MujocoSnapshot) -> None:
-        if not isinstance(snapshot, MujocoSnapshot) or snapshot.env_id != self.env_id:
-            raise ValueError(f"cannot restore a snapshot of {getattr(snapshot, 'env_id', snapshot)!r} into "
-                             f"{self.env_id!r}; capture it from an env of the same id")
+    def _restore(self, snapshot: MujocoSnapshot) -> None:
         restore_mujoco(self.env, snapshot)
 
-    def rr_fork(self) -> MujocoExactEnv:
-        """An independent exact copy; ``close()`` hands it back to this env's pool of spare simulators."""
-        spare = self._spares.pop() if self._spares else None
-        if spare is None:
-            spare = MujocoExactEnv(gym.make(self.env_id, **self._kwargs), self.env_id, self._kwargs)
-            spare.reset(seed=0)  # initialise the wrappers' bookkeeping; the restore below overwrites the rest
-            spare._pool = self._spares
-        spare.rr_restore(self.rr_capture())
-        return spare
-
-    def close(self) -> None:
-        if self._pool is not None:  # a fork: keep the simulator for the next fork
-            self._pool.append(self)
-            return
-        for spare in self._spares:
-            spare._pool = None
-            spare.close()
-        self._spares = []
-        super().close()
+    def _prepare_spare(self) -> None:
+        self.reset(seed=0)  # initialise the wrappers' bookkeeping; the restore overwrites the rest

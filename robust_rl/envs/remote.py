@@ -86,6 +86,14 @@ def _close_zygote():  # pragma: no cover - interpreter shutdown
         _Zygote._instance.close()
 
 
+def _fork_over(sock: socket.socket) -> socket.socket:
+    """Ask the server on ``sock`` to fork; return the socket of the new exact copy."""
+    send_msg(sock, ("fork",))
+    fd = _recv_fd_or_error(sock)
+    recv_msg(sock)
+    return socket.socket(fileno=fd)
+
+
 def _close_sock(sock: socket.socket) -> None:
     try:
         send_msg(sock, ("close",))
@@ -104,10 +112,7 @@ class RemoteSnapshot:
         self._finalizer = weakref.finalize(self, _close_sock, sock)
 
     def _fork(self) -> socket.socket:
-        send_msg(self._sock, ("fork",))
-        fd = _recv_fd_or_error(self._sock)
-        recv_msg(self._sock)
-        return socket.socket(fileno=fd)
+        return _fork_over(self._sock)
 
     def close(self) -> None:
         self._finalizer()
@@ -180,10 +185,7 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
 
     # -- exact copies -----------------------------------------------------------------------------------
     def _fork_sock(self) -> socket.socket:
-        send_msg(self._sock, ("fork",))
-        fd = _recv_fd_or_error(self._sock)
-        recv_msg(self._sock)
-        return socket.socket(fileno=fd)
+        return _fork_over(self._sock)
 
     def rr_capture(self) -> RemoteSnapshot:
         return RemoteSnapshot(self.env_id, self._fork_sock(), self.elapsed_steps)

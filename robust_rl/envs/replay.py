@@ -14,7 +14,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from robust_rl.envs.virtual import VirtualRolloutMixin
+from robust_rl.envs.inprocess import InProcessExactEnv
 
 
 @dataclass(frozen=True)
@@ -30,19 +30,16 @@ class ReplaySnapshot:
         return len(self.actions)
 
 
-class ReplayExactEnv(VirtualRolloutMixin, gym.Wrapper):
+class ReplayExactEnv(InProcessExactEnv):
     exact_method = "replay"
+    snapshot_type = ReplaySnapshot
 
     def __init__(self, env: gym.Env, env_id: str, kwargs: dict[str, Any]):
-        super().__init__(env)
-        self.env_id = env_id
-        self._kwargs = kwargs
+        super().__init__(env, env_id, kwargs)
         self._seed: int | None = None
         self._options: dict | None = None
         self._rng_at_reset: dict | None = None
         self._actions: list[np.ndarray] = []
-        self._spares: list[ReplayExactEnv] = []
-        self._pool: list | None = None
 
     @property
     def elapsed_steps(self) -> int:
@@ -62,31 +59,10 @@ class ReplayExactEnv(VirtualRolloutMixin, gym.Wrapper):
             raise ValueError(f"{self.env_id}: capture() before the first reset(); reset the env first")
         return ReplaySnapshot(self.env_id, self._rng_at_reset, self._seed, self._options, tuple(self._actions))
 
-    def rr_restore(self, snapshot: ReplaySnapshot) -> None:
-        if not isinstance(snapshot, ReplaySnapshot) or snapshot.env_id != self.env_id:
-            raise ValueError(f"cannot restore a snapshot of {getattr(snapshot, 'env_id', snapshot)!r} into "
-                             f"{self.env_id!r}; capture it from an env of the same id")
+    def _restore(self, snapshot: ReplaySnapshot) -> None:
         self.env.unwrapped.np_random.bit_generator.state = copy.deepcopy(snapshot.reset_rng_state)
         self.reset(seed=snapshot.seed, options=snapshot.options)
         if snapshot.seed is not None:
             self._rng_at_reset = copy.deepcopy(snapshot.reset_rng_state)
         for action in snapshot.actions:
             self.step(action)
-
-    def rr_fork(self) -> ReplayExactEnv:
-        spare = self._spares.pop() if self._spares else None
-        if spare is None:
-            spare = ReplayExactEnv(gym.make(self.env_id, **self._kwargs), self.env_id, self._kwargs)
-            spare._pool = self._spares
-        spare.rr_restore(self.rr_capture())
-        return spare
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.append(self)
-            return
-        for spare in self._spares:
-            spare._pool = None
-            spare.close()
-        self._spares = []
-        super().close()

@@ -17,7 +17,7 @@ def agents_side_by_side(cells: pd.DataFrame) -> pd.DataFrame:
     degradation_mean, spent_l2_mean)."""
     keys = ["env_id", "attack", "spatial", "temporal", "budget", "horizon"]
     out = []
-    for env_id, c in cells.groupby("env_id", sort=True):
+    for _env_id, c in cells.groupby("env_id", sort=True):
         agents = list(dict.fromkeys(c["agent"]))
         if len(agents) < 2:
             continue
