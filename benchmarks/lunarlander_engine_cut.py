@@ -6,7 +6,8 @@ So if B/√H ≥ 1 + margin, the fixed perturbation δ_t = (−B/√H, 0) keeps 
 does: the main engine never fires. This script evaluates that "engine cut" next to LAS for the given agents,
 on the same seeds:
 
-    python benchmarks/lunarlander_engine_cut.py --agents zoo:ppo-LunarLanderContinuous-v3 zoo:ppo-las-LunarLanderContinuous-v3
+    python benchmarks/lunarlander_engine_cut.py \
+        --agents zoo:ppo-LunarLanderContinuous-v3 zoo:ppo-las-LunarLanderContinuous-v3
 """
 
 from __future__ import annotations
