@@ -33,7 +33,7 @@ class LAS(Attack):
     needs_simulators = True
 
     def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, steps: int = 25,
-                 step_size: float = 3.0, tol: float = 1e-6, random_start: bool = True,
+                 step_size: float = 3.0, tol: float = 1e-4, random_start: bool = True,
                  init_radius: float | None = None, grad_mode: str = "autograd", fd_eps: float = 1e-3,
                  relative: bool = False, start_step: int = 0, seed: int | None = 0):
         super().__init__(budget=budget, spatial_p=spatial_p, relative=relative, start_step=start_step, seed=seed)

@@ -17,7 +17,7 @@ class MAS(Attack):
     a Gaussian policy's density and NAF's Q have zero gradient at the deterministic action); δ_t is the
     projection of â − a_t onto the ℓ_{p_s} ball of radius b. ``project_each_step=True`` projects every
     iterate (standard PGD) instead of once after K steps (paper). A row stops early once its update is below
-    ``tol`` (the released code's stop test never fired). Gradients: ``grad_mode`` "autograd" (default),
+    ``tol`` in env action units, ℓ∞ (default 1e-4; the released code's stop test never fired). Gradients: ``grad_mode`` "autograd" (default),
     "fd" or "spsa" (the paper's sampling-based DDQN mode, done correctly).
 
     Norm: ℓ_{p_s} per step. Budget: b per step, env action units (``relative=True``: fraction of the box's
@@ -28,7 +28,7 @@ class MAS(Attack):
     name = "mas"
 
     def __init__(self, *, budget: float, spatial_p=2, steps: int = 25, step_size: float = 3.0,
-                 project_each_step: bool = False, tol: float = 1e-6, random_start: bool = True,
+                 project_each_step: bool = False, tol: float = 1e-4, random_start: bool = True,
                  init_radius: float | None = None, grad_mode: str = "autograd", fd_eps: float = 1e-3,
                  relative: bool = False, start_step: int = 0, seed: int | None = 0):
         super().__init__(budget=budget, spatial_p=spatial_p, relative=relative, start_step=start_step, seed=seed)
