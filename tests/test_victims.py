@@ -106,3 +106,40 @@ def test_env_mismatch_is_refused(tiny_models):
     with pytest.raises(ValueError, match="expects observations of shape"):
         victim.check_env(env)
     env.close()
+
+
+@pytest.mark.parametrize("activation", ["Tanh", "ReLU", "ELU", "LeakyReLU", "SiLU"])
+def test_numpy_actor_matches_the_torch_policy(tmp_path, activation):
+    import torch.nn as nn
+    from stable_baselines3 import PPO
+
+    from robust_rl.agents.victims import GaussianPolicyVictim
+
+    env = gym.make("LunarLanderContinuous-v3")
+    model = PPO("MlpPolicy", env, seed=0, device="cpu",
+                policy_kwargs={"net_arch": {"pi": [16, 16], "vf": [8]}, "activation_fn": getattr(nn, activation)})
+    fast = GaussianPolicyVictim(model, algo="ppo")
+    slow = GaussianPolicyVictim(model, algo="ppo", fast=False)
+    assert fast._fast is not None and slow._fast is None
+    obs = np.random.default_rng(0).normal(size=(32, 8)) * 3
+    mean_f, std_f = fast.params(obs)
+    mean_s, std_s = slow.params(obs)
+    assert np.allclose(mean_f, mean_s, atol=1e-5) and np.allclose(std_f, std_s)
+    assert np.allclose(fast.act(obs), slow.act(obs), atol=1e-5)
+    expected, _ = model.predict(obs.astype(np.float32), deterministic=True)
+    assert np.allclose(fast.act(obs), expected, atol=1e-5)
+    env.close()
+
+
+def test_unsupported_layers_fall_back_to_torch():
+    import torch.nn as nn
+    from stable_baselines3 import PPO
+
+    from robust_rl.agents.victims import GaussianPolicyVictim
+
+    env = gym.make("Pendulum-v1")
+    model = PPO("MlpPolicy", env, seed=0, device="cpu", policy_kwargs={"net_arch": [8], "activation_fn": nn.Softsign})
+    victim = GaussianPolicyVictim(model, algo="ppo")
+    assert victim._fast is None
+    assert victim.act(np.zeros((2, 3))).shape == (2, 1)
+    env.close()

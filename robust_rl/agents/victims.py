@@ -76,14 +76,18 @@ class Victim:
         self.surrogate_kind = surrogate
 
     # -- observations and actions ---------------------------------------------------------------------
-    def obs_tensor(self, obs: np.ndarray) -> torch.Tensor:
+    def prepare_obs(self, obs: np.ndarray) -> np.ndarray:
+        """Shape-checked, normalised (VecNormalize statistics) float32 observations."""
         obs = np.asarray(obs)
         if obs.shape[1:] != self.observation_space.shape:
             raise ValueError(f"observation shape {obs.shape[1:]} does not match the model's "
                              f"{self.observation_space.shape}; use the env the model was trained on")
         if self.normalizer is not None:
             obs = self.normalizer(obs)
-        return torch.as_tensor(obs, dtype=torch.float32)
+        return np.asarray(obs, dtype=np.float32)
+
+    def obs_tensor(self, obs: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(self.prepare_obs(obs))
 
     def scale(self, actions: torch.Tensor) -> torch.Tensor:
         """Env units -> SB3's [-1, 1] squashed units."""
@@ -114,6 +118,9 @@ class Victim:
         cache, self._cache = getattr(self, "_cache", None), None
         if cache is not None and cache[0].shape == np.shape(obs) and np.array_equal(cache[0], obs):
             return cache[1]
+        return self._params_raw(obs)
+
+    def _params_raw(self, obs: np.ndarray) -> tuple | None:
         return self._params(self.obs_tensor(obs))
 
     def _params(self, obs: torch.Tensor) -> tuple | None:
@@ -162,6 +169,23 @@ class GaussianPolicyVictim(Victim):
 
     surrogates = ("density", "log_density")
 
+    def __init__(self, model, *, fast: bool = True, **kwargs):
+        super().__init__(model, **kwargs)
+        from stable_baselines3.common.distributions import DiagGaussianDistribution
+
+        from robust_rl.agents.fast_mlp import numpy_actor
+
+        self._fast = None
+        if fast and isinstance(self.policy.action_dist, DiagGaussianDistribution):
+            self._fast = numpy_actor(self.policy)
+            self._std = np.exp(self.policy.log_std.detach().cpu().numpy().astype(np.float64))
+
+    def _params_raw(self, obs: np.ndarray) -> tuple:
+        if self._fast is None:
+            return self._params(self.obs_tensor(obs))
+        mean = self._fast(self.prepare_obs(obs))
+        return mean, np.broadcast_to(self._std, mean.shape).copy()
+
     def _params(self, obs: torch.Tensor) -> tuple:
         from stable_baselines3.common.distributions import DiagGaussianDistribution
 
@@ -183,7 +207,7 @@ class GaussianPolicyVictim(Victim):
 
         if not isinstance(self.policy.action_dist, DiagGaussianDistribution):
             return super().act_and_params(obs, deterministic)[0], None
-        mean, std = self._params(self.obs_tensor(obs))
+        mean, std = self._params_raw(obs)
         actions = mean if deterministic else mean + std * torch.randn(mean.shape, dtype=torch.float64).numpy()
         return self._to_env_units(actions), (mean, std)
 
@@ -223,7 +247,7 @@ class GaussianPolicyVictim(Victim):
         return grad
 
     def gaussian_params(self, obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, std = self._params(self.obs_tensor(obs))
+        mean, std = self._params_raw(obs)
         return torch.as_tensor(mean), torch.as_tensor(std)
 
 

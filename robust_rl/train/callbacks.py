@@ -47,7 +47,8 @@ def live_victim(model, *, frozen: bool = False) -> Victim:
         cls, algo = NAFVictim, "ddqn"
     else:
         cls, algo = CriticVictim, type(model).__name__.lower()
-    return cls(model, algo=algo, normalizer=normalizer, name="learner")
+    kwargs = {"fast": frozen} if cls is GaussianPolicyVictim else {}  # numpy weights are a copy: frozen only
+    return cls(model, algo=algo, normalizer=normalizer, name="learner", **kwargs)
 
 
 class AdversarialTrainingCallback(BaseCallback):
