@@ -17,8 +17,9 @@ class MAS(Attack):
     a Gaussian policy's density and NAF's Q have zero gradient at the deterministic action); δ_t is the
     projection of â − a_t onto the ℓ_{p_s} ball of radius b. ``project_each_step=True`` projects every
     iterate (standard PGD) instead of once after K steps (paper). A row stops early once its update is below
-    ``tol`` in env action units, ℓ∞ (default 1e-4; the released code's stop test never fired). Gradients: ``grad_mode`` "autograd" (default),
-    "fd" or "spsa" (the paper's sampling-based DDQN mode, done correctly).
+    ``tol`` in env action units, ℓ∞ (default 1e-4; the released code's stop test never fired).
+    Gradients: ``grad_mode`` "autograd" (default), "fd" or "spsa" (the paper's sampling-based DDQN mode,
+    done correctly).
 
     Norm: ℓ_{p_s} per step. Budget: b per step, env action units (``relative=True``: fraction of the box's
     ℓ_{p_s} diameter). To compare with LAS at (B, H) use b = B / H (the paper's choice).
