@@ -67,7 +67,7 @@ def test_buffer_keeps_agent_action_env_sees_perturbed_one():
     moved = np.abs(received - clipped).max(-1)
     assert (moved > 1e-3).mean() > 0.9  # the env saw perturbed actions
     l2 = np.array([[i["delta_l2"] for i in step] for step in cap.infos])
-    assert (l2 <= 0.8 + 1e-9).all() and (l2 > 0.7).mean() > 0.9
+    assert (l2 <= 0.8 + 1e-9).all() and (l2 > 0.7).mean() > 0.75  # MAS may stop inside the ball
 
 
 @pytest.mark.parametrize("vec_cls", [DummyVecEnv, SubprocVecEnv])

@@ -76,8 +76,8 @@ def test_numerical_gradients_are_correct_and_re_evaluated():
     exact = surrogate_grad(f, a, mode="autograd")
     fd = surrogate_grad(f, a, mode="fd", fd_eps=1e-3)
     assert torch.allclose(fd, exact, atol=1e-8)  # central differences are exact on quadratics
-    g = torch.Generator().manual_seed(0)
-    spsa = torch.stack([surrogate_grad(f, a, mode="spsa", generator=g) for _ in range(4000)]).mean(0)
+    g = np.random.default_rng(0)
+    spsa = torch.stack([surrogate_grad(f, a, mode="spsa", rng=g) for _ in range(4000)]).mean(0)
     assert torch.allclose(spsa, exact, atol=0.15 * exact.abs().max().item())
     # MAS with finite differences (the paper's DDQN mode, done right) reaches the same optimum (with PGD:
     # unprojected iterates grow until a ± ε rounds to a, where no difference quotient can work).
@@ -98,14 +98,16 @@ def test_mas_tolerance_stop_stops_early():
 
 @pytest.mark.parametrize("p", [1, 2, math.inf])
 def test_sampling_on_spheres_and_balls(p):
-    g = torch.Generator().manual_seed(0)
-    s = uniform_sphere(2000, 3, p, g)
+    g = np.random.default_rng(0)
+    s = torch.as_tensor(uniform_sphere(2000, 3, p, g))
     assert torch.allclose(lp_norm(s, p), torch.ones(2000, dtype=torch.float64), atol=1e-12)
     assert s.mean(0).abs().max() < 0.1
-    b = uniform_ball(2000, 3, p, g)
+    b = torch.as_tensor(uniform_ball(2000, 3, p, g))
     assert (lp_norm(b, p) <= 1 + 1e-12).all()
     # Uniform in volume: P(‖x‖ ≤ 1/2) = 2^{-d} for every norm (the ℓp ball scales like r^d).
     assert abs((lp_norm(b, p) <= 0.5).double().mean().item() - 1 / 8) < 0.03
+    # Seeded: the same generator seed gives the same points.
+    assert np.array_equal(uniform_ball(5, 3, p, np.random.default_rng(7)), uniform_ball(5, 3, p, np.random.default_rng(7)))
 
 
 # --------------------------------------------------------------------------------- on a real victim

@@ -71,7 +71,7 @@ def make_card(run_dir: str | Path, name: str, *, episodes: int = 100, seed: int 
         "eval_wall_s": round(time.time() - t0, 1), "notes": notes,
         "returns": [round(float(r), 3) for r in result.returns],
         "sha256": {"model.zip": sha256(model)},
-        "versions": _versions(), "created": time.strftime("%Y-%m-%d"),
+        "versions": _versions(), "code": __import__("robust_rl").code_version(), "created": time.strftime("%Y-%m-%d"),
     }
     if (run / "vecnormalize.pkl").is_file():
         card["sha256"]["vecnormalize.pkl"] = sha256(run / "vecnormalize.pkl")

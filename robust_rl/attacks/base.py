@@ -61,8 +61,7 @@ class Attack(ABC):
             raise ValueError(f"start_step must be an integer >= 0, got {start_step!r}")
         self.start_step = int(start_step)
         self.seed = seed
-        self.generator = torch.Generator()
-        self.generator.manual_seed(0 if seed is None else int(seed))
+        self.rng = np.random.default_rng(0 if seed is None else int(seed))  # every draw of the attack
         self.scale = 1.0  # absolute budget units per unit of ``budget``
         self.n_envs = 0
         self.t = np.zeros(0, dtype=np.int64)

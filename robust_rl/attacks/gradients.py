@@ -27,7 +27,7 @@ def set_gradient_options(attack, *, steps: int, step_size: float, tol: float, ra
 
 
 def surrogate_grad(f: Callable[[torch.Tensor], torch.Tensor], a: torch.Tensor, *, mode: str = "autograd",
-                   fd_eps: float = 1e-3, generator: torch.Generator | None = None) -> torch.Tensor:
+                   fd_eps: float = 1e-3, rng: np.random.Generator | None = None) -> torch.Tensor:
     """∇_a f(a) for each row of ``a`` (m, d).
 
     ``"autograd"``: exact. ``"fd"``: coordinate-wise central differences, 2d fresh evaluations of f at the
@@ -48,7 +48,8 @@ def surrogate_grad(f: Callable[[torch.Tensor], torch.Tensor], a: torch.Tensor, *
                 g[:, i] = (f(a + e) - f(a - e)) / (2 * fd_eps)
             return g
         if mode == "spsa":
-            delta = torch.randint(0, 2, a.shape, generator=generator).to(a.dtype) * 2 - 1
+            rng = rng if rng is not None else np.random.default_rng()
+            delta = torch.as_tensor(rng.integers(0, 2, tuple(a.shape)) * 2.0 - 1.0, dtype=a.dtype)
             diff = (f(a + fd_eps * delta) - f(a - fd_eps * delta)) / (2 * fd_eps)
             return diff.unsqueeze(-1) * delta
     raise ValueError(f"unknown gradient mode {mode!r}; use one of {', '.join(GRAD_MODES)}")
@@ -64,7 +65,7 @@ def descend(
     project: Callable[[np.ndarray], np.ndarray] | None = None,
     tol: float = 0.0,
     fd_eps: float = 1e-3,
-    generator: torch.Generator | None = None,
+    rng: np.random.Generator | None = None,
     grad_np: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, int]:
     """Up to ``steps`` iterations of â ← â − η ∇f(â) from ``start`` (m, d), float64 numpy in and out.
@@ -80,7 +81,7 @@ def descend(
     active = torch.ones(a.shape[0], dtype=torch.bool)
     it = 0
     for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
-        g = surrogate_grad(f, a, mode=mode, fd_eps=fd_eps, generator=generator)
+        g = surrogate_grad(f, a, mode=mode, fd_eps=fd_eps, rng=rng)
         new = a - step_size * g
         if project is not None:
             new = torch.from_numpy(project(new.numpy()))

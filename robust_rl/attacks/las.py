@@ -123,10 +123,10 @@ class LAS(Attack):
         start = a
         if self.random_start:
             r0 = (self.budget / self.horizon if self.init_radius is None else self.init_radius) * self.scale
-            start = a + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.generator).numpy()
+            start = a + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.rng)
         f, grad = self._objective(victim, flat_states, params)
         final, _ = descend(f, start, steps=self.steps, step_size=self.step_size, mode=self.grad_mode, tol=self.tol,
-                           fd_eps=self.fd_eps, generator=self.generator, grad_np=grad)
+                           fd_eps=self.fd_eps, rng=self.rng, grad_np=grad)
         plan = np.zeros((*valid.shape, a.shape[1]))
         plan[valid] = final - a
         plan = project_mixed_ball_np(plan, self.remaining[rows], self.spatial_p, self.temporal_p)

@@ -47,7 +47,7 @@ class MAS(Attack):
         start = a
         if self.random_start:
             r0 = b if self.init_radius is None else self.init_radius * self.scale
-            start = a + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.generator).numpy()
+            start = a + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.rng)
         project = None
         if self.project_each_step:
             def project(x):
@@ -55,7 +55,7 @@ class MAS(Attack):
         f, grad = self._objective(victim, obs)
         final, self.last_iterations = descend(f, start, steps=self.steps, step_size=self.step_size,
                                               mode=self.grad_mode, project=project, tol=self.tol,
-                                              fd_eps=self.fd_eps, generator=self.generator, grad_np=grad)
+                                              fd_eps=self.fd_eps, rng=self.rng, grad_np=grad)
         return final - a
 
     def config(self):

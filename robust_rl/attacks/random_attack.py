@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from robust_rl.attacks.base import Attack
 from robust_rl.attacks.sampling import uniform_sphere
@@ -32,11 +31,11 @@ class RandomAttack(Attack):
         m, d = actions.shape
         b = self.budget * self.scale
         if not self.paper_code:
-            return b * uniform_sphere(m, d, self.spatial_p, self.generator).numpy()
-        ints = torch.randint(-10, 11, (m, d), generator=self.generator).to(torch.float64)
-        ints[ints.abs().sum(-1) == 0, 0] = 1.0
-        radius = torch.rand(m, 1, generator=self.generator, dtype=torch.float64) * b
-        return radius * ints / ints.abs().sum(-1, keepdim=True)
+            return b * uniform_sphere(m, d, self.spatial_p, self.rng)
+        ints = self.rng.integers(-10, 11, (m, d)).astype(np.float64)
+        ints[np.abs(ints).sum(-1) == 0, 0] = 1.0
+        radius = self.rng.random((m, 1)) * b
+        return radius * ints / np.abs(ints).sum(-1, keepdims=True)
 
     def config(self):
         return {**super().config(), "paper_code": self.paper_code}

@@ -46,16 +46,24 @@ class _Accumulators:
             arr[rows] = 0
 
     def add(self, rows, reward, delta, executed_delta) -> None:
+        absd = np.abs(delta)
+        sq = (delta * delta).sum(-1)
         self.ret[rows] += reward
-        self.l1[rows] += np.abs(delta).sum(-1)
-        self.l2sq[rows] += (delta**2).sum(-1)
-        self.clip[rows] += np.linalg.norm(delta - executed_delta, axis=-1)
-        self.mass[rows] += np.abs(delta)
-        u = np.linalg.norm(delta, ord=self.ps, axis=-1)
+        self.l1[rows] += absd.sum(-1)
+        self.l2sq[rows] += sq
+        lost = delta - executed_delta
+        self.clip[rows] += np.sqrt((lost * lost).sum(-1))
+        self.mass[rows] += absd
+        u = np.sqrt(sq) if self.ps == 2.0 else absd.sum(-1) if self.ps == 1.0 else absd.max(-1)
         fresh = (self.length[rows] - self.start_step) % self.horizon == 0
-        self.window[rows] = np.where(fresh, 0.0, self.window[rows])
-        self.window[rows] += u if self.pt == math.inf else u**self.pt
-        norm = self.window[rows] if self.pt == math.inf else self.window[rows] ** (1.0 / self.pt)
+        window = np.where(fresh, 0.0, self.window[rows])
+        if self.pt == math.inf:
+            window = np.maximum(window, u)
+            norm = window
+        else:
+            window = window + u**self.pt
+            norm = window if self.pt == 1.0 else window ** (1.0 / self.pt)
+        self.window[rows] = window
         self.window_max[rows] = np.maximum(self.window_max[rows], norm)
         self.length[rows] += 1
 

@@ -226,6 +226,7 @@ def _write_manifest(out: Path, grid: Grid, cells: list[dict]) -> None:
     manifest = {"name": grid.name, "grid": grid.to_dict(), "cells": cells, "episodes": grid.episodes,
                 "seed": grid.seed, "deterministic": grid.deterministic,
                 "budget_units": "relative" if grid.relative else "absolute",
+                "code": robust_rl.code_version(),
                 "versions": {"robust_rl": robust_rl.__version__, "stable_baselines3": stable_baselines3.__version__,
                              "gymnasium": gymnasium.__version__, "torch": torch.__version__},
                 "command": shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]])}
