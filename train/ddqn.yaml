@@ -29,6 +29,8 @@ Pendulum-v1:
   exploration_std: 0.3
   loss: mse
 
+# Tuned on CPU (1 torch thread, shared 2-core machine, ~90-140 steps/s, 300k steps in 35-40 min):
+# final model, 100 deterministic episodes: seed 1 -> 262.8, seed 0 -> 207.0 (>= 200 from ~80-120k steps on).
 LunarLanderContinuous-v3:
   n_timesteps: 300000
   learning_rate: {schedule: linear, initial: 1.0e-3, final: 1.0e-4}
