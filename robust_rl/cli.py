@@ -86,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--adv-budget", type=_float, default=None)
     t.add_argument("--adv-horizon", type=_positive_int, default=None)
     t.add_argument("--adv-prob", type=_float, default=None, help="fraction of episodes attacked")
+    t.add_argument("--cpu-budget", type=_float, default=None, metavar="SECONDS",
+                   help="stop after this many CPU seconds of the training process (saved as the final model)")
     t.add_argument("--threads", type=_positive_int, default=1, help="torch threads")
     t.add_argument("--no-progress", action="store_true")
 
@@ -113,7 +115,7 @@ def _cmd_train(args) -> int:
             if value is not None:
                 adversary[key] = value
     run = train(args.recipe, args.env, seed=args.seed, timesteps=args.timesteps, out=args.out, name=args.name,
-                tensorboard=args.tensorboard, adversary=adversary, init_from=args.init_from,
+                tensorboard=args.tensorboard, adversary=adversary, init_from=args.init_from, cpu_budget=args.cpu_budget,
                 progress=not args.no_progress, threads=args.threads)
     print(run)
     return 0

@@ -107,7 +107,8 @@ def test_sampling_on_spheres_and_balls(p):
     # Uniform in volume: P(‖x‖ ≤ 1/2) = 2^{-d} for every norm (the ℓp ball scales like r^d).
     assert abs((lp_norm(b, p) <= 0.5).double().mean().item() - 1 / 8) < 0.03
     # Seeded: the same generator seed gives the same points.
-    assert np.array_equal(uniform_ball(5, 3, p, np.random.default_rng(7)), uniform_ball(5, 3, p, np.random.default_rng(7)))
+    a, b = (uniform_ball(5, 3, p, np.random.default_rng(7)) for _ in range(2))
+    assert np.array_equal(a, b)
 
 
 # --------------------------------------------------------------------------------- on a real victim

@@ -97,3 +97,11 @@ def test_fine_tuning_applies_the_recipe_to_the_loaded_model(tmp_path):
     assert model.n_steps == 32 and model.n_epochs == 3 and model.learning_rate == 1e-5
     assert model.num_timesteps == 256  # counted from the start of the fine-tuning
     assert (run / "vecnormalize.pkl").is_file()  # statistics carried over from the base run, then updated
+
+
+def test_cpu_budget_stops_training_and_is_recorded(tmp_path):
+    run = train(_recipe(tmp_path, n_timesteps=10_000_000), "Pendulum-v1", seed=0, out=tmp_path / "runs",
+                progress=False, cpu_budget=3.0)
+    done = json.loads((run / "done.json").read_text())
+    assert done["stopped_by_cpu_budget"] and done["num_timesteps"] < 10_000_000
+    assert done["cpu_s"] >= 3.0 and (run / "model.zip").is_file()

@@ -37,6 +37,7 @@ RUNNER_KEYS = {
     "env_kwargs": "keyword arguments for gymnasium.make",
     "vec_env": "dummy or subproc",
     "adversary": "in-loop adversary (see robust_rl.train.adversarial)",
+    "max_cpu_s": "stop training after this many CPU seconds of the training process (--cpu-budget)",
     "init_from": "start from this model (path or zoo:NAME): fine-tuning, e.g. hardening a vanilla agent",
 }
 

@@ -134,6 +134,16 @@ def _callbacks(run_dir: Path, model_env, eval_env, runner: dict, n_envs: int, ch
                 self.next += self.every
             return True
 
+    class CpuBudget(BaseCallback):
+        """Stop learning once this process has used ``budget`` CPU seconds (over all resumes)."""
+
+        def __init__(self, budget: float):
+            super().__init__()
+            self.budget, self.c0 = float(budget), time.process_time()
+
+        def _on_step(self) -> bool:
+            return cpu_offset + time.process_time() - self.c0 < self.budget
+
     class StepEval(EvalCallback):
         """EvalCallback on a schedule of total env steps (multiples of ``every``), so that a resumed run
         keeps evaluating at the same steps as an uninterrupted one."""
@@ -158,7 +168,10 @@ def _callbacks(run_dir: Path, model_env, eval_env, runner: dict, n_envs: int, ch
         eval_cb.evaluations_timesteps = list(prior_evals["timesteps"])
         eval_cb.evaluations_results = [list(r) for r in prior_evals["results"]]
         eval_cb.evaluations_length = [list(r) for r in prior_evals["ep_lengths"]]
-    return [Checkpoint(int(runner.get("checkpoint_freq", 50_000))), eval_cb]
+    callbacks = [Checkpoint(int(runner.get("checkpoint_freq", 50_000))), eval_cb]
+    if runner.get("max_cpu_s"):
+        callbacks.append(CpuBudget(float(runner["max_cpu_s"])))
+    return callbacks
 
 
 def train(
@@ -172,6 +185,7 @@ def train(
     tensorboard: str | Path | None = None,
     adversary: dict[str, Any] | None = None,
     init_from: str | Path | None = None,
+    cpu_budget: float | None = None,
     progress: bool = True,
     threads: int | None = 1,
     verbose: int = 0,
@@ -179,7 +193,8 @@ def train(
     """Train ``recipe``'s algorithm on ``env_id``; returns the run folder (resumes one left by a kill).
 
     ``adversary`` (e.g. ``{"attack": "las", "budget": 4, "horizon": 5, "prob": 0.5}``) puts an attack in
-    the loop; ``init_from`` starts from an existing model (fine-tuning a vanilla agent into a hardened one).
+    the loop; ``init_from`` starts from an existing model (fine-tuning a vanilla agent into a hardened one);
+    ``cpu_budget`` stops training after that many CPU seconds of this process (the run is then final).
     """
     import torch
 
@@ -193,6 +208,10 @@ def train(
     except ValueError as exc:
         raise RecipeError(f"{exc} (recipe {str(recipe)!r}: set 'algo:' in it or name the file <algo>.yaml)") from None
     cls = algo_class(algo)
+    if cpu_budget is not None:
+        if not cpu_budget > 0:
+            raise RecipeError(f"cpu budget must be > 0 seconds, got {cpu_budget}")
+        hp["max_cpu_s"] = float(cpu_budget)
     runner, algo_kwargs = split_recipe(hp, cls)
     total = int(timesteps if timesteps is not None else runner.get("n_timesteps", 0))
     if total <= 0:
@@ -285,7 +304,8 @@ def train(
         vn.save(str(run_dir / "vecnormalize.pkl.tmp"))
         os.replace(run_dir / "vecnormalize.pkl.tmp", run_dir / "vecnormalize.pkl")
     _atomic_write_text(run_dir / "done.json", json.dumps(
-        {"num_timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1)}, indent=1))
+        {"num_timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
+         "stopped_by_cpu_budget": bool(runner.get("max_cpu_s")) and int(model.num_timesteps) < total}, indent=1))
     venv.close()
     eval_env.close()
     return run_dir
