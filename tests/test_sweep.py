@@ -115,11 +115,15 @@ def test_two_workers_give_the_same_results(tiny_models, tmp_path):
                                   two[cols].sort_values(["cell", "episode"]).reset_index(drop=True))
 
 
-def test_ray_backend_in_local_mode(tiny_models, tmp_path):
+def test_ray_backend_on_a_local_cluster_gives_the_same_results(tiny_models, tmp_path):
     pytest.importorskip("ray")
     grid = _grid(tmp_path, tiny_models("ppo", "Pendulum-v1"), attacks=["none", "mas"])
-    out = sweep(grid, tmp_path / "r", backend="ray", ray_local_mode=True, progress=False)
-    assert len(pd.read_csv(out / "results.csv")) == 4
+    ray_df = pd.read_csv(sweep(grid, tmp_path / "r", backend="ray", workers=2, progress=False) / "results.csv",
+                         keep_default_na=False)
+    local = pd.read_csv(sweep(grid, tmp_path / "l", progress=False) / "results.csv", keep_default_na=False)
+    cols = ["cell", "episode", "return", "spent_l2"]
+    pd.testing.assert_frame_equal(ray_df[cols].sort_values(cols[:2]).reset_index(drop=True),
+                                  local[cols].sort_values(cols[:2]).reset_index(drop=True))
 
 
 def test_parse_grid_defaults():

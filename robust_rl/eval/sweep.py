@@ -93,8 +93,11 @@ def _finished(out: Path, cell: dict[str, Any]) -> bool:
 
 
 def sweep(grid: str | Path | Grid, out: str | Path, *, workers: int = 1, backend: str = "local",
-          progress: bool = True, ray_local_mode: bool = False) -> Path:
-    """Run ``grid`` into ``out`` (resuming finished cells) and write the tidy results. Returns ``out``."""
+          progress: bool = True, ray_address: str | None = None) -> Path:
+    """Run ``grid`` into ``out`` (resuming finished cells) and write the tidy results. Returns ``out``.
+
+    backend: ``"local"`` (a process pool of ``workers``) or ``"ray"`` (a Ray cluster: the one at ``ray_address``
+    or ``RAY_ADDRESS``, else a local one with ``workers`` CPUs, started and stopped here)."""
     if backend not in ("local", "ray"):
         raise ValueError(f"unknown backend {backend!r}; use 'local' or 'ray'")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -111,7 +114,7 @@ def sweep(grid: str | Path | Grid, out: str | Path, *, workers: int = 1, backend
         if not todo:
             pass
         elif backend == "ray":
-            _run_ray(todo, out, workers, bars, ray_local_mode)
+            _run_ray(todo, out, workers, bars, ray_address)
         elif workers == 1:
             global _QUEUE
             _QUEUE = bars.live_queue()
@@ -147,20 +150,28 @@ def _run_pool(todo, out, workers, bars) -> None:
         bars.drain(queue)
 
 
-def _run_ray(todo, out, workers, bars, local_mode) -> None:
+def _run_ray(todo, out, workers, bars, address) -> None:
     try:
         import ray
     except ImportError:
         raise ValueError("the ray backend needs Ray: pip install 'robust-rl[ray]' (or use --backend local)") from None
-    if not ray.is_initialized():
-        ray.init(num_cpus=workers, local_mode=local_mode, include_dashboard=False, ignore_reinit_error=True,
-                 log_to_driver=False)
-    remote = ray.remote(num_cpus=1)(run_cell)
-    refs = [remote.remote(c, str(out)) for c in todo]
-    while refs:
-        done, refs = ray.wait(refs, num_returns=1)
-        ray.get(done)
-        bars.cell_done(episodes=True)
+    started = not ray.is_initialized()
+    if started:
+        import os as _os
+
+        address = address or _os.environ.get("RAY_ADDRESS")
+        kwargs = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
+        ray.init(ignore_reinit_error=True, log_to_driver=False, **kwargs)
+    try:
+        remote = ray.remote(num_cpus=1)(run_cell)
+        refs = [remote.remote(c, str(out.resolve())) for c in todo]
+        while refs:
+            done, refs = ray.wait(refs, num_returns=1)
+            ray.get(done)  # re-raises a failed cell's error; finished cells stay saved
+            bars.cell_done(episodes=True)
+    finally:
+        if started:
+            ray.shutdown()
 
 
 class _Bars:
