@@ -16,9 +16,10 @@ LunarLanderContinuous-v3:
   n_epochs: 4
   ent_coef: 0.01
 
+# (Constant hyperparameters: the zoo agent is the 2M-step checkpoint of a 5M-step run, i.e. this schedule.)
 BipedalWalker-v3:
   normalize: true
-  n_timesteps: 5000000
+  n_timesteps: 2000000
   n_envs: 32
   n_steps: 2048
   batch_size: 64
