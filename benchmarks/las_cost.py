@@ -6,7 +6,9 @@ so that the ratios are meaningful on a shared, noisy machine. Usage:
     python benchmarks/las_cost.py                      # Hopper-v5 and LunarLanderContinuous-v3, zoo PPO agents
     python benchmarks/las_cost.py --envs Hopper-v5 --max-steps 1000 --repeats 3 --json benchmarks/results/las_cost.json
 
-Reported per env: seconds per real env step for nominal, MAS (b = B/H), LAS (H = 5, 10) with the exact
+Wall time and this process's CPU time are both reported: on a loaded machine CPU time is the robust one for
+in-process simulators (MuJoCo); for Box2D the env servers' CPU time is not in it. Reported per env: time per
+real env step for nominal, MAS (b = B/H), LAS (H = 5, 10) with the exact
 snapshot method, and LAS (H = 5) with replay-from-reset snapshots (the authors' approach); the LAS floor
 (1 + virtual steps per real step); and the cost of one restore at t = 100/500/1000 by snapshot vs replay.
 """
@@ -48,13 +50,14 @@ def _victim(env_id: str, override: dict[str, str]):
 
 def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed):
     attack = None if attack_name == "none" else make_attack(attack_name, budget=B, horizon=H)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = evaluate(victim, env_id, attack, episodes=1, seed=seed, n_envs=1, max_steps=max_steps,
                       snapshot=snapshot)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     steps = result.config["env_steps"]
-    return {"s_per_step": wall / steps, "steps": steps, "virtual_per_step": result.config["virtual_steps"] / steps,
-            "return": result.mean_return, "wall_s": wall}
+    return {"s_per_step": wall / steps, "cpu_per_step": cpu / steps, "steps": steps,
+            "virtual_per_step": result.config["virtual_steps"] / steps, "return": result.mean_return,
+            "wall_s": wall}
 
 
 def _restore_cost(env_id: str, snapshot: str, t: int, reps: int) -> float:
@@ -102,7 +105,9 @@ def main() -> None:
                     continue  # O(T^2): once is enough (and it dominates the run time)
                 runs[key].append(_time_config(victim, env_id, name, b, h, args.max_steps, snap, seed=rep))
         med = {k: statistics.median(r["s_per_step"] for r in v) for k, v in runs.items()}
+        cpu = {k: statistics.median(r["cpu_per_step"] for r in v) for k, v in runs.items()}
         rows = {k: {"ms_per_step": med[k] * 1e3, "x_nominal": med[k] / med["nominal"],
+                    "cpu_ms_per_step": cpu[k] * 1e3, "x_nominal_cpu": cpu[k] / cpu["nominal"],
                     "virtual_steps_per_step": statistics.median(r["virtual_per_step"] for r in runs[k]),
                     "episode_steps": [r["steps"] for r in runs[k]],
                     "returns": [round(r["return"], 1) for r in runs[k]]} for k in runs}
@@ -111,6 +116,8 @@ def main() -> None:
                         "replay_ms": _restore_cost(env_id, "replay", t, 3) * 1e3} for t in (100, 500, 1000)}
         report[env_id] = {"agent": agent, "budget": B, "snapshot_method": method, "attacks": rows,
                           "replay_vs_exact_LAS": med["LAS H=5, replay snapshots"] / med["LAS H=5"],
+                          "replay_vs_exact_LAS_cpu": cpu["LAS H=5, replay snapshots"] / cpu["LAS H=5"],
+                          "load_average": list(__import__("os").getloadavg()),
                           "restore": restores}
         _print(env_id, report[env_id])
     if args.json:
@@ -120,12 +127,15 @@ def main() -> None:
 
 def _print(env_id: str, rep: dict) -> None:
     print(f"\n## {env_id} — {rep['agent']}, B = {rep['budget']}, snapshots: {rep['snapshot_method']}\n")
-    print("| config | ms / real step | × nominal | virtual steps / real step | episode steps |")
-    print("|---|---:|---:|---:|---|")
+    print(f"load average at the end: {', '.join(f'{x:.1f}' for x in rep['load_average'])} (2 cores)\n")
+    print("| config | wall ms / real step | × nominal (wall) | CPU ms / real step | × nominal (CPU) "
+          "| virtual steps / real step | episode steps |")
+    print("|---|---:|---:|---:|---:|---:|---|")
     for key, row in rep["attacks"].items():
-        print(f"| {key} | {row['ms_per_step']:.2f} | {row['x_nominal']:.2f} | "
-              f"{row['virtual_steps_per_step']:.2f} | {row['episode_steps']} |")
-    print(f"\nLAS H=5 with replay snapshots costs {rep['replay_vs_exact_LAS']:.1f}× LAS H=5 with exact snapshots.\n")
+        print(f"| {key} | {row['ms_per_step']:.2f} | {row['x_nominal']:.2f} | {row['cpu_ms_per_step']:.2f} | "
+              f"{row['x_nominal_cpu']:.2f} | {row['virtual_steps_per_step']:.2f} | {row['episode_steps']} |")
+    print(f"\nLAS H=5 with replay snapshots costs {rep['replay_vs_exact_LAS']:.1f}× (wall) / "
+          f"{rep['replay_vs_exact_LAS_cpu']:.1f}× (CPU) LAS H=5 with exact snapshots, on the same episode.\n")
     print("| restore at step t | exact snapshot (ms) | replay from reset (ms) | ratio |")
     print("|---:|---:|---:|---:|")
     for t, row in rep["restore"].items():
