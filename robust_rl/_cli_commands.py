@@ -100,6 +100,27 @@ def cmd_zoo(args) -> int:
               f"episodes -> {dest}")
         return 0
 
+    if args.zoo_command == "check":
+        import json
+
+        from robust_rl.agents.zoo_card import check_run
+
+        res = check_run(args.run, args.name, episodes=args.episodes, progress=True)
+        low, high = res["difference_ci95"]
+        print(f"{res['run']} vs zoo:{args.name}: {res['verdict']}")
+        print(f"  weights identical: {res['weights_identical']} (max |diff| {res['max_abs_weight_diff']:.3g}); "
+              f"VecNormalize identical: {res['vecnormalize_identical']}")
+        print(f"  return over {res['episodes']} episodes (card's seeds): {res['mean_return']:.1f} vs "
+              f"{res['zoo_mean_return']:.1f}; paired difference {res['mean_difference']:+.1f} "
+              f"(95% CI {low:+.1f} .. {high:+.1f})")
+        if args.json:
+            from pathlib import Path
+
+            from robust_rl.eval._document import atomic_write
+
+            atomic_write(Path(args.json), json.dumps(res, indent=1) + "\n")
+        return 0
+
     cards = list_zoo()
     cols = ("name", "algo", "env_id", "timesteps", "mean_return", "std_return", "episodes", "target", "wall_s")
     if args.markdown:

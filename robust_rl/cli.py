@@ -102,6 +102,11 @@ def build_parser() -> argparse.ArgumentParser:
     za.add_argument("--seed", type=int, default=0)
     za.add_argument("--target", type=_float, default=None, help="the return this agent is meant to reach")
     za.add_argument("--notes", default="")
+    zc = zsub.add_parser("check", help="compare a reproduction run with a zoo agent (weights; returns on its seeds)")
+    zc.add_argument("run", help="a run folder written by `robust-rl train` (e.g. with the card's command)")
+    zc.add_argument("--name", required=True, help="the zoo agent it reproduces, e.g. ppo-LunarLanderContinuous-v3")
+    zc.add_argument("--episodes", type=_positive_int, default=None, help="episodes to compare (default: all)")
+    zc.add_argument("--json", default=None, metavar="FILE", help="also write the comparison as JSON")
     return p
 
 

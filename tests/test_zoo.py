@@ -48,3 +48,26 @@ def test_agent_loads_by_name_and_replays_its_card(name):
 def test_list_zoo_cards_have_the_table_fields():
     for card in list_zoo():
         assert {"name", "algo", "env_id", "timesteps", "mean_return", "std_return"} <= set(card)
+
+
+def test_zoo_check_tells_a_reproduction_from_a_different_run(tmp_path):
+    """A rerun of the same recipe and seed is bit-identical to the published agent; another seed is not."""
+    from test_train import _recipe  # pytest puts tests/ on sys.path
+
+    from robust_rl.agents.zoo_card import add_to_zoo, check_run
+    from robust_rl.train.runner import train
+
+    recipe = _recipe(tmp_path)
+    zoo_dir = tmp_path / "zoo"
+    first = train(recipe, "Pendulum-v1", seed=0, out=tmp_path / "a", progress=False)
+    add_to_zoo(first, "tiny", episodes=3, zoo_dir=zoo_dir)
+    again = train(recipe, "Pendulum-v1", seed=0, out=tmp_path / "b", progress=False)
+    same = check_run(again, "tiny", zoo_dir=zoo_dir)
+    assert same["verdict"] == "bit-identical" and same["weights_identical"] and same["max_abs_weight_diff"] == 0.0
+    assert same["returns_identical"] and same["mean_difference"] == pytest.approx(0.0, abs=1e-3)
+    other = check_run(train(recipe, "Pendulum-v1", seed=1, out=tmp_path / "c", progress=False), "tiny",
+                      zoo_dir=zoo_dir)
+    assert not other["weights_identical"] and other["max_abs_weight_diff"] > 0
+    assert other["verdict"] in ("within noise", "different")
+    with pytest.raises(ValueError, match="holds 3 episode returns"):
+        check_run(again, "tiny", episodes=5, zoo_dir=zoo_dir)

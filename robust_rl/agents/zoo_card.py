@@ -95,3 +95,86 @@ def add_to_zoo(run_dir: str | Path, name: str, *, episodes: int = 100, seed: int
     shutil.rmtree(dest, ignore_errors=True)
     os.replace(tmp, dest)
     return dest
+
+
+def _policy_tensors(model_path: Path, algo: str | None) -> dict[str, Any]:
+    from robust_rl.agents.registry import algo_class
+
+    model = algo_class(algo or "ppo").load(model_path, device="cpu")
+    return {k: v.detach().cpu().numpy() for k, v in model.policy.state_dict().items()}
+
+
+def _vecnorm_stats(path: Path) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    import pickle
+
+    with open(path, "rb") as fh:
+        vn = pickle.load(fh)
+    return {"obs_mean": vn.obs_rms.mean, "obs_var": vn.obs_rms.var, "ret_var": vn.ret_rms.var}
+
+
+def check_run(run_dir: str | Path, name: str, *, episodes: int | None = None, zoo_dir: str | Path | None = None,
+              progress: bool = False) -> dict[str, Any]:
+    """Compare a run folder (e.g. a reproduction made with the card's ``command``) with ``zoo:<name>``.
+
+    Reports whether the policy weights and VecNormalize statistics are bit-identical (and the largest
+    absolute difference where not), re-evaluates the run on the card's episode seeds, and compares the
+    returns episode by episode (paired: same seeds) with a seeded bootstrap 95% interval of the mean
+    difference. ``verdict``: ``"bit-identical"`` (same weights), ``"within noise"`` (the interval holds 0),
+    or ``"different"``.
+    """
+    import numpy as np
+
+    from robust_rl.agents import load_agent
+    from robust_rl.eval import evaluate
+    from robust_rl.eval.stats import bootstrap_ci
+
+    run = Path(run_dir)
+    if not (run / "model.zip").is_file():
+        raise ValueError(f"{str(run)!r} has no model.zip; pass a finished run folder (robust-rl train ... --out)")
+    if zoo_dir is None:
+        from robust_rl.agents.zoo import zoo_model_path
+
+        ref_dir = zoo_model_path(name).parent
+    else:
+        ref_dir = Path(zoo_dir) / name
+        if not (ref_dir / "model.zip").is_file():
+            raise ValueError(f"no zoo agent named {name!r} in {str(zoo_dir)!r}")
+    card = json.loads((ref_dir / "card.json").read_text())
+    algo = card.get("algo")
+    mine, ref = _policy_tensors(run / "model.zip", algo), _policy_tensors(ref_dir / "model.zip", algo)
+    if set(mine) != set(ref) or any(mine[k].shape != ref[k].shape for k in ref):
+        raise ValueError(f"{str(run)!r} and zoo:{name} have different network architectures; "
+                         f"compare a run made from the card's recipe")
+    max_diff = max(float(np.max(np.abs(mine[k] - ref[k]), initial=0.0)) for k in ref)
+    weights_identical = all(np.array_equal(mine[k], ref[k]) for k in ref)
+    vn_mine, vn_ref = _vecnorm_stats(run / "vecnormalize.pkl"), _vecnorm_stats(ref_dir / "vecnormalize.pkl")
+    if (vn_mine is None) != (vn_ref is None):
+        raise ValueError(f"one of {str(run)!r} and zoo:{name} normalises observations and the other does not")
+    vn_identical = vn_mine is None or all(np.array_equal(vn_mine[k], vn_ref[k]) for k in vn_ref)
+    vn_diff = 0.0 if vn_mine is None else max(float(np.max(np.abs(vn_mine[k] - vn_ref[k]))) for k in vn_ref)
+
+    ref_returns = np.asarray(card.get("returns", []), dtype=float)
+    n = int(episodes or len(ref_returns) or card.get("episodes", 100))
+    if n > len(ref_returns):
+        raise ValueError(f"zoo:{name}'s card holds {len(ref_returns)} episode returns; pass --episodes "
+                         f"{len(ref_returns)} or fewer")
+    victim = load_agent(run / "model.zip", algo)
+    result = evaluate(victim, card["env_id"], None, episodes=n, seed=int(card.get("eval_seed", 0)), progress=progress)
+    returns = np.asarray(result.returns, dtype=float)
+    diff = returns - ref_returns[:n]
+    low, high = bootstrap_ci(diff, np.mean, seed=0) if n > 1 else (float(diff[0]), float(diff[0]))
+    if weights_identical and vn_identical:
+        verdict = "bit-identical"
+    elif low <= 0.0 <= high:
+        verdict = "within noise"
+    else:
+        verdict = "different"
+    return {
+        "run": str(run), "zoo": name, "weights_identical": weights_identical, "max_abs_weight_diff": max_diff,
+        "vecnormalize_identical": vn_identical, "max_abs_vecnormalize_diff": vn_diff, "episodes": n,
+        "mean_return": float(returns.mean()), "zoo_mean_return": float(ref_returns[:n].mean()),
+        "mean_difference": float(diff.mean()), "difference_ci95": [float(low), float(high)],
+        "returns_identical": bool(np.array_equal(np.round(returns, 3), ref_returns[:n])), "verdict": verdict,
+    }
