@@ -233,9 +233,9 @@ class GaussianPolicyVictim(Victim):
         if self.policy.squash_output:
             return None
         mean, std = self.params(obs) if params is None else params
-        inv_var = 1.0 / std**2
-        const = -np.log(std).sum(-1) - 0.5 * mean.shape[-1] * np.log(2 * np.pi)
+        inv_var = 1.0 / (std * std)
         density = self.surrogate_kind == "density"
+        const = -np.log(std).sum(-1) - 0.5 * mean.shape[-1] * np.log(2 * np.pi) if density else 0.0
 
         def grad(a: np.ndarray) -> np.ndarray:
             diff = a - mean

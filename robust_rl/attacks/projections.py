@@ -94,20 +94,25 @@ def project_lp_ball_np(x: np.ndarray, radius: float | np.ndarray, p: float | int
     if not np.isfinite(x).all():
         raise ValueError(f"input to project_lp_ball contains {'NaN' if np.isnan(x).any() else 'inf'}; "
                          "check the victim's outputs and the attack's step size")
-    r = np.broadcast_to(np.asarray(radius, dtype=np.float64), x.shape[:-1])
-    if not np.isfinite(r).all() or (r < 0).any():
-        raise ValueError(f"radius must be finite and >= 0, got {np.min(r)}; budgets are non-negative")
+    if isinstance(radius, float | int) and not isinstance(radius, bool):  # the common scalar case: no arrays
+        if not (math.isfinite(radius) and radius >= 0):
+            raise ValueError(f"radius must be finite and >= 0, got {radius}; budgets are non-negative")
+        r = float(radius)
+    else:
+        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), x.shape[:-1])
+        if not np.isfinite(r).all() or (r < 0).any():
+            raise ValueError(f"radius must be finite and >= 0, got {np.min(r)}; budgets are non-negative")
     if x.shape[-1] == 0:
         return x.copy()
+    r_col = r if isinstance(r, float) else r[..., None]
     if order == math.inf:
-        return np.clip(x, -r[..., None], r[..., None])
+        return np.clip(x, -r_col, r_col)
     if order == 2.0:
-        norm = np.sqrt((x * x).sum(-1))
-        out = x.copy()
-        outside = norm > r
-        if outside.any():
-            out[outside] = x[outside] * (r[outside] / norm[outside])[..., None]
-        return out
+        norm = np.sqrt(np.einsum("...i,...i->...", x, x))[..., None]
+        # Inside: factor exactly 1.0, so x comes back bit for bit; outside: rescale onto the sphere.
+        return x * np.where(norm > r_col, r_col / np.where(norm > 0.0, norm, 1.0), 1.0)
+    if isinstance(r, float):
+        r = np.full(x.shape[:-1], r)
     norm = np.abs(x).sum(-1)
     outside = norm > r
     out = x.copy()
