@@ -60,7 +60,9 @@ def test_run_folder_contents(tmp_path):
 
 
 def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
-    recipe = _recipe(tmp_path, n_timesteps=6144, checkpoint_freq=1024, eval_freq=2048)
+    # checkpoint_freq is not a multiple of the 128-step rollout: checkpoints land on rollout boundaries anyway,
+    # so the resumed run ends where an uninterrupted one does (ceil(6000 / 128) * 128 = 6016 steps).
+    recipe = _recipe(tmp_path, n_timesteps=6000, checkpoint_freq=1000, eval_freq=2000)
     out = tmp_path / "runs"
     cmd = [sys.executable, "-m", "robust_rl.cli", "train", str(recipe), "--env", "Pendulum-v1", "--out", str(out),
            "--no-progress"]
@@ -74,13 +76,13 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
     done = sorted(ckpts.glob("step-*/meta.json"))
     assert done, "no checkpoint before the kill"
     resumed_from = json.loads(done[-1].read_text())["num_timesteps"]
-    assert 0 < resumed_from < 6144
+    assert 0 < resumed_from < 6000 and resumed_from % 128 == 0
     assert subprocess.run(cmd, capture_output=True, timeout=300).returncode == 0
     run = out / "ppo-Pendulum-v1-s0"
     final = json.loads((run / "done.json").read_text())
-    assert final["num_timesteps"] == 6144  # continued from the checkpoint, not restarted
+    assert final["num_timesteps"] == 6016  # continued from the checkpoint, not restarted, same step count
     evals = np.load(run / "evaluations.npz")
-    assert list(evals["timesteps"]) == [2048, 4096, 6144]  # the same schedule as an uninterrupted run
+    assert list(evals["timesteps"]) == [2000, 4000, 6000]  # the same schedule as an uninterrupted run
 
 
 def test_fine_tuning_applies_the_recipe_to_the_loaded_model(tmp_path):

@@ -125,14 +125,28 @@ def _callbacks(run_dir: Path, model_env, eval_env, runner: dict, n_envs: int, ch
             self.next = None
 
         def _on_training_start(self) -> None:
-            self.next = (self.num_timesteps // self.every + 1) * self.every
+            from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
-        def _on_step(self) -> bool:
+            self.next = (self.num_timesteps // self.every + 1) * self.every
+            # On-policy: save at rollout boundaries only, so that a resumed run trains on the same number of
+            # whole rollouts and ends at the same step count as an uninterrupted one.
+            self.on_policy = isinstance(self.model, OnPolicyAlgorithm)
+
+        def _maybe_save(self) -> None:
             if self.num_timesteps >= self.next:
                 checkpointer.save(self.model, wall_offset + time.time() - self.t0,
                                   cpu_offset + time.process_time() - self.c0)
-                self.next += self.every
+                while self.next <= self.num_timesteps:
+                    self.next += self.every
+
+        def _on_step(self) -> bool:
+            if not self.on_policy:
+                self._maybe_save()
             return True
+
+        def _on_rollout_end(self) -> None:
+            if self.on_policy:
+                self._maybe_save()
 
     class CpuBudget(BaseCallback):
         """Stop learning once this process has used ``budget`` CPU seconds (over all resumes)."""
