@@ -31,6 +31,10 @@ from robust_rl.envs import capture, make_env, restore
 from robust_rl.eval import evaluate
 
 BUDGETS = {"Hopper-v5": 3.0, "LunarLanderContinuous-v3": 4.0}
+# A budget small enough that the zoo agent survives the full 1000 steps under LAS H=5 (Hopper: the return
+# stays at ~3490 of 3510), so that the exact-vs-replay comparison also covers a full-length episode: at the
+# paper's budget the attacked hopper falls after ~130 steps and replay never gets far from reset.
+LONG_BUDGETS = {"Hopper-v5": 0.1}
 
 
 def _victim(env_id: str, override: dict[str, str]):
@@ -87,6 +91,7 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--no-long", action="store_true", help="skip the full-episode exact-vs-replay pair")
     parser.add_argument("--agent", action="append", default=[], metavar="ENV=PATH",
                         help="use this model for ENV instead of zoo:ppo-ENV (repeatable)")
     args = parser.parse_args()
@@ -98,6 +103,10 @@ def main() -> None:
         configs = {"nominal": ("none", B, 5, "auto"), "MAS (b=B/5)": ("mas", B, 5, "auto"),
                    "LAS H=5": ("las", B, 5, "auto"), "LAS H=10": ("las", B, 10, "auto"),
                    "LAS H=5, replay snapshots": ("las", B, 5, "replay")}
+        long_b = LONG_BUDGETS.get(env_id) if not args.no_long else None
+        if long_b is not None:
+            configs[f"LAS H=5 B={long_b} (full episode)"] = ("las", long_b, 5, "auto")
+            configs[f"LAS H=5 B={long_b} (full episode), replay snapshots"] = ("las", long_b, 5, "replay")
         runs = {k: [] for k in configs}
         for rep in range(args.repeats):
             for key, (name, b, h, snap) in configs.items():
@@ -118,11 +127,20 @@ def main() -> None:
                           "replay_vs_exact_LAS": med["LAS H=5, replay snapshots"] / med["LAS H=5"],
                           "replay_vs_exact_LAS_cpu": cpu["LAS H=5, replay snapshots"] / cpu["LAS H=5"],
                           "load_average": list(__import__("os").getloadavg()),
+                          **_long_ratios(long_b, med, cpu),
                           "restore": restores}
         _print(env_id, report[env_id])
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=1))
+
+
+def _long_ratios(long_b, med, cpu) -> dict:
+    if long_b is None:
+        return {}
+    exact, replay = f"LAS H=5 B={long_b} (full episode)", f"LAS H=5 B={long_b} (full episode), replay snapshots"
+    return {"long_budget": long_b, "replay_vs_exact_LAS_long": med[replay] / med[exact],
+            "replay_vs_exact_LAS_long_cpu": cpu[replay] / cpu[exact]}
 
 
 def _print(env_id: str, rep: dict) -> None:
@@ -135,7 +153,12 @@ def _print(env_id: str, rep: dict) -> None:
         print(f"| {key} | {row['ms_per_step']:.2f} | {row['x_nominal']:.2f} | {row['cpu_ms_per_step']:.2f} | "
               f"{row['x_nominal_cpu']:.2f} | {row['virtual_steps_per_step']:.2f} | {row['episode_steps']} |")
     print(f"\nLAS H=5 with replay snapshots costs {rep['replay_vs_exact_LAS']:.1f}× (wall) / "
-          f"{rep['replay_vs_exact_LAS_cpu']:.1f}× (CPU) LAS H=5 with exact snapshots, on the same episode.\n")
+          f"{rep['replay_vs_exact_LAS_cpu']:.1f}× (CPU) LAS H=5 with exact snapshots, on the same episode.")
+    if "long_budget" in rep:
+        print(f"On a full-length episode (B = {rep['long_budget']}): replay costs "
+              f"{rep['replay_vs_exact_LAS_long']:.1f}× (wall) / "
+              f"{rep['replay_vs_exact_LAS_long_cpu']:.1f}× (CPU) exact snapshots.")
+    print()
     print("| restore at step t | exact snapshot (ms) | replay from reset (ms) | ratio |")
     print("|---:|---:|---:|---:|")
     for t, row in rep["restore"].items():

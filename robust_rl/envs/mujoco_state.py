@@ -9,7 +9,6 @@ this does not (tests check bit-identical trajectories). Capture and restore cost
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,7 +65,8 @@ def capture_mujoco(env: gym.Env, env_id: str) -> MujocoSnapshot:
         for w in _wrappers(env)
         for attr in _WRAPPER_ATTRS.get(type(w).__name__, ())
     )
-    return MujocoSnapshot(env_id, state, copy.deepcopy(base.np_random.bit_generator.state), wrapper_state)
+    # The getter builds a fresh dict each call and the setter copies values in: no deepcopy needed either way.
+    return MujocoSnapshot(env_id, state, base.np_random.bit_generator.state, wrapper_state)
 
 
 def restore_mujoco(env: gym.Env, snap: MujocoSnapshot) -> None:
@@ -79,7 +79,7 @@ def restore_mujoco(env: gym.Env, snap: MujocoSnapshot) -> None:
                          f"({snap.physics.shape[0]} state values); restore into an env of the same id")
     mujoco.mj_setState(base.model, base.data, snap.physics, spec)
     mujoco.mj_forward(base.model, base.data)  # derived quantities (positions, contacts) consistent again
-    base.np_random.bit_generator.state = copy.deepcopy(snap.rng_state)
+    base.np_random.bit_generator.state = snap.rng_state
     by_class = {}
     for cls, attr, value in snap.wrapper_state:
         by_class.setdefault(cls, []).append((attr, value))
