@@ -108,7 +108,7 @@ def project_lp_ball_np(x: np.ndarray, radius: float | np.ndarray, p: float | int
     if order == math.inf:
         return np.clip(x, -r_col, r_col)
     if order == 2.0:
-        norm = np.sqrt(np.einsum("...i,...i->...", x, x))[..., None]
+        norm = np.sqrt((x * x).sum(-1))[..., None]
         # Inside: factor exactly 1.0, so x comes back bit for bit; outside: rescale onto the sphere.
         return x * np.where(norm > r_col, r_col / np.where(norm > 0.0, norm, 1.0), 1.0)
     if isinstance(r, float):
