@@ -107,9 +107,10 @@ def cmd_zoo(args) -> int:
 
         res = check_run(args.run, args.name, episodes=args.episodes, progress=True)
         low, high = res["difference_ci95"]
+        vn = res["vecnormalize_identical"]
         print(f"{res['run']} vs zoo:{args.name}: {res['verdict']}")
         print(f"  weights identical: {res['weights_identical']} (max |diff| {res['max_abs_weight_diff']:.3g}); "
-              f"VecNormalize identical: {res['vecnormalize_identical']}")
+              f"VecNormalize identical: {'n/a (not used)' if vn is None else vn}")
         print(f"  return over {res['episodes']} episodes (card's seeds): {res['mean_return']:.1f} vs "
               f"{res['zoo_mean_return']:.1f}; paired difference {res['mean_difference']:+.1f} "
               f"(95% CI {low:+.1f} .. {high:+.1f})")

@@ -64,6 +64,7 @@ def test_zoo_check_tells_a_reproduction_from_a_different_run(tmp_path):
     again = train(recipe, "Pendulum-v1", seed=0, out=tmp_path / "b", progress=False)
     same = check_run(again, "tiny", zoo_dir=zoo_dir)
     assert same["verdict"] == "bit-identical" and same["weights_identical"] and same["max_abs_weight_diff"] == 0.0
+    assert same["vecnormalize_identical"] is True  # the tiny recipe normalises observations
     assert same["returns_identical"] and same["mean_difference"] == pytest.approx(0.0, abs=1e-3)
     other = check_run(train(recipe, "Pendulum-v1", seed=1, out=tmp_path / "c", progress=False), "tiny",
                       zoo_dir=zoo_dir)

@@ -152,7 +152,7 @@ def check_run(run_dir: str | Path, name: str, *, episodes: int | None = None, zo
     vn_mine, vn_ref = _vecnorm_stats(run / "vecnormalize.pkl"), _vecnorm_stats(ref_dir / "vecnormalize.pkl")
     if (vn_mine is None) != (vn_ref is None):
         raise ValueError(f"one of {str(run)!r} and zoo:{name} normalises observations and the other does not")
-    vn_identical = vn_mine is None or all(np.array_equal(vn_mine[k], vn_ref[k]) for k in vn_ref)
+    vn_identical = None if vn_mine is None else all(np.array_equal(vn_mine[k], vn_ref[k]) for k in vn_ref)
     vn_diff = 0.0 if vn_mine is None else max(float(np.max(np.abs(vn_mine[k] - vn_ref[k]))) for k in vn_ref)
 
     ref_returns = np.asarray(card.get("returns", []), dtype=float)
@@ -165,7 +165,7 @@ def check_run(run_dir: str | Path, name: str, *, episodes: int | None = None, zo
     returns = np.asarray(result.returns, dtype=float)
     diff = returns - ref_returns[:n]
     low, high = bootstrap_ci(diff, np.mean, seed=0) if n > 1 else (float(diff[0]), float(diff[0]))
-    if weights_identical and vn_identical:
+    if weights_identical and vn_identical is not False:
         verdict = "bit-identical"
     elif low <= 0.0 <= high:
         verdict = "within noise"
