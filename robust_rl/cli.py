@@ -134,11 +134,30 @@ def _dispatch(args) -> int:
     return _cli_commands.dispatch(args)
 
 
+def _sigterm_as_interrupt():
+    """SIGTERM (kill, a scheduler's preemption) unwinds like Ctrl-C: worker pools are stopped and the
+    "rerun to resume" message is printed; work already saved stays saved. Returns the previous handler."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):  # pragma: no cover - not the main interpreter
+        return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2, one line already printed)
         return int(exc.code or 0)
+    previous = _sigterm_as_interrupt()
     try:
         return _dispatch(args)
     except (ValueError, FileNotFoundError) as exc:
@@ -149,6 +168,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("robust-rl: interrupted (finished work is saved; rerun the same command to resume)",
               file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -105,6 +105,61 @@ def test_killed_sweep_resumes_without_recomputing(tiny_models, tmp_path):
     assert len(after) == 7 and len(pd.read_csv(out / "results.csv")) == 14
 
 
+def _worker_pids(parent: int) -> list[int]:
+    """PIDs of the multiprocessing workers whose parent is ``parent`` (Linux /proc)."""
+    from pathlib import Path
+
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == parent and b"spawn_main" in cmdline:
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+def _alive(pid: int) -> bool:
+    from pathlib import Path
+
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
+def test_killing_a_sweep_stops_its_workers(tiny_models, tmp_path, how):
+    """No orphaned workers keep burning CPU after the sweep is killed; SIGTERM exits like Ctrl-C (130)."""
+    import signal
+
+    grid = _grid(tmp_path, tiny_models("ppo", "Pendulum-v1"), budgets=[0.5, 1.0, 1.5], max_steps=200,
+                 episodes=3)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "robust_rl.cli", "sweep", str(grid), "--out", str(out), "--workers", "2",
+           "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    workers: list[int] = []
+    while time.time() < deadline and len(workers) < 2:
+        time.sleep(0.1)
+        workers = _worker_pids(proc.pid)
+    assert len(workers) == 2, "the sweep did not start two workers"
+    while time.time() < deadline and not list((out / "cells").glob("*.json")):
+        time.sleep(0.05)
+    proc.send_signal(getattr(signal, how))
+    rc = proc.wait(timeout=60)
+    if how == "SIGTERM":
+        assert rc == 130 and b"rerun the same command to resume" in proc.stderr.read()
+    deadline = time.time() + 30
+    while time.time() < deadline and any(_alive(p) for p in workers):
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in workers), "workers outlived the killed sweep"
+
+
 def test_two_workers_give_the_same_results(tiny_models, tmp_path):
     grid = _grid(tmp_path, tiny_models("ppo", "Pendulum-v1"))
     one = pd.read_csv(sweep(grid, tmp_path / "a", progress=False) / "results.csv", keep_default_na=False)

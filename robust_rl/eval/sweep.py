@@ -80,6 +80,37 @@ def run_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
 def _init_worker(queue) -> None:
     global _QUEUE
     _QUEUE = queue
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    """A worker whose sweep was killed (even with SIGKILL) exits instead of finishing cells nobody waits for:
+    PR_SET_PDEATHSIG on Linux, else a thread that notices the re-parenting."""
+    import os
+    import signal
+    import sys
+
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0:  # PR_SET_PDEATHSIG = 1
+                if os.getppid() != parent:  # the parent died before the call took effect
+                    os._exit(1)
+                return
+        except OSError:
+            pass
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="robust-rl-parent-watch").start()
 
 
 def _finished(out: Path, cell: dict[str, Any]) -> bool:
@@ -138,8 +169,9 @@ def _run_pool(todo, out, workers, bars) -> None:
 
     ctx = mp.get_context("spawn")  # torch is loaded here; spawn keeps workers clean
     queue = ctx.Manager().Queue() if bars.enabled else None
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                                initargs=(queue,)) as pool:
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                  initargs=(queue,))
+    try:
         pending = {pool.submit(run_cell, c, str(out)) for c in todo}
         while pending:
             done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
@@ -148,6 +180,15 @@ def _run_pool(todo, out, workers, bars) -> None:
                 fut.result()  # re-raise a worker's error here (finished cells stay saved)
                 bars.cell_done()
         bars.drain(queue)
+    except BaseException:
+        # Ctrl-C, SIGTERM or a failed cell: stop the other workers now rather than wait for their cells
+        # (finished cells are on disk; a rerun resumes from them).
+        procs = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.terminate()
+        raise
+    pool.shutdown(wait=True)
 
 
 def _run_ray(todo, out, workers, bars, address) -> None:
