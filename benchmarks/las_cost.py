@@ -9,7 +9,8 @@ so that the ratios are meaningful on a shared, noisy machine. Usage:
 Wall time and this process's CPU time are both reported: on a loaded machine CPU time is the robust one for
 in-process simulators (MuJoCo); for Box2D the env servers' CPU time is not in it. Reported per env: time per
 real env step for nominal, MAS (b = B/H), LAS (H = 5, 10) with the exact
-snapshot method, and LAS (H = 5) with replay-from-reset snapshots (the authors' approach); the LAS floor
+snapshot method, and LAS (H = 5) with replay-from-reset snapshots (the authors' approach); nominal, MAS and LAS with 8
+episodes run as one vectorised batch (as sweeps run them; ratios to the batched nominal run); the LAS floor
 (1 + virtual steps per real step); and the cost of one restore at t = 100/500/1000 by snapshot vs replay.
 """
 
@@ -52,10 +53,10 @@ def _victim(env_id: str, override: dict[str, str]):
     return load_agent(path), "untrained PPO [256, 256] (no zoo agent found)"
 
 
-def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed):
+def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed, n_envs=1):
     attack = None if attack_name == "none" else make_attack(attack_name, budget=B, horizon=H)
     t0, c0 = time.perf_counter(), time.process_time()
-    result = evaluate(victim, env_id, attack, episodes=1, seed=seed, n_envs=1, max_steps=max_steps,
+    result = evaluate(victim, env_id, attack, episodes=n_envs, seed=seed, n_envs=n_envs, max_steps=max_steps,
                       snapshot=snapshot)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     steps = result.config["env_steps"]
@@ -92,6 +93,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", default=None)
     parser.add_argument("--no-long", action="store_true", help="skip the full-episode exact-vs-replay pair")
+    parser.add_argument("--batch", type=int, default=8, help="also time N episodes run as one batch (1: skip)")
     parser.add_argument("--agent", action="append", default=[], metavar="ENV=PATH",
                         help="use this model for ENV instead of zoo:ppo-ENV (repeatable)")
     args = parser.parse_args()
@@ -103,20 +105,30 @@ def main() -> None:
         configs = {"nominal": ("none", B, 5, "auto"), "MAS (b=B/5)": ("mas", B, 5, "auto"),
                    "LAS H=5": ("las", B, 5, "auto"), "LAS H=10": ("las", B, 10, "auto"),
                    "LAS H=5, replay snapshots": ("las", B, 5, "replay")}
+        if args.batch > 1:  # episodes run as one vectorised batch, as sweeps run them: per-step overhead shared
+            configs.update({f"nominal, {args.batch} envs batched": ("none", B, 5, "auto", args.batch),
+                            f"MAS (b=B/5), {args.batch} envs batched": ("mas", B, 5, "auto", args.batch),
+                            f"LAS H=5, {args.batch} envs batched": ("las", B, 5, "auto", args.batch)})
         long_b = LONG_BUDGETS.get(env_id) if not args.no_long else None
         if long_b is not None:
             configs[f"LAS H=5 B={long_b} (full episode)"] = ("las", long_b, 5, "auto")
             configs[f"LAS H=5 B={long_b} (full episode), replay snapshots"] = ("las", long_b, 5, "replay")
         runs = {k: [] for k in configs}
+        for name, b, h, snap, *batch in configs.values():  # warm-up: imports, caches, env spares
+            _time_config(victim, env_id, name, b, h, 10, snap, seed=0, n_envs=batch[0] if batch else 1)
         for rep in range(args.repeats):
-            for key, (name, b, h, snap) in configs.items():
+            for key, (name, b, h, snap, *batch) in configs.items():
                 if snap == "replay" and rep > 0:
                     continue  # O(T^2): once is enough (and it dominates the run time)
-                runs[key].append(_time_config(victim, env_id, name, b, h, args.max_steps, snap, seed=rep))
+                runs[key].append(_time_config(victim, env_id, name, b, h, args.max_steps, snap, seed=rep,
+                                              n_envs=batch[0] if batch else 1))
         med = {k: statistics.median(r["s_per_step"] for r in v) for k, v in runs.items()}
         cpu = {k: statistics.median(r["cpu_per_step"] for r in v) for k, v in runs.items()}
-        rows = {k: {"ms_per_step": med[k] * 1e3, "x_nominal": med[k] / med["nominal"],
-                    "cpu_ms_per_step": cpu[k] * 1e3, "x_nominal_cpu": cpu[k] / cpu["nominal"],
+        def base(k):  # batched configs are compared with the batched nominal run
+            return f"nominal, {args.batch} envs batched" if "batched" in k else "nominal"
+
+        rows = {k: {"ms_per_step": med[k] * 1e3, "x_nominal": med[k] / med[base(k)],
+                    "cpu_ms_per_step": cpu[k] * 1e3, "x_nominal_cpu": cpu[k] / cpu[base(k)],
                     "virtual_steps_per_step": statistics.median(r["virtual_per_step"] for r in runs[k]),
                     "episode_steps": [r["steps"] for r in runs[k]],
                     "returns": [round(r["return"], 1) for r in runs[k]]} for k in runs}
