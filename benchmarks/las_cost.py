@@ -6,12 +6,15 @@ so that the ratios are meaningful on a shared, noisy machine. Usage:
     python benchmarks/las_cost.py                      # Hopper-v5 and LunarLanderContinuous-v3, zoo PPO agents
     python benchmarks/las_cost.py --envs Hopper-v5 --max-steps 1000 --repeats 3 --json benchmarks/results/las_cost.json
 
-Wall time and this process's CPU time are both reported: on a loaded machine CPU time is the robust one for
-in-process simulators (MuJoCo); for Box2D the env servers' CPU time is not in it. Reported per env: time per
-real env step for nominal, MAS (b = B/H), LAS (H = 5, 10) with the exact
-snapshot method, and LAS (H = 5) with replay-from-reset snapshots (the authors' approach); nominal, MAS and LAS with 8
-episodes run as one vectorised batch (as sweeps run them; ratios to the batched nominal run); the LAS floor
-(1 + virtual steps per real step); and the cost of one restore at t = 100/500/1000 by snapshot vs replay.
+The fixed cost of each evaluate() call (env construction, reset, first step; measured with max_steps=1)
+is subtracted before dividing by the step count. Wall time and this process's CPU time are both reported:
+on a loaded machine CPU time is the robust one for in-process simulators (MuJoCo); for Box2D the env
+servers' CPU time is not in it. Reported per env: time per real env step for nominal, MAS (b = B/H), LAS
+(H = 5, 10) with the exact snapshot method, and LAS (H = 5) with replay-from-reset snapshots (the authors'
+approach); nominal, MAS and LAS with 8 episodes run as one vectorised batch (as sweeps run them; ratios to
+the batched nominal run); on Hopper, LAS at a budget the agent survives for 1000 steps, exact vs replay;
+the LAS floor (1 + virtual steps per real step); and the cost of one restore at t = 100/500/1000 by
+snapshot vs replay.
 """
 
 from __future__ import annotations
@@ -62,7 +65,7 @@ def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed, n
     steps = result.config["env_steps"]
     return {"s_per_step": wall / steps, "cpu_per_step": cpu / steps, "steps": steps,
             "virtual_per_step": result.config["virtual_steps"] / steps, "return": result.mean_return,
-            "wall_s": wall}
+            "wall_s": wall, "cpu_s": cpu}
 
 
 def _restore_cost(env_id: str, snapshot: str, t: int, reps: int) -> float:
@@ -114,14 +117,27 @@ def main() -> None:
             configs[f"LAS H=5 B={long_b} (full episode)"] = ("las", long_b, 5, "auto")
             configs[f"LAS H=5 B={long_b} (full episode), replay snapshots"] = ("las", long_b, 5, "replay")
         runs = {k: [] for k in configs}
+        setups = {k: [] for k in configs}
         for name, b, h, snap, *batch in configs.values():  # warm-up: imports, caches, env spares
             _time_config(victim, env_id, name, b, h, 10, snap, seed=0, n_envs=batch[0] if batch else 1)
         for rep in range(args.repeats):
             for key, (name, b, h, snap, *batch) in configs.items():
+                n = batch[0] if batch else 1
+                # The fixed cost of an evaluate() call (building the envs, reset, the first step) is measured
+                # with max_steps=1 and taken out, so that short attacked episodes are not charged more of it
+                # per step than 1000-step nominal ones.
+                setups[key].append(_time_config(victim, env_id, name, b, h, 1, snap, seed=rep, n_envs=n))
                 if snap == "replay" and rep > 0:
                     continue  # O(T^2): once is enough (and it dominates the run time)
-                runs[key].append(_time_config(victim, env_id, name, b, h, args.max_steps, snap, seed=rep,
-                                              n_envs=batch[0] if batch else 1))
+                runs[key].append(_time_config(victim, env_id, name, b, h, args.max_steps, snap, seed=rep, n_envs=n))
+        for key in configs:
+            fixed_w = statistics.median(r["wall_s"] for r in setups[key])
+            fixed_c = statistics.median(r["cpu_s"] for r in setups[key])
+            fixed_n = statistics.median(r["steps"] for r in setups[key])
+            for r in runs[key]:
+                r["s_per_step"] = max(0.0, r["wall_s"] - fixed_w) / max(1, r["steps"] - fixed_n)
+                r["cpu_per_step"] = max(0.0, r["cpu_s"] - fixed_c) / max(1, r["steps"] - fixed_n)
+                r["setup_ms"] = fixed_w * 1e3
         med = {k: statistics.median(r["s_per_step"] for r in v) for k, v in runs.items()}
         cpu = {k: statistics.median(r["cpu_per_step"] for r in v) for k, v in runs.items()}
         def base(k):  # batched configs are compared with the batched nominal run
@@ -131,6 +147,7 @@ def main() -> None:
                     "cpu_ms_per_step": cpu[k] * 1e3, "x_nominal_cpu": cpu[k] / cpu[base(k)],
                     "virtual_steps_per_step": statistics.median(r["virtual_per_step"] for r in runs[k]),
                     "episode_steps": [r["steps"] for r in runs[k]],
+                    "setup_ms": runs[k][0]["setup_ms"],
                     "returns": [round(r["return"], 1) for r in runs[k]]} for k in runs}
         method = "mujoco" if "mujoco" in make_env(env_id).__class__.__name__.lower() else "fork"
         restores = {t: {"snapshot_ms": _restore_cost(env_id, "auto", t, 50) * 1e3,
