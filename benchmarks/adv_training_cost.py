@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
 from pathlib import Path
@@ -46,11 +47,11 @@ def _time(env_id: str, adversary, timesteps: int, recipe: str) -> float:
         venv = AdversarialActionVecEnv(venv, build_attack(adversary, seed=0), prob=1.0)
         callbacks.append(AdversarialTrainingCallback(prob=1.0))
     model = cls(env=venv, seed=0, device="cpu", **kwargs)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(timesteps, callback=callbacks)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     venv.close()
-    return model.num_timesteps / wall
+    return model.num_timesteps / wall, model.num_timesteps / cpu
 
 
 def main() -> None:
@@ -63,19 +64,28 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     rates: dict[str, list[float]] = {k: [] for k in CONFIGS}
+    cpu_rates: dict[str, list[float]] = {k: [] for k in CONFIGS}
     for _ in range(args.repeats):
         for name, adv in CONFIGS.items():
-            rates[name].append(_time(args.env, adv, args.timesteps, args.recipe))
-            print(f"{name}: {rates[name][-1]:.0f} steps/s", flush=True)
-    base = statistics.median(rates["plain"])
+            wall_rate, cpu_rate = _time(args.env, adv, args.timesteps, args.recipe)
+            rates[name].append(wall_rate)
+            cpu_rates[name].append(cpu_rate)
+            print(f"{name}: {wall_rate:.0f} steps/s (wall), {cpu_rate:.0f} steps per CPU-s", flush=True)
+    base, base_cpu = statistics.median(rates["plain"]), statistics.median(cpu_rates["plain"])
+    load = os.getloadavg()
     print(f"\n## {args.env}, PPO ({args.recipe}), {args.timesteps} steps x {args.repeats} repeats\n")
-    print("| config | steps/s (median) | cost per step vs plain |\n|---|---:|---:|")
+    print(f"load average at the end: {', '.join(f'{x:.1f}' for x in load)}; CPU = this process only "
+          "(env servers of Box2D envs not included)\n")
+    print("| config | steps/s (wall, median) | cost per step vs plain (wall) | cost per step vs plain (CPU) |")
+    print("|---|---:|---:|---:|")
     for name in CONFIGS:
-        med = statistics.median(rates[name])
-        print(f"| {name} | {med:.0f} | {base / med:.2f}x |")
+        med, med_cpu = statistics.median(rates[name]), statistics.median(cpu_rates[name])
+        print(f"| {name} | {med:.0f} | {base / med:.2f}x | {base_cpu / med_cpu:.2f}x |")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"env": args.env, "rates": rates}, indent=1))
+        Path(args.json).write_text(json.dumps({"env": args.env, "recipe": args.recipe, "timesteps": args.timesteps,
+                                               "rates": rates, "cpu_rates": cpu_rates, "load_average": load},
+                                              indent=1))
 
 
 if __name__ == "__main__":
