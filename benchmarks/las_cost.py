@@ -68,6 +68,16 @@ def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed, n
             "wall_s": wall, "cpu_s": cpu}
 
 
+def snapshot_method_of(env_id: str) -> str:
+    from robust_rl.envs import snapshot_method
+
+    env = make_env(env_id)
+    try:
+        return snapshot_method(env)
+    finally:
+        env.close()
+
+
 def _restore_cost(env_id: str, snapshot: str, t: int, reps: int) -> float:
     """Seconds per restore of a state reached after t steps (the same seeded random actions for both
     methods; the episode is not reset when it ends, so replay always re-applies exactly t actions)."""
@@ -108,6 +118,8 @@ def main() -> None:
         configs = {"nominal": ("none", B, 5, "auto"), "MAS (b=B/5)": ("mas", B, 5, "auto"),
                    "LAS H=5": ("las", B, 5, "auto"), "LAS H=10": ("las", B, 10, "auto"),
                    "LAS H=5, replay snapshots": ("las", B, 5, "replay")}
+        if snapshot_method_of(env_id) == "hybrid":  # the two methods the hybrid combines, on their own
+            configs["LAS H=5, fork snapshots only"] = ("las", B, 5, "fork")
         if args.batch > 1:  # episodes run as one vectorised batch, as sweeps run them: per-step overhead shared
             configs.update({f"nominal, {args.batch} envs batched": ("none", B, 5, "auto", args.batch),
                             f"MAS (b=B/5), {args.batch} envs batched": ("mas", B, 5, "auto", args.batch),
@@ -149,7 +161,7 @@ def main() -> None:
                     "episode_steps": [r["steps"] for r in runs[k]],
                     "setup_ms": runs[k][0]["setup_ms"],
                     "returns": [round(r["return"], 1) for r in runs[k]]} for k in runs}
-        method = "mujoco" if "mujoco" in make_env(env_id).__class__.__name__.lower() else "fork"
+        method = snapshot_method_of(env_id)
         restores = {t: {"snapshot_ms": _restore_cost(env_id, "auto", t, 50) * 1e3,
                         "replay_ms": _restore_cost(env_id, "replay", t, 3) * 1e3} for t in (100, 500, 1000)}
         report[env_id] = {"agent": agent, "budget": B, "snapshot_method": method, "attacks": rows,

@@ -122,7 +122,8 @@ def test_replay_snapshots_are_exact_too():
 
 
 def test_methods_per_family():
-    for env_id, method in [("Hopper-v5", "mujoco"), ("BipedalWalker-v3", "fork"), ("Pendulum-v1", "fork")]:
+    for env_id, method in [("Hopper-v5", "mujoco"), ("BipedalWalker-v3", "fork"),
+                           ("LunarLanderContinuous-v3", "hybrid"), ("Pendulum-v1", "fork")]:
         env = make_env(env_id)
         assert snapshot_method(env) == method
         env.close()
@@ -157,7 +158,7 @@ def test_unknown_env_id_names_close_matches():
 def test_remote_env_reports_server_errors():
     from robust_rl.envs.remote import EnvServerError
 
-    env = make_env("LunarLanderContinuous-v3")
+    env = make_env("LunarLanderContinuous-v3", snapshot="fork")
     try:
         env.reset(seed=0)
         with pytest.raises(EnvServerError, match="no_such_method"):
@@ -166,3 +167,86 @@ def test_remote_env_reports_server_errors():
         assert obs.shape == (8,)
     finally:
         env.close()
+
+
+def test_replay_is_refused_where_it_would_drift():
+    """BipedalWalker keeps its Box2D world across resets: replayed states drift, so replay is an error."""
+    for method in ("replay", "hybrid"):
+        with pytest.raises(ValueError, match="not exact for 'BipedalWalker-v3'.*snapshot='fork'"):
+            make_env("BipedalWalker-v3", snapshot=method)
+
+
+@pytest.mark.parametrize("env_id", ["LunarLanderContinuous-v3"])
+def test_hybrid_snapshots_are_exact_on_both_sides_of_the_switch(env_id):
+    """Replay snapshots before ``switch_at``, forks after (the episode moves into a server), and back: every
+    restore reproduces the fork-only env bit for bit, and the nominal episode never notices the move."""
+    from robust_rl.envs.hybrid import HybridExactEnv
+
+    env, ref = HybridExactEnv(env_id, {}, switch_at=10), make_env(env_id, snapshot="fork")
+    try:
+        env.reset(seed=21)
+        ref.reset(seed=21)
+        actions = _actions(ref, 60, seed=5)
+        _identical(_rollout(env, actions[:5]), _rollout(ref, actions[:5]))
+        young = capture(env)  # t = 5: a replay snapshot, the env stays in-process
+        assert env.where == "local"
+        _identical(_rollout(env, actions[5:15]), _rollout(ref, actions[5:15]))
+        old = capture(env)  # t = 15: the episode moves into an env server
+        assert env.where == "server" and env.elapsed_steps == 15
+        ref_old = capture(ref)
+        planned = _actions(ref, 30, seed=6)
+        reference = _rollout(ref, planned)
+        _identical(_rollout(env, planned), reference)
+        _rollout(env, _actions(ref, 10, seed=7))  # diverge
+        restore(env, old)
+        _identical(_rollout(env, planned), reference)
+        restore(env, young)  # back in-process
+        assert env.where == "local"
+        restore(ref, ref_old)
+        fresh = make_env(env_id, snapshot="fork")
+        fresh.reset(seed=21)
+        _rollout(fresh, actions[:5])
+        _identical(_rollout(env, actions[5:25]), _rollout(fresh, actions[5:25]))
+        fresh.close()
+    finally:
+        env.close()
+        ref.close()
+
+
+def test_hybrid_seedless_reset_after_the_move_continues_the_random_stream():
+    from robust_rl.envs.hybrid import HybridExactEnv
+
+    env, ref = HybridExactEnv("LunarLanderContinuous-v3", {}, switch_at=4), make_env(
+        "LunarLanderContinuous-v3", snapshot="fork")
+    try:
+        env.reset(seed=2)
+        ref.reset(seed=2)
+        actions = _actions(ref, 80, seed=8)
+        _identical(_rollout(env, actions[:10]), _rollout(ref, actions[:10]))
+        fork(env).close()  # t = 10 >= 4: moved into a server
+        assert env.where == "server"
+        _identical(_rollout(env, actions[10:]), _rollout(ref, actions[10:]))
+        o1, _ = env.reset()  # no seed: the next episode draws from the env's RNG where the server left it
+        o2, _ = ref.reset()
+        assert env.where == "local" and np.array_equal(o1, o2)
+        _identical(_rollout(env, actions[:30]), _rollout(ref, actions[:30]))
+    finally:
+        env.close()
+        ref.close()
+
+
+def test_las_gives_identical_results_with_every_snapshot_method(monkeypatch):
+    """Exact is exact: the same LAS evaluation through replay, forks and the hybrid (switching mid-episode)."""
+    import robust_rl.envs.hybrid as hybrid
+    from robust_rl.agents import load_agent
+    from robust_rl.attacks import LAS
+    from robust_rl.eval import evaluate
+
+    monkeypatch.setattr(hybrid, "HYBRID_SWITCH_AT", 12)
+    victim = load_agent("zoo:ppo-LunarLanderContinuous-v3")
+    runs = {}
+    for method in ("fork", "replay", "hybrid"):
+        res = evaluate(victim, "LunarLanderContinuous-v3", LAS(budget=4, horizon=5, steps=5), episodes=2, seed=3,
+                       max_steps=40, snapshot=method)
+        runs[method] = [(r["return"], r["length"], r["spent_l2"]) for r in res.to_records()]
+    assert runs["fork"] == runs["replay"] == runs["hybrid"]

@@ -7,6 +7,7 @@ an exact O(1) copy of everything (Box2D's C memory, the wrappers, the RNGs). The
         "make"  -> zygote forks a server holding a fresh env, passes the server's socket back (SCM_RIGHTS)
     main process --(socket)--> server (one env)
         "reset" / "step" / "attr" / "close"
+        "replay" -> reset with a recorded RNG state and seed, re-apply the actions (``HybridExactEnv``)
         "fork"  -> the server forks; the child is an exact copy serving on a new socket, passed back
 
 Messages are length-prefixed pickles. This module must never import torch (fork-safety, start-up time).
@@ -86,6 +87,13 @@ def _serve_env(sock: socket.socket, env) -> None:
                 send_msg(sock, ("ok", (obs, float(reward), bool(terminated), bool(truncated), info)))
             elif cmd == "reset":
                 send_msg(sock, ("ok", env.reset(seed=msg[1], options=msg[2])))
+            elif cmd == "replay":  # (rng state before reset, seed, options, actions): rebuild an episode exactly
+                _cmd, rng_state, seed, options, actions = msg
+                env.unwrapped.np_random.bit_generator.state = rng_state
+                env.reset(seed=seed, options=options)
+                for action in actions:
+                    env.step(action)
+                send_msg(sock, ("ok", len(actions)))
             elif cmd == "fork":
                 child = _fork_child(sock)
                 if child is not None:

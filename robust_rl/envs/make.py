@@ -8,15 +8,35 @@ import gymnasium as gym
 
 from robust_rl.envs.registry import check_env_id, env_family
 
-SNAPSHOT_METHODS = ("auto", "mujoco", "fork", "replay")
+SNAPSHOT_METHODS = ("auto", "mujoco", "hybrid", "fork", "replay")
+
+
+# Box2D envs that keep their b2World across resets (bodies are destroyed and recreated in the same world):
+# the world's internal history changes later contacts, so reset + replay does not reproduce a state bit for
+# bit (measured: BipedalWalker diverges within 40 steps). LunarLander builds a new world at every reset.
+_REPLAY_UNSAFE = ("gymnasium.envs.box2d.bipedal_walker", "gymnasium.envs.box2d.car_racing")
+
+
+def _entry(env_id: str) -> str:
+    import gymnasium as gym
+
+    entry = gym.spec(env_id).entry_point
+    return entry if isinstance(entry, str) else ""
+
+
+def _replay_is_exact(env_id: str) -> bool:
+    return not _entry(env_id).startswith(_REPLAY_UNSAFE)
 
 
 def make_env(env_id: str, seed: int | None = None, *, snapshot: str = "auto", **kwargs: Any) -> gym.Env:
     """Create ``env_id`` so that ``capture``/``restore``/``fork`` are exact.
 
-    snapshot: ``"auto"`` (MuJoCo: in-process physics state, O(1); everything else, Box2D included: the env
-    runs in a forkable torch-free server process, O(1) per snapshot), ``"fork"``, ``"replay"`` (in-process,
-    reset + replay of the episode's actions, O(t) per restore), or ``"mujoco"``.
+    snapshot: ``"auto"`` (MuJoCo: in-process physics state, O(1); LunarLander: ``"hybrid"``; anything else,
+    BipedalWalker included: ``"fork"``),
+    ``"fork"`` (the env runs in a forkable torch-free server process, O(1) per snapshot but a few IPC round
+    trips), ``"replay"`` (in-process, reset + replay of the episode's actions, O(t) per restore),
+    ``"hybrid"`` (replay while the episode is shorter than ``HYBRID_SWITCH_AT`` steps, forks after; for
+    deterministic simulators whose reset rebuilds all state; BipedalWalker and CarRacing raise), or ``"mujoco"``.
     seed: if given, the env is reset once with it (and its action space seeded), gymnasium's convention
     for seeding a fresh env. Extra keyword arguments go to ``gymnasium.make``.
     """
@@ -24,13 +44,23 @@ def make_env(env_id: str, seed: int | None = None, *, snapshot: str = "auto", **
     if snapshot not in SNAPSHOT_METHODS:
         raise ValueError(f"unknown snapshot method {snapshot!r}; use one of {', '.join(SNAPSHOT_METHODS)}")
     family = env_family(env_id)
-    method = ("mujoco" if family == "mujoco" else "fork") if snapshot == "auto" else snapshot
+    method = snapshot
+    if snapshot == "auto":
+        hybrid = _entry(env_id).startswith("gymnasium.envs.box2d") and _replay_is_exact(env_id)
+        method = "mujoco" if family == "mujoco" else ("hybrid" if hybrid else "fork")
+    if method in ("replay", "hybrid") and not _replay_is_exact(env_id):
+        raise ValueError(f"replay snapshots are not exact for {env_id!r} (its Box2D world persists across resets, "
+                         f"so a replayed state drifts); use snapshot='fork' (or 'auto')")
     if method == "mujoco":
         if family != "mujoco":
-            raise ValueError(f"{env_id!r} is not a MuJoCo env; use snapshot='fork' or 'replay'")
+            raise ValueError(f"{env_id!r} is not a MuJoCo env; use snapshot='hybrid', 'fork' or 'replay'")
         from robust_rl.envs.mujoco_state import MujocoExactEnv
 
         env = MujocoExactEnv(gym.make(env_id, **kwargs), env_id, kwargs)
+    elif method == "hybrid":
+        from robust_rl.envs.hybrid import HybridExactEnv
+
+        env = HybridExactEnv(env_id, kwargs)
     elif method == "replay":
         from robust_rl.envs.replay import ReplayExactEnv
 

@@ -1,0 +1,135 @@
+"""``HybridExactEnv``: replay while the episode is young, an env server's forks once it is old.
+
+Both methods are exact, and their costs cross over. A forked copy of an env server costs a few inter-process
+round trips (about 3 ms here, more under load), whatever the step count. Replay costs t in-process env steps
+(about 60 µs each for LunarLander), and its virtual steps need no IPC at all. For the short episodes an attack
+makes on LunarLander, replay is the cheaper of the two (``benchmarks/las_cost.py``).
+
+So the env runs in-process with a replay log. The first time a snapshot is needed at ``t >= switch_at``,
+the episode moves into an env server: a fresh server replays the log once. From then on snapshots are
+forks. The next ``reset`` brings the env back in-process. A reset without a seed first takes over the
+server's RNG state, so the random stream continues exactly as if the env had never moved.
+
+This is only for deterministic simulators (Box2D), where replay is exact. ``make_env(snapshot="auto")`` picks
+it for Box2D envs, and any other non-MuJoCo env gets plain forks.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+from robust_rl.envs.remote import RemoteEnv, RemoteSnapshot
+from robust_rl.envs.replay import ReplayExactEnv, ReplaySnapshot
+from robust_rl.envs.virtual import VirtualRolloutMixin
+
+HYBRID_SWITCH_AT = 100
+"""Step count from which snapshots are forks. Replay to t = 100 costs about as much as two forks here."""
+
+
+class HybridExactEnv(VirtualRolloutMixin, gym.Env):
+    exact_method = "hybrid"
+
+    def __init__(self, env_id: str, kwargs: dict[str, Any], switch_at: int | None = None):
+        switch_at = HYBRID_SWITCH_AT if switch_at is None else switch_at
+        if isinstance(switch_at, bool) or not isinstance(switch_at, int) or switch_at < 0:
+            raise ValueError(f"switch_at must be an integer >= 0, got {switch_at!r}")
+        self.env_id = env_id
+        self._kwargs = dict(kwargs)
+        self.switch_at = switch_at
+        self._local = ReplayExactEnv(gym.make(env_id, **kwargs), env_id, kwargs)
+        self._remote: RemoteEnv | None = None
+        self._virtual = None
+        self._pending: tuple | None = None
+        self.observation_space = self._local.observation_space
+        self.action_space = self._local.action_space
+        self.spec = self._local.spec
+        self.metadata = self._local.metadata
+        self.render_mode = self._local.render_mode
+
+    @property
+    def elapsed_steps(self) -> int:
+        return (self._remote or self._local).elapsed_steps
+
+    @property
+    def where(self) -> str:
+        """'local' (in-process, replay snapshots) or 'server' (forked snapshots)."""
+        return "local" if self._remote is None else "server"
+
+    # -- gymnasium API --------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if self._remote is not None:
+            if seed is None:  # continue the env's own random stream where the server left it
+                state = self._remote.get_attr("unwrapped.np_random.bit_generator.state")
+                self._local.env.unwrapped.np_random.bit_generator.state = state
+            self._drop_remote()
+        return self._local.reset(seed=seed, options=options)
+
+    def step(self, action):
+        return (self._remote or self._local).step(action)
+
+    def step_async(self, action) -> None:
+        if self._remote is not None:
+            self._remote.step_async(action)
+            self._pending = None
+        else:
+            self._pending = (action,)
+
+    def step_wait(self):
+        if self._pending is not None:
+            (action,), self._pending = self._pending, None
+            return self._local.step(action)
+        return self._remote.step_wait()
+
+    def render(self):
+        return (self._remote or self._local).render()
+
+    def close(self) -> None:
+        if self._virtual is not None:
+            self._virtual.close()
+            self._virtual = None
+        self._drop_remote()
+        self._local.close()
+
+    # -- exact copies -----------------------------------------------------------------------------------
+    def _drop_remote(self) -> None:
+        if self._remote is not None:
+            self._remote.close()
+            self._remote = None
+
+    def _migrate(self) -> None:
+        """Move the running episode into an env server (one replay of its log there)."""
+        snap = self._local.rr_capture()
+        remote = RemoteEnv(self.env_id, **self._kwargs)
+        remote._call("replay", snap.reset_rng_state, snap.seed, snap.options, list(snap.actions))
+        remote.elapsed_steps = snap.elapsed_steps
+        self._remote = remote
+
+    def _maybe_migrate(self) -> None:
+        if self._remote is None and self._local.elapsed_steps >= self.switch_at:
+            self._migrate()
+
+    def rr_capture(self):
+        self._maybe_migrate()
+        return self._local.rr_capture() if self._remote is None else self._remote.rr_capture()
+
+    def rr_restore(self, snapshot) -> None:
+        if getattr(snapshot, "env_id", None) != self.env_id or not isinstance(
+                snapshot, ReplaySnapshot | RemoteSnapshot):
+            raise ValueError(f"cannot restore a snapshot of {getattr(snapshot, 'env_id', snapshot)!r} into "
+                             f"{self.env_id!r}; capture it from an env of the same id")
+        if isinstance(snapshot, ReplaySnapshot):
+            self._drop_remote()
+            self._local.rr_restore(snapshot)
+        else:
+            if self._remote is None:
+                self._remote = RemoteEnv(self.env_id, **self._kwargs)
+            self._remote.rr_restore(snapshot)
+
+    def rr_fork(self):
+        self._maybe_migrate()
+        return self._local.rr_fork() if self._remote is None else self._remote.rr_fork()
+
+    def __repr__(self) -> str:
+        return f"HybridExactEnv<{self.env_id}, {self.where}, switch_at={self.switch_at}>"
