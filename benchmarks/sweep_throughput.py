@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -46,13 +47,15 @@ def main() -> None:
     one, two = statistics.median(rates[1]), statistics.median(rates[2])
     print("\n| workers | episodes/s (median) |\n|---:|---:|")
     print(f"| 1 | {one:.2f} |\n| 2 | {two:.2f} |")
-    print(f"\nscaling 2 vs 1 workers: {two / one:.2f}x ({n_cells} cells x {args.episodes} episodes, "
+    print(f"\nload average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())} (2 cores)")
+    print(f"scaling 2 vs 1 workers: {two / one:.2f}x ({n_cells} cells x {args.episodes} episodes, "
           f"{args.repeats} repeats)")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({"episodes_per_s": {"1": rates[1], "2": rates[2]},
                                                "median": {"1": one, "2": two}, "scaling": two / one,
-                                               "cells": n_cells, "episodes": args.episodes}, indent=1))
+                                               "cells": n_cells, "episodes": args.episodes,
+                                               "load_average": list(os.getloadavg())}, indent=1))
 
 
 if __name__ == "__main__":
