@@ -104,14 +104,20 @@ class Attack(ABC):
             raise ValueError(f"actions must have shape ({rows.size}, {self.action_dim}), got {actions.shape}")
         if self.needs_simulators and sims is None:
             raise ValueError(f"{self.name} needs the envs for its look-ahead (pass sims=...)")
-        delta = np.zeros_like(actions)
         live = self.t[rows] >= self.start_step
-        if live.any():
-            idx = np.nonzero(live)[0]
-            raw = self._perturb(victim, obs[idx], actions[idx], rows[idx], sims)
+        if live.all():  # the common case: no row selection, no scatter
+            raw = self._perturb(victim, obs, actions, rows, sims)
             raw = raw.numpy() if torch.is_tensor(raw) else np.asarray(raw, dtype=np.float64)
-            delta[idx] = project_lp_ball_np(raw, self._cap(rows[idx]), self.spatial_p)  # raises on NaN/inf
-            self._charge(rows[idx], delta[idx])
+            delta = project_lp_ball_np(raw, self._cap(rows), self.spatial_p)  # raises on NaN/inf
+            self._charge(rows, delta)
+        else:
+            delta = np.zeros_like(actions)
+            if live.any():
+                idx = np.nonzero(live)[0]
+                raw = self._perturb(victim, obs[idx], actions[idx], rows[idx], sims)
+                raw = raw.numpy() if torch.is_tensor(raw) else np.asarray(raw, dtype=np.float64)
+                delta[idx] = project_lp_ball_np(raw, self._cap(rows[idx]), self.spatial_p)
+                self._charge(rows[idx], delta[idx])
         self.t[rows] += 1
         return delta
 

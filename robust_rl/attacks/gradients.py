@@ -107,7 +107,10 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
             new = project(new)
         if tol > 0:
             moved = np.abs(new - a).max(-1) if a.shape[-1] else np.zeros(a.shape[0])
-            a[active] = new[active]
+            if active.all():
+                a = new
+            else:
+                a[active] = new[active]
             active &= moved >= tol
             if not active.any():
                 break

@@ -38,8 +38,8 @@ class MAS(Attack):
         self.project_each_step = bool(project_each_step)
         self.last_iterations = 0
 
-    def _cap(self, rows: np.ndarray) -> np.ndarray:
-        return np.full(len(rows), self.budget * self.scale)
+    def _cap(self, rows: np.ndarray) -> float:
+        return float(self.budget * self.scale)  # the same for every row: the projection's scalar fast path
 
     def _perturb(self, victim, obs, actions, rows, sims):
         b = self.budget * self.scale
