@@ -115,7 +115,10 @@ def main() -> None:
     for env_id in args.envs:
         victim, agent = _victim(env_id, dict(a.split("=", 1) for a in args.agent))
         B = BUDGETS.get(env_id, 3.0)
-        configs = {"nominal": ("none", B, 5, "auto"), "MAS (b=B/5)": ("mas", B, 5, "auto"),
+        # Random spends the same b per step at almost no compute: its episodes end as early as MAS's, so the
+        # gap between the two is MAS's own cost, and random's ratio is what the falling states' physics costs.
+        configs = {"nominal": ("none", B, 5, "auto"), "random (b=B/5)": ("random", B, 5, "auto"),
+                   "MAS (b=B/5)": ("mas", B, 5, "auto"),
                    "LAS H=5": ("las", B, 5, "auto"), "LAS H=10": ("las", B, 10, "auto"),
                    "LAS H=5, replay snapshots": ("las", B, 5, "replay")}
         if snapshot_method_of(env_id) == "hybrid":  # the two methods the hybrid combines, on their own
