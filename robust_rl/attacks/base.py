@@ -105,19 +105,18 @@ class Attack(ABC):
         if self.needs_simulators and sims is None:
             raise ValueError(f"{self.name} needs the envs for its look-ahead (pass sims=...)")
         live = self.t[rows] >= self.start_step
-        if live.all():  # the common case: no row selection, no scatter
-            raw = self._perturb(victim, obs, actions, rows, sims)
+        every = bool(live.size) and bool(live.all())
+        delta = None if every else np.zeros_like(actions)
+        if every or live.any():
+            idx = slice(None) if every else np.nonzero(live)[0]  # the common case: views, no scatter
+            raw = self._perturb(victim, obs[idx], actions[idx], rows[idx], sims)
             raw = raw.numpy() if torch.is_tensor(raw) else np.asarray(raw, dtype=np.float64)
-            delta = project_lp_ball_np(raw, self._cap(rows), self.spatial_p)  # raises on NaN/inf
-            self._charge(rows, delta)
-        else:
-            delta = np.zeros_like(actions)
-            if live.any():
-                idx = np.nonzero(live)[0]
-                raw = self._perturb(victim, obs[idx], actions[idx], rows[idx], sims)
-                raw = raw.numpy() if torch.is_tensor(raw) else np.asarray(raw, dtype=np.float64)
-                delta[idx] = project_lp_ball_np(raw, self._cap(rows[idx]), self.spatial_p)
-                self._charge(rows[idx], delta[idx])
+            proj = project_lp_ball_np(raw, self._cap(rows[idx]), self.spatial_p)  # raises on NaN/inf
+            if every:
+                delta = proj
+            else:
+                delta[idx] = proj
+            self._charge(rows[idx], proj)
         self.t[rows] += 1
         return delta
 
