@@ -1,0 +1,73 @@
+"""``robust-rl`` command line: thin, one module per subcommand; each subcommand is one library call.
+
+Exit codes: 0 success; 2 bad input (one line on stderr naming the value and the fix, no traceback);
+130 interrupted (finished work is saved; rerun to resume).
+
+A subcommand module has ``add_parser(subparsers)``, which registers its parser and sets ``func`` (a
+function of the parsed args returning the exit code). Add a module to ``SUBCOMMANDS`` to register it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+from robust_rl.cli._common import EXIT_BAD_INPUT, Parser, UsageError
+
+SUBCOMMANDS = ("attack", "sweep", "report", "train", "zoo")
+
+__all__ = ["EXIT_BAD_INPUT", "SUBCOMMANDS", "UsageError", "build_parser", "main"]
+
+
+def build_parser() -> Parser:
+    p = Parser(prog="robust-rl", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for name in SUBCOMMANDS:
+        importlib.import_module(f"robust_rl.cli.{name}").add_parser(sub)
+    return p
+
+
+def _sigterm_as_interrupt():
+    """SIGTERM (kill, a scheduler's preemption) unwinds like Ctrl-C: worker pools are stopped and the
+    "rerun to resume" message is printed; work already saved stays saved. Returns the previous handler."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):  # pragma: no cover - not the main interpreter
+        return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, one line already printed)
+        return int(exc.code or 0)
+    previous = _sigterm_as_interrupt()
+    try:
+        return int(args.func(args))
+    except (ValueError, FileNotFoundError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"robust-rl: error: {msg}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("robust-rl: interrupted (finished work is saved; rerun the same command to resume)",
+              file=sys.stderr)
+        return 130
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,5 @@
+import sys
+
+from robust_rl.cli import main
+
+sys.exit(main())

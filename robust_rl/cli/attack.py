@@ -1,0 +1,105 @@
+"""``robust-rl attack``: evaluate one agent under one attack."""
+
+from __future__ import annotations
+
+import math
+
+from robust_rl.attacks.projections import norm_order
+from robust_rl.cli._common import console, number, positive_int
+
+
+def add_parser(sub) -> None:
+    a = sub.add_parser("attack", help="evaluate one agent under one attack")
+    a.add_argument("--agent", required=True, help="path to an SB3 .zip, or zoo:NAME (see `robust-rl zoo list`)")
+    a.add_argument("--algo", default=None, help="algorithm of the .zip (ppo, a2c, sac, td3, ddpg, ddqn); "
+                   "guessed from the file when omitted")
+    a.add_argument("--env", required=True, help="gymnasium env id, e.g. LunarLanderContinuous-v3")
+    a.add_argument("--attack", default="las", help="none | random | mas | las")
+    a.add_argument("--budget", type=number, default=None,
+                   help="LAS: window budget B; random/MAS: per-step budget b (default B/H when --horizon is set)")
+    a.add_argument("--horizon", type=positive_int, default=None, help="LAS look-ahead window H (default 5)")
+    a.add_argument("--spatial", default="l2", help="norm across action dimensions: l1 | l2 | linf")
+    a.add_argument("--temporal", default="l2", help="LAS norm across steps: l1 | l2")
+    a.add_argument("--relative", action="store_true",
+                   help="budget is a fraction of the action box's diameter in the spatial norm")
+    a.add_argument("--steps", type=positive_int, default=None, help="gradient steps K per attacked state")
+    a.add_argument("--step-size", type=number, default=None, help="gradient step size eta")
+    a.add_argument("--stochastic", action="store_true", help="sample nominal actions (default: deterministic)")
+    a.add_argument("--episodes", type=positive_int, default=10)
+    a.add_argument("--seed", type=int, default=0)
+    a.add_argument("--json", default=None, metavar="FILE", help="write the result as JSON")
+    a.add_argument("--no-progress", action="store_true")
+    a.set_defaults(func=run)
+
+
+def attack_from_args(args):
+    from robust_rl.attacks import ATTACK_NAMES, make_attack
+    from robust_rl.attacks.base import check_budget
+
+    name = args.attack.lower()
+    if name not in ATTACK_NAMES:
+        raise ValueError(f"unknown attack {args.attack!r}; use one of {', '.join(ATTACK_NAMES)}")
+    for flag, value in (("--spatial", args.spatial), ("--temporal", args.temporal)):
+        try:
+            norm_order(value)
+        except ValueError:
+            raise ValueError(f"{flag}: unsupported norm {value!r}; use l1, l2 (or linf for --spatial)") from None
+    if norm_order(args.temporal) == math.inf:
+        raise ValueError(f"--temporal: unsupported norm {args.temporal!r}; use l1 or l2")
+    if name == "none":
+        return None
+    if args.budget is None:
+        raise ValueError(f"--attack {name} needs --budget (e.g. --budget 4)")
+    check_budget(args.budget, "--budget")
+    kwargs = {"seed": args.seed, "relative": args.relative}
+    if args.steps is not None:
+        kwargs["steps"] = args.steps
+    if args.step_size is not None:
+        kwargs["step_size"] = check_budget(args.step_size, "--step-size")
+    return make_attack(name, budget=args.budget, horizon=args.horizon, spatial=args.spatial, temporal=args.temporal,
+                       **kwargs)
+
+
+def run(args) -> int:
+    from robust_rl.agents import load_agent
+    from robust_rl.envs import check_env_id
+    from robust_rl.eval import evaluate
+
+    check_env_id(args.env)
+    attack = attack_from_args(args)
+    victim = load_agent(args.agent, args.algo)
+    result = evaluate(victim, args.env, attack, episodes=args.episodes, seed=args.seed,
+                      deterministic=not args.stochastic, progress=not args.no_progress,
+                      agent_name=str(args.agent))
+    if args.json:
+        result.to_json(args.json)
+    print_result(result)
+    return 0
+
+
+def print_result(result) -> None:
+    from rich.table import Table
+
+    cfg = result.config
+    att = cfg["attack"]
+    title = f"{cfg['agent']} on {cfg['env_id']} — {att['attack']}"
+    if att["attack"] != "none":
+        bits = [f"{'B' if att['attack'] == 'las' else 'b'}={att['budget']:g}", f"spatial={att['spatial']}"]
+        if att["attack"] == "las":
+            bits += [f"H={att['horizon']}", f"temporal={att['temporal']}"]
+        title += " (" + ", ".join(bits) + f", {cfg['budget_units']} units)"
+    table = Table(title=title, caption=f"{cfg['episodes']} episodes, seed {cfg['seed']}, "
+                  f"{'deterministic' if cfg['deterministic'] else 'stochastic'} nominal actions, "
+                  f"{cfg['wall_s']:.1f} s")
+    for col in ("episode", "seed", "return", "length", "spent ℓ1", "spent ℓ2", "max window", "clip loss"):
+        table.add_column(col, justify="right")
+    for r in result.records:
+        table.add_row(str(r["episode"]), str(r["seed"]), f"{r['return']:.1f}", str(r["length"]),
+                      f"{r['spent_l1']:.2f}", f"{r['spent_l2']:.2f}", f"{r['max_window_norm']:.3f}",
+                      f"{r['clip_loss']:.2f}")
+    s = result.summary()
+    table.add_section()
+    table.add_row("mean", "", f"{s['mean']:.1f}", f"{s['mean_length']:.0f}", f"{s['spent_l1']:.2f}",
+                  f"{s['spent_l2']:.2f}", "", "")
+    table.add_row("median", "", f"{s['median']:.1f}", "", "", "", "", "")
+    console().print(table)
