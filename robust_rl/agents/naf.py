@@ -34,6 +34,7 @@ from stable_baselines3.common.utils import LinearSchedule, get_parameters_by_nam
 from torch.nn import functional as F
 
 from robust_rl.agents.naf_policy import NAFNetwork, NAFPolicy
+from robust_rl.agents.naf_worst import worst_case_q
 
 __all__ = ["NAF", "NAFPolicy"]
 
@@ -76,6 +77,10 @@ class NAF(OffPolicyAlgorithm):
     :param huber_delta: Threshold of the Huber loss, in (scaled) return units
     :param max_grad_norm: Clip the gradient norm to this value (``None``: no clipping)
     :param reward_scale: Rewards are multiplied by this in the TD target (Q values are in scaled units)
+    :param robust_eps: Radius (l2, scaled action units) of the action perturbation the worst-case target
+        assumes at the next state (see :mod:`robust_rl.agents.naf_worst`); 0 for the plain double-Q target
+    :param robust_weight: Mixing weight ``w`` of the worst case in the target:
+        ``(1 - w) Q_target(s', mu(s')) + w min_{||d|| <= robust_eps} Q_target(s', mu(s') + d)``
     :param stats_window_size: Window size for the rollout logging
     :param tensorboard_log: The log location for tensorboard (if None, no logging)
     :param policy_kwargs: Additional arguments for the policy (``net_arch``, ``activation_fn``, ...)
@@ -116,6 +121,8 @@ class NAF(OffPolicyAlgorithm):
         huber_delta: float = 1.0,
         max_grad_norm: float | None = 10.0,
         reward_scale: float = 1.0,
+        robust_eps: float = 0.0,
+        robust_weight: float = 0.0,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -128,6 +135,7 @@ class NAF(OffPolicyAlgorithm):
                     exploration_noise=exploration_noise, exploration_std=exploration_std,
                     exploration_final_std=exploration_final_std, exploration_fraction=exploration_fraction,
                     loss=loss, huber_delta=huber_delta, max_grad_norm=max_grad_norm, reward_scale=reward_scale)
+        _check_robust(robust_eps, robust_weight)
         super().__init__(
             policy,
             env,
@@ -163,6 +171,8 @@ class NAF(OffPolicyAlgorithm):
         self.huber_delta = float(huber_delta)
         self.max_grad_norm = None if max_grad_norm is None else float(max_grad_norm)
         self.reward_scale = float(reward_scale)
+        self.robust_eps = float(robust_eps)
+        self.robust_weight = float(robust_weight)
         # NAF owns (and may decay) the exploration noise only when the user passed none
         self._internal_noise = action_noise is None
         self.current_exploration_std = self.exploration_std
@@ -208,6 +218,9 @@ class NAF(OffPolicyAlgorithm):
                    discounts: th.Tensor | float | None = None) -> th.Tensor:
         """Double-Q target ``reward_scale * r + discount * (1 - done) * Q_target(s', mu_online(s'))``, shape (n,).
 
+        With ``robust_weight > 0`` the next-state term mixes in the exact worst case of ``Q_target`` over the
+        ``robust_eps`` ball around ``mu_online(s')``.
+
         :param next_obs: Preprocessed next observations (n, ...)
         :param rewards: Rewards (n,) or (n, 1)
         :param dones: Termination flags (n,) or (n, 1); time-outs are already zero in SB3's replay buffer
@@ -215,7 +228,14 @@ class NAF(OffPolicyAlgorithm):
         """
         with th.no_grad():
             next_mu = self.policy.naf_net(next_obs)[1]
-            next_q = self.policy.q_value(next_obs, next_mu, target=True)
+            if self.robust_weight > 0 and self.robust_eps > 0:
+                value, mu_t, P = self.policy.naf_terms(next_obs, target=True)
+                diff = (next_mu - mu_t).unsqueeze(-1)
+                nominal = value - 0.5 * (diff.transpose(-1, -2) @ P @ diff).reshape(-1)
+                worst = worst_case_q(value, mu_t, P, next_mu, self.robust_eps)
+                next_q = (1.0 - self.robust_weight) * nominal + self.robust_weight * worst
+            else:
+                next_q = self.policy.q_value(next_obs, next_mu, target=True)
             discount = self.gamma if discounts is None else discounts
             if isinstance(discount, th.Tensor):
                 discount = discount.reshape(-1)
@@ -315,3 +335,11 @@ def _check_args(*, tau: float, gamma: float, target_update_interval: int, explor
         raise ValueError(f"max_grad_norm must be > 0, or None to disable clipping, got {max_grad_norm!r}")
     if not reward_scale > 0:
         raise ValueError(f"reward_scale must be > 0 (e.g. 1.0), got {reward_scale!r}")
+
+
+def _check_robust(robust_eps: float, robust_weight: float) -> None:
+    if not (isinstance(robust_eps, (int, float)) and np.isfinite(robust_eps) and robust_eps >= 0):
+        raise ValueError(f"robust_eps must be a finite number >= 0 (l2 radius in scaled action units, e.g. 0.2), "
+                         f"got {robust_eps!r}")
+    if not (isinstance(robust_weight, (int, float)) and 0.0 <= robust_weight <= 1.0):
+        raise ValueError(f"robust_weight must be in [0, 1] (0: plain double-Q target), got {robust_weight!r}")
