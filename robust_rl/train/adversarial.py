@@ -158,18 +158,3 @@ def find_adversary(env) -> AdversarialActionVecEnv | None:
 def wrap_adversary(venv, cfg: dict[str, Any], *, seed: int = 0) -> AdversarialActionVecEnv:
     return AdversarialActionVecEnv(venv, build_attack(cfg, seed=seed), prob=float(cfg.get("prob", 1.0)),
                                    seed=seed)
-
-
-def adversary_callbacks(cfg: dict[str, Any], *, env_id: str, seed: int, run_dir=None) -> list:
-    from robust_rl.train.callbacks import AdversarialTrainingCallback, RobustEvalCallback
-
-    callbacks = [AdversarialTrainingCallback(
-        prob=float(cfg.get("prob", 1.0)), warmup_steps=int(cfg.get("warmup_steps", 0)),
-        curriculum_steps=int(cfg.get("curriculum_steps", 0)), curriculum_start=float(cfg.get("curriculum_start", 0.25)),
-        hparams={f"adv/{k}": v for k, v in cfg.items() if isinstance(v, (int, float, str, bool))})]
-    eval_attacks = cfg.get("eval_attacks") or [{k: v for k, v in cfg.items() if k in (
-        "attack", "budget", "horizon", "spatial", "temporal", "steps", "step_size", "per_step_from_window")}]
-    callbacks.append(RobustEvalCallback(env_id, eval_attacks, eval_freq=int(cfg.get("eval_freq", 50_000)),
-                                        episodes=int(cfg.get("eval_episodes", 5)), seed=seed + 20_000,
-                                        best_metric=str(cfg.get("best_metric", "worst")), save_dir=run_dir))
-    return callbacks

@@ -18,6 +18,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, ObsNormalizer, Victim
+from robust_rl.train.adversarial import build_attack, find_adversary
 
 
 class LiveNormalizer:
@@ -75,7 +76,6 @@ class AdversarialTrainingCallback(BaseCallback):
     def _on_training_start(self) -> None:
         from stable_baselines3.common.logger import HParam
 
-        from robust_rl.train.adversarial import find_adversary
 
         self.adversary = find_adversary(self.model.get_env())
         if self.adversary is None:
@@ -169,8 +169,6 @@ class RobustEvalCallback(BaseCallback):
                  seed: int = 0, best_metric: str = "worst", save_dir: str | Path | None = None,
                  deterministic: bool = True, verbose: int = 0):
         super().__init__(verbose)
-        from robust_rl.train.adversarial import build_attack
-
         self.env_id, self.attack_specs = env_id, list(attacks)
         for spec in self.attack_specs:  # fail at construction, not after hours of training
             build_attack({k: v for k, v in spec.items() if k != "name"}, seed=seed)
@@ -194,8 +192,6 @@ class RobustEvalCallback(BaseCallback):
 
     def evaluate_now(self) -> dict[str, float]:
         from robust_rl.eval import evaluate
-        from robust_rl.train.adversarial import build_attack
-
         victim = live_victim(self.model, frozen=True)
         nominal = evaluate(victim, self.env_id, None, episodes=self.episodes, seed=self.seed,
                            deterministic=self.deterministic).mean_return
@@ -231,3 +227,18 @@ class RobustEvalCallback(BaseCallback):
         if vn is not None:
             vn.save(str(out / "best_vecnormalize.pkl.tmp"))
             os.replace(out / "best_vecnormalize.pkl.tmp", out / "best_vecnormalize.pkl")
+
+
+def adversary_callbacks(cfg: dict[str, Any], *, env_id: str, seed: int, run_dir=None) -> list:
+    """The callbacks of an adversary config: ``AdversarialTrainingCallback`` (schedule, ``adv/*``) and
+    ``RobustEvalCallback`` (``robust/*``, best model by the robust metric)."""
+    callbacks = [AdversarialTrainingCallback(
+        prob=float(cfg.get("prob", 1.0)), warmup_steps=int(cfg.get("warmup_steps", 0)),
+        curriculum_steps=int(cfg.get("curriculum_steps", 0)), curriculum_start=float(cfg.get("curriculum_start", 0.25)),
+        hparams={f"adv/{k}": v for k, v in cfg.items() if isinstance(v, (int, float, str, bool))})]
+    eval_attacks = cfg.get("eval_attacks") or [{k: v for k, v in cfg.items() if k in (
+        "attack", "budget", "horizon", "spatial", "temporal", "steps", "step_size", "per_step_from_window")}]
+    callbacks.append(RobustEvalCallback(env_id, eval_attacks, eval_freq=int(cfg.get("eval_freq", 50_000)),
+                                        episodes=int(cfg.get("eval_episodes", 5)), seed=seed + 20_000,
+                                        best_metric=str(cfg.get("best_metric", "worst")), save_dir=run_dir))
+    return callbacks

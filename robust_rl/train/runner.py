@@ -297,7 +297,7 @@ def train(
         model = cls(env=venv, seed=seed, tensorboard_log=tb, verbose=verbose, device="cpu", **algo_kwargs)
     callbacks = _callbacks(run_dir, venv, eval_env, runner, n_envs, checkpointer, wall_offset, prior, cpu_offset)
     if adv_cfg:
-        from robust_rl.train.adversarial import adversary_callbacks
+        from robust_rl.train.callbacks import adversary_callbacks
 
         callbacks = adversary_callbacks(adv_cfg, env_id=env_id, seed=seed, run_dir=run_dir) + callbacks
     remaining = total - int(model.num_timesteps if latest is not None else 0)
