@@ -16,9 +16,11 @@ read such files with ``pd.read_csv(path, keep_default_na=False)``. Every frame f
 ``ValueError`` naming the offending column / value for missing columns, NaNs and empty frames, and returns
 rows sorted by its key columns.
 
-Bootstrap intervals are percentile intervals over i.i.d. resamples of episodes, drawn from
-``np.random.default_rng(seed)``. Frame functions reseed per cell with the same ``seed``, so a cell's interval
-does not depend on which other cells are in the table.
+Bootstrap intervals are percentile intervals over i.i.d. resamples of episodes, computed by
+``scipy.stats.bootstrap`` (method "percentile") from ``np.random.default_rng(seed)``; comparisons across
+agents (probability of improvement, performance profiles) are in :mod:`robust_rl.eval.profiles`. Frame
+functions reseed per cell with the same ``seed``, so a cell's interval does not depend on which other cells
+are in the table.
 """
 
 from __future__ import annotations
@@ -126,27 +128,22 @@ def bootstrap_ci(
         raise ValueError(f"n_boot must be a positive int, got {n_boot!r}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must lie strictly between 0 and 1 (e.g. 0.95), got {confidence!r}")
-    rng = np.random.default_rng(seed)
     n, batch = a.shape[-1], a.shape[:-1]
-    vectorised = _accepts_axis(statistic)
+    if n == 1:  # scipy needs two observations; one value has the degenerate interval
+        value = np.asarray(statistic(a, axis=-1) if _accepts_axis(statistic) else
+                           np.apply_along_axis(statistic, -1, a), dtype=float)
+        return _scalar(value.reshape(batch)), _scalar(value.reshape(batch))  # type: ignore[return-value]
+    from scipy.stats import bootstrap
+
     chunk = max(1, _BOOT_CHUNK_ELEMENTS // max(1, int(np.prod(batch, dtype=np.int64)) * n))
-    parts: list[np.ndarray] = []
-    for start in range(0, n_boot, chunk):  # a loop over chunks of resamples, usually one pass
-        m = min(chunk, n_boot - start)
-        resamples = a[..., rng.integers(0, n, size=(m, n))]  # (..., m, n)
-        if vectorised:
-            stats = np.asarray(statistic(resamples, axis=-1), dtype=float)
-        else:
-            stats = np.apply_along_axis(statistic, -1, resamples).astype(float)
-        if stats.shape != (*batch, m):
-            raise ValueError(
-                f"statistic must reduce the last axis to one number: expected shape {(*batch, m)}, "
-                f"got {stats.shape}"
-            )
-        parts.append(stats)
-    boot = np.concatenate(parts, axis=-1)
-    tail = 50.0 * (1.0 - confidence)
-    low, high = np.percentile(boot, [tail, 100.0 - tail], axis=-1)
+    # scipy draws rng.integers(0, n, (n_boot, n)) and indexes the last axis with them: the same indices for
+    # every leading position, the percentile interval of np.percentile (linear), as the hand-written version did.
+    res = bootstrap((a,), statistic, n_resamples=int(n_boot), batch=chunk, vectorized=_accepts_axis(statistic),
+                    axis=-1, confidence_level=confidence, method="percentile", rng=np.random.default_rng(seed))
+    low, high = np.asarray(res.confidence_interval.low), np.asarray(res.confidence_interval.high)
+    if low.shape != batch:
+        raise ValueError(f"statistic must reduce the last axis to one number: expected shape {batch}, "
+                         f"got {low.shape}")
     return _scalar(low), _scalar(high)  # type: ignore[return-value]
 
 
