@@ -250,3 +250,81 @@ def test_las_gives_identical_results_with_every_snapshot_method(monkeypatch):
                        max_steps=40, snapshot=method)
         runs[method] = [(r["return"], r["length"], r["spent_l2"]) for r in res.to_records()]
     assert runs["fork"] == runs["replay"] == runs["hybrid"]
+
+
+def _mujoco_registry():
+    """Every env id gymnasium registers with a MuJoCo entry point (v4 and v5 today)."""
+    return sorted(k for k, s in gym.registry.items()
+                  if isinstance(s.entry_point, str) and s.entry_point.startswith("gymnasium.envs.mujoco"))
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+@pytest.mark.parametrize("env_id", _mujoco_registry())
+def test_every_registered_mujoco_env_replays_bit_for_bit_or_is_refused(env_id):
+    """Restore after divergence, restore into a never-reset env, and fork + unseeded reset (the RNG), each
+    bit for bit. Envs gymnasium cannot build here (Pusher-v4 needs mujoco<3) are refused, named."""
+    try:
+        gym.make(env_id).close()
+    except ImportError:
+        with pytest.raises(ValueError, match=f"'{env_id}' cannot be built"):
+            make_env(env_id)
+        return
+    env = make_env(env_id)
+    try:
+        assert snapshot_method(env) == "mujoco"
+        env.reset(seed=7)
+        _rollout(env, _actions(env, 4, seed=1))
+        snap = capture(env)
+        planned = _actions(env, 6, seed=2)
+        reference = _rollout(env, planned)
+        _rollout(env, _actions(env, 4, seed=3))  # diverge
+        restore(env, snap)
+        _identical(_rollout(env, planned), reference)
+        fresh = make_env(env_id)  # never reset: the restore alone makes it steppable (issue 11, item 6)
+        restore(fresh, snap)
+        _identical(_rollout(fresh, planned), reference)
+        fresh.close()
+        copy = fork(env)  # the fork carries the RNG: an unseeded reset draws the same initial state
+        o1, _ = copy.reset()
+        o2, _ = env.reset()
+        assert np.array_equal(o1, o2)
+        _identical(_rollout(copy, planned), _rollout(env, planned))
+        copy.close()
+    finally:
+        env.close()
+
+
+def test_mujoco_snapshots_are_values():
+    """A snapshot keeps its state while the env moves on and other snapshots are taken (pooled buffers)."""
+    import copy as copymod
+
+    env = make_env("Ant-v5", seed=0)
+    try:
+        first = capture(env)
+        t0 = first.time
+        assert copymod.copy(first) is first and copymod.deepcopy(first) is first
+        planned = _actions(env, 5, seed=0)
+        reference = _rollout(env, planned)
+        others = [capture(env) for _ in range(3)]  # later states, then their buffers go back to the pool
+        del others
+        _rollout(env, _actions(env, 3, seed=1))
+        capture(env)
+        assert first.time == t0 and first.elapsed_steps == 0
+        restore(env, first)
+        _identical(_rollout(env, planned), reference)
+    finally:
+        env.close()
+
+
+def test_restore_into_an_env_of_another_layout_raises():
+    from robust_rl.envs.mujoco_state import MujocoExactEnv
+
+    walker = make_env("Walker2d-v5", seed=0)
+    mislabeled = MujocoExactEnv(gym.make("Hopper-v5"), "Walker2d-v5", {})  # same id, another model
+    mislabeled.reset(seed=0)
+    try:
+        with pytest.raises(ValueError, match="does not fit this env's MuJoCo model"):
+            restore(mislabeled, capture(walker))
+    finally:
+        walker.close()
+        mislabeled.close()

@@ -28,6 +28,18 @@ def _replay_is_exact(env_id: str) -> bool:
     return not _entry(env_id).startswith(_REPLAY_UNSAFE)
 
 
+def _make_mujoco(env_id: str, kwargs: dict) -> gym.Env:
+    try:
+        return gym.make(env_id, **kwargs)
+    except ImportError as err:  # e.g. Pusher-v4, which gymnasium builds only with mujoco<3
+        name, _, _ = env_id.rpartition("-v")
+        newer = sorted((k for k in gym.registry if k.rpartition("-v")[0] == name and k != env_id),
+                       key=lambda k: int(k.rpartition("-v")[2]) if k.rpartition("-v")[2].isdigit() else -1)
+        hint = f"use {newer[-1]!r}" if newer else "install the simulator version it needs"
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ValueError(f"{env_id!r} cannot be built with this MuJoCo ({reason}); {hint}") from None
+
+
 def make_env(env_id: str, seed: int | None = None, *, snapshot: str = "auto", **kwargs: Any) -> gym.Env:
     """Create ``env_id`` so that ``capture``/``restore``/``fork`` are exact.
 
@@ -56,7 +68,7 @@ def make_env(env_id: str, seed: int | None = None, *, snapshot: str = "auto", **
             raise ValueError(f"{env_id!r} is not a MuJoCo env; use snapshot='hybrid', 'fork' or 'replay'")
         from robust_rl.envs.mujoco_state import MujocoExactEnv
 
-        env = MujocoExactEnv(gym.make(env_id, **kwargs), env_id, kwargs)
+        env = MujocoExactEnv(_make_mujoco(env_id, kwargs), env_id, kwargs)
     elif method == "hybrid":
         from robust_rl.envs.hybrid import HybridExactEnv
 

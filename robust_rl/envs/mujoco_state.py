@@ -1,35 +1,62 @@
 """Exact in-process snapshots of gymnasium MuJoCo envs.
 
-A snapshot is MuJoCo's full integration state (``mj_getState(..., mjSTATE_INTEGRATION)``: time, qpos, qvel,
-act, warm-start accelerations, controls, applied forces, mocap, user data, plugin state — everything
-``mj_step`` reads) plus the Python-side state that gymnasium keeps around it: the env's RNG, the
-TimeLimit step counter and the OrderEnforcing flag. ``copy.deepcopy`` of such an env silently diverges;
-this does not (tests check bit-identical trajectories). Capture and restore cost microseconds.
+A snapshot is a full copy of the env's ``mjData`` (``mj_copyData``) plus the Python-side state that
+gymnasium keeps around it: the env's RNG, the TimeLimit step counter and the OrderEnforcing flag.
+
+Why all of ``mjData`` and not only the integration state (``mj_getState(..., mjSTATE_INTEGRATION)``
+followed by ``mj_forward``): after ``mj_step`` the derived fields (``xpos``, ``xipos``, ``cinert``,
+``cvel``, ``cfrc_ext``, sensors, contacts) describe the configuration *before* the last integration
+step, while ``qpos``/``qvel`` are already the new ones. Envs read those stale fields: Ant's reward takes
+its torso's ``xpos`` before stepping, Humanoid its centre of mass from ``xipos``, Reacher-v4 its
+fingertip. ``mj_forward`` recomputes them from the new ``qpos``, so a restored Ant returns rewards off by
+up to 1e-2 while its observations look identical. Copying the whole of ``mjData`` (buffer and the used
+part of the arena: warm-start, contacts, constraint forces) restores them as the step left them, which
+makes every env gymnasium registers bit-exact (``tests/test_snapshots.py`` runs over its registry).
+
+``copy.deepcopy`` of such an env silently diverges; this does not. Capture and restore cost a few
+microseconds of copying: the ``mjData`` buffers that hold snapshots are pooled per model layout and handed
+back when a snapshot is garbage collected, because allocating one costs milliseconds.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
 from robust_rl.envs.inprocess import InProcessExactEnv
 
+# Mutable Python state of the standard wrappers that changes while an episode runs.
+_WRAPPER_ATTRS = {
+    "TimeLimit": ("_elapsed_steps",),
+    "OrderEnforcing": ("_has_reset",),
+}
+_POOL_MAX = 256  # spare mjData buffers kept per model layout
+_POOLS: dict[tuple, list] = {}
 
-def _state_spec():
-    import mujoco
 
-    return mujoco.mjtState.mjSTATE_INTEGRATION
+def _layout(model, data) -> tuple:
+    """What must agree for one mjData to be copied into another."""
+    return (model.nq, model.nv, model.na, model.nu, model.nbody, model.nsensordata, data.nbuffer, data.narena)
 
 
-@dataclass(frozen=True)
 class MujocoSnapshot:
-    env_id: str
-    physics: np.ndarray
-    rng_state: dict
-    wrapper_state: tuple[tuple[str, str, Any], ...]  # (wrapper class, attribute, value)
+    """Immutable: the copied ``mjData`` is private (``copy``/``deepcopy`` return the snapshot itself)."""
+
+    __slots__ = ("env_id", "_data", "_layout", "rng_state", "np_random_seed", "wrapper_state")
+
+    def __init__(self, env_id: str, data, layout: tuple, rng_state: dict, np_random_seed,
+                 wrapper_state: tuple[tuple[str, str, Any], ...]):
+        self.env_id = env_id
+        self._data = data
+        self._layout = layout
+        self.rng_state = rng_state
+        self.np_random_seed = np_random_seed
+        self.wrapper_state = wrapper_state  # (wrapper class, attribute, value)
+
+    @property
+    def time(self) -> float:
+        return float(self._data.time)
 
     @property
     def elapsed_steps(self) -> int:
@@ -38,12 +65,23 @@ class MujocoSnapshot:
                 return int(value or 0)
         return 0
 
+    def __copy__(self):
+        return self
 
-# Mutable Python state of the standard wrappers that changes while an episode runs.
-_WRAPPER_ATTRS = {
-    "TimeLimit": ("_elapsed_steps",),
-    "OrderEnforcing": ("_has_reset",),
-}
+    def __deepcopy__(self, memo):
+        return self
+
+    def __reduce__(self):  # pickles carry their own mjData (no pool)
+        return (MujocoSnapshot, (self.env_id, self._data, self._layout, self.rng_state, self.np_random_seed,
+                                 self.wrapper_state))
+
+    def __del__(self):
+        try:
+            pool = _POOLS.setdefault(self._layout, [])
+            if len(pool) < _POOL_MAX:
+                pool.append(self._data)
+        except Exception:  # interpreter shutdown  # pragma: no cover
+            pass
 
 
 def _wrappers(env: gym.Env):
@@ -53,33 +91,49 @@ def _wrappers(env: gym.Env):
         layer = layer.env
 
 
+def _never_reset(env: gym.Env) -> bool:
+    for w in _wrappers(env):
+        if type(w).__name__ == "OrderEnforcing" and not w._has_reset:
+            return True
+        if type(w).__name__ == "PassiveEnvChecker" and not w.checked_reset:
+            return True
+    return False
+
+
 def capture_mujoco(env: gym.Env, env_id: str) -> MujocoSnapshot:
     import mujoco
 
     base = env.unwrapped
-    spec = _state_spec()
-    state = np.empty(mujoco.mj_stateSize(base.model, spec), dtype=np.float64)
-    mujoco.mj_getState(base.model, base.data, state, spec)
+    layout = _layout(base.model, base.data)
+    pool = _POOLS.get(layout)
+    data = pool.pop() if pool else mujoco.MjData(base.model)
+    mujoco.mj_copyData(data, base.model, base.data)
     wrapper_state = tuple(
         (type(w).__name__, attr, getattr(w, attr))
         for w in _wrappers(env)
         for attr in _WRAPPER_ATTRS.get(type(w).__name__, ())
     )
     # The getter builds a fresh dict each call and the setter copies values in: no deepcopy needed either way.
-    return MujocoSnapshot(env_id, state, base.np_random.bit_generator.state, wrapper_state)
+    return MujocoSnapshot(env_id, data, layout, base.np_random.bit_generator.state,
+                          getattr(base, "_np_random_seed", None), wrapper_state)
 
 
 def restore_mujoco(env: gym.Env, snap: MujocoSnapshot) -> None:
     import mujoco
 
     base = env.unwrapped
-    spec = _state_spec()
-    if snap.physics.shape[0] != mujoco.mj_stateSize(base.model, spec):
-        raise ValueError(f"snapshot of {snap.env_id!r} does not fit this env's MuJoCo model "
-                         f"({snap.physics.shape[0]} state values); restore into an env of the same id")
-    mujoco.mj_setState(base.model, base.data, snap.physics, spec)
-    mujoco.mj_forward(base.model, base.data)  # derived quantities (positions, contacts) consistent again
+    if snap._layout != _layout(base.model, base.data):
+        raise ValueError(f"snapshot of {snap.env_id!r} does not fit this env's MuJoCo model (another layout: "
+                         f"{snap._layout[:6]} vs {_layout(base.model, base.data)[:6]}); restore into an env "
+                         f"made with the same id and keyword arguments")
+    if _never_reset(env):
+        # gymnasium's wrappers (PassiveEnvChecker, OrderEnforcing) need a first reset before a step; the
+        # restore below overwrites everything that reset sets.
+        env.reset(seed=0)
+    mujoco.mj_copyData(base.data, base.model, snap._data)
     base.np_random.bit_generator.state = snap.rng_state
+    if hasattr(base, "_np_random_seed"):
+        base._np_random_seed = snap.np_random_seed
     by_class = {}
     for cls, attr, value in snap.wrapper_state:
         by_class.setdefault(cls, []).append((attr, value))
