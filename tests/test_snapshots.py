@@ -328,3 +328,19 @@ def test_restore_into_an_env_of_another_layout_raises():
     finally:
         walker.close()
         mislabeled.close()
+
+
+@pytest.mark.parametrize("env_id,method", [("LunarLanderContinuous-v3", "auto"), ("Pendulum-v1", "replay"),
+                                           ("Pendulum-v1", "fork")])
+def test_restore_into_a_never_reset_env_is_steppable_for_every_method(env_id, method):
+    env, fresh = make_env(env_id, seed=4, snapshot=method), make_env(env_id, snapshot=method)
+    try:
+        _rollout(env, _actions(env, 6, seed=0))
+        snap = capture(env)
+        planned = _actions(env, 8, seed=1)
+        reference = _rollout(env, planned)
+        restore(fresh, snap)
+        _identical(_rollout(fresh, planned), reference)
+    finally:
+        env.close()
+        fresh.close()
