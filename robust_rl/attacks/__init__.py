@@ -8,7 +8,7 @@ from robust_rl.attacks.mas import MAS
 from robust_rl.attacks.projections import project_lp_ball, project_mixed_ball
 from robust_rl.attacks.random_attack import RandomAttack
 
-ATTACK_NAMES = ("none", "random", "mas", "las")
+ATTACK_NAMES = ("none", "random", "mas", "las", "universal")
 GRADIENT_OPTIONS = frozenset({"steps", "step_size", "tol", "random_start", "init_radius", "grad_mode", "fd_eps",
                               "project_each_step"})
 
@@ -28,6 +28,15 @@ def make_attack(name: str, *, budget: float | None = None, horizon: int | None =
         return None
     if budget is None:
         raise ValueError(f"attack {key!r} needs a budget (e.g. --budget 4)")
+    if key == "universal":  # budget = window budget B, horizon = H, as for LAS
+        from robust_rl.attacks.universal import UniversalAttack
+
+        if kwargs.get("pattern") is None:
+            raise ValueError("attack 'universal' needs a pattern; fit one with "
+                             "robust_rl.eval.universal_fit.fit_universal (the CLI fits it for --attack universal)")
+        kwargs = {k: v for k, v in kwargs.items() if k not in GRADIENT_OPTIONS and k != "paper_code"}
+        return UniversalAttack(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,
+                               temporal_p=temporal, **kwargs)
     if key == "las":
         kwargs.pop("paper_code", None)  # a random-baseline option; LAS has no paper-code variant
         return LAS(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,

@@ -2,8 +2,9 @@
 
 from robust_rl.eval.evaluate import episode_seeds, evaluate
 from robust_rl.eval.result import EvalResult
+from robust_rl.eval.worst_case import WorstCaseResult, evaluate_worst_case
 
-__all__ = ["EvalResult", "episode_seeds", "evaluate", "sweep"]
+__all__ = ["EvalResult", "WorstCaseResult", "episode_seeds", "evaluate", "evaluate_worst_case", "sweep"]
 
 
 def __getattr__(name):  # sweep pulls in more machinery; import it on first use

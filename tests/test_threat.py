@@ -1,0 +1,84 @@
+"""Threat models in attacks/: every shipped file loads, names resolve, validation names the bad key/value."""
+
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from robust_rl.attacks.threat import ThreatModel, default_folder, load_threat, parse_threat
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_shipped_threat_file_loads():
+    files = sorted((ROOT / "attacks").glob("*.yaml"))
+    assert any(f.stem == "action-l2l2-h5" for f in files)
+    assert sum(f.stem.startswith("paper-") for f in files) == 8
+    for f in files:
+        t = load_threat(f)
+        assert t.name == f.stem
+        assert t.budgets and t.suite
+        for grid in t.budgets.values():
+            assert list(grid) == sorted(set(grid))
+
+
+def test_main_track_and_name_resolution():
+    t = load_threat("action-l2l2-h5")
+    assert (t.spatial, t.temporal, t.horizon, t.relative) == ("l2", "l2", 5, False)
+    assert default_folder() == ROOT / "attacks"
+    for env in ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "BipedalWalker-v3", "LunarLanderContinuous-v3"):
+        assert 4 <= len(t.budgets_for(env)) <= 6
+    # the per-step cap that fits every window: b = B / sqrt(H) for l2 temporal, B / H for l1 or 'B/H'
+    assert t.step_cap(1.0) == pytest.approx(1 / math.sqrt(5))
+    assert load_threat("paper-l2l1-h10").step_cap(4.0) == pytest.approx(0.4)
+    assert parse_threat({"temporal": "l1", "horizon": 4}).step_cap(2.0) == pytest.approx(0.5)
+    paper = load_threat("paper-l1l2-h5")
+    assert paper.budgets_for("LunarLanderContinuous-v3") == (3.0, 4.0, 5.0) and paper.step_budget == "B/H"
+
+
+def test_budgets_for_an_env_without_a_grid_names_env_and_file():
+    t = load_threat("action-l2l2-h5")
+    with pytest.raises(ValueError, match=r"attacks/action-l2l2-h5.yaml.*no budget grid for 'Pendulum-v1'"):
+        t.budgets_for("Pendulum-v1")
+
+
+@pytest.mark.parametrize("raw, match", [
+    ({"horizn": 5}, r"unknown key\(s\) \['horizn'\]"),
+    ({"spatial": "l3"}, r"spatial: bad value 'l3'"),
+    ({"temporal": "linf"}, r"temporal: bad value 'linf'"),
+    ({"horizon": 0}, r"horizon: bad value 0"),
+    ({"horizon": 2.5}, r"horizon: bad value 2.5"),
+    ({"relative": "yes"}, r"relative: bad value 'yes'"),
+    ({"step_budget": "B"}, r"step_budget: bad value 'B'"),
+    ({"budgets": {"Hoper-v5": [1]}}, r"unknown env id 'Hoper-v5'"),
+    ({"budgets": {"Hopper-v5": [1, -1]}}, r"must be >= 0, got -1"),
+    ({"budgets": {"Hopper-v5": [1, "x"]}}, r"must be a number, got 'x'"),
+    ({"budgets": {"Hopper-v5": [2, 1]}}, r"must increase strictly"),
+    ({"budgets": {"Hopper-v5": []}}, r"budgets.Hopper-v5 is empty"),
+    ({"suite": {"fgsm": {}}}, r"unknown attack 'fgsm'"),
+    ({"suite": {"mas": {"stepz": 3}}}, r"suite.mas: unknown option\(s\) \['stepz'\]"),
+    ({"suite": {"las": {"budget": 3}}}, r"suite.las: unknown option\(s\) \['budget'\]"),
+    ({"suite": {"universal": {"populaton": 3}}}, r"suite.universal: unknown option\(s\) \['populaton'\]"),
+    ({"suite": {"mas": 3}}, r"suite.mas: expected a mapping"),
+])
+def test_validation_names_the_bad_key_or_value(raw, match):
+    with pytest.raises(ValueError, match=match) as info:
+        parse_threat(raw, source="x.yaml")
+    assert "\n" not in str(info.value) and "in x.yaml" in str(info.value)
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="action-l2l2-h5"):
+        load_threat("no-such-threat")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("spatial: [l2\n")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        load_threat(bad)
+    good = tmp_path / "mine.yaml"
+    good.write_text(yaml.safe_dump({"spatial": "l1", "temporal": "l1", "horizon": 3,
+                                    "budgets": {"Pendulum-v1": [0.5, 1]}, "suite": ["random", "las"]}))
+    t = load_threat(good)
+    assert isinstance(t, ThreatModel) and t.name == "mine" and t.suite == {"random": {}, "las": {}}
+    assert t.budgets_for("Pendulum-v1") == (0.5, 1.0)
+    assert parse_threat(t.to_dict()).to_dict() == t.to_dict()  # round trip

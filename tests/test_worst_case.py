@@ -1,0 +1,65 @@
+"""Worst case over a suite: per-seed minimum of the component results, winners, JSON schema, reproducible."""
+
+import json
+
+import numpy as np
+import pytest
+
+from robust_rl.agents import load_agent
+from robust_rl.attacks import RandomAttack
+from robust_rl.attacks.universal import UniversalAttack
+from robust_rl.eval import WorstCaseResult, evaluate, evaluate_worst_case
+
+
+@pytest.fixture(scope="module")
+def hopper(tiny_models):
+    return load_agent(tiny_models("ppo", "Hopper-v5"))
+
+
+def _suite():
+    return {"none": None, "random": RandomAttack(budget=0.4, seed=3),
+            "universal": UniversalAttack(budget=1.0, horizon=5, pattern=[[1.0, -1.0, 0.5]]),
+            "random2": RandomAttack(budget=0.4, seed=4)}
+
+
+def test_worst_case_is_the_per_seed_minimum_of_the_components(hopper, tmp_path):
+    kw = dict(episodes=4, seed=2, max_steps=60)
+    wc = evaluate_worst_case(hopper, "Hopper-v5", _suite(), **kw)
+    # the components, run separately, give the same returns (same seeds) ...
+    alone = {n: evaluate(hopper, "Hopper-v5", a, **kw).returns for n, a in _suite().items()}
+    for n in alone:
+        assert np.array_equal(wc.results[n].returns, alone[n])
+    mat = np.stack(list(alone.values()))
+    assert np.array_equal(wc.returns, mat.min(axis=0))
+    names = list(alone)
+    assert wc.winners == [names[i] for i in mat.argmin(axis=0)]
+    for i, w in enumerate(wc.winners):
+        assert alone[w][i] == mat[:, i].min()
+    assert wc.mean_return == pytest.approx(mat.min(axis=0).mean())
+    assert wc.mean_return <= mat.mean(axis=1).min()  # mean of minima <= min of means
+    lo, hi = wc.ci95()
+    assert lo <= wc.mean_return <= hi
+    assert sum(wc.wins().values()) == 4
+    # JSON: evaluate's schema (mean_return, episodes) plus the per-attack results
+    data = json.loads(wc.to_json(tmp_path / "wc.json").read_text())
+    assert data["mean_return"] == pytest.approx(wc.mean_return)
+    assert [e["return"] for e in data["episodes"]] == pytest.approx(list(wc.returns))
+    assert [e["winner"] for e in data["episodes"]] == wc.winners
+    assert set(data["attacks"]) == set(names)
+    assert data["attacks"]["random"]["mean_return"] == pytest.approx(alone["random"].mean())
+    assert [e["seed"] for e in data["episodes"]] == wc.seeds
+
+
+def test_seeded_worst_case_reproduces(hopper):
+    a = evaluate_worst_case(hopper, "Hopper-v5", _suite(), episodes=3, seed=5, max_steps=40)
+    b = evaluate_worst_case(hopper, "Hopper-v5", _suite(), episodes=3, seed=5, max_steps=40)
+    assert np.array_equal(a.matrix, b.matrix) and a.winners == b.winners
+
+
+def test_mismatched_seeds_and_empty_suites_raise(hopper):
+    r1 = evaluate(hopper, "Hopper-v5", None, episodes=2, seed=0, max_steps=10)
+    r2 = evaluate(hopper, "Hopper-v5", None, episodes=2, seed=1, max_steps=10)
+    with pytest.raises(ValueError, match="other episode seeds"):
+        WorstCaseResult(results={"a": r1, "b": r2})
+    with pytest.raises(ValueError, match="at least one attack"):
+        evaluate_worst_case(hopper, "Hopper-v5", {}, episodes=2)
