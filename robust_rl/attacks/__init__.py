@@ -8,7 +8,7 @@ from robust_rl.attacks.mas import MAS
 from robust_rl.attacks.projections import project_lp_ball, project_mixed_ball
 from robust_rl.attacks.random_attack import RandomAttack
 
-ATTACK_NAMES = ("none", "random", "mas", "las", "universal")
+ATTACK_NAMES = ("none", "random", "mas", "las", "universal", "learned")
 GRADIENT_OPTIONS = frozenset({"steps", "step_size", "tol", "random_start", "init_radius", "grad_mode", "fd_eps",
                               "project_each_step"})
 
@@ -37,6 +37,15 @@ def make_attack(name: str, *, budget: float | None = None, horizon: int | None =
         kwargs = {k: v for k, v in kwargs.items() if k not in GRADIENT_OPTIONS and k != "paper_code"}
         return UniversalAttack(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,
                                temporal_p=temporal, **kwargs)
+    if key == "learned":  # budget = window budget B, horizon = H, as for LAS; a trained adversary
+        from robust_rl.attacks.learned import LearnedAttack
+
+        if kwargs.get("adversary") is None:
+            raise ValueError("attack 'learned' needs an adversary: pass --adversary DIR (a folder or zip written "
+                             "by `robust-rl adversary train`)")
+        kwargs = {k: v for k, v in kwargs.items() if k not in GRADIENT_OPTIONS and k != "paper_code"}
+        return LearnedAttack(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,
+                             temporal_p=temporal, **kwargs)
     if key == "las":
         kwargs.pop("paper_code", None)  # a random-baseline option; LAS has no paper-code variant
         return LAS(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,

@@ -1,0 +1,94 @@
+"""``robust-rl adversary train``: train a learned δ-adversary (PPO on AdversaryEnv) against a frozen agent."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+
+from robust_rl.cli._common import number, positive_int
+
+DEFAULT_THREAT = "action-l2l2-h5"
+
+
+def add_parser(sub) -> None:
+    a = sub.add_parser("adversary", help="train a learned action-space adversary against a frozen agent")
+    asub = a.add_subparsers(dest="adversary_command", required=True, parser_class=type(a))
+    t = asub.add_parser("train", help="PPO on the attacker's MDP; writes DIR/adversary.zip and DIR/card.json")
+    t.add_argument("--victim", required=True, help="the frozen agent: path to an SB3 .zip, or zoo:NAME")
+    t.add_argument("--algo", default=None, help="algorithm of the victim's .zip (guessed when omitted)")
+    t.add_argument("--env", required=True, help="gymnasium env id, e.g. Hopper-v5")
+    t.add_argument("--budget", type=number, nargs="+", default=None,
+                   help="window budget B; several values train one budget-conditioned adversary for all of them "
+                   "(default: the env's grid in the threat model, --threat)")
+    t.add_argument("--threat", default=None, help=f"threat-model file or name for the default budget grid, norms "
+                   f"and horizon (default {DEFAULT_THREAT} when it exists)")
+    t.add_argument("--horizon", type=positive_int, default=None, help="window H (default 5 or the threat model's)")
+    t.add_argument("--spatial", default=None, help="norm across action dimensions: l1 | l2 | linf (default l2)")
+    t.add_argument("--temporal", default=None, help="norm across the steps of a window: l1 | l2 (default l2)")
+    t.add_argument("--per-step", action="store_true", help="per-step cap b = --budget instead of a window budget")
+    t.add_argument("--timesteps", type=positive_int, default=300_000, help="PPO env steps (default 300000)")
+    t.add_argument("--n-envs", type=positive_int, default=4, help="parallel AdversaryEnv copies (default 4)")
+    t.add_argument("--init-candidates", type=int, default=24,
+                   help="constant-δ candidates searched to initialise the policy mean (0: off; default 24)")
+    t.add_argument("--seed", type=int, default=0, help="training seed (episode seeds are disjoint from evaluation's)")
+    t.add_argument("--out", required=True, help="output folder")
+    t.add_argument("--no-progress", action="store_true")
+    a.set_defaults(func=run)
+
+
+def _threat(args):
+    try:
+        from robust_rl.attacks.threat import load_threat
+    except ImportError:
+        if args.threat:
+            raise ValueError("--threat needs robust_rl.attacks.threat, which is not available; pass --budget") from None
+        return None
+    if args.threat:
+        return load_threat(args.threat)
+    try:
+        return load_threat(DEFAULT_THREAT)
+    except (ValueError, FileNotFoundError, OSError):
+        return None
+
+
+def run(args) -> int:
+    from robust_rl.agents import load_agent
+    from robust_rl.attacks.projections import norm_name
+    from robust_rl.envs import check_env_id
+    from robust_rl.train.adversary import train_adversary
+
+    check_env_id(args.env)
+    threat = _threat(args) if (args.budget is None or args.threat) else None
+    budgets = args.budget
+    if budgets is None:
+        if threat is None:
+            raise ValueError(f"no budget: pass --budget B (or several), or --threat FILE with a grid for {args.env}")
+        budgets = threat.budgets_for(args.env)
+    for b in budgets:
+        if not b >= 0 or b == float("inf"):
+            raise ValueError(f"--budget must be finite and >= 0, got {b}")
+    spatial = args.spatial or (threat.spatial if threat else "l2")
+    temporal = args.temporal or (threat.temporal if threat else "l2")
+    horizon = args.horizon or (threat.horizon if threat else 5)
+    for flag, value in (("--spatial", spatial), ("--temporal", temporal)):
+        try:
+            norm_name(value)
+        except ValueError:
+            raise ValueError(f"{flag}: unsupported norm {value!r}; use l1 or l2 (or linf for --spatial)") from None
+    if norm_name(temporal) == "linf":
+        raise ValueError(f"--temporal: unsupported norm {temporal!r}; use l1 or l2")
+    victim = load_agent(args.victim, args.algo)
+    command = "robust-rl " + " ".join(shlex.quote(x) for x in sys.argv[1:]) if sys.argv[1:2] == ["adversary"] \
+        else "robust-rl adversary train " + _describe(args, budgets)
+    out = train_adversary(victim, args.env, budgets=tuple(budgets), horizon=horizon, spatial=spatial,
+                          temporal=temporal, timesteps=args.timesteps, seed=args.seed, out=args.out,
+                          progress=not args.no_progress, per_step=args.per_step, n_envs=args.n_envs,
+                          init_candidates=max(0, args.init_candidates), command=command,
+                          victim_name=str(args.victim))
+    print(f"adversary written to {out / 'adversary.zip'} (card: {out / 'card.json'})")
+    return 0
+
+
+def _describe(args, budgets) -> str:
+    return (f"--victim {args.victim} --env {args.env} --budget {' '.join(f'{b:g}' for b in budgets)} "
+            f"--timesteps {args.timesteps} --seed {args.seed} --out {args.out}")

@@ -1,0 +1,233 @@
+"""``train_adversary``: PPO on ``AdversaryEnv`` against a frozen victim; writes ``adversary.zip`` + ``card.json``.
+
+Defaults (chosen for ≤ 20 CPU-minutes per victim on one thread):
+- 4 ``AdversaryEnv`` copies in a DummyVecEnv, VecMonitor, VecNormalize over the adversary's own input and
+  reward (its statistics are saved as ``obs_norm.npz`` and applied by ``LearnedAttack``);
+- PPO MlpPolicy [64, 64] tanh, n_steps 1024 per env, batch 256, 5 epochs, γ = 0.99, λ = 0.95, lr 3e-4,
+  clip 0.2, no entropy bonus, log_std_init −1.2 (σ ≈ 0.3 in u units);
+- **initialised at a constant δ**: before PPO, a seeded search over constant u (random directions with
+  ‖u‖_{p_s} = H^{-1/p_t}, i.e. constant δ = B·u that fits every window, plus ± each axis), scored by the
+  victim's mean return on ``init_episodes`` training episodes per candidate (two rounds: random, then
+  perturbations of the best). The actor's output bias is set to the best u and its output weights to zero, so
+  PPO starts from the universal-perturbation strategy and only has to improve on it (a learned adversary can
+  represent a constant δ; one that cannot beat it is undertrained).
+
+Seeds: PPO ``seed``; training episodes from ``training_seeds`` streams seed·1000 + i (env i) and the init
+search from stream seed·1000 + 999, all in [2^31, 2^32) — disjoint from evaluation seeds by construction.
+
+Card (``card.json``): kind, env_id, victim (name, algo, sha256), threat (spatial, temporal, horizon,
+per_step, relative, budgets, budget_conditioned, budget_scale, map), observation layout, policy, training
+(timesteps, seeds, hyperparameters, init search result, wall_s, cpu_s), the training curve (one row per PPO
+rollout: timesteps, victim_return_mean and ep_len_mean over the last 100 training episodes) with its
+TensorBoard keys, checkpoints (sub-folders usable as adversaries), and the command line.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES
+from robust_rl.attacks.projections import norm_name, norm_order
+from robust_rl.train.adversary_env import AdversaryEnv, training_seeds
+
+PPO_DEFAULTS: dict[str, Any] = {"n_steps": 1024, "batch_size": 256, "n_epochs": 5, "gamma": 0.99,
+                                "gae_lambda": 0.95, "learning_rate": 3e-4, "clip_range": 0.2, "ent_coef": 0.0,
+                                "vf_coef": 0.5, "max_grad_norm": 0.5}
+POLICY_DEFAULTS: dict[str, Any] = {"net_arch": [64, 64], "activation": "tanh", "log_std_init": -1.2}
+TENSORBOARD_KEYS = {
+    "rollout/ep_rew_mean": "adversary's mean episode return over the last 100 training episodes = minus the "
+                           "victim's mean return",
+    "rollout/ep_len_mean": "mean training episode length",
+    "adversary/victim_return_mean": "the victim's mean return under the adversary (= −rollout/ep_rew_mean)",
+    "train/approx_kl": "PPO", "train/explained_variance": "PPO", "train/std": "policy σ in u units",
+}
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def constant_search(make_env, *, d: int, horizon: int, spatial, temporal, budgets, episodes: int, candidates: int,
+                    seed: int, max_steps: int | None = None) -> dict[str, Any]:
+    """Best constant u (lowest mean victim return) over seeded candidates; every candidate runs the same
+    training episodes (common random numbers), one per budget in turn."""
+    from robust_rl.attacks.sampling import uniform_sphere
+
+    rng = np.random.default_rng([int(seed), 0xC057])
+    radius = horizon ** (-1.0 / norm_order(temporal))
+    seeds = training_seeds(seed * 1000 + 999, episodes)
+    env = make_env()
+
+    def score(u):
+        total = 0.0
+        for i, s in enumerate(seeds):
+            env.reset(options={"episode_seed": int(s), "budget": budgets[i % len(budgets)]})
+            ret, steps, done = 0.0, 0, False
+            while not done and (max_steps is None or steps < max_steps):
+                _o, r, term, trunc, _ = env.step(u)
+                ret, steps, done = ret - r, steps + 1, term or trunc
+            total += ret
+        return total / len(seeds)
+
+    axes = np.concatenate([np.eye(d), -np.eye(d)]) * radius
+    first = np.concatenate([axes, radius * uniform_sphere(max(candidates - 2 * d, 0), d, spatial, rng)])
+    first = np.clip(first, -1, 1)
+    scores = [score(u) for u in first]
+    best = first[int(np.argmin(scores))]
+    second = best + 0.3 * radius * rng.standard_normal((max(candidates // 2, 1), d))
+    norms = np.linalg.norm(second, ord=norm_order(spatial), axis=-1, keepdims=True)
+    second = np.clip(second / np.maximum(norms, 1e-12) * radius, -1, 1)
+    scores2 = [score(u) for u in second]
+    allu, alls = np.concatenate([first, second]), np.array(scores + scores2)
+    env.close()
+    k = int(np.argmin(alls))
+    return {"u": allu[k].tolist(), "victim_return": float(alls[k]), "candidates": int(len(alls)),
+            "episodes": int(episodes), "seed_stream": seed * 1000 + 999, "worst_candidate_return": float(alls.max()),
+            "nominal_direction_radius": float(radius)}
+
+
+def _atomic_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def save_adversary(model, vecnorm, out: Path, card: dict[str, Any]) -> Path:
+    """Write adversary.zip (SB3, without optimizer state is not possible: kept as SB3 saves it), obs_norm.npz
+    and card.json into ``out`` (atomically per file)."""
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "adversary.tmp.zip"
+    model.save(tmp, exclude=["env", "tensorboard_log"])
+    os.replace(tmp, out / "adversary.zip")
+    if vecnorm is not None:
+        rms = vecnorm.obs_rms
+        np.savez(out / "obs_norm.tmp.npz", mean=rms.mean, var=rms.var, epsilon=np.float64(vecnorm.epsilon),
+                 clip_obs=np.float64(vecnorm.clip_obs))
+        os.replace(out / "obs_norm.tmp.npz", out / "obs_norm.npz")
+    _atomic_json(out / "card.json", card)
+    return out
+
+
+def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="l2", temporal="l2",
+                    timesteps: int = 300_000, seed: int = 0, out, victim_sha256: str | None = None,
+                    progress: bool = False, per_step: bool = False, n_envs: int = 4, init_candidates: int = 24,
+                    init_episodes: int | None = None, checkpoints: int = 4, command: str | None = None,
+                    victim_name: str | None = None, ppo_kwargs: dict | None = None,
+                    policy_kwargs: dict | None = None) -> Path:
+    """Train a δ-adversary against ``victim`` (a Victim, or an agent spec for ``load_agent``) on ``env_id``.
+
+    budgets: the window budget B, or several (budget-conditioned: one adversary for the whole grid).
+    Returns ``out`` holding adversary.zip, obs_norm.npz, card.json and checkpoints/step_<N>/ folders."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
+
+    if isinstance(victim, (str, Path)):
+        from robust_rl.agents import load_agent
+
+        victim_name = victim_name or str(victim)
+        victim = load_agent(victim)
+    if isinstance(timesteps, bool) or not isinstance(timesteps, (int, np.integer)) or timesteps < 1:
+        raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
+    budgets = (float(budgets),) if np.isscalar(budgets) else tuple(float(b) for b in budgets)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if victim_sha256 is None and getattr(victim, "path", None):
+        victim_sha256 = file_sha256(victim.path)
+    spatial, temporal = norm_name(spatial), norm_name(temporal)
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
+    torch.set_num_threads(1)
+    env_kw = {"budgets": budgets, "horizon": horizon, "spatial": spatial, "temporal": temporal, "per_step": per_step}
+
+    def factory(i):
+        return lambda: AdversaryEnv(env_id, victim, seed=seed * 1000 + i, **env_kw)
+
+    probe = factory(0)()
+    d, conditioned, scale = probe.action_dim, probe.conditioned, probe.budget_scale
+    probe.close()
+    init = None
+    if init_candidates:
+        init = constant_search(factory(0), d=d, horizon=1 if per_step else horizon, spatial=spatial,
+                               temporal=temporal, budgets=budgets, candidates=init_candidates, seed=seed,
+                               episodes=init_episodes or max(2, len(budgets)))
+    venv = DummyVecEnv([factory(i) for i in range(n_envs)])
+    venv.seed(seed * 1000)
+    venv = VecNormalize(VecMonitor(venv), norm_obs=True, norm_reward=True,
+                        gamma=float((ppo_kwargs or {}).get("gamma", PPO_DEFAULTS["gamma"])))
+    pol = {**POLICY_DEFAULTS, **(policy_kwargs or {})}
+    act_fn = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[pol["activation"]]
+    hp = {**PPO_DEFAULTS, **(ppo_kwargs or {})}
+    tb_dir = out / "tb"
+    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(tb_dir),
+                policy_kwargs={"net_arch": list(pol["net_arch"]), "activation_fn": act_fn,
+                               "log_std_init": float(pol["log_std_init"])}, **hp)
+    if init is not None:
+        with torch.no_grad():
+            model.policy.action_net.weight.zero_()
+            model.policy.action_net.bias.copy_(torch.as_tensor(init["u"], dtype=torch.float32))
+
+    card: dict[str, Any] = {
+        "kind": CARD_KIND, "version": 1, "env_id": env_id,
+        "victim": {"name": victim_name or getattr(victim, "name", "victim"), "algo": getattr(victim, "algo", None),
+                   "sha256": victim_sha256},
+        "threat": {"spatial": spatial, "temporal": temporal, "horizon": 1 if per_step else int(horizon),
+                   "per_step": bool(per_step), "relative": False, "budgets": list(budgets),
+                   "budget_conditioned": bool(conditioned), "budget_scale": scale,
+                   "map": "delta = P_cap(B * clip(u, -1, 1)); cap = remaining window budget (LAS accounting)"
+                          if not per_step else "delta = P_{l_ps ball(b)}(b * clip(u, -1, 1))"},
+        "observation": {"features": list(OBS_FEATURES) + (["budget_over_scale"] if conditioned else []),
+                        "dim": int(probe.observation_space.shape[0]), "action_dim": d,
+                        "normalised_by": "VecNormalize of its own training (obs_norm.npz)"},
+        "reward": "minus the env reward (no shaping)",
+        "policy": {"algo": "ppo", "net_arch": list(pol["net_arch"]), "activation": pol["activation"],
+                   "log_std_init": float(pol["log_std_init"])},
+        "training": {"timesteps": int(timesteps), "seed": int(seed), "n_envs": int(n_envs), "ppo": hp,
+                     "episode_seed_streams": [seed * 1000 + i for i in range(n_envs)],
+                     "episode_seeds": "training_seeds(stream, n): values in [2^31, 2^32), disjoint from "
+                                      "evaluation seeds (< 2^31 - 1)", "init_search": init, "torch_threads": 1},
+        "tensorboard": {"dir": "tb", "keys": TENSORBOARD_KEYS},
+        "curve": [], "checkpoints": [], "command": command,
+    }
+    marks = sorted({int(round(timesteps * k / checkpoints)) for k in range(1, checkpoints)}) if checkpoints > 1 else []
+
+    class Curve(BaseCallback):
+        def _on_step(self) -> bool:
+            if marks and self.num_timesteps >= marks[0]:
+                step = marks.pop(0)
+                sub = out / "checkpoints" / f"step_{step}"
+                save_adversary(self.model, venv, sub, {**card, "training": {**card["training"], "timesteps": step},
+                                                       "checkpoint_of": "..", "curve": list(card["curve"])})
+                card["checkpoints"].append({"timesteps": step, "path": f"checkpoints/step_{step}"})
+            return True
+
+        def _on_rollout_end(self) -> None:
+            buf = self.model.ep_info_buffer
+            if buf:
+                ret = -float(np.mean([e["r"] for e in buf]))
+                self.logger.record("adversary/victim_return_mean", ret)
+                card["curve"].append({"timesteps": int(self.num_timesteps), "victim_return_mean": round(ret, 3),
+                                      "ep_len_mean": round(float(np.mean([e["l"] for e in buf])), 1),
+                                      "episodes": len(buf), "wall_s": round(time.perf_counter() - t_wall, 1)})
+
+    if tb_dir.exists():
+        shutil.rmtree(tb_dir)
+    model.learn(total_timesteps=int(timesteps), callback=Curve(), progress_bar=bool(progress), tb_log_name="ppo")
+    card["training"]["wall_s"] = round(time.perf_counter() - t_wall, 1)
+    card["training"]["cpu_s"] = round(time.process_time() - t_cpu, 1)
+    card["training"]["env_steps"] = int(model.num_timesteps)
+    save_adversary(model, venv, out, card)
+    venv.close()
+    return out
