@@ -8,7 +8,8 @@ the base projects again and checks finiteness whatever the subclass did. The exe
 ``clip(actions + δ, low, high)`` (see ``apply``); the budget is charged for the projected δ.
 
 Budgets are absolute (env action units) by default; ``relative=True`` reads ``budget`` as a fraction of
-the action box's diameter in the spatial norm, ‖high − low‖_{p_s}.
+the action box's diameter in the spatial norm, ‖high − low‖_{p_s}. Budgets beyond the box saturate
+(``effective_budget``): at most the diameter per step, diameter · H^{1/p_t} per window.
 """
 
 from __future__ import annotations
@@ -74,7 +75,9 @@ class Attack(ABC):
             raise ValueError(f"{self.name} needs a bounded action box; got low={low}, high={high}")
         self.low, self.high = low, high
         self.action_dim = int(low.size)
-        self.scale = float(np.linalg.norm(high - low, ord=self.spatial_p)) if self.relative else 1.0
+        diameter = float(np.linalg.norm(high - low, ord=self.spatial_p))
+        self.scale = diameter if self.relative else 1.0
+        self.max_budget = self._saturation(diameter)
         self.n_envs = int(n_envs)
         self.t = np.zeros(self.n_envs, dtype=np.int64)
         self._on_reset()
@@ -85,6 +88,22 @@ class Attack(ABC):
         rows = np.asarray(rows, dtype=np.int64)
         self.t[rows] = 0
         self._on_episode_start(rows)
+
+    def _saturation(self, diameter: float) -> float:
+        """The largest budget (absolute units) that can still change what is executed. a and clip(a + δ) both
+        lie in the box, so no executed change exceeds its diameter ‖high − low‖_{p_s} per step: a larger
+        per-step budget is the same attack. Windowed attacks (``horizon`` H and ``temporal_p`` set) saturate
+        at diameter · H^{1/p_t}, every step of the window at the diameter."""
+        horizon, temporal_p = getattr(self, "horizon", None), getattr(self, "temporal_p", None)
+        if horizon is None or temporal_p is None:
+            return diameter
+        return diameter if temporal_p == math.inf else diameter * float(horizon) ** (1.0 / temporal_p)
+
+    @property
+    def effective_budget(self) -> float:
+        """``budget`` in absolute units, saturated at the box (see ``_saturation``): budgets beyond the box
+        give the same attack as the saturation value, and no iterate grows without bound."""
+        return min(self.budget * self.scale, getattr(self, "max_budget", math.inf))
 
     def _on_reset(self) -> None:
         pass

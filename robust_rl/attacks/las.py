@@ -53,12 +53,12 @@ class LAS(Attack):
         self.h = np.zeros(self.n_envs, dtype=np.int64)
 
     def _on_episode_start(self, rows: np.ndarray) -> None:
-        self.remaining[rows] = self.budget * self.scale
+        self.remaining[rows] = self.effective_budget
         self.h[rows] = self.horizon
 
     def _refresh_windows(self, rows: np.ndarray) -> None:
         fresh = rows[self.h[rows] <= 0]
-        self.remaining[fresh] = self.budget * self.scale
+        self.remaining[fresh] = self.effective_budget
         self.h[fresh] = self.horizon
 
     def _cap(self, rows: np.ndarray) -> np.ndarray:
@@ -122,7 +122,12 @@ class LAS(Attack):
         a = acts[valid]
         start = a
         if self.random_start:
-            r0 = (self.budget / self.horizon if self.init_radius is None else self.init_radius) * self.scale
+            if self.init_radius is not None:
+                r0 = self.init_radius * self.scale
+            elif self.budget * self.scale > self.max_budget:  # saturated: the box's window budget
+                r0 = self.max_budget / self.horizon
+            else:
+                r0 = (self.budget / self.horizon) * self.scale
             start = a + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.rng)
         f, grad = self._objective(victim, flat_states, params)
         final, _ = descend(f, start, steps=self.steps, step_size=self.step_size, mode=self.grad_mode, tol=self.tol,

@@ -39,10 +39,10 @@ class MAS(Attack):
         self.last_iterations = 0
 
     def _cap(self, rows: np.ndarray) -> float:
-        return float(self.budget * self.scale)  # the same for every row: the projection's scalar fast path
+        return float(self.effective_budget)  # the same for every row: the projection's scalar fast path
 
     def _perturb(self, victim, obs, actions, rows, sims):
-        b = self.budget * self.scale
+        b = self.effective_budget
         a = np.asarray(actions, dtype=np.float64)
         start = a
         if self.random_start:

@@ -25,11 +25,11 @@ class RandomAttack(Attack):
         self.paper_code = bool(paper_code)
 
     def _cap(self, rows: np.ndarray) -> np.ndarray:
-        return np.full(len(rows), self.budget * self.scale)
+        return np.full(len(rows), self.effective_budget)
 
     def _perturb(self, victim, obs, actions, rows, sims):
         m, d = actions.shape
-        b = self.budget * self.scale
+        b = self.effective_budget
         if not self.paper_code:
             return b * uniform_sphere(m, d, self.spatial_p, self.rng)
         ints = self.rng.integers(-10, 11, (m, d)).astype(np.float64)
