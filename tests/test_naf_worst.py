@@ -114,3 +114,14 @@ def test_naf_td_target_mixes_in_the_brute_force_worst_case():
         NAF("MlpPolicy", env, robust_weight=1.5, **kw)
     with pytest.raises(ValueError, match="robust_eps must be"):
         NAF("MlpPolicy", env, robust_eps=-0.1, **kw)
+
+
+def test_float32_inputs_give_finite_float32_maximisers():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(64, 2, 2)).astype(np.float32) * 50
+    P = th.tensor(A @ A.transpose(0, 2, 1))
+    x = th.tensor(rng.normal(size=(64, 2)).astype(np.float32))
+    x[:8] = 0.0  # exactly at the mean: every point of the sphere is optimal
+    delta = worst_case_delta(x, P, 0.45)
+    assert delta.dtype == th.float32 and th.isfinite(delta).all()
+    assert th.allclose(delta.norm(dim=-1), th.full((64,), 0.45), atol=1e-6)

@@ -36,6 +36,8 @@ def worst_case_delta(x: th.Tensor, P: th.Tensor, eps: float | th.Tensor) -> th.T
     """
     if not th.isfinite(x).all() or not th.isfinite(P).all():
         raise ValueError("worst_case_delta got non-finite inputs (NaN/inf in the action offset or in P)")
+    out_dtype = x.dtype
+    x, P = x.double(), P.double()  # float64 inside: the tiny clamps below underflow in float32
     n, _d = x.shape
     eps_t = th.as_tensor(eps, dtype=x.dtype, device=x.device).expand(n).clone()
     if (eps_t < 0).any():
@@ -80,7 +82,9 @@ def worst_case_delta(x: th.Tensor, P: th.Tensor, eps: float | th.Tensor) -> th.T
     norm = delta.norm(dim=-1, keepdim=True)
     fallback = U[:, :, -1]
     delta = th.where(norm > 0, delta / norm.clamp_min(1e-300), fallback) * eps_t.unsqueeze(-1)
-    return delta
+    if not th.isfinite(delta).all():  # pragma: no cover - a bug, never a silent wrong target
+        raise ValueError("worst_case_delta produced a non-finite maximiser; please report the inputs")
+    return delta.to(out_dtype)
 
 
 def worst_case_q(value: th.Tensor, mu: th.Tensor, P: th.Tensor, actions: th.Tensor,
