@@ -24,6 +24,8 @@ def add_parser(sub) -> None:
                    help="budget is a fraction of the action box's diameter in the spatial norm")
     a.add_argument("--steps", type=positive_int, default=None, help="gradient steps K per attacked state")
     a.add_argument("--step-size", type=number, default=None, help="gradient step size eta")
+    a.add_argument("--adversary", default=None, metavar="PATH",
+                   help="--attack learned: adversary folder (or its zip) from `robust-rl adversary train`")
     a.add_argument("--stochastic", action="store_true", help="sample nominal actions (default: deterministic)")
     a.add_argument("--episodes", type=positive_int, default=10)
     a.add_argument("--seed", type=int, default=0)
@@ -56,6 +58,10 @@ def attack_from_args(args):
         kwargs["steps"] = args.steps
     if args.step_size is not None:
         kwargs["step_size"] = check_budget(args.step_size, "--step-size")
+    if name == "learned":
+        if not getattr(args, "adversary", None):
+            raise ValueError("--attack learned needs --adversary PATH (folder or zip from `robust-rl adversary train`)")
+        kwargs = {"seed": args.seed, "relative": args.relative, "adversary": args.adversary, "env_id": args.env}
     return make_attack(name, budget=args.budget, horizon=args.horizon, spatial=args.spatial, temporal=args.temporal,
                        **kwargs)
 
@@ -84,8 +90,8 @@ def print_result(result) -> None:
     att = cfg["attack"]
     title = f"{cfg['agent']} on {cfg['env_id']} — {att['attack']}"
     if att["attack"] != "none":
-        bits = [f"{'B' if att['attack'] == 'las' else 'b'}={att['budget']:g}", f"spatial={att['spatial']}"]
-        if att["attack"] == "las":
+        bits = [f"{'B' if att['attack'] in ('las', 'learned') else 'b'}={att['budget']:g}", f"spatial={att['spatial']}"]
+        if att["attack"] in ("las", "learned"):
             bits += [f"H={att['horizon']}", f"temporal={att['temporal']}"]
         title += " (" + ", ".join(bits) + f", {cfg['budget_units']} units)"
     table = Table(title=title, caption=f"{cfg['episodes']} episodes, seed {cfg['seed']}, "
