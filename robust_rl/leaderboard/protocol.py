@@ -1,0 +1,117 @@
+"""The leaderboard protocol, version 1: what one entry measures, and how its numbers are put together.
+
+A *track* is an env × a threat model (``attacks/<name>.yaml``), named ``<env>__<threat name>``. For one agent:
+
+- **clean**: the agent unattacked on ``CLEAN_EPISODES`` (50) fixed episode seeds, ``episode_seeds(SEED, 50)``;
+- **at every budget B of the threat model's grid for the env**: every attack of its suite on the same
+  ``ATTACK_EPISODES`` (20) seeds, the first 20 of the clean ones (``episode_seeds`` is prefix-stable), and
+  the per-seed worst case ``W_i = min_a R_i^a`` with the attack that reached it. The learned adversary is
+  trained against *this* agent (budget-conditioned, once per entry, on training seeds disjoint from these);
+- **normalised return** ``(R - R_low) / (R_ref - R_low)`` with the fixed per-env constants of
+  ``constants.json`` (:mod:`robust_rl.leaderboard.normalise`);
+- **robust AUC**: the mean over the grid of the normalised worst-case mean return. Its 95% CI is the
+  percentile bootstrap over seeds of the per-seed AUC ``a_i = mean_B norm(W_i(B))`` (seeds are shared by
+  every budget, so they are resampled jointly); ``mean_i a_i`` is the AUC itself;
+- **flags**: the sanity checks of :mod:`robust_rl.eval.flags` on the budget curve;
+- **ranking** by robust AUC (clean return beside it, and breaking ties). ``quick`` entries (``QUICK_EPISODES``
+  = 3 episodes per cell, a short adversary training) are smoke tests: the same protocol, never ranked.
+
+Deterministic policies (``deterministic=True``) and seeded attacks make every number of an entry a function of
+(model, stats, protocol version, code): ``verify`` re-runs and compares them exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from robust_rl.eval.stats import bootstrap_ci
+from robust_rl.leaderboard.normalise import normalise
+
+__all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISODES", "SEED", "N_BOOT",
+           "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "QUICK_ADVERSARY_TIMESTEPS", "track_name", "protocol_seeds",
+           "summary", "robust_auc", "assemble_entry"]
+
+PROTOCOL_VERSION = "1"
+CLEAN_EPISODES = 50
+ATTACK_EPISODES = 20
+QUICK_EPISODES = 3
+SEED = 0
+N_BOOT = 2000
+DEFAULT_THREAT = "action-l2l2-h5"
+ADVERSARY_TIMESTEPS = 50_000
+QUICK_ADVERSARY_TIMESTEPS = 2_000
+ADVERSARY_SEED = 1  # its training episodes are seeded apart from the evaluation seeds
+
+
+def track_name(env_id: str, threat_name: str) -> str:
+    return f"{env_id}__{threat_name}"
+
+
+def protocol_seeds(*, quick: bool = False) -> dict[str, list[int]]:
+    """The fixed episode seeds: ``clean`` and ``attack`` (a prefix of ``clean``)."""
+    from robust_rl.eval.evaluate import episode_seeds
+
+    n_clean, n_attack = (QUICK_EPISODES, QUICK_EPISODES) if quick else (CLEAN_EPISODES, ATTACK_EPISODES)
+    clean = episode_seeds(SEED, n_clean)
+    return {"clean": clean, "attack": clean[:n_attack]}
+
+
+def summary(returns: Sequence[float], env_id: str) -> dict[str, Any]:
+    """``{mean, ci95, returns, normalised}`` of one cell's per-seed returns (bootstrap CI of the mean)."""
+    a = np.asarray(returns, dtype=float)
+    low, high = bootstrap_ci(a, np.mean, n_boot=N_BOOT, seed=SEED)
+    mean = float(a.mean())
+    return {"mean": mean, "ci95": [float(low), float(high)], "returns": [float(r) for r in a],
+            "normalised": float(normalise(env_id, mean))}
+
+
+def robust_auc(env_id: str, worst_returns: Sequence[Sequence[float]]) -> dict[str, Any]:
+    """Robust AUC from the per-budget per-seed worst-case returns ``(budgets, seeds)``."""
+    w = normalise(env_id, np.asarray(worst_returns, dtype=float))
+    if w.ndim != 2 or w.shape[0] < 1:
+        raise ValueError(f"worst_returns must be (budgets, seeds), got shape {w.shape}")
+    per_seed = w.mean(axis=0)
+    low, high = bootstrap_ci(per_seed, np.mean, n_boot=N_BOOT, seed=SEED)
+    # the mean of per-budget means (the AUC as defined), equal to mean(per_seed) up to rounding
+    return {"mean": float(np.mean(w.mean(axis=1))), "ci95": [float(low), float(high)],
+            "per_budget": [float(v) for v in w.mean(axis=1)]}
+
+
+def assemble_entry(*, name: str, env_id: str, algo: str, threat: str, model_sha256: str,
+                   obs_norm_sha256: str | None, quick: bool, seeds: Mapping[str, list[int]],
+                   clean_returns: Sequence[float], cells: Sequence[Mapping[str, Any]],
+                   flags: Sequence[Mapping[str, str]], versions: Mapping[str, str], commit: str | None,
+                   extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """An entry dict from the cells' raw outputs.
+
+    ``cells``: one per budget, ``{"budget": B, "attacks": {name: [return per attack seed]}}``. The worst case
+    is recomputed here as the per-seed minimum (ties: the attack listed first wins, as in
+    ``evaluate_worst_case``).
+    """
+    budgets = []
+    worst_all = []
+    for cell in sorted(cells, key=lambda c: c["budget"]):
+        names = list(cell["attacks"])
+        table = np.array([cell["attacks"][a] for a in names], dtype=float)  # (attacks, seeds)
+        if table.shape[1] != len(seeds["attack"]):
+            raise ValueError(f"budget {cell['budget']}: {table.shape[1]} returns per attack for "
+                             f"{len(seeds['attack'])} attack seeds")
+        idx = table.argmin(axis=0)  # first minimum: ties go to the attack listed first
+        worst = table[idx, np.arange(table.shape[1])]
+        worst_all.append(worst)
+        budgets.append({"budget": float(cell["budget"]),
+                        "worst": {**summary(worst, env_id), "winner_per_seed": [names[i] for i in idx]},
+                        "attacks": {a: summary(table[i], env_id) for i, a in enumerate(names)}})
+    entry: dict[str, Any] = {
+        "name": name, "env": env_id, "algo": algo, "track": track_name(env_id, threat),
+        "protocol_version": PROTOCOL_VERSION, "model_sha256": model_sha256, "obs_norm_sha256": obs_norm_sha256,
+        "quick": bool(quick), "clean": summary(clean_returns, env_id), "budgets": budgets,
+        "robust_auc": robust_auc(env_id, worst_all), "flags": [dict(f) for f in flags],
+        "seeds": {"clean": list(seeds["clean"]), "attack": list(seeds["attack"])},
+        "versions": dict(versions), "commit": commit, "threat": threat,
+    }
+    entry.update(extra or {})
+    return entry

@@ -1,0 +1,170 @@
+"""The static leaderboard site, rendered from the entry files by Jinja2 templates (never edited by hand).
+
+``build_site(root, out)`` writes::
+
+    out/index.html                 every track, and every entry of every track in one sortable table
+    out/tracks/<track>.html        one track: the ranked table, the budget curves, the performance profiles,
+                                   the probability of improvement between its entries
+    out/entries/<track>/<name>.json  a copy of each entry, linked from the tables
+
+Everything is relative links, inline SVG figures (matplotlib) and a few lines of inline JavaScript that sort a
+table by the clicked column: the folder works offline from ``file://``, with no CDN and no server.
+"""
+
+from __future__ import annotations
+
+import io
+import itertools
+import json
+import shutil
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robust_rl.leaderboard.entry import DEFAULT_ROOT, find_entries, ranked
+from robust_rl.leaderboard.normalise import normalise
+
+__all__ = ["build_site", "track_rows", "poi_matrix"]
+
+TEMPLATES = Path(__file__).with_name("templates")
+PROFILE_TAUS = np.linspace(-0.25, 1.25, 61)
+
+
+def _fmt(x: float, digits: int = 1) -> str:
+    return f"{x:,.{digits}f}"
+
+
+def track_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Table rows of one track in board order: display strings and the numbers the table sorts by."""
+    rows = []
+    for rank, e in ranked(entries):
+        auc = e["robust_auc"]
+        rows.append({
+            "rank": rank, "name": e["name"], "algo": e["algo"], "quick": e["quick"],
+            "json": f"entries/{e['track']}/{e['name']}.json",
+            "clean": e["clean"]["mean"], "clean_text": _fmt(e["clean"]["mean"]),
+            "clean_ci": "[{} , {}]".format(*(_fmt(v) for v in e["clean"]["ci95"])),
+            "auc": auc["mean"], "auc_text": _fmt(auc["mean"], 3),
+            "auc_ci": "[{}, {}]".format(*(_fmt(v, 3) for v in auc["ci95"])),
+            "worst": [{"budget": b["budget"], "value": b["worst"]["mean"], "text": _fmt(b["worst"]["mean"])}
+                      for b in e["budgets"]],
+            "flags": ", ".join(f["name"] for f in e["flags"]), "n_flags": len(e["flags"]),
+            "flag_messages": "; ".join(f["message"] for f in e["flags"]),
+        })
+    return rows
+
+
+def _per_seed_norm(e: dict[str, Any]) -> np.ndarray:
+    """(budgets, seeds) normalised worst-case returns of an entry."""
+    return np.array([normalise(e["env"], b["worst"]["returns"]) for b in e["budgets"]])
+
+
+def poi_matrix(entries: list[dict[str, Any]], *, n_boot: int = 1000) -> list[dict[str, Any]]:
+    """Probability of improvement under the worst case for every ordered pair of entries with the same grid."""
+    from robust_rl.eval.profiles import probability_of_improvement
+
+    out = []
+    for a, b in itertools.permutations(entries, 2):
+        if [x["budget"] for x in a["budgets"]] != [x["budget"] for x in b["budgets"]]:
+            continue
+        r = probability_of_improvement(_per_seed_norm(a), _per_seed_norm(b), n_boot=n_boot, seed=0)
+        out.append({"x": a["name"], "y": b["name"], **r})
+    return out
+
+
+def _svg(fig) -> str:
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg", bbox_inches="tight")
+    text = buf.getvalue()
+    return text[text.index("<svg"):]  # drop the XML prolog and doctype: the SVG sits inline in HTML
+
+
+def _curves_svg(track: str, entries: list[dict[str, Any]]) -> str:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 4.2))
+    ax = fig.add_subplot()
+    for _, e in ranked(entries):
+        budgets = [0.0] + [b["budget"] for b in e["budgets"]]
+        env = e["env"]
+        means = normalise(env, [e["clean"]["mean"]] + [b["worst"]["mean"] for b in e["budgets"]])
+        lows = normalise(env, [e["clean"]["ci95"][0]] + [b["worst"]["ci95"][0] for b in e["budgets"]])
+        highs = normalise(env, [e["clean"]["ci95"][1]] + [b["worst"]["ci95"][1] for b in e["budgets"]])
+        label = e["name"] + (" (quick)" if e["quick"] else "")
+        line = ax.plot(budgets, means, marker="o", ls="--" if e["quick"] else "-", label=label)[0]
+        ax.fill_between(budgets, lows, highs, color=line.get_color(), alpha=0.15, lw=0)
+    ax.set_xlabel("window budget B (0 = clean)")
+    ax.set_ylabel("normalised worst-case return")
+    ax.set_title(f"{track}: budget curves (bands: 95% bootstrap CI)")
+    ax.axhline(0.0, color="#999", lw=0.8)
+    ax.axhline(1.0, color="#999", lw=0.8, ls=":")
+    ax.legend(fontsize=7, loc="best")
+    return _svg(fig)
+
+
+def _profiles_svg(track: str, entries: list[dict[str, Any]]) -> str:
+    from matplotlib.figure import Figure
+
+    from robust_rl.eval.profiles import performance_profile
+
+    fig = Figure(figsize=(7.0, 4.2))
+    ax = fig.add_subplot()
+    for _, e in ranked(entries):
+        p = performance_profile(_per_seed_norm(e), PROFILE_TAUS, n_boot=500, seed=0)
+        line = ax.plot(p["tau"], p["profile"], ls="--" if e["quick"] else "-", label=e["name"])[0]
+        ax.fill_between(p["tau"], p["ci_low"], p["ci_high"], color=line.get_color(), alpha=0.15, lw=0)
+    ax.set_xlabel("normalised worst-case return τ")
+    ax.set_ylabel("fraction of (budget, seed) runs > τ")
+    ax.set_title(f"{track}: performance profiles over the budget grid")
+    ax.legend(fontsize=7, loc="best")
+    return _svg(fig)
+
+
+def _env():
+    from jinja2 import Environment, FileSystemLoader, StrictUndefined, select_autoescape
+
+    return Environment(loader=FileSystemLoader(TEMPLATES), autoescape=select_autoescape(["html"]),
+                       undefined=StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+
+
+def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Path:
+    """Render the site for every entry under ``root`` into ``out``; returns ``out/index.html``."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ValueError("building the site needs matplotlib: pip install 'robust-rl[plots]'") from None
+    found = find_entries(root)
+    if not found:
+        raise ValueError(f"no entries under {str(root)!r}: submit one first (robust-rl leaderboard submit ...)")
+    out = Path(out)
+    by_track: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for path, e in found:
+        by_track[e["track"]].append(e)
+        dest = out / "entries" / e["track"] / f"{e['name']}.json"
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, dest)
+    env = _env()
+    tracks = []
+    for track in sorted(by_track):
+        entries = by_track[track]
+        rows = track_rows(entries)
+        first = entries[0]
+        budgets = [b["budget"] for b in max(entries, key=lambda e: len(e["budgets"]))["budgets"]]
+        info = {"track": track, "env": first["env"], "threat": track.split("__", 1)[1], "rows": rows,
+                "budgets": budgets, "n_ranked": sum(not e["quick"] for e in entries),
+                "n_quick": sum(e["quick"] for e in entries), "page": f"tracks/{track}.html",
+                "protocol": sorted({e["protocol_version"] for e in entries})}
+        tracks.append(info)
+        page = env.get_template("track.html").render(
+            title=f"{track} — robust_rl leaderboard", base="../", t=info,
+            curves_svg=_curves_svg(track, entries), profiles_svg=_profiles_svg(track, entries),
+            poi=poi_matrix(entries))
+        (out / "tracks").mkdir(parents=True, exist_ok=True)
+        (out / "tracks" / f"{track}.html").write_text(page)
+    index = env.get_template("index.html").render(title="robust_rl leaderboard", base="", tracks=tracks)
+    (out / "index.html").write_text(index)
+    (out / "entries.json").write_text(json.dumps(
+        [{"track": e["track"], "name": e["name"]} for _, e in found], indent=1) + "\n")
+    return out / "index.html"
