@@ -22,7 +22,8 @@ from robust_rl.attacks import make_attack
 from robust_rl.attacks.base import Attack, apply
 
 ADVERSARY_KEYS = {
-    "attack": "random | mas | las",
+    "attack": "random | mas | las | learned",
+    "adversary": "learned: the adversary folder/zip, or an in-memory SB3 PPO model (alternation)",
     "budget": "B for LAS, per-step b for random/MAS (b = budget / horizon if per_step_from_window)",
     "horizon": "LAS window H (default 5)",
     "spatial": "l1 | l2 | linf (default l2)",
@@ -50,9 +51,9 @@ def build_attack(cfg: dict[str, Any], *, seed: int = 0) -> Attack:
         raise ValueError("adversary: attack 'none' puts no adversary in the loop; drop --adversary instead")
     if "budget" not in cfg:
         raise ValueError(f"adversary: '{name}' needs a budget (--adv-budget B)")
-    opts = {k: cfg[k] for k in ("steps", "step_size") if k in cfg}
+    opts = {k: cfg[k] for k in ("steps", "step_size", "adversary") if k in cfg}
     horizon = cfg.get("horizon")
-    if name != "las" and not cfg.get("per_step_from_window", horizon is not None):
+    if name not in ("las", "learned") and not cfg.get("per_step_from_window", horizon is not None):
         horizon = None
     return make_attack(name, budget=float(cfg["budget"]), horizon=None if horizon is None else int(horizon),
                        spatial=cfg.get("spatial", "l2"), temporal=cfg.get("temporal", "l2"), seed=seed, **opts)

@@ -237,7 +237,8 @@ def adversary_callbacks(cfg: dict[str, Any], *, env_id: str, seed: int, run_dir=
         curriculum_steps=int(cfg.get("curriculum_steps", 0)), curriculum_start=float(cfg.get("curriculum_start", 0.25)),
         hparams={f"adv/{k}": v for k, v in cfg.items() if isinstance(v, (int, float, str, bool))})]
     eval_attacks = cfg.get("eval_attacks") or [{k: v for k, v in cfg.items() if k in (
-        "attack", "budget", "horizon", "spatial", "temporal", "steps", "step_size", "per_step_from_window")}]
+        "attack", "budget", "horizon", "spatial", "temporal", "steps", "step_size", "per_step_from_window",
+        "adversary")}]
     callbacks.append(RobustEvalCallback(env_id, eval_attacks, eval_freq=int(cfg.get("eval_freq", 50_000)),
                                         episodes=int(cfg.get("eval_episodes", 5)), seed=seed + 20_000,
                                         best_metric=str(cfg.get("best_metric", "worst")), save_dir=run_dir))
