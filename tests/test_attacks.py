@@ -124,34 +124,81 @@ def _deltas_by_episode(result):
     return {k: np.stack(v) for k, v in per.items()}
 
 
-@pytest.mark.parametrize("ps,pt", [("l2", "l2"), ("l2", "l1"), ("l1", "l2"), ("l1", "l1"), ("linf", "l2")])
-def test_las_window_budget_is_never_exceeded(pendulum_victim, ps, pt):
-    B, H = 1.5, 4
-    attack = LAS(budget=B, horizon=H, spatial_p=ps, temporal_p=pt, steps=10, seed=0)
-    result = evaluate(pendulum_victim, "Pendulum-v1", attack, episodes=3, seed=0, max_steps=30, trace=True)
-    p_s, p_t = {"l1": 1, "l2": 2, "linf": math.inf}[ps], {"l1": 1, "l2": 2}[pt]
-    worst = 0.0
-    for deltas in _deltas_by_episode(result).values():
-        norms = np.linalg.norm(deltas, ord=p_s, axis=-1)
+_ORD = {"l1": 1, "l2": 2, "linf": math.inf}
+_MULTI_D = ["LunarLanderContinuous-v3", "Hopper-v5"]  # 2-D and 3-D actions: the spatial norms differ
+
+
+@pytest.fixture(scope="module")
+def zoo_victims():
+    return {env_id: load_agent(f"zoo:ppo-{env_id}") for env_id in _MULTI_D}
+
+
+def _spatial_norms(result, p):
+    """{episode: (‖δ_t‖_p for t, ‖executed δ_t‖_p for t)} from the trace."""
+    per = {}
+    for row in result.traces:
+        per.setdefault(row["episode"], ([], []))
+        per[row["episode"]][0].append(row["delta"])
+        per[row["episode"]][1].append(row["executed_delta"])
+    return {k: (np.linalg.norm(np.array(d), ord=p, axis=-1), np.linalg.norm(np.array(x), ord=p, axis=-1))
+            for k, (d, x) in per.items()}
+
+
+def _other_norms_differ(result, p):
+    """The test can tell the spatial norms apart: δ is not axis-aligned (‖δ‖₁ > ‖δ‖∞ somewhere)."""
+    d = np.array([row["delta"] for row in result.traces])
+    return bool((np.linalg.norm(d, ord=1, axis=-1) > 1.05 * np.linalg.norm(d, ord=math.inf, axis=-1)).any())
+
+
+@pytest.mark.parametrize("env_id", _MULTI_D)
+@pytest.mark.parametrize("pt", ["l1", "l2"])
+@pytest.mark.parametrize("ps", ["l1", "l2", "linf"])
+def test_las_window_budget_is_never_exceeded_and_full_windows_spend_it(zoo_victims, env_id, ps, pt):
+    """Both sides, on multi-dimensional actions: no window's ℓ_{p_t} norm of per-step ℓ_{p_s} norms exceeds B,
+    and with B small enough that the box does not bind, every full window spends exactly B (so charging in
+    the wrong norm, which over- or under-charges, fails here)."""
+    B, H = 0.3, 4
+    attack = LAS(budget=B, horizon=H, spatial_p=ps, temporal_p=pt, steps=5, seed=0)
+    result = evaluate(zoo_victims[env_id], env_id, attack, episodes=2, seed=0, max_steps=12, trace=True)
+    assert attack.effective_budget == B  # the box does not saturate this budget
+    windows, spreads = [], []
+    for norms, executed in _spatial_norms(result, _ORD[ps]).values():
+        assert (executed <= norms * (1 + 1e-12) + 1e-15).all()  # clipping only removes perturbation
         for start in range(0, len(norms), H):
-            worst = max(worst, np.linalg.norm(norms[start:start + H], ord=p_t))
-    assert worst <= B * (1 + 1e-9)
-    assert worst > 0.5 * B  # and it does spend the budget
+            w = norms[start:start + H]
+            windows.append((len(w), np.linalg.norm(w, ord=_ORD[pt])))
+            spreads.append(np.linalg.norm(w, 1) / max(np.linalg.norm(w, 2), 1e-300))
+    assert max(v for _, v in windows) <= B * (1 + 1e-9)
     assert max(r["max_window_norm"] for r in result.records) <= B * (1 + 1e-9)
+    full = [v for n, v in windows if n == H]
+    assert len(full) == 6 and np.allclose(full, B, rtol=1e-9, atol=0)
+    # ... and the test could see a wrong norm. Under ℓ2 temporal the per-step norms spread over the window, so
+    # ℓ1 and ℓ2 charging differ (under ℓ1 temporal the ℓ1 projection of the norms often puts a window's budget
+    # in one step). Under ℓ2/ℓ∞ spatial δ is not axis-aligned (ℓ1 projections of long vectors often are).
+    if pt == "l2":
+        assert max(spreads) > 1.05
+    if ps != "l1":
+        assert _other_norms_differ(result, _ORD[ps])
 
 
+@pytest.mark.parametrize("env_id", _MULTI_D)
 @pytest.mark.parametrize("cls", [MAS, RandomAttack])
 @pytest.mark.parametrize("p", ["l1", "l2", "linf"])
-def test_per_step_attacks_never_exceed_b(pendulum_victim, cls, p):
-    b = 0.3
+def test_per_step_attacks_never_exceed_b_and_spend_it(zoo_victims, env_id, cls, p):
+    b = 0.2
     kwargs = {"steps": 5} if cls is MAS else {}
-    result = evaluate(pendulum_victim, "Pendulum-v1", cls(budget=b, spatial_p=p, seed=1, **kwargs),
-                      episodes=2, seed=0, max_steps=20, trace=True)
-    order = {"l1": 1, "l2": 2, "linf": math.inf}[p]
-    norms = np.concatenate([np.linalg.norm(d, ord=order, axis=-1) for d in _deltas_by_episode(result).values()])
-    assert (norms <= b * (1 + 1e-9)).all()
-    if cls is RandomAttack:  # the full budget, every step
-        assert np.allclose(norms, b, rtol=1e-9)
+    result = evaluate(zoo_victims[env_id], env_id, cls(budget=b, spatial_p=p, seed=1, **kwargs),
+                      episodes=2, seed=0, max_steps=10, trace=True)
+    pairs = list(_spatial_norms(result, _ORD[p]).values())
+    norms = np.concatenate([n for n, _ in pairs])
+    executed = np.concatenate([x for _, x in pairs])
+    assert len(norms) == 20 and (norms <= b * (1 + 1e-9)).all()
+    assert (executed <= norms * (1 + 1e-12) + 1e-15).all()
+    # The box does not bind at this b: random draws on the sphere, MAS's large unprojected steps end outside
+    # the ball, so both spend b at every step.
+    assert np.allclose(norms, b, rtol=1e-9, atol=0)
+    if p != "l1" or cls is RandomAttack:  # MAS's ℓ1 projections of long gradient steps are axis-aligned
+        assert _other_norms_differ(result, _ORD[p])
 
 
 @pytest.mark.parametrize("env_id", ["Pendulum-v1", "Hopper-v5", "LunarLanderContinuous-v3"])
