@@ -163,7 +163,8 @@ def sweep(grid: str | Path | Grid, out: str | Path, *, workers: int = 1, backend
     return out
 
 
-def _run_pool(todo, out, workers, bars) -> None:
+def _run_pool(todo, out, workers, bars, fn=None) -> None:
+    """``fn(cell, out_dir)`` (default ``run_cell``) for every cell in a spawn process pool."""
     import concurrent.futures as cf
     import multiprocessing as mp
 
@@ -172,7 +173,7 @@ def _run_pool(todo, out, workers, bars) -> None:
     pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                                   initargs=(queue,))
     try:
-        pending = {pool.submit(run_cell, c, str(out)) for c in todo}
+        pending = {pool.submit(fn or run_cell, c, str(out)) for c in todo}
         while pending:
             done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
             bars.drain(queue)
@@ -191,7 +192,8 @@ def _run_pool(todo, out, workers, bars) -> None:
     pool.shutdown(wait=True)
 
 
-def _run_ray(todo, out, workers, bars, address) -> None:
+def _run_ray(todo, out, workers, bars, address, fn=None) -> None:
+    """``fn(cell, out_dir)`` (default ``run_cell``) for every cell as Ray tasks (the leaderboard reuses this)."""
     try:
         import ray
     except ImportError:
@@ -204,7 +206,7 @@ def _run_ray(todo, out, workers, bars, address) -> None:
         kwargs = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
         ray.init(ignore_reinit_error=True, log_to_driver=False, **kwargs)
     try:
-        remote = ray.remote(num_cpus=1)(run_cell)
+        remote = ray.remote(num_cpus=1)(fn or run_cell)
         refs = [remote.remote(c, str(out.resolve())) for c in todo]
         while refs:
             done, refs = ray.wait(refs, num_returns=1)
