@@ -46,6 +46,12 @@ class ObsNormalizer:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return np.clip((obs - self.mean) / self.std, -self.clip_obs, self.clip_obs).astype(np.float32)
 
+    def tiled(self, k: int) -> ObsNormalizer:
+        """The same statistics for k stacked observations (frame stacking concatenates along the last axis)."""
+        out = object.__new__(ObsNormalizer)
+        out.mean, out.std, out.clip_obs = np.tile(self.mean, k), np.tile(self.std, k), self.clip_obs
+        return out
+
 
 class Victim:
     """Base adapter. Subclasses set ``surrogates`` and implement ``_surrogate_fn``."""
@@ -74,6 +80,19 @@ class Victim:
             raise ValueError(f"surrogate {surrogate!r} is not available for a {algo} victim; use one of "
                              f"{', '.join(self.surrogates)}")
         self.surrogate_kind = surrogate
+        # What the agent's folder says about its env (rl-zoo / Hub folders; see robust_rl.agents.folders).
+        self.env_id: str | None = None
+        self.env_kwargs: dict = {}
+        self.obs_pipeline = None  # robust_rl.agents.obs_pipeline.ObsPipeline (time feature, frame stack)
+
+    def make_env(self, env_id: str, **kwargs) -> gym.Env:
+        """An exact env for this victim: ``robust_rl.envs.make_env`` with the env_kwargs its folder names
+        (``kwargs`` win) and its observation pipeline (time feature, frame stack) around it."""
+        from robust_rl.envs import make_env
+
+        kwargs = {**self.env_kwargs, **kwargs}
+        env = make_env(env_id, **kwargs)
+        return env if self.obs_pipeline is None else self.obs_pipeline.wrap(env, env_id, kwargs)
 
     # -- observations and actions ---------------------------------------------------------------------
     def prepare_obs(self, obs: np.ndarray) -> np.ndarray:

@@ -68,10 +68,13 @@ class _Accumulators:
         self.length[rows] += 1
 
 
-def _make_envs(env_id: str, n: int, snapshot: str, env_kwargs: dict | None):
+def _make_envs(env_id: str, n: int, snapshot: str, env_kwargs: dict | None, victim=None):
+    """Exact envs; a victim with ``make_env`` (agents.victims.Victim) adds what its folder names: env_kwargs
+    and its observation pipeline (time feature, frame stack)."""
     from robust_rl.envs import make_env
 
-    return [make_env(env_id, snapshot=snapshot, **(env_kwargs or {})) for _ in range(n)]
+    make = getattr(victim, "make_env", None) or make_env
+    return [make(env_id, snapshot=snapshot, **(env_kwargs or {})) for _ in range(n)]
 
 
 def _step_all(envs, slots, actions):
@@ -112,7 +115,7 @@ def evaluate(
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
     seeds = episode_seeds(seed, episodes)
     n = int(min(episodes, n_envs or 16))
-    envs = _make_envs(env_id, n, snapshot, env_kwargs)
+    envs = _make_envs(env_id, n, snapshot, env_kwargs, victim)
     try:
         victim.check_env(envs[0], env_id)
         return _run(victim, env_id, attack, envs, seeds, seed=seed, deterministic=deterministic,
