@@ -125,7 +125,7 @@ def test_ranking_by_auc_quick_never_ranked() -> None:
 def test_site_lists_every_entry_links_json_and_embeds_plots(tmp_path: Path) -> None:
     root = tmp_path / "board"
     for e in (make_entry("vanilla", drop=300.0), make_entry("hardened", drop=100.0, flags=[
-            {"name": "non-monotone", "message": "worst case rises from B=0.1 to B=0.5"}]),
+            {"flag": "non_monotone", "budget": 0.5, "message": "worst case rises from B=0.1 to B=0.5"}]),
               make_entry("smoke", quick=True)):
         write_entry(e, root)
     index = build_site(root, tmp_path / "site")
@@ -136,7 +136,7 @@ def test_site_lists_every_entry_links_json_and_embeds_plots(tmp_path: Path) -> N
         assert f'href="../entries/Hopper-v5__action-l2l2-h5/{name}.json"' in page
         assert (tmp_path / "site" / "entries" / "Hopper-v5__action-l2l2-h5" / f"{name}.json").is_file()
     assert page.count("<svg") == 2 and "http://" not in html.replace("http://www.w3.org", "")
-    assert "quick, unranked" in page and "non-monotone" in page and "https://" not in page.split("<svg")[0]
+    assert "quick, unranked" in page and "non_monotone" in page and "https://" not in page.split("<svg")[0]
     # probability of improvement: hardened beats vanilla under the worst case on every seed here
     assert "P(X &gt; Y)" in page
     assert [e["name"] for _, e in find_entries(root)] == ["hardened", "smoke", "vanilla"]

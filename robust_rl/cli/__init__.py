@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 from robust_rl.cli._common import EXIT_BAD_INPUT, Parser, UsageError
 
-SUBCOMMANDS = ("attack", "sweep", "report", "train", "zoo", "adversary")
+SUBCOMMANDS = ("attack", "sweep", "report", "train", "zoo", "adversary", "leaderboard")
 
 __all__ = ["EXIT_BAD_INPUT", "SUBCOMMANDS", "UsageError", "build_parser", "main"]
 

@@ -26,7 +26,7 @@ import numpy as np
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, find_entries, ranked
 from robust_rl.leaderboard.normalise import normalise
 
-__all__ = ["build_site", "track_rows", "poi_matrix"]
+__all__ = ["build_site", "track_rows", "poi_matrix", "markdown_tables"]
 
 TEMPLATES = Path(__file__).with_name("templates")
 PROFILE_TAUS = np.linspace(-0.25, 1.25, 61)
@@ -50,10 +50,31 @@ def track_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "auc_ci": "[{}, {}]".format(*(_fmt(v, 3) for v in auc["ci95"])),
             "worst": [{"budget": b["budget"], "value": b["worst"]["mean"], "text": _fmt(b["worst"]["mean"])}
                       for b in e["budgets"]],
-            "flags": ", ".join(f["name"] for f in e["flags"]), "n_flags": len(e["flags"]),
+            "flags": ", ".join(sorted({f["flag"] for f in e["flags"]})), "n_flags": len(e["flags"]),
             "flag_messages": "; ".join(f["message"] for f in e["flags"]),
         })
     return rows
+
+
+def markdown_tables(entries: list[dict[str, Any]]) -> str:
+    """The board as Markdown, one table per track (the README's; ``robust-rl leaderboard list --markdown``)."""
+    by_track: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for e in entries:
+        by_track[e["track"]].append(e)
+    parts = []
+    for track in sorted(by_track):
+        rows = track_rows(by_track[track])
+        budgets = sorted({w["budget"] for r in rows for w in r["worst"]})
+        head = ["rank", "agent", "algo", "clean", "robust AUC [95% CI]", *[f"worst B={b:g}" for b in budgets], "flags"]
+        lines = [f"**{track}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for r in rows:
+            worst = {w["budget"]: w["text"] for w in r["worst"]}
+            cells = ["quick (unranked)" if r["rank"] is None else str(r["rank"]), r["name"], r["algo"],
+                     r["clean_text"], f"{r['auc_text']} {r['auc_ci']}", *[worst.get(b, "–") for b in budgets],
+                     r["flags"] or "—"]
+            lines.append("| " + " | ".join(cells) + " |")
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts) + "\n"
 
 
 def _per_seed_norm(e: dict[str, Any]) -> np.ndarray:

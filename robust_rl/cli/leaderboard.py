@@ -1,0 +1,125 @@
+"""``robust-rl leaderboard``: submit a model to a track, verify an entry, build the site, list the board."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from robust_rl.cli._common import Parser, positive_int
+
+
+def add_parser(sub) -> None:
+    lb = sub.add_parser("leaderboard", help="the robustness leaderboard: submit, verify, build, list")
+    lsub = lb.add_subparsers(dest="leaderboard_command", required=True, parser_class=Parser)
+    s = lsub.add_parser("submit", help="run the protocol on an SB3 model zip (loaded without unpickling, in a "
+                                       "resource-limited child) and write its entry")
+    s.add_argument("model", help="the .zip SB3's model.save wrote (never unpickled)")
+    s.add_argument("--env", required=True, help="the track's env id, e.g. Hopper-v5")
+    s.add_argument("--algo", required=True, help="ppo, a2c, sac, td3, ddpg or ddqn")
+    s.add_argument("--name", required=True, help="entry name (its file name)")
+    s.add_argument("--obs-norm", default=None, metavar="STATS.npz",
+                   help="observation statistics as .npz (mean, var, clip_obs, epsilon); see convert-stats")
+    s.add_argument("--threat", default="action-l2l2-h5", help="threat model of the track (attacks/<name>.yaml)")
+    s.add_argument("--quick", action="store_true", help="3 episodes per cell and a short adversary training: a "
+                                                         "smoke test, marked quick and never ranked")
+    s.add_argument("--out", default="results/leaderboard", help="entries root (default results/leaderboard)")
+    s.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="run cells locally or as Ray tasks (an existing cluster: set RAY_ADDRESS)")
+    s.add_argument("--workers", type=positive_int, default=1, help="parallel cells (local pool or Ray CPUs)")
+    s.add_argument("--work-dir", default=None, help="cell cache (default runs/leaderboard/<track>/<name>); "
+                                                    "rerun the same command to resume")
+    v = lsub.add_parser("verify", help="re-run an entry and compare it exactly (deterministic protocol)")
+    v.add_argument("entry", help="results/leaderboard/<track>/<name>.json")
+    v.add_argument("--model", default=None, help="the submitted zip (default: the path the entry recorded)")
+    v.add_argument("--obs-norm", default=None, metavar="STATS.npz", help="its statistics (default: as recorded)")
+    v.add_argument("--backend", choices=("local", "ray"), default="local")
+    v.add_argument("--workers", type=positive_int, default=1)
+    v.add_argument("--check-only", action="store_true",
+                   help="validate the file (schema, per-seed worst case, AUC) without re-running")
+    b = lsub.add_parser("build", help="render the static site from the entries")
+    b.add_argument("--out", required=True, metavar="SITE", help="output folder (open SITE/index.html)")
+    b.add_argument("--root", default="results/leaderboard", help="entries root")
+    li = lsub.add_parser("list", help="print the board, one table per track")
+    li.add_argument("--root", default="results/leaderboard", help="entries root")
+    li.add_argument("--markdown", action="store_true", help="print Markdown tables (the README's)")
+    c = lsub.add_parser("convert-stats", help="convert YOUR OWN vecnormalize.pkl to the .npz submissions use "
+                                              "(this unpickles it: only for files you saved)")
+    c.add_argument("pkl", help="vecnormalize.pkl written by VecNormalize.save")
+    c.add_argument("--out", default=None, help="output .npz (default: beside the pickle)")
+    lb.set_defaults(func=run)
+
+
+def run(args) -> int:
+    return {"submit": _submit, "verify": _verify, "build": _build, "list": _list,
+            "convert-stats": _convert}[args.leaderboard_command](args)
+
+
+def _submit(args) -> int:
+    from robust_rl.leaderboard.submit import submit
+
+    path = submit(args.model, env_id=args.env, algo=args.algo, name=args.name, obs_norm=args.obs_norm,
+                  threat=args.threat, quick=args.quick, out=args.out, backend=args.backend, workers=args.workers,
+                  work_dir=args.work_dir, progress=True)
+    from robust_rl.leaderboard.entry import load_entry
+
+    e = load_entry(path)
+    tag = " (quick: not ranked)" if e["quick"] else ""
+    print(f"{e['track']}/{e['name']}{tag}: clean {e['clean']['mean']:.1f}, robust AUC {e['robust_auc']['mean']:.3f} "
+          f"[{e['robust_auc']['ci95'][0]:.3f}, {e['robust_auc']['ci95'][1]:.3f}], {len(e['flags'])} flag(s) -> {path}")
+    return 0
+
+
+def _verify(args) -> int:
+    from robust_rl.leaderboard.entry import load_entry
+    from robust_rl.leaderboard.submit import verify
+
+    e = load_entry(args.entry)
+    if args.check_only:
+        print(f"{args.entry}: valid ({e['track']}/{e['name']})")
+        return 0
+    recorded = e.get("submission", {})
+    model = args.model or recorded.get("model")
+    obs_norm = args.obs_norm or recorded.get("obs_norm")
+    if not model:
+        raise ValueError(f"{args.entry} records no model path; pass --model MODEL.zip")
+    diffs = verify(args.entry, model=model, obs_norm=obs_norm, backend=args.backend, workers=args.workers)
+    if diffs:
+        print(f"{args.entry}: NOT reproduced; differing fields: {', '.join(diffs)}")
+        return 1
+    print(f"{args.entry}: reproduced exactly (clean, every budget's per-attack and worst-case returns, robust AUC, "
+          "flags, seeds, hashes)")
+    return 0
+
+
+def _build(args) -> int:
+    from robust_rl.leaderboard.site import build_site
+
+    index = build_site(args.root, args.out)
+    print(f"site: {index} (open it in a browser; works from file://)")
+    return 0
+
+
+def _list(args) -> int:
+    from robust_rl.leaderboard.entry import find_entries
+    from robust_rl.leaderboard.site import markdown_tables
+
+    found = find_entries(Path(args.root))
+    if not found:
+        print(f"no entries under {args.root}")
+        return 0
+    text = markdown_tables([e for _, e in found])
+    if args.markdown:
+        print(text)
+    else:
+        from rich.console import Console
+        from rich.markdown import Markdown
+
+        Console().print(Markdown(text))
+    return 0
+
+
+def _convert(args) -> int:
+    from robust_rl.agents.safe_stats import convert_stats
+
+    out = convert_stats(args.pkl, args.out)
+    print(f"wrote {out}")
+    return 0

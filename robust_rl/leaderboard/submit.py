@@ -1,0 +1,266 @@
+"""``submit``: run the protocol on one submitted model and write its entry; ``verify``: re-run and compare.
+
+The submission is untrusted. Every cell loads it with ``robust_rl.agents.safe_load.load_untrusted`` (plain-JSON
+``data``, ``weights_only`` weights, our own policy class, ``.npz`` statistics: nothing is unpickled) inside a
+child process under resource limits (``robust_rl.agents.sandbox.run_limited``: address space, CPU time, file
+size, no new privileges). Nothing of the submission runs in the submitting process.
+
+Cells (each cached as ``<work>/cells/<id>.json`` when it finishes, so a killed submit resumes):
+
+1. ``adversary``: the learned δ-adversary trained against *this* agent, budget-conditioned over the track's
+   grid (``train_adversary``), on training seeds disjoint from the evaluation seeds;
+2. ``clean``: the agent unattacked on the clean seeds;
+3. ``budget-<B>`` per budget of the grid: ``build_suite`` (with the learned adversary) and
+   ``evaluate_worst_case`` on the attack seeds.
+
+Cells 2 and 3 run through the sweep machinery's backends (``robust_rl.eval.sweep``): ``local`` (a process pool
+of ``workers``; in-process for one) or ``ray`` (Ray tasks; on an existing cluster with ``RAY_ADDRESS`` set or
+``ray_address=``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+from robust_rl.leaderboard import protocol as P
+from robust_rl.leaderboard.entry import DEFAULT_ROOT, load_entry, validate_entry, write_entry
+
+__all__ = ["submit", "verify", "run_protocol_cell", "SANDBOX_LIMITS", "compare_entries"]
+
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,99}$")
+#: Limits of each cell's child process (memory in MiB, CPU seconds, largest file in MiB).
+SANDBOX_LIMITS = {"memory_mb": 8192, "cpu_s": 3 * 3600, "fsize_mb": 64}
+DETERMINISTIC_FIELDS = ("clean", "budgets", "robust_auc", "flags", "seeds", "model_sha256", "obs_norm_sha256")
+
+
+def _atomic_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, default=float))
+    os.replace(tmp, path)
+
+
+# -- what runs in the sandboxed child ------------------------------------------------------------------------
+def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
+    """One cell, in the limited child: load the submission safely and evaluate. Returns plain JSON data."""
+    from robust_rl.agents.safe_load import load_untrusted
+
+    victim = load_untrusted(cell["model"], env_id=cell["env_id"], algo=cell["algo"], obs_norm=cell["obs_norm"],
+                            name=cell["name"])
+    t0 = time.perf_counter()
+    if cell["kind"] == "adversary":
+        from robust_rl.train.adversary import train_adversary
+
+        out = train_adversary(victim, cell["env_id"], budgets=cell["budgets"], horizon=cell["horizon"],
+                              spatial=cell["spatial"], temporal=cell["temporal"], timesteps=cell["timesteps"],
+                              seed=cell["seed"], out=cell["adversary"], victim_sha256=victim.model_sha256,
+                              victim_name=cell["name"])
+        return {"adversary": str(out), "wall_s": time.perf_counter() - t0}
+    if cell["kind"] == "clean":
+        from robust_rl.eval.evaluate import evaluate
+
+        res = evaluate(victim, cell["env_id"], None, episodes=cell["episodes"], seed=cell["seed"], deterministic=True)
+        return {"seeds": [r["seed"] for r in res.records], "returns": [float(r["return"]) for r in res.records],
+                "wall_s": time.perf_counter() - t0}
+    from robust_rl.eval.suite import build_suite
+    from robust_rl.eval.worst_case import evaluate_worst_case
+
+    attacks = build_suite(cell["threat"], cell["env_id"], cell["budget"], victim=victim,
+                          adversary=cell["adversary"], seed=cell["seed"], quick=cell["quick"],
+                          attacks=tuple(cell["attacks"]))
+    wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
+                             deterministic=True)
+    return {"seeds": list(wc.seeds), "attacks": {n: [float(r["return"]) for r in res.records]
+                                                 for n, res in wc.results.items()},
+            "configs": {n: res.config.get("attack", {}) for n, res in wc.results.items()},
+            "wall_s": time.perf_counter() - t0}
+
+
+def run_protocol_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
+    """Run ``cell`` in the limited child and write ``<out_dir>/cells/<id>.json`` (the sweep backends call this)."""
+    from robust_rl.agents.sandbox import run_limited
+
+    t0 = time.perf_counter()
+    result = run_limited(_cell_body, cell, **SANDBOX_LIMITS)
+    data = {"config": cell, "result": result, "wall_s": time.perf_counter() - t0}
+    _atomic_json(Path(out_dir) / "cells" / f"{cell['cell']}.json", data)
+    return {"cell": cell["cell"], "wall_s": data["wall_s"]}
+
+
+# -- the parent: plan the cells, run them, assemble the entry ------------------------------------------------
+def _check_inputs(model: Path, env_id: str, name: str, obs_norm: Path | None) -> None:
+    if not NAME_RE.match(name):
+        raise ValueError(f"entry name {name!r} must be letters, digits and . _ + - (at most 100, no leading "
+                         "punctuation): it becomes the file name")
+    if not model.is_file():
+        raise FileNotFoundError(f"no model file {str(model)!r}: pass the .zip that SB3's model.save wrote")
+    if obs_norm is not None and not obs_norm.is_file():
+        raise FileNotFoundError(f"no observation-statistics file {str(obs_norm)!r}: pass an .npz "
+                                "(robust-rl leaderboard convert-stats vecnormalize.pkl makes one)")
+    from robust_rl.leaderboard.normalise import constants
+
+    constants(env_id)
+
+
+def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path | None, threat,
+               quick: bool, adversary_dir: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The adversary cell and the evaluation cells (clean, one per budget) of one submission."""
+    seeds = P.protocol_seeds(quick=quick)
+    base = {"model": str(model.resolve()), "env_id": env_id, "algo": algo, "name": name,
+            "obs_norm": str(obs_norm.resolve()) if obs_norm else None, "quick": bool(quick),
+            "protocol_version": P.PROTOCOL_VERSION}
+    grid = [float(b) for b in threat.budgets_for(env_id)]
+    # the threat model's suite, plus the learned adversary trained against this entry: the protocol adds it to
+    # every track (adaptive evaluation), whether or not the threat file lists it
+    suite = [n for n in (threat.suite or {}) if n != "learned"] + ["learned"]
+    learned = threat.options("learned") if "learned" in (threat.suite or {}) else {}
+    timesteps = int(learned.get("timesteps", P.ADVERSARY_TIMESTEPS))
+    adversary = {**base, "cell": "adversary", "kind": "adversary", "budgets": grid, "horizon": threat.horizon,
+                 "spatial": threat.spatial, "temporal": threat.temporal, "seed": P.ADVERSARY_SEED,
+                 "timesteps": P.QUICK_ADVERSARY_TIMESTEPS if quick else timesteps,
+                 "adversary": str(adversary_dir.resolve())}
+    cells = [{**base, "cell": "clean", "kind": "clean", "episodes": len(seeds["clean"]), "seed": P.SEED}]
+    for b in grid:
+        cells.append({**base, "cell": f"budget-{b:g}", "kind": "budget", "budget": b, "threat": threat.source
+                      or threat.name, "episodes": len(seeds["attack"]), "seed": P.SEED,
+                      "adversary": str(adversary_dir.resolve()), "attacks": suite})
+    return adversary, cells
+
+
+class _Curve:
+    """What ``robust_rl.eval.flags.curve_flags`` reads of a WorstCaseResult, from a finished cell's data."""
+
+    def __init__(self, result: dict[str, Any]):
+        import numpy as np
+
+        self.seeds = list(result["seeds"])
+        self._attacks = result["attacks"]
+        self.returns = np.min(np.array(list(result["attacks"].values()), dtype=float), axis=0)
+        self.mean_return = float(self.returns.mean())
+
+    def attack_means(self) -> dict[str, float]:
+        return {n: float(sum(r) / len(r)) for n, r in self._attacks.items()}
+
+
+def _rel(path: Path | None) -> str | None:
+    """``path`` relative to the working directory when it lies below it, else its file name (no machine paths)."""
+    if path is None:
+        return None
+    try:
+        return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return path.name
+
+
+def _versions() -> dict[str, str]:
+    import gymnasium
+    import numpy
+    import stable_baselines3
+    import torch
+
+    import robust_rl
+
+    return {"robust_rl": robust_rl.__version__, "stable_baselines3": stable_baselines3.__version__,
+            "gymnasium": gymnasium.__version__, "torch": torch.__version__, "numpy": numpy.__version__}
+
+
+def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: str | Path | None = None,
+           threat: str = P.DEFAULT_THREAT, quick: bool = False, out: str | Path = DEFAULT_ROOT,
+           backend: str = "local", workers: int = 1, work_dir: str | Path | None = None,
+           ray_address: str | None = None, progress: bool = False) -> Path:
+    """Run the protocol on ``model`` for the track ``env_id × threat`` and write the entry; returns its path."""
+    import robust_rl
+    from robust_rl.agents.safe_load import sha256_file
+    from robust_rl.attacks.threat import load_threat
+    from robust_rl.eval.flags import curve_flags
+    from robust_rl.eval.sweep import _Bars, _finished, _run_pool, _run_ray, run_cell  # noqa: F401
+
+    model, obs_norm = Path(model), Path(obs_norm) if obs_norm is not None else None
+    _check_inputs(model, env_id, name, obs_norm)
+    if backend not in ("local", "ray"):
+        raise ValueError(f"unknown backend {backend!r}; use 'local' or 'ray'")
+    tm = load_threat(threat)
+    track = P.track_name(env_id, tm.name)
+    work = Path(work_dir) if work_dir is not None else Path("runs") / "leaderboard" / track / name
+    (work / "cells").mkdir(parents=True, exist_ok=True)
+    adversary, cells = plan_cells(model=model, env_id=env_id, algo=algo, name=name, obs_norm=obs_norm, threat=tm,
+                                  quick=quick, adversary_dir=work / "adversary")
+    t0 = time.perf_counter()
+    if not _finished(work, adversary):  # every budget cell needs it: train it first
+        if backend == "ray":
+            _run_ray([adversary], work, 1, _Bars(False, 1, 0, 0), ray_address, fn=run_protocol_cell)
+        else:
+            run_protocol_cell(adversary, str(work))
+    todo = [c for c in cells if not _finished(work, c)]
+    bars = _Bars(progress, len(cells), len(cells) - len(todo), 0)
+    try:
+        if backend == "ray" and todo:
+            _run_ray(todo, work, workers, bars, ray_address, fn=run_protocol_cell)
+        elif workers > 1 and todo:
+            _run_pool(todo, work, workers, bars, fn=run_protocol_cell)
+        else:
+            for c in todo:
+                run_protocol_cell(c, str(work))
+                bars.cell_done()
+    finally:
+        bars.close()
+    done = {c["cell"]: json.loads((work / "cells" / f"{c['cell']}.json").read_text()) for c in [adversary, *cells]}
+    seeds = P.protocol_seeds(quick=quick)
+    clean = done["clean"]["result"]
+    budget_cells = [c for c in cells if c["kind"] == "budget"]
+    for c in [clean] + [done[c["cell"]]["result"] for c in budget_cells]:
+        expected = seeds["clean"] if c is clean else seeds["attack"]
+        if list(c["seeds"]) != expected:
+            raise ValueError(f"cell seeds {c['seeds'][:3]}... differ from the protocol's {expected[:3]}...")
+    curve = [(c["budget"], _Curve(done[c["cell"]]["result"])) for c in budget_cells]
+    flags = curve_flags(curve, env_id=env_id)
+    code = robust_rl.code_version()
+    wall = {k: round(v["wall_s"], 1) for k, v in done.items()}
+    entry = P.assemble_entry(
+        name=name, env_id=env_id, algo=algo, threat=tm.name, model_sha256=sha256_file(model),
+        obs_norm_sha256=sha256_file(obs_norm) if obs_norm else None, quick=quick, seeds=seeds,
+        clean_returns=clean["returns"],
+        cells=[{"budget": c["budget"], "attacks": done[c["cell"]]["result"]["attacks"]} for c in budget_cells],
+        flags=flags, versions=_versions(), commit=code.get("commit"),
+        extra={"threat_model": {"name": tm.name, "spatial": tm.spatial, "temporal": tm.temporal,
+                                "horizon": tm.horizon, "relative": tm.relative, "suite": tm.suite},
+               "adversary": {"timesteps": adversary["timesteps"], "seed": adversary["seed"]},
+               "attack_configs": {f"{c['budget']:g}": done[c["cell"]]["result"].get("configs", {})
+                                  for c in budget_cells},
+               "cost": {"cell_wall_s": wall, "submit_wall_s": round(time.perf_counter() - t0, 1),
+                        "backend": backend, "workers": workers},
+               "dirty": code.get("dirty"), "submission": {"model": _rel(model), "obs_norm": _rel(obs_norm)}})
+    return write_entry(entry, out)
+
+
+def compare_entries(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """Differences in the deterministic fields (exact comparison); empty when the re-run reproduces the entry."""
+    diffs = []
+    for key in DETERMINISTIC_FIELDS:
+        if json.dumps(old.get(key), sort_keys=True) != json.dumps(new.get(key), sort_keys=True):
+            diffs.append(key)
+    return diffs
+
+
+def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | None = None,
+           backend: str = "local", workers: int = 1, work_dir: str | Path | None = None) -> list[str]:
+    """Re-run the entry's protocol on ``model`` (whose sha256 must match) and compare exactly."""
+    from robust_rl.agents.safe_load import sha256_file
+
+    old = load_entry(entry_path)
+    if sha256_file(model) != old["model_sha256"]:
+        raise ValueError(f"model {str(model)!r} has sha256 {sha256_file(model)[:12]}..., the entry was made from "
+                         f"{old['model_sha256'][:12]}...: pass the submitted file")
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="robust-rl-verify-") as tmp:
+        path = submit(model, env_id=old["env"], algo=old["algo"], name=old["name"], obs_norm=obs_norm,
+                      threat=old["threat"], quick=old["quick"], out=Path(tmp) / "out", backend=backend,
+                      workers=workers, work_dir=work_dir or Path(tmp) / "work")
+        new = validate_entry(json.loads(path.read_text()))
+    return compare_entries(old, new)
