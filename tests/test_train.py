@@ -59,10 +59,31 @@ def test_run_folder_contents(tmp_path):
     assert (run / "model.zip").stat().st_mtime_ns == mtime
 
 
-def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
+def _policy_state(model_or_zip):
+    """The policy's weights as numpy arrays (from a live model or a saved zip)."""
+    from stable_baselines3 import PPO
+
+    model = PPO.load(model_or_zip, device="cpu") if not hasattr(model_or_zip, "policy") else model_or_zip
+    return {k: v.detach().cpu().numpy().copy() for k, v in model.policy.state_dict().items()}
+
+
+def _same_state(a, b):
+    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_killed_training_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
+    """Kill a CLI run after its first checkpoint; resume it. The resumed ``learn`` starts from the checkpoint's
+    step count, weights and normalisation statistics (a restart from scratch starts at 0 with fresh weights
+    and fails here). An uninterrupted run with the same seed passes through the same checkpoint bit for bit,
+    ends at the same step count and evaluates at the same steps; after the checkpoint the two diverge (a resume
+    starts fresh episodes and RNG streams, README)."""
+    from stable_baselines3 import PPO
+
+    import robust_rl.train.runner as runner
+
     # checkpoint_freq is not a multiple of the 128-step rollout: checkpoints land on rollout boundaries anyway,
-    # so the resumed run ends where an uninterrupted one does (ceil(6000 / 128) * 128 = 6016 steps).
-    recipe = _recipe(tmp_path, n_timesteps=6000, checkpoint_freq=1000, eval_freq=2000)
+    # so the resumed run ends where an uninterrupted one does (ceil(3000 / 128) * 128 = 3072 steps).
+    recipe = _recipe(tmp_path, n_timesteps=3000, checkpoint_freq=1000, eval_freq=1000)
     out = tmp_path / "runs"
     cmd = [sys.executable, "-m", "robust_rl.cli", "train", str(recipe), "--env", "Pendulum-v1", "--out", str(out),
            "--no-progress"]
@@ -75,14 +96,47 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
     proc.wait()
     done = sorted(ckpts.glob("step-*/meta.json"))
     assert done, "no checkpoint before the kill"
+    assert not (out / "ppo-Pendulum-v1-s0" / "done.json").exists(), "the run finished before the kill"
+    latest = done[-1].parent
     resumed_from = json.loads(done[-1].read_text())["num_timesteps"]
-    assert 0 < resumed_from < 6000 and resumed_from % 128 == 0
-    assert subprocess.run(cmd, capture_output=True, timeout=300).returncode == 0
-    run = out / "ppo-Pendulum-v1-s0"
+    assert 0 < resumed_from < 3000 and resumed_from % 128 == 0
+    ckpt_weights = _policy_state(latest / "model.zip")
+    with open(latest / "vecnormalize.pkl", "rb") as fh:
+        import pickle
+
+        ckpt_obs_mean = pickle.load(fh).obs_rms.mean.copy()
+
+    starts = []  # what each learn() call starts from
+    original_learn = PPO.learn
+
+    def spy_learn(self, *args, **kwargs):
+        starts.append((self.num_timesteps, _policy_state(self), self.get_vec_normalize_env().obs_rms.mean.copy()))
+        return original_learn(self, *args, **kwargs)
+
+    saved = {}  # step -> weights of every checkpoint an uninterrupted run writes
+    original_save = runner._Checkpointer.save
+
+    def spy_save(self, model, *args, **kwargs):
+        saved[int(model.num_timesteps)] = _policy_state(model)
+        return original_save(self, model, *args, **kwargs)
+
+    monkeypatch.setattr(PPO, "learn", spy_learn)
+    run = train(recipe, "Pendulum-v1", seed=0, out=out, progress=False)  # the resume, in-process
+    (steps0, weights0, obs_mean0), = starts
+    assert steps0 == resumed_from
+    assert _same_state(weights0, ckpt_weights)
+    assert np.array_equal(obs_mean0, ckpt_obs_mean)
     final = json.loads((run / "done.json").read_text())
-    assert final["num_timesteps"] == 6016  # continued from the checkpoint, not restarted, same step count
+    assert final["num_timesteps"] == 3072  # continued from the checkpoint, not restarted, same step count
     evals = np.load(run / "evaluations.npz")
-    assert list(evals["timesteps"]) == [2000, 4000, 6000]  # the same schedule as an uninterrupted run
+    assert list(evals["timesteps"]) == [1000, 2000, 3000]  # the same schedule as an uninterrupted run
+
+    monkeypatch.setattr(runner._Checkpointer, "save", spy_save)
+    whole = train(recipe, "Pendulum-v1", seed=0, out=tmp_path / "whole", progress=False)
+    assert starts[1][0] == 0 and not _same_state(starts[1][1], ckpt_weights)  # a fresh start looks like this
+    assert _same_state(saved[resumed_from], ckpt_weights)  # bit for bit up to the checkpoint
+    assert json.loads((whole / "done.json").read_text())["num_timesteps"] == 3072
+    assert list(np.load(whole / "evaluations.npz")["timesteps"]) == [1000, 2000, 3000]
 
 
 def test_fine_tuning_applies_the_recipe_to_the_loaded_model(tmp_path):
