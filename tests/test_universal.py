@@ -33,7 +33,7 @@ def test_pattern_fits_every_window_at_every_offset(ps, pt, period):
     H, B, d = 5, 0.7, 4
     raw = rng.normal(size=(period, d)) * rng.exponential(size=(period, 1)) * 10
     att = UniversalAttack(budget=B, horizon=H, spatial_p=ps, temporal_p=pt, pattern=raw)
-    seq = np.tile(att.pattern(), (60 // period + 2, 1))[:60]  # 60 steps of the cycle
+    seq = np.tile(att.pattern, (60 // period + 2, 1))[:60]  # 60 steps of the cycle
     norms = np.linalg.norm(seq, ord=P_ORDER[ps], axis=-1)
     wins = _all_windows(norms, H, P_ORDER[pt])
     assert wins.max() <= B * (1 + 1e-12)
@@ -57,7 +57,7 @@ def test_executed_deltas_fit_every_window_in_a_real_multidim_env(tiny_models, st
         assert not deltas[:start_step].any()
         live = deltas[start_step:]
         # state independence: the executed δ's are the pattern, cycled from start_step
-        assert np.allclose(live, np.tile(att.pattern(), (len(live) // 3 + 1, 1))[:len(live)], rtol=0, atol=1e-12)
+        assert np.allclose(live, np.tile(att.pattern, (len(live) // 3 + 1, 1))[:len(live)], rtol=0, atol=1e-12)
         norms = np.linalg.norm(deltas, axis=-1)
         assert _all_windows(norms, H, 2.0).max() <= B * (1 + 1e-12)
     assert max(r["max_window_norm"] for r in res.records) <= B * (1 + 1e-12)

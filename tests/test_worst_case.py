@@ -63,3 +63,35 @@ def test_mismatched_seeds_and_empty_suites_raise(hopper):
         WorstCaseResult(results={"a": r1, "b": r2})
     with pytest.raises(ValueError, match="at least one attack"):
         evaluate_worst_case(hopper, "Hopper-v5", {}, episodes=2)
+
+
+def test_suite_from_a_threat_model_holds_every_attack_to_the_windows(hopper):
+    import math
+
+    from robust_rl.attacks.threat import parse_threat
+    from robust_rl.eval.evaluate import episode_seeds
+    from robust_rl.eval.suite import build_suite
+
+    threat = parse_threat({"spatial": "l2", "temporal": "l2", "horizon": 4, "budgets": {"Hopper-v5": [0.8]},
+                           "suite": {"random": {}, "mas": {"steps": 3}, "las": {"steps": 3},
+                                     "universal": {"population": 4, "iterations": 1, "fit_max_steps": 15},
+                                     "plan": {"candidates": 2, "iterations": 1, "tail": 2}}})
+    B, seed = 0.8, 3
+    suite = build_suite(threat, "Hopper-v5", B, victim=hopper, seed=seed)
+    assert list(suite) == ["random", "mas", "las", "universal", "plan"]  # learned only with an adversary
+    assert suite["random"].budget == pytest.approx(B / math.sqrt(4)) == suite["mas"].budget
+    assert suite["las"].budget == B and suite["las"].horizon == 4 and suite["las"].steps == 3
+    fit = suite["universal"].config()["fit"]
+    assert not set(fit["fit_seeds"]) & set(episode_seeds(seed, 1000))  # fit and evaluation seeds disjoint
+    assert fit["population"] == 4 and fit["fit_max_steps"] == 15
+    assert np.allclose(suite["plan"].universal, suite["universal"].pattern)
+    wc = evaluate_worst_case(hopper, "Hopper-v5", suite, episodes=2, seed=seed, max_steps=12)
+    for name, res in wc.results.items():
+        limit = suite[name].budget if name in ("random", "mas") else B
+        assert max(r["max_window_norm"] for r in res.records) <= limit * (1 + 1e-9), name
+    assert build_suite(threat, "Hopper-v5", B, victim=hopper, seed=seed, effort=2,
+                       attacks=("las",))["las"].steps == 6
+    with pytest.raises(ValueError, match="fit seeds .* are also evaluation seeds"):
+        from robust_rl.eval.universal_fit import fit_universal
+
+        fit_universal(hopper, "Hopper-v5", budget=B, fit_seeds=episode_seeds(0, 3)[1:], eval_seed=0)

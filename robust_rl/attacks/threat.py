@@ -47,11 +47,12 @@ SUITE_ATTACKS = ("random", "mas", "las", "universal", "plan", "learned")
 #: Options the suite may give each attack besides those of its constructor (fit or training settings).
 _EXTRA_OPTIONS = {
     "universal": {"period", "population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps",
-                  "fit_seed", "n_envs"},
+                  "fit_seed"},
     "learned": {"timesteps", "train_seed"},
 }
 #: Constructor arguments a suite never sets: the threat model and the evaluation own them.
-_OWNED = {"self", "budget", "horizon", "spatial_p", "temporal_p", "relative", "seed", "pattern", "adversary"}
+_OWNED = {"self", "budget", "horizon", "spatial_p", "temporal_p", "relative", "seed", "pattern", "adversary", "fit",
+          "env_id", "universal", "per_step"}
 
 
 def default_folder() -> Path:
@@ -118,8 +119,19 @@ def _allowed_options(attack: str) -> set[str] | None:
             classes[attack] = getattr(importlib.import_module(f"robust_rl.attacks.{module}"), cls)
         except (ImportError, AttributeError):
             return None
-    params = set(inspect.signature(classes[attack].__init__).parameters) - _OWNED
-    return params | _EXTRA_OPTIONS.get(attack, set())
+    return _keywords(classes[attack]) - _OWNED | _EXTRA_OPTIONS.get(attack, set())
+
+
+def _keywords(cls) -> set[str]:
+    """Named constructor arguments; a ``**kwargs`` passed on to a base class adds the base's names."""
+    params = inspect.signature(cls.__init__).parameters
+    names = {n for n, p in params.items() if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)}
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        for base in cls.__mro__[1:]:
+            if "__init__" in vars(base) and base.__name__ != "Attack":
+                names |= _keywords(base)
+                break
+    return names
 
 
 def _where(source: str) -> str:

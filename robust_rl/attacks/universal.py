@@ -81,6 +81,7 @@ class UniversalAttack(Attack):
             raise ValueError(f"universal pattern has {self.unit.shape[1]} action dimensions, the env has "
                              f"{self.action_dim}; fit the pattern on this env")
 
+    @property
     def pattern(self) -> np.ndarray:
         """The executed δ's of one cycle, (P, d), absolute units (needs ``reset`` first when relative)."""
         return self.budget * self.scale * self.unit

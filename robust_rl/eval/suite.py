@@ -1,0 +1,127 @@
+"""The attack suite of a worst case, built from a threat model at one window budget B.
+
+Every attack is held to the threat model's windows (per window of H steps: the ℓ_{p_t} norm of the per-step
+ℓ_{p_s} norms ≤ B):
+
+- ``random`` and ``mas`` have a per-step cap only. They get b = ``threat.step_cap(B)``: with the default
+  ``step_budget: window`` that is B / H^{1/p_t} (B/√H for ℓ2), the largest constant per-step norm that fits
+  every window — the strongest per-step attack inside the threat model (the paper's B/H is smaller for ℓ2;
+  ``step_budget: B/H`` selects it, as the attacks/paper-*.yaml files do).
+- ``las``: LAS(B, H) with the threat's norms.
+- ``universal``: a pattern fitted against ``victim`` by CEM (``fit_universal``) on fit seeds disjoint from the
+  evaluation seeds of ``seed``.
+- ``plan``: PlanAttack(B, H), its candidates seeded with the fitted universal pattern when there is one.
+- ``learned``: LearnedAttack(B, H) from ``adversary`` (a trained adversary's folder or zip), only when given.
+
+Options come from the threat file's ``suite:`` block (only the attacks listed there are built, in the
+order random, mas, las, universal, plan, learned). ``quick`` shrinks the searches (universal: population ≤ 8,
+iterations ≤ 2, fit_max_steps ≤ 200; plan: iterations 1) for smoke tests. ``effort`` multiplies the
+search effort — gradient steps of MAS/LAS, the universal fit's population, plan's candidates — which the
+effort flag (``robust_rl.eval.flags.effort_flag``) uses with effort 2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from robust_rl.attacks.base import Attack, check_budget, check_positive_int
+from robust_rl.attacks.threat import ThreatModel, load_threat
+
+ORDER = ("random", "mas", "las", "universal", "plan", "learned")
+_FIT_KEYS = {"period", "population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps", "fit_seed"}
+_TRAIN_KEYS = {"timesteps", "train_seed"}
+
+
+def _box_scale(env_id: str, spatial: str) -> float:
+    import gymnasium as gym
+
+    from robust_rl.attacks.projections import norm_order
+
+    env = gym.make(env_id)
+    space = env.action_space
+    env.close()
+    return float(np.linalg.norm(np.asarray(space.high, np.float64) - space.low, ord=norm_order(spatial)))
+
+
+def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim, adversary=None, seed: int = 0,
+                quick: bool = False, effort: int = 1, attacks: tuple[str, ...] | None = None,
+                progress: Callable[[str], None] | None = None) -> dict[str, Attack]:
+    """name -> Attack for the worst case at window budget ``budget`` (see the module doc).
+
+    ``attacks``: build only these (default: the threat's suite; ``learned`` needs ``adversary``).
+    ``seed`` is the evaluation seed: it seeds the attacks and the fit seeds avoid its episode seeds."""
+    if isinstance(threat, str):
+        threat = load_threat(threat)
+    B = check_budget(budget)
+    effort = check_positive_int(effort, "effort")
+    names = [n for n in ORDER if n in (threat.suite or dict.fromkeys(ORDER))]
+    if attacks is not None:
+        unknown = sorted(set(attacks) - set(ORDER))
+        if unknown:
+            raise ValueError(f"unknown suite attack(s) {unknown}; use {', '.join(ORDER)}")
+        names = [n for n in ORDER if n in attacks]
+    if adversary is None:
+        names = [n for n in names if n != "learned"]
+    common: dict[str, Any] = {"spatial_p": threat.spatial, "relative": threat.relative, "seed": int(seed)}
+    windowed = {**common, "horizon": threat.horizon, "temporal_p": threat.temporal}
+    out: dict[str, Attack] = {}
+    universal = None
+    for name in names:
+        if progress is not None:
+            progress(name)
+        opts = threat.options(name)
+        if name in ("random", "mas"):
+            from robust_rl.attacks.mas import MAS
+            from robust_rl.attacks.random_attack import RandomAttack
+
+            if name == "mas" and effort > 1:
+                opts["steps"] = int(opts.get("steps", 25)) * effort
+            cls = RandomAttack if name == "random" else MAS
+            out[name] = cls(budget=threat.step_cap(B), **common, **opts)
+        elif name == "las":
+            from robust_rl.attacks.las import LAS
+
+            if effort > 1:
+                opts["steps"] = int(opts.get("steps", 25)) * effort
+            out[name] = LAS(budget=B, **windowed, **opts)
+        elif name == "universal":
+            universal = _fit(threat, env_id, B, victim, opts, seed=seed, quick=quick, effort=effort)
+            out[name] = universal
+        elif name == "plan":
+            from robust_rl.attacks.plan import PlanAttack
+
+            if quick:
+                opts["iterations"] = 1
+            if effort > 1:
+                opts["candidates"] = int(opts.get("candidates", 8)) * effort
+            if universal is not None and "universal" not in opts:
+                scale = _box_scale(env_id, threat.spatial) if threat.relative else 1.0
+                opts["universal"] = universal.pattern * scale
+            out[name] = PlanAttack(budget=B, **windowed, **opts)
+        elif name == "learned":
+            from robust_rl.attacks.learned import LearnedAttack
+
+            opts = {k: v for k, v in opts.items() if k not in _TRAIN_KEYS}
+            out[name] = LearnedAttack(adversary=adversary, budget=B, env_id=env_id, **windowed, **opts)
+    if not out:
+        raise ValueError(f"threat model {threat.name!r} builds no attack here; list attacks in its 'suite:'")
+    return out
+
+
+def _fit(threat, env_id, B, victim, opts, *, seed, quick, effort):
+    from robust_rl.eval.universal_fit import fit_universal
+
+    fit = {k: v for k, v in opts.items() if k in _FIT_KEYS}
+    attack_opts = {k: v for k, v in opts.items() if k not in _FIT_KEYS}
+    if quick:
+        fit["population"] = min(int(fit.get("population", 24)), 8)
+        fit["iterations"] = min(int(fit.get("iterations", 4)), 2)
+        fit["fit_max_steps"] = min(int(fit.get("fit_max_steps", 400)), 200)
+    if effort > 1:
+        fit["population"] = int(fit.get("population", 24)) * effort
+    return fit_universal(victim, env_id, budget=B, horizon=threat.horizon, spatial=threat.spatial,
+                         temporal=threat.temporal, relative=threat.relative, eval_seed=int(seed), seed=int(seed),
+                         **fit, **attack_opts)

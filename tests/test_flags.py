@@ -1,0 +1,55 @@
+"""Sanity flags: each check fires exactly when its condition holds (synthetic curves with known answers)."""
+
+import numpy as np
+import pytest
+
+from robust_rl.eval import EvalResult, WorstCaseResult
+from robust_rl.eval.flags import FAILURE_RETURN, curve_flags, effort_moved, format_flags, weak_optimizer_flags
+
+
+def _res(returns, seeds=None):
+    seeds = list(range(len(returns))) if seeds is None else seeds
+    return EvalResult(records=[{"episode": i, "seed": s, "return": float(r)} for i, (s, r) in
+                               enumerate(zip(seeds, returns))], config={})
+
+
+def _wc(**attacks):
+    return WorstCaseResult(results={n: _res(r) for n, r in attacks.items()})
+
+
+def test_weak_optimizers_fire_when_a_baseline_beats_an_optimiser():
+    wc = _wc(random=[50, 60], mas=[40, 45], las=[70, 80], universal=[10, 20])
+    flags = weak_optimizer_flags(0.5, wc)
+    by = {f["baseline"]: f for f in flags}
+    assert by["random"]["beaten"] == ["las"] and not by["random"]["beats_all"]
+    assert by["universal"]["beaten"] == ["las", "mas"] and by["universal"]["beats_all"]
+    assert weak_optimizer_flags(0.5, _wc(random=[90, 90], las=[10, 10], universal=[50, 50])) == []
+    assert weak_optimizer_flags(0.5, _wc(random=[1, 1], universal=[2, 2])) == []  # nothing to compare with
+
+
+def test_non_monotone_and_no_failure():
+    curve = [(0.1, _wc(las=[900, 1100])), (0.25, _wc(las=[1500, 1500])), (0.5, _wc(las=[1200, 1300]))]
+    flags = curve_flags(curve, env_id="Hopper-v5")
+    kinds = [f["flag"] for f in flags]
+    assert kinds.count("non_monotone") == 1
+    rise = next(f for f in flags if f["flag"] == "non_monotone")
+    assert rise["from_budget"] == 0.1 and rise["budget"] == 0.25 and rise["rise"] == pytest.approx(500)
+    assert rise["significant"]  # both seeds rose
+    fail = next(f for f in flags if f["flag"] == "no_failure")  # 1250 > 1000 at the largest budget
+    assert fail["budget"] == 0.5 and fail["failure_return"] == FAILURE_RETURN["Hopper-v5"]
+    ok = [(0.1, _wc(las=[3000, 3000])), (0.5, _wc(las=[900, 700]))]
+    assert curve_flags(ok, env_id="Hopper-v5") == []
+    assert all(line.startswith("[") for line in format_flags(flags))
+    # a rise within the tolerance (1% of the curve's range) is noise, not a flag
+    flat = [(0.1, _wc(las=[-50.0])), (0.2, _wc(las=[-50.5])), (1.0, _wc(las=[-150.0]))]
+    assert curve_flags(flat, env_id="LunarLanderContinuous-v3") == []
+    assert [f["flag"] for f in curve_flags([(0.1, _wc(las=[-40.0])), (0.2, _wc(las=[-30.0])),
+                                            (1.0, _wc(las=[-150.0]))], env_id="LunarLanderContinuous-v3")] \
+        == ["non_monotone"]
+
+
+def test_effort_threshold_is_five_percent_of_the_worst_case():
+    assert not effort_moved(1000.0, 1049.0) and effort_moved(1000.0, 949.0)
+    assert not effort_moved(-200.0, -209.0) and effort_moved(-200.0, -211.0)
+    assert not effort_moved(0.2, 0.24) and effort_moved(0.2, 0.26)  # near 0: 5% of max(|W|, 1)
+    assert np.isclose(0.05 * max(abs(-200.0), 1.0), 10.0)
