@@ -8,7 +8,7 @@ from robust_rl.attacks.mas import MAS
 from robust_rl.attacks.projections import project_lp_ball, project_mixed_ball
 from robust_rl.attacks.random_attack import RandomAttack
 
-ATTACK_NAMES = ("none", "random", "mas", "las", "universal", "learned")
+ATTACK_NAMES = ("none", "random", "mas", "las", "universal", "learned", "plan")
 GRADIENT_OPTIONS = frozenset({"steps", "step_size", "tol", "random_start", "init_radius", "grad_mode", "fd_eps",
                               "project_each_step"})
 
@@ -28,6 +28,12 @@ def make_attack(name: str, *, budget: float | None = None, horizon: int | None =
         return None
     if budget is None:
         raise ValueError(f"attack {key!r} needs a budget (e.g. --budget 4)")
+    if key == "plan":  # budget = window budget B, horizon = H, as for LAS; a shooting + CEM planner
+        from robust_rl.attacks.plan import PlanAttack
+
+        kwargs.pop("paper_code", None)
+        return PlanAttack(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,
+                          temporal_p=temporal, **kwargs)
     if key == "universal":  # budget = window budget B, horizon = H, as for LAS
         from robust_rl.attacks.universal import UniversalAttack
 

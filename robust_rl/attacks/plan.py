@@ -1,0 +1,308 @@
+"""Planning attack: the paper's look-ahead objective (its Eq. 2) solved on the true reward, by shooting + CEM.
+
+At every real step t of a window (remaining budget B_rem, h steps left; the windows and their accounting are
+LAS's, inherited), a candidate is a sequence X = (δ_t, …, δ_{t+L−1}) of L = h + ``tail`` perturbations:
+its first h steps lie in the mixed-norm ball of radius B_rem and every later window of H steps in the ball of
+radius B (``projections.project_mixed_ball_np``), so executing any candidate keeps every window's budget.
+Each candidate is rolled out **closed loop** from an exact copy of the env (the victim acts on the states the
+perturbed actions produce; ``robust_rl.envs.rollout.closed_loop``: in-process ``MjData`` copies for MuJoCo,
+forked env servers otherwise) and scored by what the victim gets:
+
+    J(X) = Σ_{k<L} γ^k r_{t+k} + γ^L V(s_{t+L})      (V: the victim's critic where it has one, 0 at a fall)
+
+with V the PPO value net (in env reward units: VecNormalize's reward scale undone, observations normalised
+as the victim does) or NAF's V(s) / reward_scale; γ = the victim's discount with a critic, 1 without.
+Candidates start strong and continue their pattern into the tail (the tail is where sustained pressure
+shows): the paper-LAS plan (``LAS._perturb``, with the window's executed δ's as the pattern it repeats), the
+previous step's best plan shifted by one, the universal pattern (``universal=``: a (P, d) array or an object
+with ``.pattern``, applied at episode steps t mod P), and ``candidates`` random ones (uniform in the ball,
+constant directions, and LAS's plan plus noise). ``iterations − 1`` CEM rounds then refit a Gaussian to the
+``elite_frac`` best candidates so far and draw ``candidates`` more. The best candidate ever scored wins, so
+its J is never above any seeded candidate's; its first δ is executed, and the planner re-plans next step.
+
+Options (defaults): candidates K = 8 random draws per round, iterations = 2 rounds, tail = H steps after
+the window, elite_frac = 0.25, noise = 0.3 (initial CEM spread, a fraction of the per-step budget
+B / H^{1/p_t}), bootstrap = True (use the critic when there is one), value_scale / gamma (override the
+critic's reward scale and discount). The LAS options (steps, step_size, …) configure the LAS candidate.
+Cost per real step: about (3 + K · iterations) · L virtual env steps plus one LAS step.
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import torch
+
+from robust_rl.attacks.base import check_budget, check_positive_int
+from robust_rl.attacks.las import LAS
+from robust_rl.attacks.projections import project_mixed_ball_np
+from robust_rl.attacks.sampling import uniform_sphere
+
+SEEDS = ("las", "shifted", "universal")
+
+
+def _critic(victim, value_scale, gamma):
+    """(V(obs) -> env reward units, γ) for a victim with a critic, else (None, 1.0)."""
+    policy = getattr(victim, "policy", None)
+    model = getattr(victim, "model", None)
+    g = float(getattr(model, "gamma", 0.99)) if gamma is None else float(gamma)
+    if policy is not None and hasattr(policy, "naf_terms"):
+        scale = 1.0 / float(getattr(model, "reward_scale", 1.0)) if value_scale is None else float(value_scale)
+
+        def v_naf(obs):
+            with torch.no_grad():
+                value = policy.naf_terms(victim.obs_tensor(obs))[0]
+            return value.to(torch.float64).reshape(-1).numpy() * scale
+
+        return v_naf, g
+    if policy is not None and hasattr(policy, "predict_values"):
+        scale = _reward_scale(victim) if value_scale is None else float(value_scale)
+
+        def v_ppo(obs):
+            with torch.no_grad():
+                value = policy.predict_values(victim.obs_tensor(obs))
+            return value.to(torch.float64).reshape(-1).numpy() * scale
+
+        return v_ppo, g
+    return None, 1.0
+
+
+def _reward_scale(victim) -> float:
+    """VecNormalize's return std, by which PPO's value net was trained on scaled rewards (1 if not)."""
+    scale = getattr(victim, "reward_scale", None)
+    if scale is not None:
+        return float(scale)
+    path = getattr(victim, "vecnormalize_path", None)
+    if not path:
+        return 1.0
+    with open(path, "rb") as fh:
+        vn = pickle.load(fh)  # the same statistics file the victim's loader already read
+    if not getattr(vn, "norm_reward", False):
+        return 1.0
+    return float(np.sqrt(vn.ret_rms.var + vn.epsilon))
+
+
+class PlanAttack(LAS):
+    """Receding-horizon planner on the true return (see the module docstring). Budget B per window of H steps,
+    spatial p_s in {1, 2, inf}, temporal p_t in {1, 2}, env action units (``relative=True``: a fraction of the
+    box's ℓ_{p_s} diameter). Needs ``sims``. Seeded: every draw comes from the attack's generator."""
+
+    name = "plan"
+
+    def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, candidates: int = 8,
+                 iterations: int = 2, tail: int | None = None, elite_frac: float = 0.25, noise: float = 0.3,
+                 bootstrap: bool = True, value_scale: float | None = None, gamma: float | None = None,
+                 universal=None, relative: bool = False, start_step: int = 0, seed: int | None = 0, **las_options):
+        super().__init__(budget=budget, horizon=horizon, spatial_p=spatial_p, temporal_p=temporal_p,
+                         relative=relative, start_step=start_step, seed=seed, **las_options)
+        self.candidates = check_positive_int(candidates, "candidates")
+        self.iterations = check_positive_int(iterations, "iterations")
+        tail = self.horizon if tail is None else tail
+        if isinstance(tail, bool) or not isinstance(tail, (int, np.integer)) or tail < 0:
+            raise ValueError(f"tail must be an integer >= 0 (steps after the window), got {tail!r}")
+        self.tail = int(tail)
+        elite_frac = check_budget(elite_frac, "elite_frac")
+        if not 0 < elite_frac <= 1:
+            raise ValueError(f"elite_frac must be in (0, 1], got {elite_frac}")
+        self.elite_frac = elite_frac
+        self.noise = check_budget(noise, "noise")
+        self.bootstrap = bool(bootstrap)
+        self.value_scale = None if value_scale is None else check_budget(value_scale, "value_scale")
+        self.gamma = None if gamma is None else check_budget(gamma, "gamma")
+        self.universal = _pattern(universal)
+        self.last_scores: dict[str, np.ndarray] = {}
+        self.last_candidates: np.ndarray | None = None
+
+    # -- windows: also remember the window's executed δ's (the pattern candidates repeat) ----------------
+    def _on_reset(self) -> None:
+        super()._on_reset()
+        self._hist = np.zeros((self.n_envs, self.horizon, 0))
+        self._prev: list[np.ndarray | None] = [None] * self.n_envs
+        self._critic_cache = None
+
+    def _on_episode_start(self, rows: np.ndarray) -> None:
+        super()._on_episode_start(rows)
+        if self.universal is not None and self.universal.shape[1] != self.action_dim:
+            raise ValueError(f"universal pattern has {self.universal.shape[1]} action dims but the env has "
+                             f"{self.action_dim}; fit it on this env")
+        if self._hist.shape[-1] != self.action_dim:
+            self._hist = np.zeros((self.n_envs, self.horizon, self.action_dim))
+        self._hist[rows] = 0.0
+        for r in rows:
+            self._prev[int(r)] = None
+
+    def _refresh_windows(self, rows: np.ndarray) -> None:
+        self._hist[rows[self.h[rows] <= 0]] = 0.0
+        super()._refresh_windows(rows)
+
+    def _charge(self, rows: np.ndarray, delta: np.ndarray) -> None:
+        self._hist[rows, self.horizon - self.h[rows]] = delta
+        super()._charge(rows, delta)
+
+    # -- candidates ----------------------------------------------------------------------------------------
+    def _layout(self, hs):
+        """Per row and rollout step k: window block b (0 = the current window) and position p in it."""
+        L = int(hs.max()) + self.tail
+        k, h = np.arange(L)[None, :], hs[:, None]
+        block = np.where(k < h, 0, 1 + (k - h) // self.horizon)
+        pos = np.where(k < h, k, (k - h) % self.horizon)
+        return L, block, pos
+
+    def project(self, X: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Project candidates X (m, C, L, d) of these rows onto their feasible set (see the module docstring)."""
+        hs = self.h[rows]
+        m, C, L, d = X.shape
+        _L, block, pos = self._layout(hs)
+        block, pos = block[:, :L], pos[:, :L]
+        nb = int(block.max()) + 1
+        Y = np.zeros((m, C, nb, self.horizon, d))
+        ii = np.arange(m)[:, None]
+        Y[ii, :, block, pos] = X.transpose(0, 2, 1, 3)
+        radius = np.full((m, 1, nb), self.effective_budget)
+        radius[:, 0, 0] = self.remaining[rows]
+        Y = project_mixed_ball_np(Y, radius, self.spatial_p, self.temporal_p)
+        return Y[ii, :, block, pos].transpose(0, 2, 1, 3)
+
+    def _continue(self, first: np.ndarray, rows: np.ndarray, L: int) -> np.ndarray:
+        """(m, C, hmax, d) plans for the current window (row i: its first h_i steps) -> (m, C, L, d): the
+        window's pattern (the δ's executed in it so far, then the plan) repeated in every later window."""
+        hs = self.h[rows]
+        m, C, hmax, d = first.shape
+        window = np.broadcast_to(self._hist[rows][:, None], (m, C, self.horizon, d)).copy()
+        ri, ki = np.nonzero(np.arange(hmax)[None, :] < hs[:, None])
+        window[ri, :, self.horizon - hs[ri] + ki] = first[ri, :, ki]
+        _L, _block, pos = self._layout(hs)
+        ii = np.arange(m)[:, None]
+        tail = window[ii, :, pos[:, :L]].transpose(0, 2, 1, 3)
+        k = np.arange(L)[None, :]
+        head = first[ii, :, np.minimum(k, hmax - 1)].transpose(0, 2, 1, 3)
+        return np.where((k < hs[:, None])[:, None, :, None], head, tail)
+
+    def _seeded(self, rows, las_plan, L) -> dict[str, np.ndarray]:
+        m, hmax, d = las_plan.shape
+        seeds = {"las": self._continue(las_plan[:, None], rows, L)[:, 0]}
+        shifted = seeds["las"].copy()
+        for i, r in enumerate(rows):
+            prev = self._prev[int(r)]
+            if prev is not None and prev.shape[0] > 1:
+                ext = _extend_cyclic(prev[1:], L, self.horizon)
+                shifted[i] = ext
+        seeds["shifted"] = shifted
+        if self.universal is not None:
+            P = self.universal.shape[0]
+            t = (self.t[rows] - self.start_step)[:, None] + np.arange(L)[None, :]
+            seeds["universal"] = self.universal[t % P].copy()
+        return seeds
+
+    def _random(self, rows, las_seed, L, n) -> np.ndarray:
+        hs = self.h[rows]
+        m, d = len(rows), self.action_dim
+        per_step = self.effective_budget / self.horizon ** (1.0 / self.temporal_p)
+        n_uni = n - 2 * (n // 3)
+        n_const = n // 3
+        n_noise = n // 3
+        hmax = int(hs.max())
+        # uniform directions in the current window's ball, the pattern continued into the tail
+        g = self.rng.standard_normal((m, n_uni, hmax, d))
+        norms = np.sqrt((g * g).sum((-1, -2), keepdims=True))
+        radius = self.remaining[rows][:, None, None, None] * self.rng.random((m, n_uni, 1, 1)) ** (1.0 / (hmax * d))
+        uni = self._continue(g / np.maximum(norms, 1e-300) * radius, rows, L)
+        # constant directions at the per-step budget that fits every window
+        dirs = uniform_sphere(m * n_const, d, self.spatial_p, self.rng).reshape(m, n_const, 1, d) * per_step
+        const = np.broadcast_to(dirs, (m, n_const, L, d))
+        # the LAS plan plus noise
+        noisy = las_seed[:, None] + self.noise * per_step * self.rng.standard_normal((m, n_noise, L, d))
+        return np.concatenate([uni, const, noisy], axis=1)
+
+    # -- scoring ---------------------------------------------------------------------------------------------
+    def score(self, victim, sims, rows, obs, X, lengths=None) -> np.ndarray:
+        """J of candidates X (m, C, L, d) from the rows' current states (lower = worse for the victim). X must
+        already be feasible (``project``). ``lengths`` (m,): rollout steps per row (default h + tail)."""
+        from robust_rl.envs.rollout import closed_loop
+
+        envs = getattr(sims, "envs", None)
+        if envs is None:
+            raise ValueError("the plan attack needs in-process access to the envs (sims=EnvListSims(envs), as "
+                             "evaluate() passes); SubprocVecEnv workers are not supported")
+
+        if self._critic_cache is None or self._critic_cache[0] is not victim:
+            fn, g = _critic(victim, self.value_scale, self.gamma) if self.bootstrap else (None, 1.0)
+            self._critic_cache = (victim, fn, g if fn is not None else 1.0)
+        _v, value, gamma = self._critic_cache
+        lengths = self.h[rows] + self.tail if lengths is None else np.asarray(lengths)
+
+        def policy(o):
+            return victim.act_and_params(o, deterministic=self.deterministic)[0]
+
+        out = closed_loop(envs, rows, X, np.minimum(lengths, X.shape[2]), policy, gamma=gamma, obs=obs)
+        self.virtual_steps += int(out.steps.sum())
+        J = out.returns.copy()
+        if value is not None and out.alive.any():
+            live = out.alive
+            J[live] += gamma ** out.steps[live] * value(out.final_obs[live])
+        return J
+
+    def _perturb(self, victim, obs, actions, rows, sims):
+        super()._perturb(victim, obs, actions, rows, sims)  # windows refreshed; the LAS plan in last_plan
+        las_plan = self.last_plan
+        hs = self.h[rows]
+        L, _block, _pos = self._layout(hs)
+        seeds = self._seeded(rows, las_plan, L)
+        names = list(seeds)
+        X = np.stack([seeds[k] for k in names], axis=1)
+        X = np.concatenate([X, self._random(rows, seeds["las"], L, self.candidates)], axis=1)
+        X = self.project(X, rows)
+        J = self.score(victim, sims, rows, obs, X)
+        self.last_first_round = X.shape[1]  # candidates scored together in the first round (seeds first)
+        n_elite = max(1, int(math.ceil(self.elite_frac * X.shape[1])))
+        m = len(rows)
+        ii = np.arange(m)[:, None]
+        for _ in range(self.iterations - 1):
+            elite = np.argsort(J, axis=1, kind="stable")[:, :n_elite]
+            E = X[ii, elite]
+            mean, std = E.mean(1, keepdims=True), E.std(1, keepdims=True)
+            floor = 0.05 * self.noise * self.effective_budget / self.horizon ** (1.0 / self.temporal_p)
+            new = mean + np.maximum(std, floor) * self.rng.standard_normal((m, self.candidates, *X.shape[2:]))
+            new = self.project(new, rows)
+            X = np.concatenate([X, new], axis=1)
+            J = np.concatenate([J, self.score(victim, sims, rows, obs, new)], axis=1)
+        best = np.argmin(J, axis=1)
+        chosen = X[np.arange(m), best]
+        self.last_scores = {name: J[:, i] for i, name in enumerate(names)}
+        self.last_scores["chosen"] = J[np.arange(m), best]
+        self.last_candidates = X
+        self.last_lengths = hs + self.tail
+        self.last_plan = chosen
+        for i, r in enumerate(rows):
+            self._prev[int(r)] = chosen[i, :hs[i] + self.tail].copy()
+        return chosen[:, 0]
+
+    def config(self):
+        return {**super().config(), "candidates": self.candidates, "iterations": self.iterations, "tail": self.tail,
+                "elite_frac": self.elite_frac, "noise": self.noise, "bootstrap": self.bootstrap,
+                "universal": None if self.universal is None else self.universal.tolist()}
+
+
+def _pattern(universal) -> np.ndarray | None:
+    if universal is None:
+        return None
+    pattern = getattr(universal, "pattern", universal)
+    pattern = np.asarray(pattern, dtype=np.float64)
+    if pattern.ndim == 1:
+        pattern = pattern[None]
+    if pattern.ndim != 2 or pattern.shape[0] < 1 or not np.isfinite(pattern).all():
+        raise ValueError(f"universal must be a finite (P, action_dim) array of δ's, got shape {pattern.shape}")
+    return pattern
+
+
+def _extend_cyclic(plan: np.ndarray, L: int, period: int) -> np.ndarray:
+    """plan (n, d) -> (L, d): truncated, or continued with period ``period`` (x_k = x_{k − period})."""
+    if plan.shape[0] >= L:
+        return plan[:L].copy()
+    out = np.zeros((L, plan.shape[1]))
+    out[:plan.shape[0]] = plan
+    for k in range(plan.shape[0], L):
+        out[k] = out[k - period] if k >= period else 0.0
+    return out

@@ -1,0 +1,173 @@
+"""Closed-loop virtual rollouts of many perturbation sequences from the current states of a batch of envs.
+
+``closed_loop(envs, rows, deltas, lengths, policy, gamma=...)`` runs, for every row i and candidate j, an exact
+copy of ``envs[rows[i]]`` for up to ``lengths[i]`` steps with the action ``clip(policy(s) + deltas[i, j, k])``:
+the victim reacts to the states the perturbed actions produce. ``policy`` maps a batch of raw observations
+(N, obs_dim) to actions in env units (N, d); it is called **once per virtual step for all copies of all
+rows**. Returns ``Rollout``: the discounted return Σ_k γ^k r_k of each copy, whether it is still alive (not
+terminated) after its last step, its last observation and the number of steps it ran.
+
+Simulators, per env family:
+
+- MuJoCo: the copies are ``MjData`` objects of one spare simulator, restored from each row's exact snapshot
+  (``mujoco_state.restore_mujoco``) and stepped in-process by swapping them into the spare env; no IPC.
+- Anything else (env servers, replay): one exact ``fork`` per copy, stepped concurrently (one round trip
+  per virtual step; ``remote`` envs run the whole rollout inside the server instead when the policy has a
+  ``spec``, see ``RemoteEnv.rr_rollout``).
+
+The episode's time limit caps every rollout (no rewards beyond truncation). This module never imports torch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from robust_rl.envs.snapshot import exact_layer
+
+
+@dataclass
+class Rollout:
+    returns: np.ndarray  # (m, K) discounted returns
+    alive: np.ndarray  # (m, K) not terminated after the last step
+    final_obs: np.ndarray  # (m, K, *obs_shape)
+    steps: np.ndarray  # (m, K) steps run
+
+
+def steps_left(env) -> int | None:
+    """Steps until the env's time limit truncates the running episode (None: no limit)."""
+    spec = getattr(env, "spec", None)
+    limit = getattr(spec, "max_episode_steps", None)
+    if limit is None:
+        return None
+    layer = exact_layer(env)
+    return max(0, int(limit) - int(getattr(layer, "elapsed_steps", 0)))
+
+
+def closed_loop(envs, rows, deltas, lengths, policy: Callable[[np.ndarray], np.ndarray], *, gamma: float = 1.0,
+                obs=None) -> Rollout:
+    """See the module docstring. ``deltas`` (m, K, L, d); ``lengths`` (m,) <= L; ``obs`` (m, *obs_shape): the
+    rows' current observations (the first policy input; avoids one query of the env)."""
+    deltas = np.asarray(deltas, dtype=np.float64)
+    rows = np.asarray(rows, dtype=np.int64)
+    lengths = np.asarray(lengths, dtype=np.int64).copy()
+    for i, r in enumerate(rows):
+        left = steps_left(envs[int(r)])
+        if left is not None:
+            lengths[i] = min(lengths[i], left)
+    layers = [exact_layer(envs[int(r)]) for r in rows]
+    if all(getattr(layer, "exact_method", "") == "mujoco" for layer in layers):
+        return _mujoco(layers, deltas, lengths, policy, gamma, obs)
+    if obs is not None and all(hasattr(layer, "rr_rollout") for layer in layers) and hasattr(policy, "spec"):
+        return _in_server(layers, deltas, lengths, policy, gamma, obs)
+    return _forks(layers, deltas, lengths, policy, gamma, obs)
+
+
+def _loop(m, K, deltas, lengths, policy, gamma, obs0, step_all, low, high) -> Rollout:
+    """The shared closed loop: ``step_all(live_flat_index, actions) -> (obs, rewards, terminated)``."""
+    L = deltas.shape[2]
+    n = m * K
+    flat_obs = np.repeat(np.asarray(obs0, dtype=np.float64), K, axis=0)
+    returns = np.zeros(n)
+    alive = np.ones(n, dtype=bool)
+    steps = np.zeros(n, dtype=np.int64)
+    length = np.repeat(lengths, K)
+    flat_deltas = deltas.reshape(n, L, -1)
+    discount = 1.0
+    for k in range(L):
+        live = np.nonzero(alive & (length > k))[0]
+        if live.size == 0:
+            break
+        actions = np.clip(policy(flat_obs[live]) + flat_deltas[live, k], low, high)
+        o, r, term = step_all(live, actions)
+        flat_obs[live] = o
+        returns[live] += discount * r
+        steps[live] += 1
+        alive[live[term]] = False
+        discount *= gamma
+    shape = flat_obs.shape[1:]
+    return Rollout(returns.reshape(m, K), alive.reshape(m, K), flat_obs.reshape(m, K, *shape), steps.reshape(m, K))
+
+
+def _mujoco(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
+    import mujoco
+
+    from robust_rl.envs.mujoco_state import restore_mujoco
+
+    m, K = deltas.shape[:2]
+    spare = layers[0].rr_fork()  # a pooled simulator of this env id; its MjData is swapped out below
+    base = spare.unwrapped
+    own = base.data
+    pool = getattr(layers[0], "_rr_batch_data", None)
+    if pool is None or pool[0] is not base.model or len(pool[1]) < m * K:
+        pool = (base.model, [mujoco.MjData(base.model) for _ in range(m * K)])
+        layers[0]._rr_batch_data = pool
+    datas = pool[1]
+    try:
+        if obs is None:
+            obs = np.stack([layer.unwrapped._get_obs() for layer in layers])
+        for i, layer in enumerate(layers):
+            snap = layer.rr_capture()
+            for j in range(K):
+                base.data = datas[i * K + j]
+                restore_mujoco(spare, snap)
+        space = layers[0].action_space
+        dtype = space.dtype
+
+        def step_all(live, actions):
+            out_o, out_r = [], np.empty(live.size)
+            term = np.zeros(live.size, dtype=bool)
+            acts = actions.astype(dtype)
+            for c, idx in enumerate(live):
+                base.data = datas[idx]
+                o, r, t, _tr, _info = base.step(acts[c])
+                out_o.append(o)
+                out_r[c] = r
+                term[c] = t
+            return np.stack(out_o), out_r, term
+
+        return _loop(m, K, deltas, lengths, policy, gamma, obs, step_all, space.low, space.high)
+    finally:
+        base.data = own
+        spare.close()
+
+
+def _forks(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
+    m, K = deltas.shape[:2]
+    copies = [layer.rr_fork() for layer in layers for _ in range(K)]
+    try:
+        if obs is None:
+            raise ValueError("closed_loop on non-MuJoCo envs needs the rows' current observations (obs=...)")
+        space = layers[0].action_space
+
+        def step_all(live, actions):
+            acts = actions.astype(space.dtype)
+            remote = [hasattr(copies[i], "step_async") for i in live]
+            for c, i in enumerate(live):
+                if remote[c]:
+                    copies[i].step_async(acts[c])
+            results = [copies[i].step_wait() if remote[c] else copies[i].step(acts[c]) for c, i in enumerate(live)]
+            o = np.stack([np.asarray(res[0]) for res in results])
+            r = np.array([res[1] for res in results], dtype=np.float64)
+            t = np.array([res[2] for res in results], dtype=bool)
+            return o, r, t
+
+        return _loop(m, K, deltas, lengths, policy, gamma, obs, step_all, space.low, space.high)
+    finally:
+        for c in copies:
+            c.close()
+
+
+def _in_server(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
+    """Each row's env server forks one copy per candidate and runs its rollout with the numpy policy there."""
+    m, K = deltas.shape[:2]
+    for i, layer in enumerate(layers):
+        layer.rr_rollout_async(deltas[i, :, :int(lengths[i])], policy.spec, gamma)
+    parts = [layer.rr_rollout_wait() for layer in layers]
+    returns = np.stack([p[0] for p in parts])
+    alive = np.stack([p[1] for p in parts])
+    final = np.stack([p[2] for p in parts])
+    steps = np.stack([p[3] for p in parts])
+    return Rollout(returns, alive, final, steps)

@@ -1,0 +1,177 @@
+"""Planning attack: windows never overspent, the chosen plan never worse than a seeded one, seeded runs
+reproduce, closed-loop rollouts replay the real env exactly, bad options fail with one line."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from robust_rl.agents import load_agent
+from robust_rl.attacks import make_attack
+from robust_rl.attacks.plan import PlanAttack
+from robust_rl.envs import make_env
+from robust_rl.envs.rollout import closed_loop
+from robust_rl.envs.virtual import EnvListSims
+from robust_rl.eval import evaluate
+
+SMALL = {"candidates": 4, "iterations": 2, "tail": 3, "steps": 5}
+
+
+@pytest.fixture(scope="module")
+def hopper():
+    return load_agent("zoo:ppo-Hopper-v5")
+
+
+@pytest.fixture(scope="module")
+def lander():
+    return load_agent("zoo:ppo-LunarLanderContinuous-v3")
+
+
+def _window_norms(result, H, ps, pt):
+    out = []
+    per = {}
+    for row in result.traces:
+        per.setdefault(row["episode"], []).append(row["delta"])
+    for deltas in per.values():
+        n = np.linalg.norm(np.array(deltas), ord=ps, axis=-1)
+        out += [np.linalg.norm(n[s:s + H], ord=pt) for s in range(0, len(n), H)]
+    return np.array(out)
+
+
+@pytest.mark.parametrize("pt", [2, 1])
+def test_plan_never_exceeds_the_window_budget_on_hopper(hopper, pt):
+    B, H = 0.5, 3
+    attack = PlanAttack(budget=B, horizon=H, temporal_p=pt, seed=0, **SMALL)
+    result = evaluate(hopper, "Hopper-v5", attack, episodes=2, seed=0, max_steps=10, trace=True)
+    norms = _window_norms(result, H, 2, pt)
+    assert len(norms) == 8 and norms.max() <= B * (1 + 1e-9)
+    assert max(r["max_window_norm"] for r in result.records) <= B * (1 + 1e-9)
+    assert norms.max() > 0.5 * B  # it does attack
+
+
+def test_plan_never_exceeds_the_window_budget_on_lunarlander(lander):
+    """The env-server path (forked copies) on a 2-d action box, ℓ1 spatial."""
+    B, H = 1.0, 3
+    attack = PlanAttack(budget=B, horizon=H, spatial_p=1, seed=0, candidates=3, iterations=2, tail=2, steps=3)
+    result = evaluate(lander, "LunarLanderContinuous-v3", attack, episodes=1, seed=0, max_steps=7, trace=True)
+    norms = _window_norms(result, H, 1, 2)
+    assert len(norms) == 3 and norms.max() <= B * (1 + 1e-9)
+
+
+def test_chosen_plan_is_never_worse_than_any_seeded_candidate(hopper):
+    """At every real step: J(chosen) <= J(LAS plan), J(previous plan shifted), J(universal), and each J is what
+    an independent rollout of that candidate from the same state gives (same rollout, bit for bit)."""
+    env = make_env("Hopper-v5")
+    sims = EnvListSims([env])
+    pattern = np.array([[0.2, -0.1, 0.0], [0.0, 0.15, -0.1]])
+    attack = PlanAttack(budget=0.5, horizon=3, seed=0, universal=pattern, **SMALL)
+    attack.reset(1, env.action_space)
+    obs, _ = env.reset(seed=3)
+    rows = np.array([0])
+    checked = 0
+    for _t in range(7):
+        batch = obs[None]
+        actions = hopper.act(batch)
+        delta = attack.perturb(hopper, batch, actions, rows=rows, sims=sims)
+        scores = attack.last_scores
+        X, lengths = attack.last_candidates, attack.last_lengths
+        # the first round again, from the same (not yet stepped) state: the same rollouts, bit for bit
+        first = attack.last_first_round
+        again = attack.score(hopper, sims, rows, batch, X[:, :first], lengths=lengths)
+        for i, name in enumerate(("las", "shifted", "universal")):
+            assert again[0, i] == scores[name][0]
+            assert scores["chosen"][0] <= scores[name][0]
+        assert scores["chosen"][0] <= again[0].min()
+        np.testing.assert_array_equal(delta[0], attack.last_plan[0, 0])
+        checked += 1
+        obs, *_ = env.step(np.clip(actions[0] + delta[0], -1, 1))
+    assert checked == 7
+    env.close()
+
+
+def test_universal_candidate_is_the_pattern_when_it_fits():
+    """A pattern that fits every window is used as is, phase t mod P."""
+    import gymnasium as gym
+
+    attack = PlanAttack(budget=1.0, horizon=4, universal=np.array([[0.3, 0.0], [0.0, -0.3]]), tail=4)
+    attack.reset(1, gym.spaces.Box(-1, 1, (2,)))
+    attack.t[:] = 1
+    seeds = attack._seeded(np.array([0]), np.zeros((1, 4, 2)), 8)
+    expected = np.array([[0.0, -0.3], [0.3, 0.0]] * 4)
+    np.testing.assert_array_equal(attack.project(seeds["universal"][:, None], np.array([0]))[0, 0], expected)
+
+
+def test_seeded_plan_runs_reproduce(hopper):
+    def run(seed):
+        attack = PlanAttack(budget=0.5, horizon=3, seed=seed, **SMALL)
+        return evaluate(hopper, "Hopper-v5", attack, episodes=1, seed=0, max_steps=8, trace=True)
+
+    a, b = run(1), run(1)
+    assert [t["delta"] for t in a.traces] == [t["delta"] for t in b.traces]
+    assert a.records[0]["return"] == b.records[0]["return"]
+
+
+def test_closed_loop_rollout_matches_the_real_env(hopper):
+    """A rollout of copies from an exact snapshot gives the rewards the real env gives for the same δ's."""
+    env = make_env("Hopper-v5")
+    obs, _ = env.reset(seed=5)
+    for _ in range(4):
+        obs, *_ = env.step(hopper.act(obs[None])[0])
+    rng = np.random.default_rng(0)
+    deltas = rng.uniform(-0.3, 0.3, (1, 3, 6, 3))
+
+    def one_by_one(o):  # the same rounding as the real loop's one-row forward passes
+        return np.concatenate([hopper.act_and_params(x[None])[0] for x in o])
+
+    out = closed_loop([env], [0], deltas, np.array([6]), one_by_one, gamma=0.9, obs=obs[None])
+    for j in range(3):
+        copy = make_env("Hopper-v5")
+        from robust_rl.envs import capture, restore
+
+        restore(copy, capture(env))
+        o, ret, discount = obs, 0.0, 1.0
+        for k in range(6):
+            a = np.clip(hopper.act(o[None])[0] + deltas[0, j, k], -1, 1)
+            o, r, term, _trunc, _ = copy.step(a.astype(np.float32))  # as evaluate() sends it
+            ret += discount * r
+            discount *= 0.9
+            if term:
+                break
+        assert out.returns[0, j] == ret
+        np.testing.assert_allclose(out.final_obs[0, j], o, rtol=0, atol=0)
+        copy.close()
+    env.close()
+
+
+def test_critic_bootstrap_uses_the_value_net_in_env_reward_units(hopper):
+    import pickle
+
+    from robust_rl.attacks.plan import _critic, _reward_scale
+
+    with open(hopper.vecnormalize_path, "rb") as fh:
+        vn = pickle.load(fh)
+    assert _reward_scale(hopper) == pytest.approx(np.sqrt(vn.ret_rms.var + vn.epsilon))
+    value, gamma = _critic(hopper, None, None)
+    assert gamma == hopper.model.gamma
+    obs = make_env("Hopper-v5").reset(seed=0)[0][None]
+    import torch
+
+    raw = hopper.policy.predict_values(torch.as_tensor(vn.normalize_obs(obs), dtype=torch.float32)).item()
+    assert value(obs)[0] == pytest.approx(raw * _reward_scale(hopper), rel=1e-5)
+
+
+@pytest.mark.parametrize("kwargs, word", [({"candidates": 0}, "candidates"), ({"iterations": 0}, "iterations"),
+                                          ({"tail": -1}, "tail"), ({"elite_frac": 0.0}, "elite_frac"),
+                                          ({"universal": np.zeros((2, 2, 2))}, "universal")])
+def test_bad_plan_options_raise_one_line(kwargs, word):
+    with pytest.raises(ValueError, match=word) as info:
+        make_attack("plan", budget=1.0, horizon=5, **kwargs)
+    assert "\n" not in str(info.value)
+
+
+def test_universal_of_the_wrong_width_is_refused():
+    import gymnasium as gym
+
+    attack = PlanAttack(budget=1.0, universal=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="action dims"):
+        attack.reset(1, gym.spaces.Box(-1, 1, (3,)))
