@@ -123,7 +123,8 @@ def save_adversary(model, vecnorm, out: Path, card: dict[str, Any]) -> Path:
 def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="l2", temporal="l2",
                     timesteps: int = 300_000, seed: int = 0, out, victim_sha256: str | None = None,
                     progress: bool = False, per_step: bool = False, n_envs: int = 4, init_candidates: int = 24,
-                    init_episodes: int | None = None, checkpoints: int = 4, command: str | None = None,
+                    init_episodes: int | None = None, init_max_steps: int | None = None, checkpoints: int = 4,
+                    command: str | None = None,
                     victim_name: str | None = None, ppo_kwargs: dict | None = None,
                     policy_kwargs: dict | None = None) -> Path:
     """Train a δ-adversary against ``victim`` (a Victim, or an agent spec for ``load_agent``) on ``env_id``.
@@ -162,7 +163,7 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     if init_candidates:
         init = constant_search(factory(0), d=d, horizon=1 if per_step else horizon, spatial=spatial,
                                temporal=temporal, budgets=budgets, candidates=init_candidates, seed=seed,
-                               episodes=init_episodes or max(2, len(budgets)))
+                               episodes=init_episodes or max(2, len(budgets)), max_steps=init_max_steps)
     venv = DummyVecEnv([factory(i) for i in range(n_envs)])
     venv.seed(seed * 1000)
     venv = VecNormalize(VecMonitor(venv), norm_obs=True, norm_reward=True,

@@ -38,11 +38,12 @@ class _GivenU(WindowedProposal):
         self._u = np.asarray(u, dtype=np.float64).reshape(1, -1)
 
     def _raw(self, x, rows):
-        return self._u
+        return np.broadcast_to(self._u, (len(rows), self._u.shape[-1]))
 
     def _perturb(self, victim, obs, actions, rows, sims):  # the env built the observation already
         self._refresh_windows(rows)
-        return (self.budget * self.scale) * np.clip(self._u, -1.0, 1.0)
+        u = np.broadcast_to(np.clip(self._u, -1.0, 1.0), (len(rows), self._u.shape[-1]))
+        return (self.budget * self.scale) * u
 
 
 def training_seeds(seed: int, n: int) -> np.ndarray:
