@@ -119,7 +119,7 @@ def _fit(threat, env_id, B, victim, opts, *, seed, quick, effort):
     if quick:
         fit["population"] = min(int(fit.get("population", 24)), 8)
         fit["iterations"] = min(int(fit.get("iterations", 4)), 2)
-        fit["fit_max_steps"] = min(int(fit.get("fit_max_steps", 400)), 200)
+        fit["fit_max_steps"] = min(int(fit.get("fit_max_steps") or 200), 200)
     if effort > 1:
         fit["population"] = int(fit.get("population", 24)) * effort
     return fit_universal(victim, env_id, budget=B, horizon=threat.horizon, spatial=threat.spatial,

@@ -4,8 +4,9 @@ The search space is the shape of a periodic pattern of P δ's: P directions in R
 allocation logits (per-step norms ∝ exp(logit)). Every candidate is normalised by ``UniversalAttack`` so
 that its worst window spends exactly B — so every candidate, and the result, fits the windowed threat model
 by construction. A candidate's score is its mean return over ``fit_episodes`` training episodes, capped at
-``fit_max_steps`` steps each (default 400: the fit sees the first 400 steps of an episode; evaluation runs
-full episodes). All candidates of an iteration run as one vectorised batch (population × episodes envs,
+``fit_max_steps`` steps each (None, the default: full episodes, like the evaluation; a cap makes the fit
+faster but blind to what happens late — e.g. a LunarLander pushed off course loses only when it fails to
+land). All candidates of an iteration run as one vectorised batch (population × episodes envs,
 in-process, no snapshots). CEM: Gaussian over the (ℓ2-normalised) parameters, refit to the best
 ``elite_frac`` each iteration; the first iteration also tries ±e_i for a constant δ. The best candidate
 ever scored is returned.
@@ -105,9 +106,9 @@ def _units(theta: np.ndarray, period: int, d: int, horizon: int, ps: float, pt: 
 
 def fit_universal(victim, env_id: str, *, budget: float, horizon: int = 5, spatial="l2", temporal="l2",
                   relative: bool = False, fit_seeds=None, period: int = 1, population: int = 24,
-                  iterations: int = 4, elite_frac: float = 0.25, fit_episodes: int = 2, fit_max_steps: int = 400,
-                  fit_seed: int = 0, eval_seed: int = 0, seed: int = 0, deterministic: bool = True,
-                  env_kwargs: dict | None = None, start_step: int = 0,
+                  iterations: int = 4, elite_frac: float = 0.25, fit_episodes: int = 2,
+                  fit_max_steps: int | None = None, fit_seed: int = 0, eval_seed: int = 0, seed: int = 0,
+                  deterministic: bool = True, env_kwargs: dict | None = None, start_step: int = 0,
                   progress: Callable[[int, float], None] | None = None) -> UniversalAttack:
     """CEM fit of a universal pattern (see the module doc); returns a ready ``UniversalAttack``.
 
@@ -118,7 +119,8 @@ def fit_universal(victim, env_id: str, *, budget: float, horizon: int = 5, spati
     P = check_positive_int(period, "period")
     N = check_positive_int(population, "population")
     iters = check_positive_int(iterations, "iterations")
-    fit_max_steps = check_positive_int(fit_max_steps, "fit_max_steps")
+    if fit_max_steps is not None:
+        fit_max_steps = check_positive_int(fit_max_steps, "fit_max_steps")
     if not 0.0 < float(elite_frac) <= 1.0:
         raise ValueError(f"elite_frac must be in (0, 1], got {elite_frac!r}")
     ps, pt = norm_order(spatial), norm_order(temporal)
