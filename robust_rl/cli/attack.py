@@ -24,6 +24,12 @@ def add_parser(sub) -> None:
                    help="budget is a fraction of the action box's diameter in the spatial norm")
     a.add_argument("--steps", type=positive_int, default=None, help="gradient steps K per attacked state")
     a.add_argument("--step-size", type=number, default=None, help="gradient step size eta")
+    a.add_argument("--candidates", type=positive_int, default=None,
+                   help="--attack plan: random candidate sequences per CEM round (default 8)")
+    a.add_argument("--iterations", type=positive_int, default=None,
+                   help="--attack plan: CEM rounds per real step (default 2)")
+    a.add_argument("--tail", type=int, default=None,
+                   help="--attack plan: rollout steps after the window, the pattern continued (default H)")
     a.add_argument("--adversary", default=None, metavar="PATH",
                    help="--attack learned: adversary folder (or its zip) from `robust-rl adversary train`")
     a.add_argument("--stochastic", action="store_true", help="sample nominal actions (default: deterministic)")
@@ -58,6 +64,10 @@ def attack_from_args(args):
         kwargs["steps"] = args.steps
     if args.step_size is not None:
         kwargs["step_size"] = check_budget(args.step_size, "--step-size")
+    if name == "plan":
+        for opt in ("candidates", "iterations", "tail"):
+            if getattr(args, opt, None) is not None:
+                kwargs[opt] = getattr(args, opt)
     if name == "learned":
         if not getattr(args, "adversary", None):
             raise ValueError("--attack learned needs --adversary PATH (folder or zip from `robust-rl adversary train`)")
