@@ -73,9 +73,9 @@ def _load_normalizer(path: Path) -> ObsNormalizer | None:
 def resolve_agent_path(agent: str | Path) -> Path:
     text = str(agent)
     if text.startswith("zoo:"):
-        from robust_rl.agents.zoo import zoo_model_path
+        from robust_rl.agents.zoo import checked_zoo_model_path
 
-        return zoo_model_path(text[4:])
+        return checked_zoo_model_path(text[4:])  # every file against its card's sha256
     path = Path(text)
     if path.is_dir() and (path / "model.zip").is_file():
         path = path / "model.zip"
