@@ -1,12 +1,22 @@
-"""``load_agent``: an SB3 ``.zip`` (or ``zoo:<name>``) -> a Victim, with VecNormalize statistics if saved."""
+"""``load_agent``: an SB3 ``.zip``, an rl-zoo run folder, a Hub folder (or ``zoo:<name>``) -> a Victim, with the
+VecNormalize statistics, env_kwargs and observation wrappers its folder names.
+
+Trust: a local model is unpickled, as SB3's own ``load`` does (its ``data`` entries and the VecNormalize
+pickle can run code). Load only files you trust; files from others go through the leaderboard's safe
+loader (``robust_rl.agents.safe_load``, ``robust-rl leaderboard submit``), which never unpickles.
+"""
 
 from __future__ import annotations
 
 import json
 import pickle
 import zipfile
+import zlib
 from pathlib import Path
 
+import numpy as np
+
+from robust_rl.agents.folders import AgentFolder
 from robust_rl.agents.registry import ALGO_NAMES, algo_class, canonical_algo
 from robust_rl.agents.victims import (
     CriticVictim,
@@ -26,12 +36,17 @@ def _read_data(path: Path) -> dict:
             if "data" not in names or "policy.pth" not in names:
                 raise ValueError(f"{str(path)!r} is a zip but not an SB3 model (no 'data'/'policy.pth'); "
                                  "save models with model.save(path)")
-            return json.loads(archive.read("data"))
-    except zipfile.BadZipFile:
+            data = json.loads(archive.read("data"))
+    except (zipfile.BadZipFile, EOFError, OSError, zipfile.LargeZipFile, NotImplementedError, RuntimeError,
+            zlib.error):
         raise ValueError(f"{str(path)!r} is not a valid SB3 model file (corrupt or not a zip); "
                          "re-save it with model.save(path)") from None
-    except (json.JSONDecodeError, UnicodeDecodeError):
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
         raise ValueError(f"{str(path)!r} has a corrupt 'data' entry; re-save it with model.save(path)") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{str(path)!r} has a 'data' entry that is not a JSON object; "
+                         "re-save it with model.save(path)")
+    return data
 
 
 def guess_algo(path: str | Path) -> str:
@@ -58,16 +73,40 @@ def find_vecnormalize(path: Path) -> Path | None:
     return None
 
 
-def _load_normalizer(path: Path) -> ObsNormalizer | None:
+def _load_normalizer(path: Path, obs_shape: tuple, frame_stack: int = 0) -> ObsNormalizer | None:
+    """VecNormalize statistics from ``path`` (a pickle, as SB3 saves them), checked against the model's
+    observation shape (before frame stacking when the folder stacks frames)."""
     try:
         with open(path, "rb") as fh:
             vn = pickle.load(fh)
+    except FileNotFoundError:
+        raise ValueError(f"VecNormalize statistics {str(path)!r} not found; pass the file that was saved with "
+                         "the model") from None
     except Exception as exc:
         raise ValueError(f"cannot read VecNormalize statistics {str(path)!r} ({type(exc).__name__}); "
                          "re-save them with VecNormalize.save(path) or remove the file") from None
     if not hasattr(vn, "obs_rms"):
         raise ValueError(f"{str(path)!r} does not hold VecNormalize statistics; remove or rename it")
-    return ObsNormalizer.from_vecnormalize(vn)
+    try:
+        normalizer = ObsNormalizer.from_vecnormalize(vn)
+        if normalizer is None:
+            return None
+        var = np.asarray(vn.obs_rms.var, dtype=np.float64)
+        bad = not (np.isfinite(normalizer.mean).all() and np.isfinite(var).all() and (var >= 0).all()
+                   and np.isfinite(normalizer.clip_obs) and normalizer.clip_obs > 0)
+    except Exception as exc:
+        raise ValueError(f"VecNormalize statistics {str(path)!r} are malformed ({type(exc).__name__}); "
+                         "re-save them with VecNormalize.save(path)") from None
+    if bad:
+        raise ValueError(f"VecNormalize statistics {str(path)!r} hold NaN/inf or negative variances; "
+                         "re-save them with VecNormalize.save(path)")
+    expect = tuple(obs_shape)
+    if frame_stack:
+        expect = (*expect[:-1], expect[-1] // frame_stack) if expect and expect[-1] % frame_stack == 0 else None
+    if normalizer.mean.shape != expect or var.shape != expect:
+        raise ValueError(f"VecNormalize statistics {str(path)!r} have shape {normalizer.mean.shape} but the model's "
+                         f"observations are {expect}; use the statistics saved with this model")
+    return normalizer.tiled(frame_stack) if frame_stack else normalizer
 
 
 def resolve_agent_path(agent: str | Path) -> Path:
@@ -82,32 +121,82 @@ def resolve_agent_path(agent: str | Path) -> Path:
     if not path.is_file() and path.with_suffix(".zip").is_file():
         path = path.with_suffix(".zip")
     if not path.is_file():
-        raise ValueError(f"model file {text!r} not found; pass a path to an SB3 .zip or zoo:NAME "
-                         "(see `robust-rl zoo list`)")
+        raise ValueError(f"model file {text!r} not found; pass a path to an SB3 .zip, an rl-zoo run folder, a Hub "
+                         "folder or zoo:NAME (see `robust-rl zoo list`)")
     return path
 
 
-def load_agent(agent: str | Path, algo: str | None = None, *, surrogate: str | None = None,
-               vecnormalize: str | Path | None = None, device: str = "cpu") -> Victim:
-    """Load an SB3 model as a Victim.
+def _check_named(flag: str, given: str | None, named: str | None, folder: AgentFolder, canon=str) -> str | None:
+    if given is None or named is None:
+        return named if given is None else given
+    if canon(given) != canon(named):
+        raise ValueError(f"{flag} {given} disagrees with the agent folder, which names {named} "
+                         f"({str(folder.config or folder.model)!r}); drop {flag} or pass the matching agent")
+    return canon(named)
 
-    agent: path to a ``.zip`` saved by ``model.save`` (or its run folder), or ``"zoo:<name>"``.
-    algo: ppo, a2c, sac, td3, ddpg or ddqn (alias naf); guessed from the file when omitted.
-    surrogate: the attack objective ("density"/"log_density" for PPO/A2C, "q" for Q-based agents).
-    vecnormalize: VecNormalize statistics; by default ``vecnormalize.pkl`` beside the model if present.
-    """
-    path = resolve_agent_path(agent)
-    algo = canonical_algo(algo) if algo else guess_algo(path)
-    cls = algo_class(algo)
+
+def _load_model(cls, path: Path, algo: str, device: str):
+    import warnings
+
     _read_data(path)  # clear error for corrupt files before SB3's own messages
     try:
-        model = cls.load(path, device=device)
-    except (ValueError, KeyError, RuntimeError, AttributeError, TypeError) as exc:
-        raise ValueError(f"cannot load {str(path)!r} as {algo} ({type(exc).__name__}: "
-                         f"{str(exc).splitlines()[0] if str(exc) else ''}); check --algo") from None
-    stats = Path(vecnormalize) if vecnormalize else find_vecnormalize(path)
-    normalizer = _load_normalizer(stats) if stats else None
-    name = str(agent)[4:] if str(agent).startswith("zoo:") else path.stem if path.stem != "model" \
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # SB3 warns, then fails, on entries it cannot deserialise
+            return cls.load(path, device=device)
+    except (MemoryError, RecursionError) as exc:
+        raise ValueError(f"cannot load {str(path)!r} as {algo} ({type(exc).__name__}); the file is malformed") \
+            from None
+    except Exception as exc:  # a malformed model must never end in a traceback: one line, exit 2
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise ValueError(f"cannot load {str(path)!r} as {algo} ({type(exc).__name__}"
+                         f"{': ' + first[:200] if first else ''}); check --algo, or re-save it with model.save(path)") \
+            from None
+
+
+def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None = None, best: bool = False,
+               surrogate: str | None = None, vecnormalize: str | Path | None = None, device: str = "cpu") -> Victim:
+    """Load an SB3 model as a Victim. Loading unpickles (as SB3's ``load`` does): only load files you trust;
+    for files from others use ``robust_rl.agents.safe_load`` (``robust-rl leaderboard submit``).
+
+    agent: a ``.zip`` saved by ``model.save`` (or robust_rl's run folder), an rl-zoo run folder
+      (``logs/<algo>/<EnvId>_<N>/``), a Hub download folder (``<algo>-<EnvId>.zip`` with config.yml,
+      env_kwargs.yml, vec_normalize.pkl beside it), a zip inside either, or ``"zoo:<name>"``.
+    algo: ppo, a2c, sac, td3, ddpg or ddqn (alias naf); read from the folder or guessed from the file when
+      omitted; ValueError if it disagrees with the folder. env_id: likewise (``victim.env_id`` holds the
+      folder's). best: an rl-zoo run folder's ``best_model.zip`` instead of ``<EnvId>.zip``.
+    surrogate: the attack objective ("density"/"log_density" for PPO/A2C, "q" for Q-based agents).
+    vecnormalize: VecNormalize statistics; by default the folder's (rl-zoo ``<EnvId>/vecnormalize.pkl``, Hub
+      ``vec_normalize.pkl``; ValueError naming the file when the folder says it normalised and the file is
+      missing) or ``vecnormalize.pkl`` beside a plain model.
+    """
+    from robust_rl.agents.folders import inspect_agent
+    from robust_rl.agents.obs_pipeline import ObsPipeline
+
+    text = str(agent)
+    folder = None
+    if not text.startswith("zoo:") and Path(text).exists():
+        folder = inspect_agent(text, best=best)
+    elif best:
+        raise ValueError(f"best=True / --best needs an rl-zoo run folder; {text!r} is not one")
+    path = folder.model if folder is not None else resolve_agent_path(agent)
+    if folder is not None:
+        algo = _check_named("--algo", algo, folder.algo, folder, canonical_algo)
+        env_id = _check_named("--env", env_id, folder.env_id, folder)
+    algo = canonical_algo(algo) if algo else guess_algo(path)
+    model = _load_model(algo_class(algo), path, algo, device)
+    time_feature, frame_stack = (folder.time_feature(), folder.frame_stack) if folder is not None else (None, 0)
+    if vecnormalize:
+        stats = Path(vecnormalize)
+    elif folder is not None:
+        stats = folder.stats if folder.needs_stats else None
+        if stats is not None and not stats.is_file():
+            raise ValueError(f"the agent was trained with normalisation ({str(folder.config)!r}: normalize) but its "
+                             f"statistics {str(stats)!r} are missing; put the file saved with the model there")
+    else:
+        stats = find_vecnormalize(path)
+    obs_shape = tuple(model.observation_space.shape or ())
+    normalizer = _load_normalizer(stats, obs_shape, frame_stack) if stats else None
+    name = text[4:] if text.startswith("zoo:") else path.stem if path.stem not in ("model", "best_model") \
         else path.parent.name
     if algo in ("ppo", "a2c"):
         victim_cls = GaussianPolicyVictim
@@ -115,7 +204,18 @@ def load_agent(agent: str | Path, algo: str | None = None, *, surrogate: str | N
         victim_cls = NAFVictim
     else:
         victim_cls = CriticVictim
-    victim = victim_cls(model, algo=algo, normalizer=normalizer, surrogate=surrogate, name=name)
+    try:
+        victim = victim_cls(model, algo=algo, normalizer=normalizer, surrogate=surrogate, name=name)
+    except (AttributeError, TypeError, RuntimeError, KeyError, IndexError) as exc:
+        raise ValueError(f"{str(path)!r} loaded but is not a usable {algo} policy ({type(exc).__name__}); "
+                         "check --algo") from None
     victim.path = path
     victim.vecnormalize_path = stats
+    if folder is not None:
+        victim.env_id = env_id
+        victim.env_kwargs = dict(folder.env_kwargs)
+        pad = None if normalizer is None or not frame_stack else normalizer.mean[: obs_shape[-1] // frame_stack]
+        pipeline = ObsPipeline(time_feature=time_feature, frame_stack=frame_stack, pad=pad)
+        victim.obs_pipeline = pipeline if pipeline.active else None
+        victim.folder = folder
     return victim

@@ -10,10 +10,13 @@ from robust_rl.cli._common import console, number, positive_int
 
 def add_parser(sub) -> None:
     a = sub.add_parser("attack", help="evaluate one agent under one attack")
-    a.add_argument("--agent", required=True, help="path to an SB3 .zip, or zoo:NAME (see `robust-rl zoo list`)")
+    a.add_argument("--agent", required=True, help="an SB3 .zip, an rl-zoo run folder (logs/ALGO/ENV_N/), a Hub "
+                   "folder (ALGO-ENV.zip with config.yml, vec_normalize.pkl), or zoo:NAME (see `robust-rl zoo list`)")
     a.add_argument("--algo", default=None, help="algorithm of the .zip (ppo, a2c, sac, td3, ddpg, ddqn); "
-                   "guessed from the file when omitted")
-    a.add_argument("--env", required=True, help="gymnasium env id, e.g. LunarLanderContinuous-v3")
+                   "read from the agent's folder or guessed from the file when omitted")
+    a.add_argument("--env", default=None, help="gymnasium env id, e.g. LunarLanderContinuous-v3 (required unless "
+                   "the agent's folder names it)")
+    a.add_argument("--best", action="store_true", help="rl-zoo run folder: attack best_model.zip instead of ENV.zip")
     a.add_argument("--attack", default="las", help="none | random | mas | las")
     a.add_argument("--budget", type=number, default=None,
                    help="LAS: window budget B; random/MAS: per-step budget b (default B/H when --horizon is set)")
@@ -81,9 +84,12 @@ def run(args) -> int:
     from robust_rl.envs import check_env_id
     from robust_rl.eval import evaluate
 
+    victim = load_agent(args.agent, args.algo, env_id=args.env, best=args.best)
+    args.env = args.env or victim.env_id
+    if args.env is None:
+        raise ValueError(f"--env is required: {args.agent!r} does not name its env (e.g. --env Hopper-v5)")
     check_env_id(args.env)
     attack = attack_from_args(args)
-    victim = load_agent(args.agent, args.algo)
     result = evaluate(victim, args.env, attack, episodes=args.episodes, seed=args.seed,
                       deterministic=not args.stochastic, progress=not args.no_progress,
                       agent_name=str(args.agent))
