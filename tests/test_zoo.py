@@ -72,3 +72,27 @@ def test_zoo_check_tells_a_reproduction_from_a_different_run(tmp_path):
     assert other["verdict"] in ("within noise", "different")
     with pytest.raises(ValueError, match="holds 3 episode returns"):
         check_run(again, "tiny", episodes=5, zoo_dir=zoo_dir)
+
+
+def test_loading_a_zoo_agent_checks_its_files_against_the_card(tmp_path, monkeypatch):
+    import shutil
+
+    import robust_rl.agents.zoo as zoo
+
+    shutil.copytree(ZOO_DIR / "ppo-LunarLanderContinuous-v3", tmp_path / "good")
+    monkeypatch.setattr(zoo, "ZOO_DIR", tmp_path)
+    assert load_agent("zoo:good").algo == "ppo"  # intact: loads
+    shutil.copytree(tmp_path / "good", tmp_path / "flipped")
+    model = tmp_path / "flipped" / "model.zip"
+    raw = bytearray(model.read_bytes())
+    raw[len(raw) // 2] ^= 0x01  # one bit
+    model.write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match=r"^zoo:flipped/model.zip does not match its card \(sha256") as err:
+        load_agent("zoo:flipped")
+    assert "\n" not in str(err.value)
+    shutil.copytree(tmp_path / "good", tmp_path / "extra")
+    (tmp_path / "extra" / "vecnormalize.pkl").write_bytes(b"not listed")
+    with pytest.raises(ValueError, match="holds vecnormalize.pkl, which its card does not list"):
+        load_agent("zoo:extra")
+    with pytest.raises(ValueError, match="no zoo agent named 'nothere'"):
+        load_agent("zoo:nothere")
