@@ -82,3 +82,45 @@ def test_file_errors(tmp_path):
     assert isinstance(t, ThreatModel) and t.name == "mine" and t.suite == {"random": {}, "las": {}}
     assert t.budgets_for("Pendulum-v1") == (0.5, 1.0)
     assert parse_threat(t.to_dict()).to_dict() == t.to_dict()  # round trip
+
+
+def test_sweep_grids_take_a_threat_file():
+    from robust_rl.eval.grid import GridError, expand, parse_grid
+
+    grid = parse_grid({"agents": [{"agent": "a.zip", "env": "Hopper-v5"}, {"agent": "b.zip", "env": "Pendulum-v1"},
+                                  {"agent": "c.zip", "env": "LunarLanderContinuous-v3"}][::2],
+                       "attacks": ["none", "random", "las"], "threat": "action-l2l2-h5"})
+    t = load_threat("action-l2l2-h5")
+    assert grid.threat == "action-l2l2-h5" and grid.step_budget == "B/sqrt(H)" and grid.horizons == [5]
+    cells = expand(grid)
+    for env in ("Hopper-v5", "LunarLanderContinuous-v3"):
+        las = sorted(c["budget"] for c in cells if c["env_id"] == env and c["attack"] == "las")
+        assert las == list(t.budgets_for(env))
+        rnd = {c["budget"]: c["step_budget"] for c in cells if c["env_id"] == env and c["attack"] == "random"}
+        assert all(b == pytest.approx(t.step_cap(B)) for B, b in rnd.items())
+    with pytest.raises(GridError, match=r"\['horizons'\] are set by 'threat: action-l2l2-h5'"):
+        parse_grid({"agents": [{"agent": "a.zip", "env": "Hopper-v5"}], "threat": "action-l2l2-h5", "horizons": [3]})
+    with pytest.raises(GridError, match="no budget grid for 'Pendulum-v1'"):
+        parse_grid({"agents": [{"agent": "b.zip", "env": "Pendulum-v1"}], "threat": "action-l2l2-h5"})
+    own = parse_grid({"agents": [{"agent": "b.zip", "env": "Pendulum-v1"}], "threat": "paper-l1l1-h10",
+                      "budgets": [1.0]})
+    assert own.budgets_for("Pendulum-v1") == [1.0] and own.step_budget == "B/H" and own.spatial == ["l1"]
+
+
+def test_recipe_adversary_blocks_take_a_threat_file(tmp_path):
+    from robust_rl.train.adversarial import build_attack
+    from robust_rl.train.recipes import RecipeError, resolve_recipe
+
+    recipe = tmp_path / "ppo.yaml"
+    recipe.write_text(yaml.safe_dump({"Hopper-v5": {"adversary": {
+        "attack": "mas", "threat": "action-l2l2-h5", "budget": 0.5,
+        "eval_attacks": [{"name": "las", "attack": "las", "budget": 0.5, "threat": "paper-l1l2-h10"}]}}}))
+    adv = resolve_recipe(recipe, "Hopper-v5")["adversary"]
+    mas = build_attack(adv)
+    assert mas.budget == pytest.approx(0.5 / math.sqrt(5)) and mas.spatial_p == 2.0  # b = B / sqrt(H)
+    las = build_attack(adv["eval_attacks"][0])
+    assert (las.budget, las.horizon, las.spatial_p, las.temporal_p) == (0.5, 10, 1.0, 2.0)
+    recipe.write_text(yaml.safe_dump({"Hopper-v5": {"adversary": {"attack": "las", "threat": "action-l2l2-h5",
+                                                                  "horizon": 3, "budget": 1}}}))
+    with pytest.raises(RecipeError, match=r"\['horizon'\] are set by 'threat: action-l2l2-h5'"):
+        resolve_recipe(recipe, "Hopper-v5")

@@ -18,6 +18,12 @@ A grid::
     attack_options: {steps: 25, step_size: 3.0}
     trace: [las]                  # attacks whose cells record per-step δ (true = all, false = none)
     max_steps: null               # optional cap on episode length
+    threat: action-l2l2-h5        # optional: a threat model (attacks/<name>.yaml or a path) sets spatial,
+                                  # temporal, horizons, relative, step_budget and each agent's budget grid
+
+With ``threat:``, the keys it sets must not be given too (an error names them), except ``budgets``, which
+then overrides the threat's per-env grids for every agent. Its ``step_budget: window`` (b = B / H^(1/p_t))
+maps to the grid rule ``B/sqrt(H)`` for l2 temporal norms and ``B/H`` for l1.
 
 Every cell of an agent uses the same episode seed list, so attacks are compared on the same initial states.
 Unknown keys and bad values are errors that name the key.
@@ -40,7 +46,9 @@ from robust_rl.attacks.projections import norm_name, norm_order
 
 STEP_BUDGET_RULES = {"B/H": lambda B, H: B / H, "B/sqrt(H)": lambda B, H: B / math.sqrt(H), "B": lambda B, H: B}
 GRID_KEYS = {"name", "agents", "attacks", "spatial", "temporal", "budgets", "horizons", "step_budget", "episodes",
-             "seed", "deterministic", "relative", "attack_options", "trace", "max_steps", "n_envs", "description"}
+             "seed", "deterministic", "relative", "attack_options", "trace", "max_steps", "n_envs", "description",
+             "threat"}
+THREAT_SETS = ("spatial", "temporal", "horizons", "relative", "step_budget")
 ATTACK_OPTION_KEYS = GRADIENT_OPTIONS | {"paper_code", "start_step"}
 
 
@@ -79,6 +87,11 @@ class Grid:
     max_steps: int | None = None
     n_envs: int | None = None
     description: str = ""
+    threat: str | None = None
+    env_budgets: dict[str, list[float]] = field(default_factory=dict)  # per-env grids from the threat model
+
+    def budgets_for(self, env_id: str) -> list[float]:
+        return list(self.env_budgets.get(env_id, self.budgets))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -148,6 +161,8 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
     unknown = set(raw) - GRID_KEYS
     if unknown:
         raise GridError(f"unknown grid key(s) {sorted(unknown)}; allowed: {', '.join(sorted(GRID_KEYS))}")
+    if raw.get("threat") is not None:
+        return _with_threat(raw, default_name)
     if not raw.get("agents"):
         raise GridError("grid key 'agents' is missing; list zoo:<name> entries or {agent: path, env: EnvId}")
     agents = [_agent(a, i) for i, a in enumerate(raw["agents"] if isinstance(raw["agents"], list) else [raw["agents"]])]
@@ -186,6 +201,33 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
                 description=str(raw.get("description", "")))
 
 
+def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
+    """A grid whose norms, window, step rule and per-env budgets come from a threat model."""
+    from robust_rl.attacks.threat import load_threat
+
+    clash = sorted(k for k in THREAT_SETS if k in raw)
+    if clash:
+        raise GridError(f"grid keys {clash} are set by 'threat: {raw['threat']}'; remove them from the grid")
+    try:
+        threat = load_threat(str(raw["threat"]))
+    except (ValueError, FileNotFoundError) as exc:
+        raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]}") from None
+    rule = "B/H" if threat.step_budget == "B/H" or threat.temporal == "l1" else "B/sqrt(H)"
+    rest = {k: v for k, v in raw.items() if k != "threat"}
+    grid = parse_grid({**rest, "spatial": [threat.spatial], "temporal": [threat.temporal],
+                       "horizons": [threat.horizon], "relative": threat.relative, "step_budget": rule},
+                      default_name)
+    grid.threat = threat.name
+    if "budgets" not in raw:
+        envs = {a.env_id for a in grid.agents}
+        for env_id in sorted(envs):
+            try:
+                grid.env_budgets[env_id] = list(threat.budgets_for(env_id))
+            except ValueError as exc:
+                raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]}") from None
+    return grid
+
+
 def expand(grid: Grid) -> list[dict[str, Any]]:
     """One dict per cell: what to run and the tidy-table keys it reports under. Expensive cells first."""
     cells = []
@@ -201,7 +243,7 @@ def expand(grid: Grid) -> list[dict[str, Any]]:
                 cells.append({**common, "attack": "none", "spatial": "", "temporal": "", "budget": 0.0,
                               "horizon": 0, "step_budget": 0.0, "options": {}, "trace": trace})
                 continue
-            for B in grid.budgets:
+            for B in grid.budgets_for(spec.env_id):
                 for H in grid.horizons:
                     for ps in grid.spatial:
                         temporals = grid.temporal if attack == "las" else [""]

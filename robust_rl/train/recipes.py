@@ -10,6 +10,11 @@ A recipe file ``train/<algo>.yaml`` looks like::
       learning_rate: 3.0e-4               # or {schedule: linear, initial: 3.0e-4}
       policy_kwargs: {net_arch: {pi: [64, 64], vf: [64, 64]}, activation_fn: tanh}
 
+An ``adversary:`` block (and each of its ``eval_attacks``) may name a threat model, ``threat: action-l2l2-h5``
+(attacks/<name>.yaml or a path): it sets ``horizon``, ``spatial``, ``temporal`` (which must then not be given
+too) and, for random/MAS, the per-step budget rule of the threat (b = B / H^(1/p_t), or B/H); ``budget``
+stays the window budget B.
+
 Keys that are not the runner's own (below) must be keyword arguments of the algorithm's constructor;
 anything else is an error naming the key. Nothing is ``eval``-ed: activation functions are names from a
 fixed table, schedules are small mappings.
@@ -76,7 +81,37 @@ def resolve_recipe(path: str | Path, env_id: str) -> dict[str, Any]:
         else:
             merged[key] = value
     merged.setdefault("algo", Path(path).stem)
+    if isinstance(merged.get("adversary"), dict):
+        merged["adversary"] = expand_threat(merged["adversary"], "adversary")
     return merged
+
+
+def expand_threat(block: dict[str, Any], where: str = "adversary") -> dict[str, Any]:
+    """An adversary block with ``threat:`` replaced by the threat model's horizon and norms (see the doc)."""
+    out = dict(block)
+    if isinstance(out.get("eval_attacks"), list):
+        out["eval_attacks"] = [expand_threat(a, f"{where}.eval_attacks[{i}]") if isinstance(a, dict) else a
+                               for i, a in enumerate(out["eval_attacks"])]
+    if out.get("threat") is None:
+        out.pop("threat", None)
+        return out
+    from robust_rl.attacks.threat import load_threat
+
+    name = out.pop("threat")
+    clash = sorted(k for k in ("horizon", "spatial", "temporal", "per_step_from_window") if k in out)
+    if clash:
+        raise RecipeError(f"{where}: keys {clash} are set by 'threat: {name}'; remove them")
+    try:
+        threat = load_threat(str(name))
+    except (ValueError, FileNotFoundError) as exc:
+        raise RecipeError(f"{where}.threat: {str(exc).splitlines()[0]}") from None
+    if threat.relative:
+        raise RecipeError(f"{where}.threat: {name} has relative budgets; adversary blocks take absolute ones")
+    out.update(horizon=threat.horizon, spatial=threat.spatial, temporal=threat.temporal)
+    attack = str(out.get("attack", "las")).lower()
+    if attack in ("random", "mas") and "budget" in out:  # the per-step cap of the threat's rule
+        out.update(budget=threat.step_cap(float(out["budget"])), per_step_from_window=False)
+    return out
 
 
 def schedule(value: Any, key: str) -> float | Callable[[float], float]:
