@@ -2,6 +2,7 @@
 DummyVecEnv and SubprocVecEnv; schedules; TensorBoard keys read back from event files."""
 
 import glob
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -119,11 +120,42 @@ def test_bad_adversary_configs():
         _ppo(_venv()).learn(32, callback=AdversarialTrainingCallback())
 
 
-def test_cli_training_logs_documented_keys_to_tensorboard(tmp_path):
+def _hparams_logged(event_dir):
+    """{name: value} of the hparams session-start summary in a TensorBoard run folder, or {} if none."""
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    found = {}
+    for path in glob.glob(str(event_dir / "events.out.tfevents.*")):
+        for event in EventFileLoader(path).Load():
+            for value in event.summary.value:
+                if value.metadata.plugin_data.plugin_name != "hparams":
+                    continue
+                data = plugin_data_pb2.HParamsPluginData.FromString(value.metadata.plugin_data.content)
+                if data.WhichOneof("data") == "session_start_info":
+                    for name, v in data.session_start_info.hparams.items():
+                        found[name] = getattr(v, v.WhichOneof("kind"))
+    return found
+
+
+def test_cli_training_logs_documented_keys_to_tensorboard(tmp_path, monkeypatch):
+    """The keys are there, and the values are the ones computed: ``robust/*`` equal the evaluations that
+    produced them (captured, and recomputed from the saved best model), hparams equal the configuration."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+    from robust_rl.agents import load_agent
     from robust_rl.cli import main
+    from robust_rl.eval import evaluate
 
+    rows = []
+    original = RobustEvalCallback.evaluate_now
+
+    def capture_rows(self):
+        row = original(self)
+        rows.append((self.num_timesteps, dict(row), self.best))
+        return row
+
+    monkeypatch.setattr(RobustEvalCallback, "evaluate_now", capture_rows)
     recipe = tmp_path / "ppo.yaml"
     recipe.write_text(yaml.safe_dump({"Pendulum-v1": {
         "policy": "MlpPolicy", "n_timesteps": 512, "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1,
@@ -135,16 +167,38 @@ def test_cli_training_logs_documented_keys_to_tensorboard(tmp_path):
     assert code == 0
     run = tmp_path / "runs" / "ppo-Pendulum-v1-s0"
     assert (run / "model.zip").is_file() and (run / "best_model.zip").is_file()
-    ea = EventAccumulator(glob.glob(str(tmp_path / "tb" / "*"))[0])
+    (tb_dir,) = glob.glob(str(tmp_path / "tb" / "*"))
+    ea = EventAccumulator(tb_dir)
     ea.Reload()
     tags = set(ea.Tags()["scalars"])
     expected = {"adv/attack_prob", "adv/budget", "adv/attacked_step_frac", "adv/delta_l2_mean",
                 "robust/nominal/mean_reward", "robust/las/mean_reward", "robust/las/degradation",
                 "robust/best_metric", "rollout/ep_rew_mean"}
     assert expected <= tags, expected - tags
-    assert [e.step for e in ea.Scalars("robust/las/mean_reward")] == [256, 512]
     assert all(e.value == 0.5 for e in ea.Scalars("adv/attack_prob"))
-    assert ea.Tags().get("tensors") or "hparams" in str(ea.PluginTagToContent("hparams"))  # logged once
+
+    # robust/*: one point per evaluation, equal (as float32, TensorBoard's type) to what the evaluation returned.
+    assert [t for t, _, _ in rows] == [256, 512]
+    f32 = np.float32
+    for key, pick in [("robust/nominal/mean_reward", lambda r, b: r["nominal"]),
+                      ("robust/las/mean_reward", lambda r, b: r["las"]),
+                      ("robust/las/degradation", lambda r, b: r["las"] - r["nominal"]),
+                      ("robust/best_metric", lambda r, b: b)]:
+        logged = [(e.step, f32(e.value)) for e in ea.Scalars(key)]
+        assert logged == [(t, f32(pick(r, b))) for t, r, b in rows], key
+    assert rows[-1][2] == max(r["las"] for _, r, _ in rows)  # best_metric ("worst" of one attack): the max
+    # ... and recomputed independently: the saved best model under the same attack and seeds.
+    best_step = max(rows, key=lambda x: x[1]["las"])[0]
+    victim = load_agent(run / "best_model.zip", "ppo", vecnormalize=run / "best_vecnormalize.pkl")
+    attack = build_attack({"attack": "las", "budget": 1.0, "horizon": 3}, seed=20_000)
+    again = evaluate(victim, "Pendulum-v1", attack, episodes=1, seed=20_000).mean_return
+    assert f32(again) == dict((e.step, f32(e.value)) for e in ea.Scalars("robust/las/mean_reward"))[best_step]
+
+    hp = _hparams_logged(Path(tb_dir))
+    assert hp, "no hparams summary in the event file"
+    assert hp["algo"] == "PPO" and hp["adv/attack"] == "las"
+    assert hp["adv/budget"] == 1.0 and hp["adv/horizon"] == 3.0 and hp["adv/prob"] == 0.5
+    assert hp["adv/warmup_steps"] == 0.0 and hp["adv/curriculum_steps"] == 0.0
 
 
 def test_normalized_env_with_adversary_runs_the_standard_eval(tmp_path):
