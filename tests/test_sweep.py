@@ -185,8 +185,10 @@ def test_parse_grid_defaults():
     grid = parse_grid({"agents": [{"agent": "a.zip", "env": "Pendulum-v1"}]})
     assert grid.attacks == ["none", "random", "mas", "las"] and grid.step_budget == "B/H"
     assert parse_grid({"agents": [{"agent": "a.zip", "env": "Pendulum-v1"}], "trace": []}).trace == []
-    assert parse_grid({"agents": [{"agent": "a.zip", "env": "Pendulum-v1"}], "trace": True}).trace == [
-        "none", "random", "mas", "las"]
+    from robust_rl.attacks import ATTACK_NAMES
+
+    assert parse_grid({"agents": [{"agent": "a.zip", "env": "Pendulum-v1"}], "trace": True}).trace == list(
+        ATTACK_NAMES)
 
 
 def test_every_shipped_grid_parses():
