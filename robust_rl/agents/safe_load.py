@@ -64,6 +64,23 @@ _POLICY_MODULES = {"stable_baselines3.common.policies": ("ppo", "a2c"), "stable_
                    "stable_baselines3.td3.policies": ("td3", "ddpg"), "robust_rl.agents.naf_policy": ("ddqn",)}
 
 
+class FrozenOptimizer:
+    """Stands in for the optimizer every SB3 policy builds: a submission is evaluated, never trained (and
+    torch's Optimizer.__init__ imports torch._dynamo, 10-20 s cold on this machine, in every sandbox child)."""
+
+    def __init__(self, params, lr=None, **kwargs):
+        self.param_groups: list = []
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        pass
+
+    def step(self, closure=None):
+        raise RuntimeError("an untrusted submission is frozen: it has no optimizer")
+
+    def state_dict(self) -> dict:
+        return {}
+
+
 class UntrustedModel:
     """What a Victim wraps: our own policy holding the submitted weights, and the env's spaces."""
 
@@ -251,7 +268,7 @@ def build_policy(algo: str, kwargs: dict, obs_space, act_space) -> nn.Module:
     else:
         from robust_rl.agents.naf_policy import NAFPolicy as cls
     try:
-        return cls(obs_space, act_space, lambda _progress: 0.0, **kwargs)
+        return cls(obs_space, act_space, lambda _progress: 0.0, optimizer_class=FrozenOptimizer, **kwargs)
     except (ValueError, AssertionError, TypeError, RuntimeError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ValueError(f"cannot build a {algo} policy from the stored policy_kwargs ({msg[:120]}); "
@@ -321,5 +338,5 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
     return victim
 
 
-__all__ = ["ACTIVATIONS", "UntrustedModel", "build_policy", "env_spaces", "load_untrusted", "policy_kwargs_from",
-           "sha256_file"]
+__all__ = ["ACTIVATIONS", "FrozenOptimizer", "UntrustedModel", "build_policy", "env_spaces", "load_untrusted",
+           "policy_kwargs_from", "sha256_file"]

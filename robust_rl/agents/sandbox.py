@@ -1,0 +1,242 @@
+"""``run_limited``: run a function in a child process under resource limits (for evaluating submissions).
+
+The child is forked from a ``forkserver`` (a clean interpreter that has imported this module, so torch and
+SB3 are loaded once, not per child) and, before calling the function, sets
+
+- ``RLIMIT_AS`` (address space, ``memory_mb``): an allocation past it raises MemoryError in the child;
+- ``RLIMIT_CPU`` (``cpu_s``): at the soft limit the kernel sends SIGXCPU, which ends the child;
+- ``RLIMIT_FSIZE`` (``fsize_mb``): a write past it fails with EFBIG (Python ignores SIGXFSZ), so no file the
+  child writes grows beyond it;
+- ``RLIMIT_CORE`` 0 (no core dumps) and ``prctl(PR_SET_NO_NEW_PRIVS)`` (no setuid/file-capability gains
+  through exec).
+
+The parent also enforces a wall-clock limit (``wall_s``; a sleeping child uses no CPU) and kills the child
+when it passes. The result comes back as JSON over a pipe (``recv_bytes`` with a size cap), ndarrays as
+``.npy`` bytes read with ``allow_pickle=False``: the parent never unpickles anything the child sends.
+A child that exceeds a limit, crashes or raises gives a :class:`SandboxError` (a ValueError, so the CLI
+prints its one line and exits 2). The function and its arguments go the other way, parent to child, by
+pickle: pass a module-level function and plain arguments (paths, env ids, numbers).
+
+Not covered: the number of processes/threads the child may start and its network access; run the whole
+leaderboard in a container for those.
+"""
+
+from __future__ import annotations
+
+import base64
+import ctypes
+import errno
+import io
+import json
+import multiprocessing
+import os
+import resource
+import signal
+import sys
+import time
+from multiprocessing.connection import wait
+
+import numpy as np
+
+PR_SET_NO_NEW_PRIVS = 38
+_ND = "__ndarray__"
+
+
+class SandboxError(ValueError):
+    """A sandboxed run that did not return a result. ``kind``: memory, cpu, fsize, wall, result, signal,
+    error (the child raised; ``child_type`` names the exception)."""
+
+    def __init__(self, message: str, kind: str, child_type: str | None = None):
+        super().__init__(message)
+        self.kind = kind
+        self.child_type = child_type
+
+
+# -- results: JSON values and ndarrays only ------------------------------------------------------------
+def encode_result(obj):
+    """``obj`` as JSON-ready data; ndarrays (numeric) become ``{"__ndarray__": base64 .npy}``."""
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.kind not in "biufc":
+            raise TypeError(f"an ndarray of dtype {obj.dtype} cannot leave the sandbox; return numeric arrays")
+        buf = io.BytesIO()
+        np.save(buf, obj, allow_pickle=False)
+        return {_ND: base64.b64encode(buf.getvalue()).decode("ascii")}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, (list, tuple)):
+        return [encode_result(x) for x in obj]
+    if isinstance(obj, dict):
+        if not all(isinstance(k, str) and k != _ND for k in obj):
+            raise TypeError(f"result dicts need str keys other than {_ND!r} to leave the sandbox")
+        return {k: encode_result(v) for k, v in obj.items()}
+    raise TypeError(f"a {type(obj).__name__} cannot leave the sandbox; return JSON values and ndarrays")
+
+
+def decode_result(obj):
+    if isinstance(obj, list):
+        return [decode_result(x) for x in obj]
+    if isinstance(obj, dict):
+        if set(obj) == {_ND}:
+            return np.load(io.BytesIO(base64.b64decode(obj[_ND])), allow_pickle=False)
+        return {k: decode_result(v) for k, v in obj.items()}
+    return obj
+
+
+# -- the child -------------------------------------------------------------------------------------------
+def _set_limits(limits: dict) -> None:
+    mib = 1 << 20
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limits["fsize_mb"] * mib, limits["fsize_mb"] * mib))
+    cpu = int(limits["cpu_s"])
+    used = int(resource.getrusage(resource.RUSAGE_SELF).ru_utime + resource.getrusage(resource.RUSAGE_SELF).ru_stime)
+    resource.setrlimit(resource.RLIMIT_CPU, (used + cpu, used + cpu + 5))  # SIGXCPU first, SIGKILL 5 s later
+    resource.setrlimit(resource.RLIMIT_AS, (limits["memory_mb"] * mib, limits["memory_mb"] * mib))
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS) failed")
+
+
+def _child(conn, fn, args, kwargs, limits) -> None:
+    def send(msg: dict) -> None:
+        conn.send_bytes(json.dumps(msg).encode("utf-8"))
+
+    if limits["quiet"]:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+    try:
+        if "torch" in sys.modules:
+            sys.modules["torch"].set_num_threads(int(limits["torch_threads"]))
+        _set_limits(limits)
+    except Exception as exc:
+        send({"status": "error", "type": type(exc).__name__, "message": f"cannot set the limits: {exc}"})
+        return
+    try:
+        msg = {"status": "ok", "result": encode_result(fn(*args, **kwargs))}
+    except MemoryError:
+        msg = {"status": "memory"}
+    except OSError as exc:
+        msg = {"status": "fsize"} if exc.errno == errno.EFBIG else \
+            {"status": "error", "type": type(exc).__name__, "message": str(exc)}
+    except BaseException as exc:  # the child's own error, reported to the parent as one line
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        status = "memory" if isinstance(exc, RuntimeError) and "alloc" in text.lower() else "error"
+        msg = {"status": status, "type": type(exc).__name__, "message": text}
+    try:
+        send(msg)
+    except MemoryError:
+        send({"status": "memory"})
+
+
+# -- the parent ------------------------------------------------------------------------------------------
+def _context():
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload([__name__, "robust_rl.agents.safe_load"])  # torch, SB3 loaded once
+    return ctx
+
+
+def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cpu_s: float = 3600,
+                fsize_mb: int = 64, wall_s: float | None = None, max_result_mb: int = 64,
+                torch_threads: int = 1, quiet: bool = True):
+    """``fn(*args, **kwargs)`` in a child process under resource limits; its result (JSON values and
+    numeric ndarrays) or a one-line :class:`SandboxError`.
+
+    memory_mb: address-space cap (RLIMIT_AS; the interpreter with torch maps about 0.7 GB of it).
+    cpu_s: CPU-time cap (RLIMIT_CPU) for the call. fsize_mb: largest file the child may write
+    (RLIMIT_FSIZE). wall_s: wall-clock cap enforced by the parent (default 2 cpu_s + 60). quiet: send the
+    child's stdout/stderr to /dev/null (a log file over fsize_mb could not be written to anyway).
+    """
+    for label, value in (("memory_mb", memory_mb), ("cpu_s", cpu_s), ("fsize_mb", fsize_mb),
+                         ("max_result_mb", max_result_mb)):
+        if not value > 0:
+            raise ValueError(f"{label} must be > 0, got {value!r}")
+    wall_s = 2 * cpu_s + 60 if wall_s is None else wall_s
+    limits = {"memory_mb": int(memory_mb), "cpu_s": max(1, int(round(cpu_s))), "fsize_mb": int(fsize_mb),
+              "torch_threads": int(torch_threads), "quiet": bool(quiet)}
+    name = getattr(fn, "__qualname__", repr(fn))
+    ctx = _context()
+    receiver, sender = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(sender, fn, args, kwargs or {}, limits), daemon=True)
+    try:
+        proc.start()
+    except (AttributeError, TypeError, ValueError) as exc:  # fn or its arguments cannot be pickled
+        raise TypeError(f"cannot start {name} in the sandbox ({type(exc).__name__}); pass a module-level "
+                        "function and plain arguments") from None
+    finally:
+        sender.close()
+    try:
+        msg = _receive(proc, receiver, time.monotonic() + wall_s, max_result_mb << 20, name, wall_s)
+    finally:
+        receiver.close()
+        proc.join(timeout=10)
+        if proc.is_alive():
+            proc.kill()
+            proc.join()
+    if msg is None:
+        raise _death(proc.exitcode, name, limits)
+    return _outcome(msg, name, limits)
+
+
+def _receive(proc, receiver, deadline: float, max_bytes: int, name: str, wall_s: float) -> dict | None:
+    while True:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            proc.kill()
+            raise SandboxError(f"sandboxed {name} stopped: wall-clock limit of {wall_s:g} s exceeded", "wall")
+        ready = wait([receiver, proc.sentinel], timeout=remaining)
+        if receiver in ready or (ready and receiver.poll()):
+            try:
+                raw = receiver.recv_bytes(max_bytes)
+            except EOFError:
+                return None
+            except OSError:  # longer than max_bytes
+                proc.kill()
+                raise SandboxError(f"sandboxed {name} stopped: its result is over {max_bytes >> 20} MiB",
+                                   "result") from None
+            return json.loads(raw.decode("utf-8"))
+        if proc.sentinel in ready:
+            return None
+
+
+def _death(exitcode: int | None, name: str, limits: dict) -> SandboxError:
+    if exitcode is not None and exitcode < 0:
+        sig = -exitcode
+        if sig in (signal.SIGXCPU, signal.SIGKILL):
+            what = f"CPU time limit of {limits['cpu_s']} s exceeded" if sig == signal.SIGXCPU else \
+                "killed by SIGKILL (CPU hard limit, or the out-of-memory killer)"
+            return SandboxError(f"sandboxed {name} stopped: {what}", "cpu" if sig == signal.SIGXCPU else "signal")
+        return SandboxError(f"sandboxed {name} died of signal {signal.Signals(sig).name}", "signal")
+    return SandboxError(f"sandboxed {name} exited with code {exitcode} without a result", "error")
+
+
+def _outcome(msg: dict, name: str, limits: dict):
+    status = msg.get("status")
+    if status == "ok":
+        return decode_result(msg.get("result"))
+    if status == "memory":
+        return_error = f"memory limit of {limits['memory_mb']} MiB (address space) exceeded"
+        raise SandboxError(f"sandboxed {name} stopped: {return_error}", "memory")
+    if status == "fsize":
+        raise SandboxError(f"sandboxed {name} stopped: file size limit of {limits['fsize_mb']} MiB exceeded", "fsize")
+    text = str(msg.get("message", "")).splitlines()[0] if msg.get("message") else ""
+    raise SandboxError(f"{text}" if msg.get("type") == "ValueError" and text else
+                       f"sandboxed {name} failed: {msg.get('type', 'error')}: {text}", "error", msg.get("type"))
+
+
+def probe_untrusted(model_path: str, *, env_id: str, algo: str, obs_norm: str | None = None,
+                    obs: np.ndarray | None = None, deterministic: bool = True) -> dict:
+    """Load a submission with :func:`load_untrusted` and return what it does on ``obs`` (run this through
+    ``run_limited``): ``{"victim": class name, "algo", "model_sha256", "obs_norm_sha256", "actions"}``."""
+    from robust_rl.agents.safe_load import load_untrusted
+
+    victim = load_untrusted(model_path, env_id=env_id, algo=algo, obs_norm=obs_norm)
+    out = {"victim": type(victim).__name__, "algo": victim.algo, "model_sha256": victim.model_sha256,
+           "obs_norm_sha256": victim.obs_norm_sha256}
+    if obs is not None:
+        out["actions"] = victim.act(np.asarray(obs), deterministic=deterministic)
+    return out
+
+
+__all__ = ["SandboxError", "decode_result", "encode_result", "probe_untrusted", "run_limited"]

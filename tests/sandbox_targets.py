@@ -1,0 +1,56 @@
+"""Functions the sandbox tests run in a child process (module level, so they pickle by reference)."""
+
+from __future__ import annotations
+
+import os
+import re
+
+import numpy as np
+
+
+def status_and_arrays(n: int) -> dict:
+    """NoNewPrivs and the rlimits as the child sees them, and an array to carry back."""
+    import resource
+
+    status = open("/proc/self/status").read()
+    return {"no_new_privs": int(re.search(r"NoNewPrivs:\s*(\d)", status).group(1)),
+            "as": resource.getrlimit(resource.RLIMIT_AS)[0], "fsize": resource.getrlimit(resource.RLIMIT_FSIZE)[0],
+            "core": resource.getrlimit(resource.RLIMIT_CORE)[0], "pid": os.getpid(),
+            "vm_mb": int(re.search(r"VmSize:\s*(\d+)", status).group(1)) >> 10,
+            "array": np.arange(n, dtype=np.float64) ** 2, "ints": np.arange(3, dtype=np.int32)}
+
+
+def hog_memory(chunk_mb: int = 64, max_gb: int = 64) -> int:
+    """Touch memory chunk after chunk until the address-space limit stops it."""
+    chunks = []
+    for _ in range(max_gb * 1024 // chunk_mb):
+        chunks.append(np.ones(chunk_mb << 17))  # 8-byte floats: chunk_mb MiB, every page written
+    return len(chunks)
+
+
+def spin() -> int:
+    """A CPU loop that never ends."""
+    n = 0
+    while True:
+        n += 1
+
+
+def write_big(path: str, mb: int) -> int:
+    """Write ``mb`` MiB to ``path``."""
+    block = b"x" * (1 << 20)
+    with open(path, "wb") as fh:
+        for _ in range(mb):
+            fh.write(block)
+            fh.flush()
+    return mb
+
+
+def sleep_forever() -> None:
+    import time
+
+    while True:
+        time.sleep(1)
+
+
+def refuse(message: str) -> None:
+    raise ValueError(message)

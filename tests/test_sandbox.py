@@ -1,0 +1,110 @@
+"""run_limited: a runaway child (memory, CPU, file size, wall clock) is stopped and reported in one line."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import pickle
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sandbox_targets as targets
+import torch
+
+from robust_rl.agents import load_agent
+from robust_rl.agents.sandbox import SandboxError, probe_untrusted, run_limited
+
+ZOO = Path(__file__).resolve().parents[1] / "robust_rl" / "agents" / "zoo"
+
+
+def stopped(kind: str, fn, *args, **limits) -> str:
+    with pytest.raises(SandboxError) as info:
+        run_limited(fn, *args, **limits)
+    msg = str(info.value)
+    assert info.value.kind == kind and msg and "\n" not in msg, (info.value.kind, msg)
+    return msg
+
+
+@pytest.fixture(scope="module")
+def child_vm_mb() -> int:
+    """The child's address space before it runs anything (the interpreter with torch), in MiB."""
+    return run_limited(targets.status_and_arrays, 1, memory_mb=64 << 10)["vm_mb"]
+
+
+def test_limits_privileges_and_results_cross_as_data():
+    out = run_limited(targets.status_and_arrays, 5, memory_mb=4000, fsize_mb=3)
+    assert out["no_new_privs"] == 1 and out["core"] == 0
+    assert out["as"] == 4000 << 20 and out["fsize"] == 3 << 20
+    np.testing.assert_array_equal(out["array"], np.arange(5.0) ** 2)
+    assert out["ints"].dtype == np.int32 and out["ints"].tolist() == [0, 1, 2]
+
+
+def test_memory_hog_is_stopped(child_vm_mb):
+    msg = stopped("memory", targets.hog_memory, memory_mb=child_vm_mb + 512)
+    assert f"memory limit of {child_vm_mb + 512} MiB" in msg
+
+
+def test_cpu_loop_is_stopped():
+    assert "CPU time limit of 1 s exceeded" in stopped("cpu", targets.spin, cpu_s=1, wall_s=60)
+
+
+def test_big_file_write_is_stopped(tmp_path):
+    path = tmp_path / "big.bin"
+    assert "file size limit of 1 MiB exceeded" in stopped("fsize", targets.write_big, str(path), 16, fsize_mb=1)
+    assert path.stat().st_size <= 1 << 20
+
+
+def test_wall_clock_limit():
+    assert "wall-clock limit of 1.5 s" in stopped("wall", targets.sleep_forever, wall_s=1.5)
+
+
+def test_child_errors_come_back_as_one_line():
+    with pytest.raises(ValueError, match="^bad budget 'x'; pass a number$"):
+        run_limited(targets.refuse, "bad budget 'x'; pass a number")
+    with pytest.raises(TypeError, match="module-level function"):
+        run_limited(lambda: 1)
+
+
+class Payload:
+    def __init__(self, marker: Path):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (exec, (f"open({self.marker!r}, 'w').write('pwned')",))
+
+
+def test_untrusted_submission_in_the_sandbox(tmp_path):
+    """End to end: a zoo model whose every serialised field carries a payload loads in the child, acts like
+    load_agent's victim and writes no marker; a pickled policy.pth is refused with the loader's line."""
+    marker = tmp_path / "pwned"
+    src = ZOO / "ddqn-LunarLanderContinuous-v3" / "model.zip"
+    with zipfile.ZipFile(src) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    data = json.loads(members["data"])
+    payload = base64.b64encode(pickle.dumps(Payload(marker))).decode()
+    for value in data.values():
+        if isinstance(value, dict) and ":serialized:" in value:
+            value[":serialized:"] = payload
+    members["data"] = json.dumps(data).encode()
+    hostile = tmp_path / "model.zip"
+    with zipfile.ZipFile(hostile, "w") as z:
+        for name, raw in members.items():
+            z.writestr(name, raw)
+    ref = load_agent("zoo:ddqn-LunarLanderContinuous-v3")
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(32, 8)).astype(np.float32)
+    out = run_limited(probe_untrusted, str(hostile), kwargs={"env_id": "LunarLanderContinuous-v3", "algo": "ddqn",
+                                                              "obs": obs}, memory_mb=8192, cpu_s=120)
+    assert out["victim"] == "NAFVictim" and not marker.exists()
+    np.testing.assert_allclose(out["actions"], ref.act(obs), rtol=0, atol=1e-6)
+    buf = io.BytesIO()
+    torch.save(Payload(marker), buf)
+    members["policy.pth"] = buf.getvalue()
+    with zipfile.ZipFile(hostile, "w") as z:
+        for name, raw in members.items():
+            z.writestr(name, raw)
+    with pytest.raises(ValueError, match="weights_only") as info:
+        run_limited(probe_untrusted, str(hostile), kwargs={"env_id": "LunarLanderContinuous-v3", "algo": "ddqn"})
+    assert "\n" not in str(info.value) and not marker.exists()
