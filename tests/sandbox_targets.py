@@ -54,3 +54,13 @@ def sleep_forever() -> None:
 
 def refuse(message: str) -> None:
     raise ValueError(message)
+
+
+def start_grandchild() -> int:
+    """The sandboxed child may start processes of its own (env servers, vec envs): exit code of one."""
+    import multiprocessing
+
+    proc = multiprocessing.get_context("fork").Process(target=os.getpid)
+    proc.start()
+    proc.join()
+    return proc.exitcode

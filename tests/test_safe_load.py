@@ -336,3 +336,16 @@ def test_converted_stats_round_trip(tmp_path):
     assert (s["clip_obs"], s["epsilon"]) == (vn.clip_obs, vn.epsilon)
     with np.load(out, allow_pickle=False) as z:
         assert sorted(z.files) == ["clip_obs", "epsilon", "mean", "var"]
+
+
+def test_cli_convert_stats(tmp_path, capsys):
+    from robust_rl.cli import main
+
+    out = tmp_path / "stats.npz"
+    assert main(["leaderboard", "convert-stats", str(HOPPER / "vecnormalize.pkl"), "--out", str(out)]) == 0
+    assert "unpickles" in capsys.readouterr().err
+    assert read_obs_stats(out, (11,))["clip_obs"] == 10.0
+    (tmp_path / "junk.pkl").write_bytes(b"not a pickle")
+    assert main(["leaderboard", "convert-stats", str(tmp_path / "junk.pkl")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("robust-rl: error: cannot unpickle") and len(err) == 2  # the warning, the error

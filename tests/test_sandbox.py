@@ -40,6 +40,7 @@ def test_limits_privileges_and_results_cross_as_data():
     assert out["as"] == 4000 << 20 and out["fsize"] == 3 << 20
     np.testing.assert_array_equal(out["array"], np.arange(5.0) ** 2)
     assert out["ints"].dtype == np.int32 and out["ints"].tolist() == [0, 1, 2]
+    assert run_limited(targets.start_grandchild) == 0
 
 
 def test_memory_hog_is_stopped(child_vm_mb):

@@ -158,7 +158,7 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
     name = getattr(fn, "__qualname__", repr(fn))
     ctx = _context()
     receiver, sender = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(sender, fn, args, kwargs or {}, limits), daemon=True)
+    proc = ctx.Process(target=_child, args=(sender, fn, args, kwargs or {}, limits))  # not daemonic: may fork
     try:
         proc.start()
     except (AttributeError, TypeError, ValueError) as exc:  # fn or its arguments cannot be pickled
