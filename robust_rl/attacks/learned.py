@@ -97,7 +97,9 @@ class WindowedProposal(Attack):
         return self.remaining[rows]
 
     def _charge(self, rows: np.ndarray, delta: np.ndarray) -> None:
-        u = np.linalg.norm(delta, ord=self.spatial_p, axis=-1)
+        p = self.spatial_p
+        u = np.sqrt((delta * delta).sum(-1)) if p == 2.0 else np.abs(delta).sum(-1) if p == 1.0 \
+            else np.abs(delta).max(-1)
         if self.temporal_p == 1.0:
             self.remaining[rows] = np.maximum(0.0, self.remaining[rows] - u)
         else:
@@ -214,6 +216,8 @@ class LearnedAttack(WindowedProposal):
         self._live_norm = live
         self._norm = norm
         self._layers = _actor_layers(state)
+        if isinstance(adversary, (str, Path)):  # a file: float64 copies; in-memory: live float32 views
+            self._layers = [(np.ascontiguousarray(w, np.float64), b.astype(np.float64)) for w, b in self._layers]
         log_std = state.get("log_std")
         self._std = None if log_std is None else np.exp(np.asarray(log_std.detach().numpy(), dtype=np.float64))
         act = str((card or {}).get("policy", {}).get("activation", "tanh")).lower()
@@ -280,7 +284,7 @@ class LearnedAttack(WindowedProposal):
         if x.shape[1] != self.in_dim:
             raise ValueError(f"adversary expects observations of size {self.in_dim} (env obs + action + 2"
                              f"{' + 1' if self.budget_scale else ''}), got {x.shape[1]}; use the env it was trained on")
-        h = self.normalize(x)
+        h = self.normalize(x).astype(self._layers[0][0].dtype, copy=False)  # one dtype: BLAS, no casts
         for w, b in self._layers[:-1]:
             h = self._act(h @ w + b)
         w, b = self._layers[-1]
