@@ -99,10 +99,14 @@ def test_zoo_agent_safe_loaded_acts_like_load_agent(name, tmp_path, capsys):
     assert_same_victim(ref, victim)
 
 
-@pytest.mark.parametrize("algo", ["a2c", "sac", "td3", "ddpg"])
-def test_other_algorithms_safe_loaded_act_like_load_agent(algo, tiny_models):
-    path = tiny_models(algo, "Pendulum-v1")
-    assert_same_victim(load_agent(path, algo), load_untrusted(path, env_id="Pendulum-v1", algo=algo))
+@pytest.mark.parametrize("algo, kwargs", [("a2c", {}), ("sac", {}), ("td3", {}), ("ddpg", {}),
+                                          ("ppo", {"use_sde": True}), ("sac", {"use_sde": True})])
+def test_other_algorithms_safe_loaded_act_like_load_agent(algo, kwargs, tiny_models):
+    path = tiny_models(algo, "Pendulum-v1", **kwargs)
+    victim = load_untrusted(path, env_id="Pendulum-v1", algo=algo)
+    if algo in ("a2c", "ppo", "sac"):  # gSDE's state-dependent noise built from the plain use_sde
+        assert getattr(victim.policy, "actor", victim.policy).use_sde == kwargs.get("use_sde", False)
+    assert_same_victim(load_agent(path, algo), victim)
 
 
 def test_defaults_when_policy_kwargs_are_absent(tmp_path):

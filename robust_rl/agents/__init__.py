@@ -2,7 +2,9 @@
 
 from robust_rl.agents.loading import guess_algo, load_agent
 from robust_rl.agents.registry import ALGO_NAMES, algo_class, canonical_algo
+from robust_rl.agents.safe_load import load_untrusted
+from robust_rl.agents.safe_stats import convert_stats
 from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, Victim
 
 __all__ = ["ALGO_NAMES", "CriticVictim", "GaussianPolicyVictim", "NAFVictim", "Victim", "algo_class",
-           "canonical_algo", "guess_algo", "load_agent"]
+           "canonical_algo", "convert_stats", "guess_algo", "load_agent", "load_untrusted"]

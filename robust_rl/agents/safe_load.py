@@ -43,6 +43,7 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {
 _ACTIVATION_REPRS = {f"<class '{cls.__module__}.{cls.__qualname__}'>": cls for cls in ACTIVATIONS.values()}
 _FLATTEN_REPR = "<class 'stable_baselines3.common.torch_layers.FlattenExtractor'>"
 MAX_WIDTH, MAX_DEPTH, MAX_CRITICS = 8192, 16, 10
+MAX_DATA_BYTES = 16 << 20  # SB3's data member is ~20 KB; parsing a huge JSON would cost GBs of Python objects
 
 # net_arch when policy_kwargs has none: the policy classes' own defaults (for the parameter-count check)
 _DEFAULT_ARCH = {"ppo": [64, 64], "a2c": [64, 64], "sac": [256, 256], "td3": [400, 300], "ddpg": [400, 300],
@@ -311,6 +312,9 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
     path = Path(model_path)
     algo = canonical_algo(algo)
     members = read_members(path, ("data", "policy.pth"), limits=limits)
+    if len(members["data"]) > MAX_DATA_BYTES:
+        raise ValueError(f"{str(path)!r}: member 'data' is {len(members['data'])} bytes, over the "
+                         f"{MAX_DATA_BYTES >> 20} MiB cap; submit the file model.save wrote")
     data = plain_json(members["data"], path)
     _check_algo(data, algo, path)
     obs_space, act_space = env_spaces(env_id)
