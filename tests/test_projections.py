@@ -162,14 +162,6 @@ def test_mixed_projection_is_feasible_idempotent_and_keeps_inside_points(ps, pt)
     assert torch.equal(project_mixed_ball(X, 0.0, ps, pt), torch.zeros_like(X))
 
 
-def test_mixed_l1_spatial_is_the_papers_two_step_heuristic():
-    X = _mixed_points(n=16)
-    r = 1.0
-    Y = project_mixed_ball(X, r, 1, 2)
-    v = project_lp_ball(lp_norm(X, 1), r, 2)
-    assert torch.allclose(lp_norm(Y, 1), torch.minimum(v, lp_norm(X, 1)), atol=1e-12)
-
-
 @pytest.mark.parametrize("p", P_VALUES)
 def test_numpy_twins_are_bit_identical(p):
     from robust_rl.attacks.projections import project_lp_ball_np, project_mixed_ball_np
@@ -186,3 +178,56 @@ def test_numpy_twins_are_bit_identical(p):
                            project_mixed_ball(X, R, p, pt).numpy(), rtol=1e-14, atol=1e-15)
     with pytest.raises(ValueError, match="NaN"):
         project_lp_ball_np(np.array([[np.nan, 1.0]]), 1.0, p)
+
+
+# ------------------------------------------------------------ mixed ball against an independent solver
+def _ball_by_bisection(x, r, p):
+    """Projection of the vector x onto {‖y‖_p ≤ r} without the library's algorithm: p = 2 rescales, p = ∞
+    clips, p = 1 finds the soft threshold θ with Σ max(|x_i| − θ, 0) = r by 200 bisection steps."""
+    x = np.asarray(x, dtype=np.float64)
+    if np.linalg.norm(x, ord=p) <= r:
+        return x.copy()
+    if p == 2:
+        return x * (r / np.linalg.norm(x))
+    if p == math.inf:
+        return np.clip(x, -r, r)
+    lo, hi = 0.0, np.abs(x).max()
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if np.maximum(np.abs(x) - mid, 0).sum() > r else (lo, mid)
+    return np.sign(x) * np.maximum(np.abs(x) - hi, 0)
+
+
+def _mixed_cases(n=40, H=4, d=3, seed=11):
+    g = np.random.default_rng(seed)
+    return g.normal(size=(n, H, d)) * np.exp(g.normal(size=(n, H, 1))), g.uniform(0.3, 2.0, size=n)
+
+
+@pytest.mark.parametrize("pt", [1, 2])
+@pytest.mark.parametrize("ps", [1, 2, math.inf])
+def test_mixed_projection_equals_an_independent_solver(ps, pt):
+    """Whole outputs, not norms. The two-step rule (ATTACKS.md) equals its steps solved independently
+    (v = the ℓ_{pt} projection of the row norms n, then row k onto its ℓ_{ps} ball of radius v_k), in both the
+    torch and the numpy (LAS's) implementation. Whether that is the Euclidean projection onto the mixed ball
+    is decided by its optimality certificate (the mixed norm's dual is ‖·‖_{ps*, pt*}): for ps = 2 it is,
+    at every point; for ps = 1, ∞ (the paper's heuristic) it is not, at some points."""
+    from robust_rl.attacks.projections import project_mixed_ball_np
+
+    X, R = _mixed_cases()
+    Y_np = project_mixed_ball_np(X, R, ps, pt)
+    Y_torch = project_mixed_ball(torch.as_tensor(X), torch.as_tensor(R), ps, pt).numpy()
+    qs, qt = dual_order(ps), dual_order(pt)
+    gaps = []
+    for x, r, y_np, y_t in zip(X, R, Y_np, Y_torch):
+        v = _ball_by_bisection(np.linalg.norm(x, ord=ps, axis=-1), r, pt)
+        steps = np.stack([_ball_by_bisection(x[k], v[k], ps) for k in range(len(x))])
+        assert np.allclose(y_np, steps, rtol=0, atol=1e-12), (x, r, y_np, steps)
+        assert np.allclose(y_t, steps, rtol=0, atol=1e-12)
+        g = x - y_np
+        gaps.append((r * np.linalg.norm(np.linalg.norm(g, ord=qs, axis=-1), ord=qt) - (g * y_np).sum())
+                    / (1 + np.abs(x).sum()))
+    gaps = np.array(gaps)
+    if ps == 2:
+        assert (gaps <= 1e-9).all(), gaps.max()
+    else:
+        assert (gaps > 1e-3).any()  # a heuristic: a solver's exact projection would fail this line
