@@ -88,12 +88,13 @@ def _load_normalizer(path: Path, obs_shape: tuple, frame_stack: int = 0) -> ObsN
     if not hasattr(vn, "obs_rms"):
         raise ValueError(f"{str(path)!r} does not hold VecNormalize statistics; remove or rename it")
     try:
-        normalizer = ObsNormalizer.from_vecnormalize(vn)
-        if normalizer is None:
+        if not getattr(vn, "norm_obs", True):
             return None
+        mean = np.asarray(vn.obs_rms.mean, dtype=np.float64)
         var = np.asarray(vn.obs_rms.var, dtype=np.float64)
-        bad = not (np.isfinite(normalizer.mean).all() and np.isfinite(var).all() and (var >= 0).all()
-                   and np.isfinite(normalizer.clip_obs) and normalizer.clip_obs > 0)
+        clip, eps = float(vn.clip_obs), float(vn.epsilon)
+        bad = not (np.isfinite(mean).all() and np.isfinite(var).all() and (var >= 0).all() and clip > 0
+                   and np.isfinite(clip) and eps >= 0 and np.isfinite(eps))
     except Exception as exc:
         raise ValueError(f"VecNormalize statistics {str(path)!r} are malformed ({type(exc).__name__}); "
                          "re-save them with VecNormalize.save(path)") from None
@@ -103,9 +104,10 @@ def _load_normalizer(path: Path, obs_shape: tuple, frame_stack: int = 0) -> ObsN
     expect = tuple(obs_shape)
     if frame_stack:
         expect = (*expect[:-1], expect[-1] // frame_stack) if expect and expect[-1] % frame_stack == 0 else None
-    if normalizer.mean.shape != expect or var.shape != expect:
-        raise ValueError(f"VecNormalize statistics {str(path)!r} have shape {normalizer.mean.shape} but the model's "
+    if mean.shape != expect or var.shape != expect:
+        raise ValueError(f"VecNormalize statistics {str(path)!r} have shape {mean.shape} but the model's "
                          f"observations are {expect}; use the statistics saved with this model")
+    normalizer = ObsNormalizer.from_vecnormalize(vn)
     return normalizer.tiled(frame_stack) if frame_stack else normalizer
 
 
