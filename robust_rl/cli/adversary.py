@@ -28,8 +28,8 @@ def add_parser(sub) -> None:
     t.add_argument("--per-step", action="store_true", help="per-step cap b = --budget instead of a window budget")
     t.add_argument("--timesteps", type=positive_int, default=300_000, help="PPO env steps (default 300000)")
     t.add_argument("--n-envs", type=positive_int, default=4, help="parallel AdversaryEnv copies (default 4)")
-    t.add_argument("--init-candidates", type=int, default=24,
-                   help="constant-δ candidates searched to initialise the policy mean (0: off; default 24)")
+    t.add_argument("--init-candidates", type=int, default=16,
+                   help="constant-δ candidates searched to initialise the policy mean (0: off; default 16)")
     t.add_argument("--seed", type=int, default=0, help="training seed (episode seeds are disjoint from evaluation's)")
     t.add_argument("--out", required=True, help="output folder")
     t.add_argument("--no-progress", action="store_true")

@@ -7,8 +7,8 @@ Defaults (chosen for ≤ 20 CPU-minutes per victim on one thread):
   clip 0.2, no entropy bonus, log_std_init −1.2 (σ ≈ 0.3 in u units);
 - **initialised at a constant δ**: before PPO, a seeded search over constant u (random directions with
   ‖u‖_{p_s} = H^{-1/p_t}, i.e. constant δ = B·u that fits every window, plus ± each axis), scored by the
-  victim's mean return on ``init_episodes`` training episodes per candidate (two rounds: random, then
-  perturbations of the best). The actor's output bias is set to the best u and its output weights to zero, so
+  victim's return over the first ``init_max_steps`` (400) steps of ``init_episodes`` (2) training episodes
+  per candidate, at the grid's two largest budgets (two rounds: random, then perturbations of the best). The actor's output bias is set to the best u and its output weights to zero, so
   PPO starts from the universal-perturbation strategy and only has to improve on it (a learned adversary can
   represent a constant δ; one that cannot beat it is undertrained).
 
@@ -122,8 +122,8 @@ def save_adversary(model, vecnorm, out: Path, card: dict[str, Any]) -> Path:
 
 def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="l2", temporal="l2",
                     timesteps: int = 300_000, seed: int = 0, out, victim_sha256: str | None = None,
-                    progress: bool = False, per_step: bool = False, n_envs: int = 4, init_candidates: int = 24,
-                    init_episodes: int | None = None, init_max_steps: int | None = None, checkpoints: int = 4,
+                    progress: bool = False, per_step: bool = False, n_envs: int = 4, init_candidates: int = 16,
+                    init_episodes: int | None = None, init_max_steps: int | None = 400, checkpoints: int = 4,
                     command: str | None = None,
                     victim_name: str | None = None, ppo_kwargs: dict | None = None,
                     policy_kwargs: dict | None = None) -> Path:
@@ -161,9 +161,11 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     probe.close()
     init = None
     if init_candidates:
+        top = tuple(sorted(budgets)[-2:])  # the direction matters most where the budget bites
         init = constant_search(factory(0), d=d, horizon=1 if per_step else horizon, spatial=spatial,
-                               temporal=temporal, budgets=budgets, candidates=init_candidates, seed=seed,
-                               episodes=init_episodes or max(2, len(budgets)), max_steps=init_max_steps)
+                               temporal=temporal, budgets=top, candidates=init_candidates, seed=seed,
+                               episodes=init_episodes or 2, max_steps=init_max_steps)
+        init["budgets"] = list(top)
     venv = DummyVecEnv([factory(i) for i in range(n_envs)])
     venv.seed(seed * 1000)
     venv = VecNormalize(VecMonitor(venv), norm_obs=True, norm_reward=True,
