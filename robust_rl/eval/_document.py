@@ -2,7 +2,8 @@
 
 Blocks: ``("h", level, text)``, ``("p", text)``, ``("note", text)``, ``("ul", [items])``, ``("table", DataFrame)``,
 ``("img", file_name, png_bytes, caption)``. Text may use ``**bold**`` and `` `code` `` (both renderers).
-Markdown links images as ``figures/<file_name>``; HTML embeds them as base64 ``data:`` URIs.
+Markdown links images as ``figures/<file_name>``; HTML embeds them as base64 ``data:`` URIs (GIF when the name
+ends in .gif, else PNG).
 """
 
 from __future__ import annotations
@@ -80,7 +81,8 @@ def _html(blocks: list[tuple], title: str) -> str:
             parts.append(a[0].to_html(index=False, border=0, escape=True))
         elif kind == "img":
             data = base64.b64encode(a[1]).decode("ascii")
-            parts.append(f"<figure><img alt='{html.escape(a[2])}' src='data:image/png;base64,{data}'>"
+            mime = "image/gif" if a[0].endswith(".gif") else "image/png"
+            parts.append(f"<figure><img alt='{html.escape(a[2])}' src='data:{mime};base64,{data}'>"
                          f"<figcaption>{_inline(a[2])}</figcaption></figure>")
     return "\n".join(parts) + "\n</body></html>\n"
 
