@@ -278,7 +278,7 @@ def test_huge_net_arch_is_refused_before_building(tmp_path):
 
 
 @pytest.mark.parametrize("activation", ["<class 'torch.nn.modules.activation.Hardswish'>",
-                                        "<class 'evil.Backdoor'>", "os.system"])
+                                        "<class 'evil.Backdoor'>", "os.system", ["relu"], {"a": 1}])
 def test_unknown_activation_is_refused(activation, tmp_path):
     path = with_data(HOPPER / "model.zip", tmp_path / "model.zip",
                      lambda d: d["policy_kwargs"].update(activation_fn=activation))
@@ -328,6 +328,17 @@ def _stats(path: Path, **arrays) -> Path:
 def test_bad_stats_are_refused(arrays, match, tmp_path):
     path = _stats(tmp_path / "stats.npz", **arrays)
     one_line_error(load_untrusted, HOPPER / "model.zip", env_id="Hopper-v5", algo="ppo", obs_norm=path, match=match)
+
+
+def test_stats_header_declaring_more_than_it_holds(tmp_path):
+    """np.load allocates the declared shape before reading: a 8 TB header over 8 bytes is refused first."""
+    path = _stats(tmp_path / "stats.npz")
+    members = members_of(path)
+    fh = io.BytesIO()
+    np.lib.format.write_array_header_1_0(fh, {"descr": "<f8", "fortran_order": False, "shape": (10 ** 12,)})
+    members["mean.npy"] = fh.getvalue() + bytes(8)
+    write_zip(path, members)
+    one_line_error(read_obs_stats, path, match=r"declares shape \(1000000000000,\)")
 
 
 def test_converted_stats_round_trip(tmp_path):

@@ -179,7 +179,7 @@ def policy_kwargs_from(data: dict, algo: str, path: Path) -> dict:
         if key == "net_arch":
             kwargs[key] = _net_arch(value, family, path)
         elif key == "activation_fn":
-            cls = _ACTIVATION_REPRS.get(value) or (ACTIVATIONS.get(value.lower()) if isinstance(value, str) else None)
+            cls = (_ACTIVATION_REPRS.get(value) or ACTIVATIONS.get(value.lower())) if isinstance(value, str) else None
             if cls is None:
                 raise ValueError(f"{str(path)!r}: activation {str(value)[:80]!r} is not allowed for untrusted models; "
                                  f"use one of {', '.join(ACTIVATIONS)}")
@@ -230,6 +230,9 @@ def _weights(raw: bytes, path: Path) -> dict[str, torch.Tensor]:
         raise ValueError(f"{str(path)!r}: 'policy.pth' is not a state dict of tensors; save the model with "
                          "model.save(path)")
     for key, tensor in state.items():
+        if tensor.layout != torch.strided or tensor.device.type != "cpu":
+            raise ValueError(f"{str(path)!r}: weight {key!r} is a {tensor.layout} tensor on {tensor.device}; "
+                             "submit dense weights (model.save writes them)")
         if not tensor.is_floating_point():
             raise ValueError(f"{str(path)!r}: weight {key!r} has dtype {tensor.dtype}, not floating point")
         if not bool(torch.isfinite(tensor).all()):
@@ -270,7 +273,7 @@ def build_policy(algo: str, kwargs: dict, obs_space, act_space) -> nn.Module:
         from robust_rl.agents.naf_policy import NAFPolicy as cls
     try:
         return cls(obs_space, act_space, lambda _progress: 0.0, optimizer_class=FrozenOptimizer, **kwargs)
-    except (ValueError, AssertionError, TypeError, RuntimeError) as exc:
+    except Exception as exc:  # whatever the policy class says about the (validated) plain kwargs
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ValueError(f"cannot build a {algo} policy from the stored policy_kwargs ({msg[:120]}); "
                          "submit a model saved with a standard MlpPolicy") from None

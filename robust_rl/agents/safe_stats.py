@@ -60,6 +60,7 @@ def read_obs_stats(path: str | Path, obs_shape: tuple[int, ...] | None = None) -
         raise ValueError(f"observation statistics {str(path)!r} lack {', '.join(missing)}; {_fix()}")
     arrays = {}
     for key in STATS_KEYS:
+        _check_npy_header(path, key, members[f"{key}.npy"])
         try:
             arr = np.load(io.BytesIO(members[f"{key}.npy"]), allow_pickle=False)
         except ValueError as exc:  # "Object arrays cannot be loaded when allow_pickle=False", bad header
@@ -73,6 +74,26 @@ def read_obs_stats(path: str | Path, obs_shape: tuple[int, ...] | None = None) -
                              f"not a number; {_fix()}")
         arrays[key] = arr.astype(np.float64)
     return _validate(path, arrays, obs_shape)
+
+
+def _check_npy_header(path: Path, key: str, raw: bytes) -> None:
+    """Refuse an array whose header declares more data than the member holds (np.load would allocate the
+    declared size first) or a dtype that needs unpickling."""
+    fmt = np.lib.format
+    try:
+        fh = io.BytesIO(raw)
+        version = fmt.read_magic(fh)
+        reader = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+        shape, _fortran, dtype = reader(fh, max_header_size=10_000)
+    except Exception as exc:
+        raise ValueError(f"observation statistics {str(path)!r}: {key!r} is not a valid .npy array "
+                         f"({type(exc).__name__}); {_fix()}") from None
+    if dtype.hasobject:
+        raise ValueError(f"observation statistics {str(path)!r}: {key!r} cannot be read without unpickling "
+                         f"(an object array); {_fix()}")
+    if int(np.prod(shape, dtype=object)) * dtype.itemsize > len(raw):
+        raise ValueError(f"observation statistics {str(path)!r}: {key!r} declares shape {shape} but holds "
+                         f"{len(raw)} bytes; {_fix()}")
 
 
 def _validate(path: Path, arrays: dict, obs_shape: tuple[int, ...] | None) -> dict:
