@@ -88,14 +88,19 @@ class LAS(Attack):
                 field[:, 0] = value
         need = np.nonzero(hs >= 2)[0]
         if need.size:
-            sims.virtual_begin(rows[need])
+            served = self._served(victim, sims, rows[need], hs[need] - 1)  # None: step forked copies
+            if served is None:
+                sims.virtual_begin(rows[need])
             try:
                 alive = need
                 for k in range(1, hmax):
                     alive = alive[hs[alive] > k]
                     if alive.size == 0:
                         break
-                    o, _r, term, trunc = sims.virtual_step(rows[alive], acts[alive, k - 1])
+                    if served is None:
+                        o, _r, term, trunc = sims.virtual_step(rows[alive], acts[alive, k - 1])
+                    else:
+                        o, term, trunc = _served_step(served, np.searchsorted(need, alive), k)
                     self.virtual_steps += alive.size
                     keep = ~(term | trunc)
                     alive, o = alive[keep], o[keep]
@@ -110,9 +115,24 @@ class LAS(Attack):
                     else:
                         store = None
             finally:
-                sims.virtual_end(rows[need])
+                if served is None:
+                    sims.virtual_end(rows[need])
         params = None if store is None else tuple(field[valid] for field in store)
         return states, acts, valid, params
+
+    def _served(self, victim, sims, rows, steps):
+        """The nominal virtual rollouts run inside the rows' env servers, one request per row (see
+        ``robust_rl.envs.rollout.nominal_rollouts``), or None where that is not available. The server picks the
+        nominal actions with the victim's numpy twin (``policy_spec``): the same actions bit for bit as the
+        victim's one-row forward pass."""
+        if not hasattr(sims, "nominal_rollouts"):
+            return None
+        from robust_rl.attacks.policy_spec import policy_spec
+
+        cache = getattr(self, "_spec_cache", None)
+        if cache is None or cache[0] is not victim or cache[1] != self.deterministic:
+            cache = self._spec_cache = (victim, self.deterministic, policy_spec(victim, self.deterministic))
+        return None if cache[2] is None else sims.nominal_rollouts(rows, steps, cache[2])
 
     def _perturb(self, victim, obs, actions, rows, sims):
         self._refresh_windows(rows)
@@ -142,3 +162,10 @@ class LAS(Attack):
         return {**super().config(), "horizon": self.horizon, "temporal": norm_name(self.temporal_p),
                 "steps": self.steps, "step_size": self.step_size, "tol": self.tol,
                 "random_start": self.random_start, "grad_mode": self.grad_mode}
+
+
+def _served_step(served, positions, k):
+    """(obs, terminated, truncated) after virtual step k of the served rollouts at these positions."""
+    obs = np.stack([np.asarray(served[p][0][k - 1]) for p in positions])
+    done = np.array([bool(served[p][2]) and len(served[p][0]) == k for p in positions])
+    return obs, done, np.zeros_like(done)

@@ -37,6 +37,7 @@ import torch
 
 from robust_rl.attacks.base import check_budget, check_positive_int
 from robust_rl.attacks.las import LAS
+from robust_rl.attacks.policy_spec import policy_spec
 from robust_rl.attacks.projections import project_mixed_ball_np
 from robust_rl.attacks.sampling import uniform_sphere
 
@@ -121,6 +122,7 @@ class PlanAttack(LAS):
         self._hist = np.zeros((self.n_envs, self.horizon, 0))
         self._prev: list[np.ndarray | None] = [None] * self.n_envs
         self._critic_cache = None
+        self._plan_spec = None
 
     def _on_episode_start(self, rows: np.ndarray) -> None:
         super()._on_episode_start(rows)
@@ -233,8 +235,9 @@ class PlanAttack(LAS):
         _v, value, gamma = self._critic_cache
         lengths = self.h[rows] + self.tail if lengths is None else np.asarray(lengths)
 
-        def policy(o):
-            return victim.act_and_params(o, deterministic=self.deterministic)[0]
+        if self._plan_spec is None or self._plan_spec[0] is not victim:
+            self._plan_spec = (victim, policy_spec(victim, self.deterministic))
+        policy = _Policy(victim, self.deterministic, self._plan_spec[1])
 
         out = closed_loop(envs, rows, X, np.minimum(lengths, X.shape[2]), policy, gamma=gamma, obs=obs)
         self.virtual_steps += int(out.steps.sum())
@@ -283,6 +286,18 @@ class PlanAttack(LAS):
         return {**super().config(), "candidates": self.candidates, "iterations": self.iterations, "tail": self.tail,
                 "elite_frac": self.elite_frac, "noise": self.noise, "bootstrap": self.bootstrap,
                 "universal": None if self.universal is None else self.universal.tolist()}
+
+
+class _Policy:
+    """The victim's nominal action for a batch of raw observations; ``spec`` lets env servers run it."""
+
+    def __init__(self, victim, deterministic, spec):
+        self.victim, self.deterministic, self.spec = victim, deterministic, spec
+        if spec is None:
+            del self.spec
+
+    def __call__(self, obs):
+        return self.victim.act_and_params(obs, deterministic=self.deterministic)[0]
 
 
 def _pattern(universal) -> np.ndarray | None:

@@ -73,8 +73,98 @@ def _fork_child(sock: socket.socket) -> socket.socket | None:
     return None
 
 
-def _serve_env(sock: socket.socket, env) -> None:
-    """Command loop of one env server (and of every forked copy of it)."""
+def _policy_forward(spec: dict, obs):
+    """The victim's deterministic action for a batch of raw observations, from a numpy spec (torch-free twin
+    of ``robust_rl.agents.fast_mlp`` + the victim's observation normalisation and action units; built by
+    ``robust_rl.attacks.policy_spec``). Same arithmetic, so the same actions bit for bit on the same batch."""
+    import numpy as np
+
+    x = np.asarray(obs)
+    norm = spec.get("normalizer")
+    if norm is not None:
+        mean, std, clip = norm
+        x = np.clip((x - mean) / std, -clip, clip).astype(np.float32)
+    x = np.asarray(x, dtype=np.float32).astype(np.float64).reshape(len(x), -1)
+    for layer in spec["layers"]:
+        kind = layer[0]
+        if kind == "linear":
+            x = x @ layer[1] + layer[2]
+        elif kind == "tanh":
+            x = np.tanh(x)
+        elif kind == "relu":
+            x = np.maximum(x, 0.0)
+        elif kind == "leaky_relu":
+            x = np.where(x >= 0, x, layer[1] * x)
+        elif kind == "elu":
+            x = np.where(x > 0, x, layer[1] * np.expm1(np.minimum(x, 0.0)))
+        elif kind == "silu":
+            x = x / (1.0 + np.exp(-x))
+        elif kind != "identity":
+            raise ValueError(f"unknown layer {kind!r} in policy spec")
+    low, high = spec["low"], spec["high"]
+    x = x.reshape((-1, *low.shape)).astype(np.float64)
+    if spec["squash"]:
+        return low + 0.5 * (x + 1.0) * (high - low)
+    return np.clip(x, low, high)
+
+
+def _rollout_child(env, obs, spec, deltas, gamma, record, cast, wfd) -> None:
+    """In a forked copy: one closed-loop rollout, its result pickled to ``wfd``; never returns."""
+    import numpy as np
+
+    try:
+        space = env.action_space
+        ret, discount, alive, steps = 0.0, 1.0, True, 0
+        states, actions = [], []
+        for delta in deltas:
+            nominal = _policy_forward(spec, np.asarray(obs)[None])[0]
+            action = np.clip(nominal + delta, space.low, space.high)
+            if cast:  # as evaluate() sends actions to the real env; LAS's look-ahead steps float64 ones
+                action = action.astype(space.dtype)
+            obs, reward, terminated, truncated, _info = env.step(action)
+            ret += discount * float(reward)
+            discount *= gamma
+            steps += 1
+            if record:
+                states.append(obs)
+                actions.append(nominal)
+            if terminated or truncated:
+                alive = not terminated and not truncated
+                break
+        out = ("ok", (ret, alive, obs, steps, states, actions))
+    except Exception as exc:  # pragma: no cover - reported to the caller
+        out = ("err", f"{type(exc).__name__}: {exc}")
+    with os.fdopen(wfd, "wb") as fh:
+        pickle.dump(out, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    os._exit(0)
+
+
+def _rollouts(env, obs, spec, deltas, gamma, record, cast):
+    """One forked copy per candidate (they run concurrently), results in candidate order."""
+    readers = []
+    for cand in deltas:
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:
+            os.close(r)
+            for fh in readers:
+                fh.close()
+            _rollout_child(env, obs, spec, cand, gamma, record, cast, w)
+        os.close(w)
+        readers.append(os.fdopen(r, "rb"))
+    results = []
+    for fh in readers:
+        with fh:
+            status, value = pickle.load(fh)
+        if status != "ok":
+            raise RuntimeError(value)
+        results.append(value)
+    return results
+
+
+def _serve_env(sock: socket.socket, env, obs=None) -> None:
+    """Command loop of one env server (and of every forked copy of it). ``obs``: the env's last observation
+    (for rollouts that start from the current state)."""
     while True:
         try:
             msg = recv_msg(sock)
@@ -86,13 +176,20 @@ def _serve_env(sock: socket.socket, env) -> None:
                 obs, reward, terminated, truncated, info = env.step(msg[1])
                 send_msg(sock, ("ok", (obs, float(reward), bool(terminated), bool(truncated), info)))
             elif cmd == "reset":
-                send_msg(sock, ("ok", env.reset(seed=msg[1], options=msg[2])))
+                reply = env.reset(seed=msg[1], options=msg[2])
+                obs = reply[0]
+                send_msg(sock, ("ok", reply))
+            elif cmd == "rollout":  # (spec, deltas (K, L, d), gamma, record, cast): K closed-loop rollouts
+                if obs is None:
+                    raise ValueError("rollout before the first reset")
+                _cmd, spec, deltas, gamma, record, cast = msg
+                send_msg(sock, ("ok", _rollouts(env, obs, spec, deltas, gamma, record, cast)))
             elif cmd == "replay":  # (rng state before reset, seed, options, actions): rebuild an episode exactly
                 _cmd, rng_state, seed, options, actions = msg
                 env.unwrapped.np_random.bit_generator.state = rng_state
-                env.reset(seed=seed, options=options)
+                obs = env.reset(seed=seed, options=options)[0]
                 for action in actions:
-                    env.step(action)
+                    obs = env.step(action)[0]
                 send_msg(sock, ("ok", len(actions)))
             elif cmd == "fork":
                 child = _fork_child(sock)

@@ -127,6 +127,18 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
                 self._remote = RemoteEnv(self.env_id, **self._kwargs)
             self._remote.rr_restore(snapshot)
 
+    def rr_rollout_async(self, deltas, spec: dict, gamma: float = 1.0, record: bool = False,
+                         cast: bool = True) -> None:
+        """Rollouts inside an env server (see ``RemoteEnv.rr_rollout_async``): the episode moves into one first,
+        so that one request serves all virtual steps of a real step (the in-process alternative replays the
+        episode for every copy)."""
+        if self._remote is None:
+            self._migrate()
+        self._remote.rr_rollout_async(deltas, spec, gamma, record, cast)
+
+    def rr_rollout_wait(self) -> list:
+        return self._remote.rr_rollout_wait()
+
     def rr_fork(self):
         self._maybe_migrate()
         return self._local.rr_fork() if self._remote is None else self._remote.rr_fork()

@@ -183,6 +183,21 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
             self._virtual = None
         self._finalizer()
 
+    # -- rollouts inside the server ----------------------------------------------------------------------
+    def rr_rollout_async(self, deltas, spec: dict, gamma: float = 1.0, record: bool = False,
+                         cast: bool = True) -> None:
+        """Start K closed-loop rollouts from the current state inside the server (one forked copy each, the
+        victim's numpy ``spec`` choosing the nominal actions there): one request, however many virtual steps.
+        ``deltas`` (K, L, d). ``cast``: step with actions in the action space's dtype (as ``evaluate`` steps the
+        real env) rather than float64. Collect with ``rr_rollout_wait``; send to several servers first."""
+        send_msg(self._sock, ("rollout", spec, np.asarray(deltas, dtype=np.float64), float(gamma), bool(record),
+                              bool(cast)))
+
+    def rr_rollout_wait(self) -> list:
+        """Per candidate: (discounted return, alive, last obs, steps, states, nominal actions) — the last two
+        filled only with ``record=True`` (the observation after each step and the nominal action before it)."""
+        return self._reply()
+
     # -- exact copies -----------------------------------------------------------------------------------
     def _fork_sock(self) -> socket.socket:
         return _fork_over(self._sock)

@@ -13,7 +13,7 @@ Simulators, per env family:
   (``mujoco_state.restore_mujoco``) and stepped in-process by swapping them into the spare env; no IPC.
 - Anything else (env servers, replay): one exact ``fork`` per copy, stepped concurrently (one round trip
   per virtual step; ``remote`` envs run the whole rollout inside the server instead when the policy has a
-  ``spec``, see ``RemoteEnv.rr_rollout``).
+  ``spec``, see ``RemoteEnv.rr_rollout_async``).
 
 The episode's time limit caps every rollout (no rewards beyond truncation). This module never imports torch.
 """
@@ -60,7 +60,7 @@ def closed_loop(envs, rows, deltas, lengths, policy: Callable[[np.ndarray], np.n
     layers = [exact_layer(envs[int(r)]) for r in rows]
     if all(getattr(layer, "exact_method", "") == "mujoco" for layer in layers):
         return _mujoco(layers, deltas, lengths, policy, gamma, obs)
-    if obs is not None and all(hasattr(layer, "rr_rollout") for layer in layers) and hasattr(policy, "spec"):
+    if obs is not None and all(hasattr(layer, "rr_rollout_async") for layer in layers) and hasattr(policy, "spec"):
         return _in_server(layers, deltas, lengths, policy, gamma, obs)
     return _forks(layers, deltas, lengths, policy, gamma, obs)
 
@@ -161,13 +161,32 @@ def _forks(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
 
 
 def _in_server(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
-    """Each row's env server forks one copy per candidate and runs its rollout with the numpy policy there."""
+    """Each row's env server forks one copy per candidate and runs its rollout with the numpy policy there:
+    one request per row, however many candidates and steps."""
     m, K = deltas.shape[:2]
     for i, layer in enumerate(layers):
         layer.rr_rollout_async(deltas[i, :, :int(lengths[i])], policy.spec, gamma)
     parts = [layer.rr_rollout_wait() for layer in layers]
-    returns = np.stack([p[0] for p in parts])
-    alive = np.stack([p[1] for p in parts])
-    final = np.stack([p[2] for p in parts])
-    steps = np.stack([p[3] for p in parts])
+    returns = np.array([[p[0] for p in row] for row in parts], dtype=np.float64)
+    alive = np.array([[p[1] for p in row] for row in parts], dtype=bool)
+    final = np.array([[np.asarray(p[2]) for p in row] for row in parts])
+    steps = np.array([[p[3] for p in row] for row in parts], dtype=np.int64)
     return Rollout(returns, alive, final, steps)
+
+
+def nominal_rollouts(envs, rows, steps, spec) -> list | None:
+    """Nominal virtual rollouts of ``steps[i]`` steps from each row's current state, run inside its env
+    server in one request (``spec``: the victim's numpy policy). Per row: (states (s, ...), nominal actions
+    (s, d) — the action taken *before* each state —, terminated at the last state). None when the envs do not
+    run in servers (then forks are the cheap way) or ``spec`` is None."""
+    layers = [exact_layer(envs[int(r)]) for r in rows]
+    if spec is None or not all(hasattr(layer, "rr_rollout_async") for layer in layers):
+        return None
+    for layer, s in zip(layers, steps):
+        # float64 actions, as LAS steps its forked copies (``EnvListSims.virtual_step``): the same numbers
+        layer.rr_rollout_async(np.zeros((1, int(s), layer.action_space.shape[0])), spec, 1.0, True, False)
+    out = []
+    for layer in layers:
+        _ret, alive, _obs, _n, states, actions = layer.rr_rollout_wait()[0]
+        out.append((states, actions, not alive))
+    return out

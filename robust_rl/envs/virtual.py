@@ -43,6 +43,13 @@ class EnvListSims:
             return _stack([c.step_wait() for c in copies])
         return _stack([c.step(a) for c, a in zip(copies, actions)])
 
+    def nominal_rollouts(self, rows: np.ndarray, steps, spec):
+        """Nominal rollouts inside the rows' env servers, one request each (``rollout.nominal_rollouts``);
+        None when these envs do not run in servers."""
+        from robust_rl.envs.rollout import nominal_rollouts
+
+        return nominal_rollouts(self.envs, rows, steps, spec)
+
     def virtual_end(self, rows: np.ndarray) -> None:
         for r in rows:
             copy = self._copies.pop(int(r), None)
