@@ -18,6 +18,8 @@ from typing import Any
 
 import yaml
 
+from robust_rl._portable import portable_command
+
 
 def sha256(path: Path) -> str:
     h = hashlib.sha256()
@@ -63,7 +65,8 @@ def make_card(run_dir: str | Path, name: str, *, episodes: int = 100, seed: int 
         "cpu_s": done.get("cpu_s"),
         "recipe_file": config.get("recipe_file"), "hyperparameters": config.get("hyperparameters"),
         "init_from": config.get("init_from"),
-        "command": (run / "command.txt").read_text().strip() if (run / "command.txt").is_file() else None,
+        "command": portable_command((run / "command.txt").read_text().strip())
+        if (run / "command.txt").is_file() else None,
         "mean_return": round(s["mean"], 2), "std_return": round(s["std"], 2), "median_return": round(s["median"], 2),
         "min_return": round(s["min"], 2), "max_return": round(s["max"], 2), "mean_length": round(s["mean_length"], 1),
         "episodes": episodes, "eval_seed": seed, "deterministic": True, "target": target,

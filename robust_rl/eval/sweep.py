@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -276,6 +275,7 @@ def _write_manifest(out: Path, grid: Grid, cells: list[dict]) -> None:
     import torch
 
     import robust_rl
+    from robust_rl._portable import portable_command
 
     manifest = {"name": grid.name, "grid": grid.to_dict(), "cells": cells, "episodes": grid.episodes,
                 "seed": grid.seed, "deterministic": grid.deterministic,
@@ -283,7 +283,7 @@ def _write_manifest(out: Path, grid: Grid, cells: list[dict]) -> None:
                 "code": robust_rl.code_version(),
                 "versions": {"robust_rl": robust_rl.__version__, "stable_baselines3": stable_baselines3.__version__,
                              "gymnasium": gymnasium.__version__, "torch": torch.__version__},
-                "command": shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]])}
+                "command": portable_command([Path(sys.argv[0]).name, *sys.argv[1:]])}
     _atomic_json(out / "sweep.json", manifest)
 
 

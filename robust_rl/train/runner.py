@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import shlex
 import shutil
 import sys
 import time
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from robust_rl._portable import portable_command
 from robust_rl.agents.registry import algo_class, canonical_algo
 from robust_rl.train.recipes import RecipeError, resolve_recipe, split_recipe
 
@@ -238,7 +238,7 @@ def train(
     config = {"algo": algo, "env_id": env_id, "seed": seed, "n_timesteps": total,
               "recipe_file": str(recipe), "hyperparameters": hp, "init_from": str(init_from) if init_from else None}
     _atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(config, sort_keys=False))
-    _atomic_write_text(run_dir / "command.txt", shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]) + "\n")
+    _atomic_write_text(run_dir / "command.txt", portable_command([Path(sys.argv[0]).name, *sys.argv[1:]]) + "\n")
 
     adv_cfg = runner.get("adversary")
     venv = build_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=runner.get("env_kwargs"),
