@@ -3,14 +3,18 @@
 Defaults (chosen for ≤ 20 CPU-minutes per victim on one thread):
 - 4 ``AdversaryEnv`` copies in a DummyVecEnv, VecMonitor, VecNormalize over the adversary's own input and
   reward (its statistics are saved as ``obs_norm.npz`` and applied by ``LearnedAttack``);
-- PPO MlpPolicy [64, 64] tanh, n_steps 1024 per env, batch 256, 5 epochs, γ = 0.99, λ = 0.95, lr 3e-4,
-  clip 0.2, no entropy bonus, log_std_init −1.2 (σ ≈ 0.3 in u units);
+- PPO MlpPolicy [64, 64] tanh, n_steps 1024 per env, batch 256, 5 epochs, γ = 0.99, λ = 0.95, lr 1e-4,
+  clip 0.1, no entropy bonus, log_std_init −1.9 (σ ≈ 0.15 in u units). Conservative on purpose: the policy
+  starts at a strong constant δ (below), and exploration noise spends window budget (E‖u‖² = ‖u0‖² + dσ²),
+  so with σ = 0.3, lr 3e-4, clip 0.2 the stochastic policy was measured getting weaker than its start
+  (Hopper: victim return 582 -> 1484 over the first 20k steps, budget-conditioned over the grid);
 - **initialised at a constant δ**: before PPO, a seeded search over constant u (random directions with
   ‖u‖_{p_s} = H^{-1/p_t}, i.e. constant δ = B·u that fits every window, plus ± each axis), scored by the
   victim's return over the first ``init_max_steps`` (400) steps of ``init_episodes`` (2) training episodes
-  per candidate, at the grid's two largest budgets (two rounds: random, then perturbations of the best). The actor's output bias is set to the best u and its output weights to zero, so
-  PPO starts from the universal-perturbation strategy and only has to improve on it (a learned adversary can
-  represent a constant δ; one that cannot beat it is undertrained).
+  per candidate, at the grid's two largest budgets (two rounds: random, then perturbations of the best).
+  The actor's output bias is set to the best u and its output weights to zero, so PPO starts from the
+  universal-perturbation strategy and only has to improve on it (a learned adversary can represent a
+  constant δ; one that cannot beat it is undertrained).
 
 Seeds: PPO ``seed``; training episodes from ``training_seeds`` streams seed·1000 + i (env i) and the init
 search from stream seed·1000 + 999, all in [2^31, 2^32) — disjoint from evaluation seeds by construction.
@@ -39,9 +43,9 @@ from robust_rl.attacks.projections import norm_name, norm_order
 from robust_rl.train.adversary_env import AdversaryEnv, training_seeds
 
 PPO_DEFAULTS: dict[str, Any] = {"n_steps": 1024, "batch_size": 256, "n_epochs": 5, "gamma": 0.99,
-                                "gae_lambda": 0.95, "learning_rate": 3e-4, "clip_range": 0.2, "ent_coef": 0.0,
+                                "gae_lambda": 0.95, "learning_rate": 1e-4, "clip_range": 0.1, "ent_coef": 0.0,
                                 "vf_coef": 0.5, "max_grad_norm": 0.5}
-POLICY_DEFAULTS: dict[str, Any] = {"net_arch": [64, 64], "activation": "tanh", "log_std_init": -1.2}
+POLICY_DEFAULTS: dict[str, Any] = {"net_arch": [64, 64], "activation": "tanh", "log_std_init": -1.9}
 TENSORBOARD_KEYS = {
     "rollout/ep_rew_mean": "adversary's mean episode return over the last 100 training episodes = minus the "
                            "victim's mean return",
