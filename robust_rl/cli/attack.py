@@ -40,6 +40,9 @@ def add_parser(sub) -> None:
     a.add_argument("--seed", type=int, default=0)
     a.add_argument("--json", default=None, metavar="FILE", help="write the result as JSON")
     a.add_argument("--no-progress", action="store_true")
+    a.add_argument("--video", default=None, metavar="DIR", help="also film the worst attacked episode beside the "
+                   "nominal one on its seed (MP4 + GIF, δ per actuator as bars); needs pip install 'robust-rl[video]'")
+    a.add_argument("--video-steps", type=positive_int, default=None, help="--video: at most this many steps")
     a.set_defaults(func=run)
 
 
@@ -84,6 +87,10 @@ def run(args) -> int:
     from robust_rl.envs import check_env_id
     from robust_rl.eval import evaluate
 
+    if getattr(args, "video", None) and (getattr(args, "threat", None) or args.attack.lower() in (
+            "none", "worst", "universal")):
+        raise ValueError(f"--video films one attack beside the nominal run: use --attack random, mas, las, plan or "
+                         f"learned without --threat (got --attack {args.attack})")
     victim = load_agent(args.agent, args.algo, env_id=args.env, best=args.best)
     args.env = args.env or victim.env_id
     if args.env is None:
@@ -96,7 +103,23 @@ def run(args) -> int:
     if args.json:
         result.to_json(args.json)
     print_result(result)
+    if getattr(args, "video", None):
+        film_from_args(args, victim, result)
     return 0
+
+
+def film_from_args(args, victim, result) -> None:
+    """--video DIR: film the evaluation's worst attacked episode beside the nominal one on the same seed."""
+    from robust_rl.eval.video import record_attack_video
+
+    worst = min(result.records, key=lambda r: r["return"])
+    video = record_attack_video(victim, args.env, attack_from_args(args), seed=args.seed, episode=worst["episode"],
+                                out_dir=args.video, max_steps=args.video_steps, deterministic=not args.stochastic,
+                                agent_name=str(args.agent))
+    console().print(f"video of episode {worst['episode']} (seed {worst['seed']}, return {worst['return']:.1f} in the "
+                    f"evaluation): nominal {video.nominal['return']:.1f}, attacked {video.attacked['return']:.1f} "
+                    f"over {video.attacked['length']} steps, {video.wall_s['total_s']:.1f} s: "
+                    + ", ".join(str(p) for p in video.paths), highlight=False, soft_wrap=True)
 
 
 def print_result(result) -> None:
