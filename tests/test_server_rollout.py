@@ -36,7 +36,7 @@ def test_policy_spec_is_the_victims_forward_pass_bit_for_bit(agent, env_id):
 
 
 def test_candidate_rollouts_in_the_server_equal_forked_copies(lander):
-    env = make_env(LANDER)
+    env = make_env(LANDER, snapshot="fork")
     obs = env.reset(seed=1)[0]
     for _ in range(12):
         obs = env.step(lander.act(obs[None])[0].astype(np.float32))[0]
@@ -60,12 +60,23 @@ def test_candidate_rollouts_in_the_server_equal_forked_copies(lander):
 
 
 def test_las_with_server_rollouts_equals_las_with_replay_snapshots(lander):
-    """One episode (one row): the in-server look-ahead changes no number."""
+    """One episode (one row): the in-server look-ahead (env servers from the start) changes no number."""
     def run(snapshot):
         return evaluate(lander, LANDER, make_attack("las", budget=2.0, horizon=5, steps=5), episodes=1, seed=0,
                         max_steps=40, trace=True, snapshot=snapshot)
 
-    served, replayed = run("auto"), run("replay")
+    served, replayed = run("fork"), run("replay")
     assert served.records[0]["return"] == replayed.records[0]["return"]
     assert [t["delta"] for t in served.traces] == [t["delta"] for t in replayed.traces]
     assert served.config["virtual_steps"] == replayed.config["virtual_steps"] > 0
+
+
+def test_hybrid_envs_roll_out_in_the_server_only_once_old():
+    env = make_env(LANDER)
+    env.reset(seed=0)
+    layer = exact_layer(env)
+    assert not layer.rr_can_rollout()  # young: in-process replay forks are cheaper
+    for _ in range(layer.switch_at):
+        env.step(np.zeros(2, dtype=np.float32))
+    assert layer.rr_can_rollout()
+    env.close()

@@ -127,11 +127,14 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
                 self._remote = RemoteEnv(self.env_id, **self._kwargs)
             self._remote.rr_restore(snapshot)
 
+    def rr_can_rollout(self) -> bool:
+        """Whether rollouts run inside a server now: once the episode is (or is due to move) there. While it is
+        young, forks are in-process replays, cheaper than a forked server (``HYBRID_SWITCH_AT``)."""
+        return self._remote is not None or self._local.elapsed_steps >= self.switch_at
+
     def rr_rollout_async(self, deltas, spec: dict, gamma: float = 1.0, record: bool = False,
                          cast: bool = True) -> None:
-        """Rollouts inside an env server (see ``RemoteEnv.rr_rollout_async``): the episode moves into one first,
-        so that one request serves all virtual steps of a real step (the in-process alternative replays the
-        episode for every copy)."""
+        """Rollouts inside the env server (see ``RemoteEnv.rr_rollout_async``); moves the episode there first."""
         if self._remote is None:
             self._migrate()
         self._remote.rr_rollout_async(deltas, spec, gamma, record, cast)

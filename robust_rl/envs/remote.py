@@ -193,6 +193,9 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
         send_msg(self._sock, ("rollout", spec, np.asarray(deltas, dtype=np.float64), float(gamma), bool(record),
                               bool(cast)))
 
+    def rr_can_rollout(self) -> bool:
+        return True
+
     def rr_rollout_wait(self) -> list:
         """Per candidate: (discounted return, alive, last obs, steps, states, nominal actions) — the last two
         filled only with ``record=True`` (the observation after each step and the nominal action before it)."""

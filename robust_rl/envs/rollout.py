@@ -60,9 +60,13 @@ def closed_loop(envs, rows, deltas, lengths, policy: Callable[[np.ndarray], np.n
     layers = [exact_layer(envs[int(r)]) for r in rows]
     if all(getattr(layer, "exact_method", "") == "mujoco" for layer in layers):
         return _mujoco(layers, deltas, lengths, policy, gamma, obs)
-    if obs is not None and all(hasattr(layer, "rr_rollout_async") for layer in layers) and hasattr(policy, "spec"):
+    if obs is not None and hasattr(policy, "spec") and all(_served(layer) for layer in layers):
         return _in_server(layers, deltas, lengths, policy, gamma, obs)
     return _forks(layers, deltas, lengths, policy, gamma, obs)
+
+
+def _served(layer) -> bool:
+    return hasattr(layer, "rr_rollout_async") and layer.rr_can_rollout()
 
 
 def _loop(m, K, deltas, lengths, policy, gamma, obs0, step_all, low, high) -> Rollout:
@@ -180,7 +184,7 @@ def nominal_rollouts(envs, rows, steps, spec) -> list | None:
     (s, d) — the action taken *before* each state —, terminated at the last state). None when the envs do not
     run in servers (then forks are the cheap way) or ``spec`` is None."""
     layers = [exact_layer(envs[int(r)]) for r in rows]
-    if spec is None or not all(hasattr(layer, "rr_rollout_async") for layer in layers):
+    if spec is None or not all(_served(layer) for layer in layers):
         return None
     for layer, s in zip(layers, steps):
         # float64 actions, as LAS steps its forked copies (``EnvListSims.virtual_step``): the same numbers
