@@ -95,3 +95,39 @@ def test_suite_from_a_threat_model_holds_every_attack_to_the_windows(hopper):
         from robust_rl.eval.universal_fit import fit_universal
 
         fit_universal(hopper, "Hopper-v5", budget=B, fit_seeds=episode_seeds(0, 3)[1:], eval_seed=0)
+
+
+def test_cli_worst_and_universal_under_a_threat_file(tiny_models, tmp_path, capsys):
+    from robust_rl.cli import main
+
+    model = str(tiny_models("ppo", "Hopper-v5"))
+    threat = tmp_path / "t.yaml"
+    threat.write_text("horizon: 4\nbudgets: {Hopper-v5: [0.5, 1.0]}\n"
+                      "suite: {random: {}, las: {steps: 2}, universal: {population: 3, iterations: 1, "
+                      "fit_max_steps: 10}}\n")
+    out = tmp_path / "w.json"
+    base = ["attack", "--agent", model, "--env", "Hopper-v5", "--episodes", "2", "--no-progress"]
+    assert main([*base, "--attack", "worst", "--threat", str(threat), "--budget", "0.5", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "winner" in text and "universal" in text
+    data = json.loads(out.read_text())
+    assert set(data["attacks"]) == {"random", "las", "universal"} and len(data["episodes"]) == 2
+    per_seed = [min(a["episodes"][i]["return"] for a in data["attacks"].values()) for i in range(2)]
+    assert [e["return"] for e in data["episodes"]] == pytest.approx(per_seed)
+    assert data["mean_return"] == pytest.approx(np.mean(per_seed))
+    assert data["config"]["threat"] == "t" and data["config"]["budget"] == 0.5
+    assert data["attacks"]["random"]["config"]["attack"]["budget"] == pytest.approx(0.25)  # B / sqrt(4)
+    one = tmp_path / "u.json"
+    assert main([*base, "--attack", "universal", "--threat", str(threat), "--budget", "1", "--json", str(one)]) == 0
+    cfg = json.loads(one.read_text())["config"]["attack"]
+    assert cfg["attack"] == "universal" and cfg["fit"]["population"] == 3 and cfg["horizon"] == 4
+    capsys.readouterr()
+    for bad, msg in (([*base, "--attack", "worst", "--threat", str(threat)], "needs --budget B"),
+                     ([*base, "--attack", "worst", "--threat", str(threat), "--budget", "1", "--horizon", "5"],
+                      "--horizon 5 contradicts"),
+                     ([*base, "--attack", "learned", "--threat", str(threat), "--budget", "1"], "needs --adversary"),
+                     ([*base, "--attack", "las", "--threat", str(tmp_path / "nope.yaml"), "--budget", "1"],
+                      "not found")):
+        assert main(bad) == 2
+        err = capsys.readouterr().err.strip()
+        assert msg in err and "\n" not in err

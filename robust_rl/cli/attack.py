@@ -17,12 +17,16 @@ def add_parser(sub) -> None:
     a.add_argument("--env", default=None, help="gymnasium env id, e.g. LunarLanderContinuous-v3 (required unless "
                    "the agent's folder names it)")
     a.add_argument("--best", action="store_true", help="rl-zoo run folder: attack best_model.zip instead of ENV.zip")
-    a.add_argument("--attack", default="las", help="none | random | mas | las")
+    a.add_argument("--attack", default="las", help="none | random | mas | las | universal | plan | learned | worst "
+                   "(worst: every attack of the threat's suite on the same seeds, the per-seed minimum)")
+    a.add_argument("--threat", default=None, metavar="FILE",
+                   help="threat model (attacks/<name>.yaml or a path): its norms, H and suite options; --budget "
+                   "is then the window budget B of every attack (random/MAS: the threat's per-step cap)")
     a.add_argument("--budget", type=number, default=None,
                    help="LAS: window budget B; random/MAS: per-step budget b (default B/H when --horizon is set)")
     a.add_argument("--horizon", type=positive_int, default=None, help="LAS look-ahead window H (default 5)")
-    a.add_argument("--spatial", default="l2", help="norm across action dimensions: l1 | l2 | linf")
-    a.add_argument("--temporal", default="l2", help="LAS norm across steps: l1 | l2")
+    a.add_argument("--spatial", default=None, help="norm across action dimensions: l1 | l2 | linf (default l2)")
+    a.add_argument("--temporal", default=None, help="LAS norm across steps: l1 | l2 (default l2)")
     a.add_argument("--relative", action="store_true",
                    help="budget is a fraction of the action box's diameter in the spatial norm")
     a.add_argument("--steps", type=positive_int, default=None, help="gradient steps K per attacked state")
@@ -96,6 +100,11 @@ def run(args) -> int:
     if args.env is None:
         raise ValueError(f"--env is required: {args.agent!r} does not name its env (e.g. --env Hopper-v5)")
     check_env_id(args.env)
+    if getattr(args, "threat", None) or args.attack.lower() in ("universal", "worst"):
+        from robust_rl.cli._suite import run_suite
+
+        return run_suite(args, victim)
+    args.spatial, args.temporal = args.spatial or "l2", args.temporal or "l2"
     attack = attack_from_args(args)
     result = evaluate(victim, args.env, attack, episodes=args.episodes, seed=args.seed,
                       deterministic=not args.stochastic, progress=not args.no_progress,
@@ -129,8 +138,9 @@ def print_result(result) -> None:
     att = cfg["attack"]
     title = f"{cfg['agent']} on {cfg['env_id']} — {att['attack']}"
     if att["attack"] != "none":
-        bits = [f"{'B' if att['attack'] in ('las', 'learned') else 'b'}={att['budget']:g}", f"spatial={att['spatial']}"]
-        if att["attack"] in ("las", "learned"):
+        windowed = att["attack"] in ("las", "learned", "universal", "plan")
+        bits = [f"{'B' if windowed else 'b'}={att['budget']:g}", f"spatial={att['spatial']}"]
+        if windowed:
             bits += [f"H={att['horizon']}", f"temporal={att['temporal']}"]
         title += " (" + ", ".join(bits) + f", {cfg['budget_units']} units)"
     table = Table(title=title, caption=f"{cfg['episodes']} episodes, seed {cfg['seed']}, "
