@@ -4,6 +4,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -85,3 +86,25 @@ def test_console_script_prints_no_traceback(tiny_models):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "budget must be >= 0" in proc.stderr
+
+
+def test_report_prints_median_per_cell_and_the_html_path(tmp_path, capsys):
+    """`make demo` ends with `robust-rl report`: a console summary (stderr) of every cell's median return, equal
+    to the report's cells table, and the HTML report's path; stdout stays the Markdown report's path."""
+    import pandas as pd
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_report import _results, make_sweep
+
+    root = make_sweep(tmp_path / "s", results=_results(small=True))
+    assert main(["report", str(root)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.strip() == str(root / "report" / "report.md")
+    cells = pd.read_csv(root / "report" / "tables" / "cells.csv", keep_default_na=False)
+    for median in cells["median"]:
+        assert f"{median:.1f}" in captured.err
+    assert "nominal" in captured.err
+    assert captured.err.strip().splitlines()[-1] == f"HTML report: {root / 'report' / 'report.html'}"
+    assert (root / "report" / "report.html").is_file()
+    assert main(["report", "--quiet", str(root)]) == 0
+    assert capsys.readouterr().err == ""
