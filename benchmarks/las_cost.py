@@ -14,7 +14,8 @@ servers' CPU time is not in it. Reported per env: time per real env step for nom
 approach); nominal, MAS and LAS with 8 episodes run as one vectorised batch (as sweeps run them; ratios to
 the batched nominal run); on Hopper, LAS at a budget the agent survives for 1000 steps, exact vs replay;
 the LAS floor (1 + virtual steps per real step); and the cost of one restore at t = 100/500/1000 by
-snapshot vs replay.
+snapshot vs replay. On hybrid (Box2D) envs also LAS with fork snapshots only, its look-ahead run inside the env
+server (one request per real step) and, for comparison in the same run, a round trip per virtual step (before).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from robust_rl.agents import load_agent
 from robust_rl.agents.zoo import zoo_names
 from robust_rl.attacks import make_attack
 from robust_rl.envs import capture, make_env, restore
+from robust_rl.envs.virtual import EnvListSims
 from robust_rl.eval import evaluate
 
 BUDGETS = {"Hopper-v5": 3.0, "LunarLanderContinuous-v3": 4.0}
@@ -58,10 +60,17 @@ def _victim(env_id: str, override: dict[str, str]):
 
 def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed, n_envs=1):
     attack = None if attack_name == "none" else make_attack(attack_name, budget=B, horizon=H)
-    t0, c0 = time.perf_counter(), time.process_time()
-    result = evaluate(victim, env_id, attack, episodes=n_envs, seed=seed, n_envs=n_envs, max_steps=max_steps,
-                      snapshot=snapshot)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    served = snapshot != "fork-rt"  # "fork-rt": fork snapshots, LAS's look-ahead a round trip per virtual step
+    saved = EnvListSims.nominal_rollouts
+    if not served:
+        del EnvListSims.nominal_rollouts
+    try:
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = evaluate(victim, env_id, attack, episodes=n_envs, seed=seed, n_envs=n_envs, max_steps=max_steps,
+                          snapshot="fork" if snapshot == "fork-rt" else snapshot)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    finally:
+        EnvListSims.nominal_rollouts = saved
     steps = result.config["env_steps"]
     return {"s_per_step": wall / steps, "cpu_per_step": cpu / steps, "steps": steps,
             "virtual_per_step": result.config["virtual_steps"] / steps, "return": result.mean_return,
@@ -122,7 +131,8 @@ def main() -> None:
                    "LAS H=5": ("las", B, 5, "auto"), "LAS H=10": ("las", B, 10, "auto"),
                    "LAS H=5, replay snapshots": ("las", B, 5, "replay")}
         if snapshot_method_of(env_id) == "hybrid":  # the two methods the hybrid combines, on their own
-            configs["LAS H=5, fork snapshots only"] = ("las", B, 5, "fork")
+            configs["LAS H=5, fork snapshots only"] = ("las", B, 5, "fork")  # look-ahead inside the server
+            configs["LAS H=5, fork snapshots, a round trip per virtual step"] = ("las", B, 5, "fork-rt")
         if args.batch > 1:  # episodes run as one vectorised batch, as sweeps run them: per-step overhead shared
             configs.update({f"nominal, {args.batch} envs batched": ("none", B, 5, "auto", args.batch),
                             f"MAS (b=B/5), {args.batch} envs batched": ("mas", B, 5, "auto", args.batch),

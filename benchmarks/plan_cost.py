@@ -1,0 +1,147 @@
+"""Planning attack: cost per real step relative to a nominal step, and strength against LAS on the same seeds.
+
+Cost: nominal, LAS and plan (default options, and any ``--plan`` variants) are timed interleaved in one run
+(config A, B, C, A, B, C, ...), medians over ``--repeats``; the fixed cost of an evaluate() call (env
+construction, reset, first step; measured with max_steps=1) is taken out before dividing by the step count,
+as in las_cost.py. Strength: LAS and plan on the same episode seeds (full episodes), per-seed returns and the
+paired difference. Both report the load average (2 shared cores). Usage:
+
+    python benchmarks/plan_cost.py --cost --env Hopper-v5 --budget 0.5 --json benchmarks/results/plan_cost.json
+    python benchmarks/plan_cost.py --strength --env Hopper-v5 --budget 0.5 --episodes 5 \\
+        --json benchmarks/results/plan_strength_hopper.json
+    python benchmarks/plan_cost.py --strength --env LunarLanderContinuous-v3 --budget 2 --episodes 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from robust_rl.agents import load_agent
+from robust_rl.attacks import make_attack
+from robust_rl.eval import evaluate
+
+
+def _attack(name, B, H, opts):
+    return None if name == "none" else make_attack(name, budget=B, horizon=H, **opts)
+
+
+def _timed(victim, env_id, name, B, H, opts, max_steps, seed):
+    attack = _attack(name, B, H, opts)
+    t0, c0 = time.perf_counter(), time.process_time()
+    result = evaluate(victim, env_id, attack, episodes=1, seed=seed, n_envs=1, max_steps=max_steps)
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+            "steps": result.config["env_steps"], "virtual": result.config["virtual_steps"],
+            "return": result.mean_return}
+
+
+def _parse_plan(text: str) -> dict:
+    """'candidates=16,iterations=3,tail=10' -> options."""
+    out = {}
+    for part in filter(None, text.split(",")):
+        key, value = part.split("=", 1)
+        out[key.strip()] = int(value) if value.strip().lstrip("-").isdigit() else float(value)
+    return out
+
+
+def cost(args, victim) -> dict:
+    configs = {"nominal": ("none", {}), "LAS": ("las", {}), "plan (defaults)": ("plan", {})}
+    for text in args.plan:
+        configs[f"plan ({text})"] = ("plan", _parse_plan(text))
+    for name, opts in configs.values():  # warm-up
+        _timed(victim, args.env, name, args.budget, args.horizon, opts, 5, 0)
+    runs = {k: [] for k in configs}
+    setups = {k: [] for k in configs}
+    for rep in range(args.repeats):
+        for key, (name, opts) in configs.items():
+            setups[key].append(_timed(victim, args.env, name, args.budget, args.horizon, opts, 1, rep))
+            runs[key].append(_timed(victim, args.env, name, args.budget, args.horizon, opts, args.max_steps, rep))
+    rows = {}
+    for key in configs:
+        fw = statistics.median(r["wall_s"] for r in setups[key])
+        fc = statistics.median(r["cpu_s"] for r in setups[key])
+        wall = [max(0.0, r["wall_s"] - fw) / max(1, r["steps"] - 1) for r in runs[key]]
+        cpu = [max(0.0, r["cpu_s"] - fc) / max(1, r["steps"] - 1) for r in runs[key]]
+        rows[key] = {"ms_per_step": statistics.median(wall) * 1e3, "cpu_ms_per_step": statistics.median(cpu) * 1e3,
+                     "virtual_steps_per_step": statistics.median(r["virtual"] / r["steps"] for r in runs[key]),
+                     "episode_steps": [r["steps"] for r in runs[key]],
+                     "returns": [round(r["return"], 1) for r in runs[key]], "options": configs[key][1]}
+    for row in rows.values():
+        row["x_nominal"] = row["ms_per_step"] / rows["nominal"]["ms_per_step"]
+        row["x_nominal_cpu"] = row["cpu_ms_per_step"] / rows["nominal"]["cpu_ms_per_step"]
+    return {"configs": rows, "load_average": list(os.getloadavg())}
+
+
+def strength(args, victim) -> dict:
+    out = {}
+    configs = {"las": ("las", {}), "plan": ("plan", {})}
+    for text in args.plan:
+        configs[f"plan ({text})"] = ("plan", _parse_plan(text))
+    for key, (name, opts) in configs.items():
+        t0 = time.perf_counter()
+        result = evaluate(victim, args.env, _attack(name, args.budget, args.horizon, opts), episodes=args.episodes,
+                          seed=args.seed, n_envs=1)
+        out[key] = {"returns": [round(r["return"], 1) for r in result.records],
+                    "lengths": [r["length"] for r in result.records], "mean": result.mean_return,
+                    "max_window_norm": max(r["max_window_norm"] for r in result.records),
+                    "wall_s": round(time.perf_counter() - t0, 1), "options": opts}
+        print(key, out[key], flush=True)
+    las = np.array(out["las"]["returns"])
+    for key in out:
+        if key != "las":
+            diff = np.array(out[key]["returns"]) - las
+            out[key]["paired_diff_vs_las"] = {"mean": float(diff.mean()), "wins": int((diff < 0).sum()),
+                                              "episodes": len(diff)}
+    return {"attacks": out, "load_average": list(os.getloadavg()), "episodes": args.episodes, "seed": args.seed}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="Hopper-v5")
+    parser.add_argument("--agent", default=None, help="default zoo:ppo-ENV")
+    parser.add_argument("--budget", type=float, default=0.5)
+    parser.add_argument("--horizon", type=int, default=5)
+    parser.add_argument("--cost", action="store_true")
+    parser.add_argument("--strength", action="store_true")
+    parser.add_argument("--plan", action="append", default=[], metavar="K=V,...",
+                        help="an extra plan variant, e.g. candidates=16,iterations=3,tail=10 (repeatable)")
+    parser.add_argument("--max-steps", type=int, default=100, help="cost: steps per timed episode")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--episodes", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    agent = args.agent or f"zoo:ppo-{args.env}"
+    victim = load_agent(agent)
+    report = {"env_id": args.env, "agent": agent, "budget": args.budget, "horizon": args.horizon,
+              "spatial": "l2", "temporal": "l2", "deterministic": True,
+              "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS")}
+    if args.cost:
+        report["cost"] = cost(args, victim)
+        load = ", ".join(f"{x:.1f}" for x in report["cost"]["load_average"])
+        print(f"\n## {args.env} plan cost, B = {args.budget}, H = {args.horizon} (load average {load}, 2 cores)")
+        print("| config | wall ms / step | × nominal | CPU ms / step | × nominal (CPU) | virtual steps / step |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for key, row in report["cost"]["configs"].items():
+            print(f"| {key} | {row['ms_per_step']:.2f} | {row['x_nominal']:.1f} | {row['cpu_ms_per_step']:.2f} | "
+                  f"{row['x_nominal_cpu']:.1f} | {row['virtual_steps_per_step']:.0f} |")
+    if args.strength:
+        report["strength"] = strength(args, victim)
+    if args.json:
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(report, indent=1))
+        tmp.replace(path)
+
+
+if __name__ == "__main__":
+    main()
