@@ -13,7 +13,13 @@ def status_and_arrays(n: int) -> dict:
     import resource
 
     status = open("/proc/self/status").read()
-    return {"no_new_privs": int(re.search(r"NoNewPrivs:\s*(\d)", status).group(1)),
+    raised = "raised"
+    try:  # a compromised child trying to lift its own cap
+        resource.setrlimit(resource.RLIMIT_AS, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+    except (ValueError, OSError) as exc:
+        raised = f"refused: {exc}"
+    return {"no_new_privs": int(re.search(r"NoNewPrivs:\s*(\d)", status).group(1)), "raise_limit": raised,
+            "cap_eff": int(re.search(r"CapEff:\s*([0-9a-f]+)", status).group(1), 16),
             "as": resource.getrlimit(resource.RLIMIT_AS)[0], "fsize": resource.getrlimit(resource.RLIMIT_FSIZE)[0],
             "core": resource.getrlimit(resource.RLIMIT_CORE)[0], "pid": os.getpid(),
             "vm_mb": int(re.search(r"VmSize:\s*(\d+)", status).group(1)) >> 10,

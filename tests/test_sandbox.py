@@ -36,7 +36,8 @@ def child_vm_mb() -> int:
 
 def test_limits_privileges_and_results_cross_as_data():
     out = run_limited(targets.status_and_arrays, 5, memory_mb=4000, fsize_mb=3)
-    assert out["no_new_privs"] == 1 and out["core"] == 0
+    assert out["no_new_privs"] == 1 and out["core"] == 0 and out["cap_eff"] == 0
+    assert out["raise_limit"].startswith("refused"), out["raise_limit"]  # even as root: no CAP_SYS_RESOURCE
     assert out["as"] == 4000 << 20 and out["fsize"] == 3 << 20
     np.testing.assert_array_equal(out["array"], np.arange(5.0) ** 2)
     assert out["ints"].dtype == np.int32 and out["ints"].tolist() == [0, 1, 2]

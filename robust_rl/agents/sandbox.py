@@ -8,7 +8,10 @@ SB3 are loaded once, not per child) and, before calling the function, sets
 - ``RLIMIT_FSIZE`` (``fsize_mb``): a write past it fails with EFBIG (Python ignores SIGXFSZ), so no file the
   child writes grows beyond it;
 - ``RLIMIT_CORE`` 0 (no core dumps) and ``prctl(PR_SET_NO_NEW_PRIVS)`` (no setuid/file-capability gains
-  through exec).
+  through exec);
+- when it runs as root, it drops every capability (``capset``; ``drop_caps``), so it cannot raise its own hard
+  limits back (CAP_SYS_RESOURCE) nor read others' files; as uid 0 it still owns root's files, and with
+  no-new-privs an exec does not give the capabilities back.
 
 The parent also enforces a wall-clock limit (``wall_s``; a sleeping child uses no CPU) and kills the child
 when it passes. The result comes back as JSON over a pipe (``recv_bytes`` with a size cap), ndarrays as
@@ -39,6 +42,15 @@ from multiprocessing.connection import wait
 import numpy as np
 
 PR_SET_NO_NEW_PRIVS = 38
+_LINUX_CAPABILITY_VERSION_3 = 0x20080522
+
+
+class _CapHeader(ctypes.Structure):
+    _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+
+class _CapData(ctypes.Structure):
+    _fields_ = [("effective", ctypes.c_uint32), ("permitted", ctypes.c_uint32), ("inheritable", ctypes.c_uint32)]
 _ND = "__ndarray__"
 
 
@@ -94,6 +106,10 @@ def _set_limits(limits: dict) -> None:
     resource.setrlimit(resource.RLIMIT_CPU, (used + cpu, used + cpu + 5))  # SIGXCPU first, SIGKILL 5 s later
     resource.setrlimit(resource.RLIMIT_AS, (limits["memory_mb"] * mib, limits["memory_mb"] * mib))
     libc = ctypes.CDLL(None, use_errno=True)
+    if limits["drop_caps"] and os.geteuid() == 0:
+        empty = (_CapData * 2)()  # version 3: two 32-bit words per set, all zero
+        if libc.capset(ctypes.byref(_CapHeader(_LINUX_CAPABILITY_VERSION_3, 0)), empty) != 0:
+            raise OSError(ctypes.get_errno(), "capset (dropping capabilities) failed")
     if libc.prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS) failed")
 
@@ -139,7 +155,7 @@ def _context():
 
 def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cpu_s: float = 3600,
                 fsize_mb: int = 64, wall_s: float | None = None, max_result_mb: int = 64,
-                torch_threads: int = 1, quiet: bool = True):
+                torch_threads: int = 1, quiet: bool = True, drop_caps: bool = True):
     """``fn(*args, **kwargs)`` in a child process under resource limits; its result (JSON values and
     numeric ndarrays) or a one-line :class:`SandboxError`.
 
@@ -147,6 +163,7 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
     cpu_s: CPU-time cap (RLIMIT_CPU) for the call. fsize_mb: largest file the child may write
     (RLIMIT_FSIZE). wall_s: wall-clock cap enforced by the parent (default 2 cpu_s + 60). quiet: send the
     child's stdout/stderr to /dev/null (a log file over fsize_mb could not be written to anyway).
+    drop_caps: as root, drop all capabilities in the child (files it must write should be root's).
     """
     for label, value in (("memory_mb", memory_mb), ("cpu_s", cpu_s), ("fsize_mb", fsize_mb),
                          ("max_result_mb", max_result_mb)):
@@ -154,7 +171,7 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
             raise ValueError(f"{label} must be > 0, got {value!r}")
     wall_s = 2 * cpu_s + 60 if wall_s is None else wall_s
     limits = {"memory_mb": int(memory_mb), "cpu_s": max(1, int(round(cpu_s))), "fsize_mb": int(fsize_mb),
-              "torch_threads": int(torch_threads), "quiet": bool(quiet)}
+              "torch_threads": int(torch_threads), "quiet": bool(quiet), "drop_caps": bool(drop_caps)}
     name = getattr(fn, "__qualname__", repr(fn))
     ctx = _context()
     receiver, sender = ctx.Pipe(duplex=False)
