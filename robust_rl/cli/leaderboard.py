@@ -81,13 +81,19 @@ def _verify(args) -> int:
     obs_norm = args.obs_norm or recorded.get("obs_norm")
     if not model:
         raise ValueError(f"{args.entry} records no model path; pass --model MODEL.zip")
-    diffs = verify(args.entry, model=model, obs_norm=obs_norm, backend=args.backend, workers=args.workers)
-    if diffs:
-        print(f"{args.entry}: NOT reproduced; differing fields: {', '.join(diffs)}")
-        return 1
-    print(f"{args.entry}: reproduced exactly (clean, every budget's per-attack and worst-case returns, robust AUC, "
-          "flags, seeds, hashes)")
-    return 0
+    res = verify(args.entry, model=model, obs_norm=obs_norm, backend=args.backend, workers=args.workers)
+    if res["identical"]:
+        print(f"{args.entry}: reproduced bit for bit (clean, every budget's per-attack and worst-case returns, "
+              "robust AUC, flags, seeds, hashes)")
+        return 0
+    first = res["differences"][0]
+    if res["within_1e-9"]:
+        print(f"{args.entry}: reproduced to a relative 1e-9 ({res['n_differences']} number(s) differ by float noise, "
+              f"max relative difference {res['max_rel_diff']:.1e}; first: {first[0]})")
+        return 0
+    print(f"{args.entry}: NOT reproduced: {res['n_differences']} difference(s); first: {first[0]}: "
+          f"{first[1]!r} -> {first[2]!r}")
+    return 1
 
 
 def _build(args) -> int:

@@ -147,6 +147,18 @@ class _Curve:
         return {n: float(sum(r) / len(r)) for n, r in self._attacks.items()}
 
 
+def _strip_paths(obj: Any, work: Path) -> Any:
+    """``obj`` with this machine's cell-cache paths (the trained adversary's folder) made relative to it."""
+    root = str(work.resolve())
+    if isinstance(obj, str) and obj.startswith(root):
+        return "<work>" + obj[len(root):]
+    if isinstance(obj, dict):
+        return {k: _strip_paths(v, work) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_strip_paths(v, work) for v in obj]
+    return obj
+
+
 def _rel(path: Path | None) -> str | None:
     """``path`` relative to the working directory when it lies below it, else its file name (no machine paths)."""
     if path is None:
@@ -230,7 +242,8 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
         extra={"threat_model": {"name": tm.name, "spatial": tm.spatial, "temporal": tm.temporal,
                                 "horizon": tm.horizon, "relative": tm.relative, "suite": tm.suite},
                "adversary": {"timesteps": adversary["timesteps"], "seed": adversary["seed"]},
-               "attack_configs": {f"{c['budget']:g}": done[c["cell"]]["result"].get("configs", {})
+               "attack_configs": {f"{c['budget']:g}": _strip_paths(done[c["cell"]]["result"].get("configs", {}),
+                                                                 work)
                                   for c in budget_cells},
                "cost": {"cell_wall_s": wall, "submit_wall_s": round(time.perf_counter() - t0, 1),
                         "backend": backend, "workers": workers},
@@ -238,17 +251,40 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     return write_entry(entry, out)
 
 
-def compare_entries(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """Differences in the deterministic fields (exact comparison); empty when the re-run reproduces the entry."""
-    diffs = []
+def _walk(old: Any, new: Any, path: str, out: list[tuple[str, Any, Any]]) -> None:
+    if isinstance(old, dict) and isinstance(new, dict) and old.keys() == new.keys():
+        for k in old:
+            _walk(old[k], new[k], f"{path}/{k}", out)
+    elif isinstance(old, list) and isinstance(new, list) and len(old) == len(new):
+        for i, (a, b) in enumerate(zip(old, new)):
+            _walk(a, b, f"{path}/{i}", out)
+    elif old != new:
+        out.append((path, old, new))
+
+
+def compare_entries(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """Exact comparison of the deterministic fields (``DETERMINISTIC_FIELDS``).
+
+    Returns ``{"identical": bool, "within_1e-9": bool, "differences": [(path, old, new), ...] (first 20),
+    "n_differences", "max_rel_diff"}``: ``identical`` means bit for bit; ``within_1e-9`` that every differing
+    number agrees to a relative 1e-9 (floating-point noise of a non-bit-exact code path, reported as such).
+    """
+    diffs: list[tuple[str, Any, Any]] = []
     for key in DETERMINISTIC_FIELDS:
-        if json.dumps(old.get(key), sort_keys=True) != json.dumps(new.get(key), sort_keys=True):
-            diffs.append(key)
-    return diffs
+        _walk(old.get(key), new.get(key), key, diffs)
+    rel = 0.0
+    numeric = True
+    for _, a, b in diffs:
+        if isinstance(a, int | float) and isinstance(b, int | float) and not isinstance(a, bool):
+            rel = max(rel, abs(a - b) / max(abs(a), abs(b), 1e-300))
+        else:
+            numeric = False
+    return {"identical": not diffs, "within_1e-9": numeric and rel <= 1e-9, "differences": diffs[:20],
+            "n_differences": len(diffs), "max_rel_diff": rel if numeric else None}
 
 
 def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | None = None,
-           backend: str = "local", workers: int = 1, work_dir: str | Path | None = None) -> list[str]:
+           backend: str = "local", workers: int = 1, work_dir: str | Path | None = None) -> dict[str, Any]:
     """Re-run the entry's protocol on ``model`` (whose sha256 must match) and compare exactly."""
     from robust_rl.agents.safe_load import sha256_file
 
