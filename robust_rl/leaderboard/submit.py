@@ -73,11 +73,13 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
     attacks = build_suite(cell["threat"], cell["env_id"], cell["budget"], victim=victim,
                           adversary=cell["adversary"], seed=cell["seed"], quick=cell["quick"],
                           attacks=tuple(cell["attacks"]))
+    t_suite = time.perf_counter() - t0
     wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
                              deterministic=True)
     return {"seeds": list(wc.seeds), "attacks": {n: [float(r["return"]) for r in res.records]
                                                  for n, res in wc.results.items()},
             "configs": {n: res.config.get("attack", {}) for n, res in wc.results.items()},
+            "suite_wall_s": t_suite, "attack_wall_s": {n: res.config.get("wall_s") for n, res in wc.results.items()},
             "wall_s": time.perf_counter() - t0}
 
 
