@@ -359,3 +359,16 @@ def test_fuzz_bad_statistics_give_one_line(zoo_run, tmp_path, capsys):
         capsys.readouterr()
         assert main(["attack", "--agent", str(run), "--attack", "none", "--no-progress"]) == 2, what
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_plain_gym_env_of_a_folder_agent_has_its_pipeline(tmp_path):
+    from sb3_contrib.common.wrappers import TimeFeatureWrapper
+
+    run = _zoo_folder(tmp_path, normalize=False, time_feature=True)
+    victim = load_agent(run)
+    env, ref = victim.make_gym_env(ENV), TimeFeatureWrapper(gym.make(ENV))
+    obs, ref_obs = env.reset(seed=2)[0], ref.reset(seed=2)[0]
+    for a in np.linspace(-2, 2, 12, dtype=np.float32)[:, None]:
+        assert np.array_equal(obs, ref_obs)
+        obs, ref_obs = env.step(a)[0], ref.step(a)[0]
+    assert victim.vecnormalize_path is None and victim.normalizer is None  # normalize: false -> no statistics

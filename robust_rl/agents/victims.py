@@ -94,6 +94,13 @@ class Victim:
         env = make_env(env_id, **kwargs)
         return env if self.obs_pipeline is None else self.obs_pipeline.wrap(env, env_id, kwargs)
 
+    def make_gym_env(self, env_id: str, **kwargs) -> gym.Env:
+        """Like ``make_env`` but a plain in-process ``gymnasium.make`` env (no snapshots), for rollouts that need
+        none (fitting a universal perturbation, an adversary's training env)."""
+        kwargs = {**self.env_kwargs, **kwargs}
+        env = gym.make(env_id, **kwargs)
+        return env if self.obs_pipeline is None else self.obs_pipeline.wrap(env, env_id, kwargs)
+
     # -- observations and actions ---------------------------------------------------------------------
     def prepare_obs(self, obs: np.ndarray) -> np.ndarray:
         """Shape-checked, normalised (VecNormalize statistics) float32 observations."""
