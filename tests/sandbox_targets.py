@@ -70,3 +70,15 @@ def start_grandchild() -> int:
     proc.start()
     proc.join()
     return proc.exitcode
+
+
+def leave_grandchild(pid_file: str) -> None:
+    """Start a long-lived process, record its pid, then hang: the parent's wall-clock limit must end both."""
+    import subprocess
+    import time
+
+    proc = subprocess.Popen(["sleep", "600"])
+    with open(pid_file, "w") as fh:
+        fh.write(str(proc.pid))
+    while True:
+        time.sleep(1)

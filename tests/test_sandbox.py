@@ -6,6 +6,7 @@ import base64
 import io
 import json
 import pickle
+import re
 import zipfile
 from pathlib import Path
 
@@ -61,6 +62,21 @@ def test_big_file_write_is_stopped(tmp_path):
 
 def test_wall_clock_limit():
     assert "wall-clock limit of 1.5 s" in stopped("wall", targets.sleep_forever, wall_s=1.5)
+
+
+def test_a_stopped_child_takes_what_it_started_with_it(tmp_path):
+    import time
+
+    pid_file = tmp_path / "pid"
+    stopped("wall", targets.leave_grandchild, str(pid_file), wall_s=3)
+    pid = int(pid_file.read_text())
+    for _ in range(50):  # killed with the child's process group; gone or a zombie awaiting its reaper
+        status = Path(f"/proc/{pid}/status")
+        if not status.exists() or re.search(r"State:\s*Z", status.read_text()):
+            break
+        time.sleep(0.1)
+    else:
+        raise AssertionError(f"grandchild {pid} survived the sandboxed child")
 
 
 def test_child_errors_come_back_as_one_line():

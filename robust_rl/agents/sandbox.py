@@ -118,6 +118,7 @@ def _child(conn, fn, args, kwargs, limits) -> None:
     def send(msg: dict) -> None:
         conn.send_bytes(json.dumps(msg).encode("utf-8"))
 
+    os.setpgid(0, 0)  # its own process group: the parent can stop it with everything it started
     if limits["quiet"]:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
@@ -183,24 +184,34 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
                         "function and plain arguments") from None
     finally:
         sender.close()
+    msg = None
     try:
-        msg = _receive(proc, receiver, time.monotonic() + wall_s, max_result_mb << 20, name, wall_s)
-    finally:
+        msg = _receive(proc, receiver, time.monotonic() + wall_s, int(max_result_mb * (1 << 20)), name, wall_s)
+    finally:  # on a limit, an error or Ctrl-C nothing is left to wait for; either way no straggler survives
         receiver.close()
+        if msg is None or msg.get("status") != "ok":
+            _kill_group(proc)
         proc.join(timeout=10)
-        if proc.is_alive():
-            proc.kill()
-            proc.join()
+        _kill_group(proc)
+        proc.join()
     if msg is None:
         raise _death(proc.exitcode, name, limits)
     return _outcome(msg, name, limits)
+
+
+def _kill_group(proc) -> None:
+    """SIGKILL the child's process group (the child and whatever it started)."""
+    for kill in (lambda: os.killpg(proc.pid, signal.SIGKILL), proc.kill):
+        try:
+            kill()
+        except (ProcessLookupError, PermissionError, OSError):
+            pass
 
 
 def _receive(proc, receiver, deadline: float, max_bytes: int, name: str, wall_s: float) -> dict | None:
     while True:
         remaining = deadline - time.monotonic()
         if remaining <= 0:
-            proc.kill()
             raise SandboxError(f"sandboxed {name} stopped: wall-clock limit of {wall_s:g} s exceeded", "wall")
         ready = wait([receiver, proc.sentinel], timeout=remaining)
         if receiver in ready or (ready and receiver.poll()):
@@ -209,7 +220,6 @@ def _receive(proc, receiver, deadline: float, max_bytes: int, name: str, wall_s:
             except EOFError:
                 return None
             except OSError:  # longer than max_bytes
-                proc.kill()
                 raise SandboxError(f"sandboxed {name} stopped: its result is over {max_bytes >> 20} MiB",
                                    "result") from None
             return json.loads(raw.decode("utf-8"))
