@@ -47,6 +47,7 @@ def add_parser(sub) -> None:
     a.add_argument("--video", default=None, metavar="DIR", help="also film the worst attacked episode beside the "
                    "nominal one on its seed (MP4 + GIF, δ per actuator as bars); needs pip install 'robust-rl[video]'")
     a.add_argument("--video-steps", type=positive_int, default=None, help="--video: at most this many steps")
+    a.add_argument("--video-size", type=positive_int, default=200, help="--video: rows of each half (default 200)")
     a.set_defaults(func=run)
 
 
@@ -124,7 +125,7 @@ def film_from_args(args, victim, result) -> None:
     worst = min(result.records, key=lambda r: r["return"])
     video = record_attack_video(victim, args.env, attack_from_args(args), seed=args.seed, episode=worst["episode"],
                                 out_dir=args.video, max_steps=args.video_steps, deterministic=not args.stochastic,
-                                agent_name=str(args.agent))
+                                size=args.video_size, agent_name=str(args.agent))
     console().print(f"video of episode {worst['episode']} (seed {worst['seed']}, return {worst['return']:.1f} in the "
                     f"evaluation): nominal {video.nominal['return']:.1f}, attacked {video.attacked['return']:.1f} "
                     f"over {video.attacked['length']} steps, {video.wall_s['total_s']:.1f} s: "
