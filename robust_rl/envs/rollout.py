@@ -60,7 +60,8 @@ def closed_loop(envs, rows, deltas, lengths, policy: Callable[[np.ndarray], np.n
     layers = [exact_layer(envs[int(r)]) for r in rows]
     if all(getattr(layer, "exact_method", "") == "mujoco" for layer in layers):
         return _mujoco(layers, deltas, lengths, policy, gamma, obs)
-    if obs is not None and hasattr(policy, "spec") and all(_served(layer) for layer in layers):
+    # Many candidates: forked servers beat replaying the episode once per copy, so hybrid envs move over now.
+    if obs is not None and hasattr(policy, "spec") and all(hasattr(layer, "rr_rollout_async") for layer in layers):
         return _in_server(layers, deltas, lengths, policy, gamma, obs)
     return _forks(layers, deltas, lengths, policy, gamma, obs)
 
