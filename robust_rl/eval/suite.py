@@ -48,11 +48,13 @@ def _box_scale(env_id: str, spatial: str) -> float:
 
 def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim, adversary=None, seed: int = 0,
                 quick: bool = False, effort: int = 1, attacks: tuple[str, ...] | None = None,
-                progress: Callable[[str], None] | None = None) -> dict[str, Attack]:
+                universal: Attack | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Attack]:
     """name -> Attack for the worst case at window budget ``budget`` (see the module doc).
 
     ``attacks``: build only these (default: the threat's suite; ``learned`` needs ``adversary``).
-    ``seed`` is the evaluation seed: it seeds the attacks and the fit seeds avoid its episode seeds."""
+    ``seed`` is the evaluation seed: it seeds the attacks and the fit seeds avoid its episode seeds.
+    ``universal``: an already fitted UniversalAttack for this victim and budget, reused instead of a new fit
+    (and to seed plan's candidates)."""
     if isinstance(threat, str):
         threat = load_threat(threat)
     B = check_budget(budget)
@@ -68,7 +70,6 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
     common: dict[str, Any] = {"spatial_p": threat.spatial, "relative": threat.relative, "seed": int(seed)}
     windowed = {**common, "horizon": threat.horizon, "temporal_p": threat.temporal}
     out: dict[str, Attack] = {}
-    universal = None
     for name in names:
         if progress is not None:
             progress(name)
@@ -88,7 +89,8 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
                 opts["steps"] = int(opts.get("steps", 25)) * effort
             out[name] = LAS(budget=B, **windowed, **opts)
         elif name == "universal":
-            universal = _fit(threat, env_id, B, victim, opts, seed=seed, quick=quick, effort=effort)
+            if universal is None:
+                universal = _fit(threat, env_id, B, victim, opts, seed=seed, quick=quick, effort=effort)
             out[name] = universal
         elif name == "plan":
             from robust_rl.attacks.plan import PlanAttack

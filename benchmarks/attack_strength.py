@@ -1,0 +1,245 @@
+"""Attack strength table (issue 9, "Done means"): LAS, universal, plan and learned on each env's budget grid.
+
+For every agent of an env and every budget B of the threat model's grid for that env, each attack runs on the
+same ``--episodes`` episode seeds (``episode_seeds(seed, episodes)``), full episodes, deterministic nominal
+actions. The universal perturbation is fitted against the agent at that budget (fit seeds disjoint from the
+evaluation seeds; its pattern seeds plan's candidates). ``learned`` runs when an adversary exists for the agent
+(``--adversary AGENT=PATH`` or ``results/adversaries/<agent>/``) and accepts that budget.
+
+Output (``--out``, default results/attacks-<env>/), resumable — each finished cell is one atomic file::
+
+    cells/<agent>__<attack>__B<budget>.json   one EvalResult (per-episode records, config, wall time)
+    results.csv      tidy: env, agent, budget, attack, episode, seed, return, length
+    summary.json     per (agent, budget): means, CIs, the best state-dependent attack (plan or learned, lower
+                     mean), paired bootstrap CIs of best − LAS and best − universal, the flags of the curve
+    table.md         the Markdown table (README.md embeds it)
+
+Run:  nice -n 10 python benchmarks/attack_strength.py --env Hopper-v5     (rerun the same command to resume;
+      --aggregate-only rebuilds results.csv, summary.json and table.md from the cells).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+AGENTS = {"Hopper-v5": ["zoo:ppo-Hopper-v5"], "Walker2d-v5": ["zoo:ppo-Walker2d-v5"],
+          "HalfCheetah-v5": ["zoo:ppo-HalfCheetah-v5"], "BipedalWalker-v3": ["zoo:ppo-BipedalWalker-v3"],
+          "LunarLanderContinuous-v3": ["zoo:ppo-LunarLanderContinuous-v3", "zoo:ddqn-LunarLanderContinuous-v3"]}
+ATTACKS = ("las", "universal", "plan", "learned")
+STATE_DEPENDENT = ("plan", "learned")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def label(agent: str) -> str:
+    return agent[4:] if agent.startswith("zoo:") else Path(agent).stem
+
+
+def cell_path(out: Path, agent: str, attack: str, budget: float) -> Path:
+    return out / "cells" / f"{label(agent)}__{attack}__B{budget:g}.json"
+
+
+def atomic_json(path: Path, data) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, default=float))
+    os.replace(tmp, path)
+
+
+def find_adversary(agent: str, given: dict[str, str]) -> str | None:
+    if label(agent) in given:
+        return given[label(agent)]
+    folder = ROOT / "results" / "adversaries" / label(agent)
+    return str(folder) if (folder / "adversary.zip").is_file() and (folder / "card.json").is_file() else None
+
+
+def run_cells(env_id: str, agents, threat, budgets, attacks, *, episodes, seed, out: Path, adversaries) -> None:
+    from robust_rl.agents import load_agent
+    from robust_rl.attacks.universal import UniversalAttack
+    from robust_rl.eval import evaluate
+    from robust_rl.eval.suite import build_suite
+
+    for agent in agents:
+        victim = load_agent(agent, None)
+        path = cell_path(out, agent, "none", 0.0)
+        if not path.exists():
+            res = evaluate(victim, env_id, None, episodes=episodes, seed=seed, agent_name=label(agent))
+            atomic_json(path, {**res.to_dict(), "attack": "none", "budget": 0.0})
+            log(f"{label(agent)} none: {res.mean_return:.1f} ({res.config['wall_s']:.0f} s)")
+        adversary = find_adversary(agent, adversaries)
+        for B in budgets:
+            universal = None
+            upath = cell_path(out, agent, "universal", B)
+            if upath.exists():
+                cfg = json.loads(upath.read_text())["config"]["attack"]
+                universal = UniversalAttack(budget=B, pattern=cfg["pattern"], horizon=cfg["horizon"],
+                                            spatial_p=cfg["spatial"], temporal_p=cfg["temporal"],
+                                            relative=cfg["relative"], seed=cfg["seed"], fit=cfg["fit"])
+            for attack in attacks:
+                path = cell_path(out, agent, attack, B)
+                if path.exists() or (attack == "learned" and adversary is None):
+                    continue
+                t0 = time.perf_counter()
+                try:
+                    built = build_suite(threat, env_id, B, victim=victim, adversary=adversary, seed=seed,
+                                        attacks=(attack,), universal=universal)
+                except ValueError as exc:  # e.g. an adversary trained for other budgets
+                    atomic_json(path, {"attack": attack, "budget": B, "skipped": str(exc).splitlines()[0]})
+                    log(f"{label(agent)} {attack} B={B:g}: skipped ({exc})")
+                    continue
+                if attack == "universal":
+                    universal = built["universal"]
+                res = evaluate(victim, env_id, built[attack], episodes=episodes, seed=seed, agent_name=label(agent))
+                atomic_json(path, {**res.to_dict(), "attack": attack, "budget": B,
+                                   "cell_wall_s": round(time.perf_counter() - t0, 1)})
+                log(f"{label(agent)} {attack} B={B:g}: {res.mean_return:.1f} "
+                    f"({time.perf_counter() - t0:.0f} s incl. fit/build)")
+
+
+def log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def _load_cells(out: Path) -> list[dict]:
+    cells = []
+    for p in sorted((out / "cells").glob("*.json")):
+        data = json.loads(p.read_text())
+        data["agent"] = p.name.split("__")[0]
+        cells.append(data)
+    return cells
+
+
+def _paired(a: np.ndarray, b: np.ndarray) -> dict:
+    from robust_rl.eval.stats import bootstrap_ci
+
+    d = a - b
+    lo, hi = bootstrap_ci(d, np.mean, n_boot=5000, seed=0)
+    return {"mean": float(d.mean()), "ci95": [float(lo), float(hi)], "significant_below_0": bool(hi < 0),
+            "significant_above_0": bool(lo > 0)}
+
+
+def aggregate(env_id: str, out: Path, threat, load_avg: float | None = None) -> dict:
+    from robust_rl.eval import EvalResult, WorstCaseResult
+    from robust_rl.eval.flags import curve_flags, failure_return, format_flags
+    from robust_rl.eval.stats import bootstrap_ci
+
+    cells = [c for c in _load_cells(out) if "skipped" not in c]
+    skipped = [{"agent": c["agent"], "attack": c["attack"], "budget": c["budget"], "reason": c["skipped"]}
+               for c in _load_cells(out) if "skipped" in c]
+    rows = [{"env": env_id, "agent": c["agent"], "budget": c["budget"], "attack": c["attack"], "episode": e["episode"],
+             "seed": e["seed"], "return": e["return"], "length": e["length"]} for c in cells for e in c["episodes"]]
+    import pandas as pd
+
+    pd.DataFrame(rows).to_csv(out / "results.csv.tmp", index=False)
+    os.replace(out / "results.csv.tmp", out / "results.csv")
+    by = {(c["agent"], c["attack"], c["budget"]): c for c in cells}
+    agents = sorted({c["agent"] for c in cells})
+    summary = {"env": env_id, "threat": threat.name, "budgets": list(threat.budgets_for(env_id)),
+               "failure_return": failure_return(env_id), "skipped": skipped, "agents": {}}
+    for agent in agents:
+        nominal = by.get((agent, "none", 0.0))
+        entry = {"nominal": None if nominal is None else nominal["mean_return"], "budgets": [], "flags": []}
+        curve = []
+        for B in threat.budgets_for(env_id):
+            present = {a: np.array([e["return"] for e in by[(agent, a, B)]["episodes"]]) for a in ATTACKS
+                       if (agent, a, B) in by}
+            if not present:
+                continue
+            seeds = {a: [e["seed"] for e in by[(agent, a, B)]["episodes"]] for a in present}
+            assert all(s == seeds[next(iter(seeds))] for s in seeds.values()), "cells on different seeds"
+            row = {"budget": B, "episodes": len(next(iter(present.values()))), "attacks": {}}
+            for a, r in present.items():
+                lo, hi = bootstrap_ci(r, np.mean, n_boot=2000, seed=0)
+                row["attacks"][a] = {"mean": float(r.mean()), "ci95": [float(lo), float(hi)],
+                                     "wall_s": by[(agent, a, B)]["config"].get("wall_s")}
+            sd = [a for a in STATE_DEPENDENT if a in present]
+            if sd:
+                best = min(sd, key=lambda a: present[a].mean())
+                row["best_state_dependent"] = best
+                for ref in ("las", "universal"):
+                    if ref in present:
+                        row[f"best_minus_{ref}"] = _paired(present[best], present[ref])
+            wc = WorstCaseResult(results={a: EvalResult(records=by[(agent, a, B)]["episodes"], config={})
+                                          for a in present})
+            row["worst"] = {"mean": wc.mean_return, "ci95": list(wc.ci95()), "wins": wc.wins()}
+            curve.append((B, wc))
+            entry["budgets"].append(row)
+        entry["flags"] = curve_flags(curve, env_id=env_id)
+        entry["flag_lines"] = format_flags(entry["flags"])
+        summary["agents"][agent] = entry
+    summary["load_average"] = load_avg
+    atomic_json(out / "summary.json", summary)
+    (out / "table.md").write_text(markdown(summary))
+    return summary
+
+
+def _ci(d: dict | None) -> str:
+    if d is None:
+        return "–"
+    mark = " ✓" if d["significant_below_0"] else (" ✗" if d["significant_above_0"] else "")
+    return f"{d['mean']:+.0f} [{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}]{mark}"
+
+
+def markdown(summary: dict) -> str:
+    lines = [f"Mean return over the same episode seeds per cell ({summary['threat']}; failure below "
+             f"{summary['failure_return']:g}). best SD = the state-dependent attack (plan or learned) with the lower "
+             "mean; its paired bootstrap 95% CI against LAS and universal: ✓ significantly lower, ✗ significantly "
+             "higher.", "",
+             "| agent | B | episodes | LAS | universal | plan | learned | worst | best SD | best SD − LAS | "
+             "best SD − universal |", "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
+    for agent, entry in summary["agents"].items():
+        nominal = "–" if entry["nominal"] is None else f"{entry['nominal']:.0f}"
+        lines.append(f"| {agent} | 0 (nominal) | | {nominal} | | | | | | | |")
+        for row in entry["budgets"]:
+            cell = {a: f"{row['attacks'][a]['mean']:.0f}" if a in row["attacks"] else "–" for a in ATTACKS}
+            lines.append(f"| {agent} | {row['budget']:g} | {row['episodes']} | {cell['las']} | {cell['universal']} | "
+                         f"{cell['plan']} | {cell['learned']} | {row['worst']['mean']:.0f} | "
+                         f"{row.get('best_state_dependent', '–')} | {_ci(row.get('best_minus_las'))} | "
+                         f"{_ci(row.get('best_minus_universal'))} |")
+    flags = [f"- {agent}: {line}" for agent, e in summary["agents"].items() for line in e["flag_lines"]]
+    if flags:
+        lines += ["", "Flags (robust_rl.eval.flags, over the attacks of each cell):", *flags]
+    if summary["skipped"]:
+        lines += ["", "Skipped cells:", *(f"- {s['agent']} {s['attack']} B={s['budget']:g}: {s['reason']}"
+                                          for s in summary["skipped"])]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", required=True, choices=sorted(AGENTS))
+    p.add_argument("--threat", default="action-l2l2-h5")
+    p.add_argument("--agents", nargs="*", default=None)
+    p.add_argument("--attacks", default=",".join(ATTACKS))
+    p.add_argument("--budgets", default=None, help="comma-separated subset of the grid (default: the whole grid)")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--adversary", action="append", default=[], metavar="AGENT=PATH")
+    p.add_argument("--out", default=None)
+    p.add_argument("--aggregate-only", action="store_true")
+    args = p.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    from robust_rl.attacks.threat import load_threat
+
+    threat = load_threat(args.threat)
+    out = Path(args.out or ROOT / "results" / f"attacks-{args.env}")
+    budgets = threat.budgets_for(args.env) if args.budgets is None else [float(b) for b in args.budgets.split(",")]
+    adversaries = dict(a.split("=", 1) for a in args.adversary)
+    if not args.aggregate_only:
+        run_cells(args.env, args.agents or AGENTS[args.env], threat, budgets, args.attacks.split(","),
+                  episodes=args.episodes, seed=args.seed, out=out, adversaries=adversaries)
+    aggregate(args.env, out, threat, load_avg=os.getloadavg()[0])
+    print((out / "table.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
