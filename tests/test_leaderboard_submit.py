@@ -1,0 +1,135 @@
+"""Submitting through the safe path: cells in the resource-limited child, hostile files, committed entries.
+
+The full protocol is minutes per entry, so the default run checks its pieces with known answers: a clean cell
+through the sandbox reproduces a committed entry's clean returns exactly (seed lists are prefix-stable), hostile
+payloads write no marker, and every committed entry validates. ``expensive``: a whole quick submit + verify.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import pickle
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from robust_rl.cli import main
+from robust_rl.leaderboard import find_entries, load_entry
+from robust_rl.leaderboard.submit import compare_entries, run_protocol_cell
+
+ROOT = Path(__file__).resolve().parents[1]
+BOARD = ROOT / "results" / "leaderboard"
+ZOO_LLC = ROOT / "robust_rl" / "agents" / "zoo" / "ppo-LunarLanderContinuous-v3" / "model.zip"
+LLC_ENTRY = BOARD / "LunarLanderContinuous-v3__action-l2l2-h5" / "ppo-LunarLanderContinuous-v3.json"
+
+
+class _Payload:
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):  # unpickling this creates the marker file
+        return (open, (str(self.marker), "w"))
+
+
+def _clean_cell(model: Path, episodes: int, **over) -> dict:
+    return {"cell": "clean", "kind": "clean", "model": str(model), "env_id": "LunarLanderContinuous-v3",
+            "algo": "ppo", "name": "t", "obs_norm": None, "quick": True, "protocol_version": "1",
+            "episodes": episodes, "seed": 0, **over}
+
+
+def _rewrite(src: Path, dest: Path, **members: bytes) -> Path:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
+        for item in zin.infolist():
+            zout.writestr(item, members.get(item.filename, zin.read(item.filename)))
+    return dest
+
+
+def test_every_committed_entry_validates() -> None:
+    found = find_entries(BOARD)
+    assert found, "the board has entries"
+    for path, e in found:
+        assert path == BOARD / e["track"] / f"{e['name']}.json"
+        assert "/work/" not in path.read_text() and "/tmp/" not in path.read_text()
+
+
+def test_clean_cell_in_the_sandbox_reproduces_the_committed_entry(tmp_path: Path) -> None:
+    entry = load_entry(LLC_ENTRY)
+    n = 2
+    run_protocol_cell(_clean_cell(ZOO_LLC, n), str(tmp_path))
+    res = json.loads((tmp_path / "cells" / "clean.json").read_text())["result"]
+    assert res["seeds"] == entry["seeds"]["clean"][:n]
+    assert res["returns"] == entry["clean"]["returns"][:n]  # bit for bit
+
+
+def test_payload_in_data_is_never_run(tmp_path: Path) -> None:
+    marker = tmp_path / "PWNED"
+    with zipfile.ZipFile(ZOO_LLC) as z:
+        data = json.loads(z.read("data"))
+    blob = base64.b64encode(pickle.dumps(_Payload(marker))).decode()
+    data["policy_class"] = {":type:": "<class 'abc.ABCMeta'>", ":serialized:": blob}
+    data["lr_schedule"] = {":type:": "<class 'function'>", ":serialized:": blob}
+    hostile = _rewrite(ZOO_LLC, tmp_path / "hostile.zip", data=json.dumps(data).encode())
+    run_protocol_cell(_clean_cell(hostile, 1), str(tmp_path))
+    clean = json.loads((tmp_path / "cells" / "clean.json").read_text())["result"]
+    entry = load_entry(LLC_ENTRY)
+    assert clean["returns"] == entry["clean"]["returns"][:1]  # loaded from plain JSON + weights alone
+    assert not marker.exists()
+
+
+def test_payload_in_policy_pth_is_refused_exit_2(tmp_path: Path, capsys) -> None:
+    marker = tmp_path / "PWNED"
+    hostile = _rewrite(ZOO_LLC, tmp_path / "hostile.zip", **{"policy.pth": pickle.dumps(_Payload(marker))})
+    code = main(["leaderboard", "submit", str(hostile), "--env", "LunarLanderContinuous-v3", "--algo", "ppo",
+                 "--name", "hostile", "--quick", "--out", str(tmp_path / "board"),
+                 "--work-dir", str(tmp_path / "work")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "weights_only" in err[0]
+    assert not marker.exists() and not (tmp_path / "board").exists()
+
+
+def test_cli_bad_inputs_exit_2(tmp_path: Path, capsys) -> None:
+    assert main(["leaderboard", "submit", str(tmp_path / "none.zip"), "--env", "Hopper-v5", "--algo", "ppo",
+                 "--name", "x"]) == 2
+    assert "no model file" in capsys.readouterr().err
+    assert main(["leaderboard", "submit", str(ZOO_LLC), "--env", "Pendulum-v1", "--algo", "ppo", "--name", "x"]) == 2
+    assert "no normalisation constants for env 'Pendulum-v1'" in capsys.readouterr().err
+    assert main(["leaderboard", "submit", str(ZOO_LLC), "--env", "Hopper-v5", "--algo", "ppo",
+                 "--name", "../escape"]) == 2
+    assert "entry name" in capsys.readouterr().err
+
+
+def test_cli_verify_check_only_list_and_build(tmp_path: Path, capsys) -> None:
+    assert main(["leaderboard", "verify", str(LLC_ENTRY), "--check-only"]) == 0
+    assert main(["leaderboard", "list", "--markdown", "--root", str(BOARD)]) == 0
+    out = capsys.readouterr().out
+    assert "ppo-LunarLanderContinuous-v3" in out and "quick (unranked)" in out
+    assert main(["leaderboard", "build", "--out", str(tmp_path / "site"), "--root", str(BOARD)]) == 0
+    assert (tmp_path / "site" / "index.html").is_file()
+
+
+def test_compare_entries_exact_and_float_noise() -> None:
+    e = load_entry(LLC_ENTRY)
+    assert compare_entries(e, json.loads(json.dumps(e)))["identical"]
+    moved = json.loads(json.dumps(e))
+    moved["clean"]["returns"][0] *= 1 + 1e-12
+    r = compare_entries(e, moved)
+    assert not r["identical"] and r["within_1e-9"] and r["differences"][0][0] == "clean/returns/0"
+    moved["clean"]["returns"][0] += 1.0
+    assert not compare_entries(e, moved)["within_1e-9"]
+
+
+@pytest.mark.expensive
+def test_quick_submit_then_verify_reproduces(tmp_path: Path) -> None:
+    threat = tmp_path / "tiny.yaml"
+    threat.write_text("name: tiny\nspatial: l2\ntemporal: l2\nhorizon: 5\nrelative: false\n"
+                      "budgets:\n  LunarLanderContinuous-v3: [1.0]\nsuite:\n  random: {}\n")
+    args = ["leaderboard", "submit", str(ZOO_LLC), "--env", "LunarLanderContinuous-v3", "--algo", "ppo",
+            "--name", "t", "--quick", "--threat", str(threat), "--out", str(tmp_path / "board"),
+            "--work-dir", str(tmp_path / "w")]
+    assert main(args) == 0
+    path = tmp_path / "board" / "LunarLanderContinuous-v3__tiny" / "t.json"
+    e = load_entry(path)
+    assert e["quick"] and set(e["budgets"][0]["attacks"]) == {"random", "learned"}
+    assert main(["leaderboard", "verify", str(path), "--model", str(ZOO_LLC)]) == 0
