@@ -14,13 +14,15 @@ horizon: 5
 relative: false
 step_budget: window
 budgets:
-  Hopper-v5: [0.05, 0.1, 0.25, 0.5, 1.0]
+  Hopper-v5: [0.05, 0.1, 0.25, 0.5]
   Walker2d-v5: [0.1, 0.25, 0.5, 1.0]
   HalfCheetah-v5: [0.1, 0.25, 0.5, 1.0]
   BipedalWalker-v3: [0.5, 1.0, 2.0, 4.0]
-  LunarLanderContinuous-v3: [0.25, 0.5, 1.0, 2.0]
+  LunarLanderContinuous-v3: [0.5, 1.0, 1.5, 2.0, 3.0]
 suite:
   random: {}
   mas: {steps: 25, step_size: 3.0}
   las: {steps: 25, step_size: 3.0}
-  universal: {period: 1, population: 24, iterations: 4, fit_episodes: 2, fit_max_steps: 400}
+  universal: {period: 1, population: 16, iterations: 3, fit_episodes: 2}   # full episodes in the fit
+  plan: {candidates: 8, iterations: 2}
+  learned: {}
