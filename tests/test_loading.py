@@ -372,3 +372,32 @@ def test_plain_gym_env_of_a_folder_agent_has_its_pipeline(tmp_path):
         assert np.array_equal(obs, ref_obs)
         obs, ref_obs = env.step(a)[0], ref.step(a)[0]
     assert victim.vecnormalize_path is None and victim.normalizer is None  # normalize: false -> no statistics
+
+
+def test_statistics_are_used_when_no_config_says_otherwise(zoo_run, tmp_path):
+    run = tmp_path / f"{ENV}_4"
+    shutil.copytree(zoo_run, run)
+    (run / ENV / "config.yml").unlink()  # args.yml alone: the statistics beside it are still applied
+    victim = load_agent(run)
+    assert victim.vecnormalize_path == run / ENV / "vecnormalize.pkl"
+    assert _returns(victim) == _returns(load_agent(zoo_run))
+
+
+def test_fuzz_random_byte_corruption_never_escapes_as_another_error(tiny_models, tmp_path):
+    """Seeded random corruption of a model zip: each either loads or raises a one-line ValueError."""
+    raw = bytearray(Path(tiny_models("ppo", ENV)).read_bytes())
+    rng = np.random.default_rng(11)
+    outcomes = {"loaded": 0, "ValueError": 0}
+    for i in range(40):
+        blob = bytearray(raw)
+        for pos in rng.integers(0, len(blob), size=int(rng.integers(1, 6))):
+            blob[pos] = int(rng.integers(0, 256))
+        path = tmp_path / f"flip-{i}.zip"
+        path.write_bytes(bytes(blob))
+        try:
+            load_agent(path, "ppo")
+            outcomes["loaded"] += 1
+        except ValueError as exc:
+            assert len(str(exc).splitlines()) == 1
+            outcomes["ValueError"] += 1
+    assert outcomes["ValueError"] > 0 and sum(outcomes.values()) == 40

@@ -191,6 +191,12 @@ def _read_config(config: Path | None, args: Path | None, env_kwargs_file: Path |
             "config": where}
 
 
+def _stats_without_config(cfg: dict, config: Path, stats: Path) -> None:
+    """No config.yml to say whether it normalised, but statistics lie there: use them (never drop them)."""
+    if not config.is_file() and cfg["normalize"] is None and stats.is_file():
+        cfg["normalize"] = {"norm_obs": True, "norm_reward": False}
+
+
 def _zoo_run(folder: Path, model: Path | None, best: bool) -> AgentFolder | None:
     """``folder`` as an rl-zoo run folder (``<EnvId>_<N>/``), or None if it is not one."""
     candidates = [d for d in folder.iterdir() if d.is_dir() and ((d / "config.yml").is_file()
@@ -209,6 +215,7 @@ def _zoo_run(folder: Path, model: Path | None, best: bool) -> AgentFolder | None
             raise ValueError(f"rl-zoo run folder {str(folder)!r} has no {model.name}"
                              + ("" if best else "; pass best=True / --best for best_model.zip"))
     cfg = _read_config(params / "config.yml", params / "args.yml", params / "env_kwargs.yml")
+    _stats_without_config(cfg, params / "config.yml", params / "vecnormalize.pkl")
     algo = cfg["algo"] or (folder.parent.name if folder.parent.name in ALGO_NAMES else None)
     return AgentFolder(kind="rl-zoo", model=model, algo=algo, env_id=cfg["env_id"] or params.name,
                        env_kwargs=cfg["env_kwargs"], normalize=cfg["normalize"], stats=params / "vecnormalize.pkl",
@@ -233,6 +240,7 @@ def _hub(folder: Path, model: Path | None) -> AgentFolder | None:
                              "pass the model file itself")
         model = zips[0]
     cfg = _read_config(folder / "config.yml", folder / "args.yml", folder / "env_kwargs.yml")
+    _stats_without_config(cfg, folder / "config.yml", folder / "vec_normalize.pkl")
     algo, env = _hub_name(model.stem)
     return AgentFolder(kind="hub", model=model, algo=cfg["algo"] or algo, env_id=cfg["env_id"] or env,
                        env_kwargs=cfg["env_kwargs"], normalize=cfg["normalize"], stats=folder / "vec_normalize.pkl",
