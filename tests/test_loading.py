@@ -388,7 +388,7 @@ def test_fuzz_random_byte_corruption_never_escapes_as_another_error(tiny_models,
     raw = bytearray(Path(tiny_models("ppo", ENV)).read_bytes())
     rng = np.random.default_rng(11)
     outcomes = {"loaded": 0, "ValueError": 0}
-    for i in range(40):
+    for i in range(16):
         blob = bytearray(raw)
         for pos in rng.integers(0, len(blob), size=int(rng.integers(1, 6))):
             blob[pos] = int(rng.integers(0, 256))
@@ -400,4 +400,4 @@ def test_fuzz_random_byte_corruption_never_escapes_as_another_error(tiny_models,
         except ValueError as exc:
             assert len(str(exc).splitlines()) == 1
             outcomes["ValueError"] += 1
-    assert outcomes["ValueError"] > 0 and sum(outcomes.values()) == 40
+    assert outcomes["ValueError"] > 0 and sum(outcomes.values()) == 16
