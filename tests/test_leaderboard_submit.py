@@ -133,3 +133,14 @@ def test_quick_submit_then_verify_reproduces(tmp_path: Path) -> None:
     e = load_entry(path)
     assert e["quick"] and set(e["budgets"][0]["attacks"]) == {"random", "learned"}
     assert main(["leaderboard", "verify", str(path), "--model", str(ZOO_LLC)]) == 0
+
+
+@pytest.mark.expensive
+def test_ray_backend_runs_the_same_cell(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    from robust_rl.eval.sweep import _Bars, _run_ray
+
+    cell = _clean_cell(ZOO_LLC, 2)
+    _run_ray([cell], tmp_path, 1, _Bars(False, 1, 0, 0), None, fn=run_protocol_cell)
+    res = json.loads((tmp_path / "cells" / "clean.json").read_text())["result"]
+    assert res["returns"] == load_entry(LLC_ENTRY)["clean"]["returns"][:2]
