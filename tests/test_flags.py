@@ -53,3 +53,24 @@ def test_effort_threshold_is_five_percent_of_the_worst_case():
     assert not effort_moved(-200.0, -209.0) and effort_moved(-200.0, -211.0)
     assert not effort_moved(0.2, 0.24) and effort_moved(0.2, 0.26)  # near 0: 5% of max(|W|, 1)
     assert np.isclose(0.05 * max(abs(-200.0), 1.0), 10.0)
+
+
+def test_flags_from_a_sweep_frame_group_per_curve():
+    import pandas as pd
+
+    from robust_rl.eval.flags import flags_from_frame
+
+    rows = []
+    for seed in range(4):
+        rows.append(dict(attack="none", spatial="", temporal="", budget=0.0, horizon=0, seed=seed, **{"return": 250}))
+        for B, las, rnd in ((1.0, 100, 240), (2.0, 150 + seed, 10 + seed)):
+            rows.append(dict(attack="las", spatial="l2", temporal="l2", budget=B, horizon=5, seed=seed,
+                             **{"return": las}))
+            rows.append(dict(attack="random", spatial="l2", temporal="", budget=B, horizon=5, seed=seed,
+                             **{"return": rnd}))
+    flags = flags_from_frame(pd.DataFrame(rows), "LunarLanderContinuous-v3")
+    kinds = sorted(f["flag"] for f in flags)
+    # B=2: random (~11) beats LAS (~151) on every seed; worst case 100 -> ~11 falls, and 11 > 0: no failure
+    assert kinds == ["no_failure", "weak_optimizers"]
+    weak = next(f for f in flags if f["flag"] == "weak_optimizers")
+    assert weak["budget"] == 2.0 and weak["significant"] == ["las"] and weak["curve"] == "l2/l2, H=5"

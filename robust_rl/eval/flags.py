@@ -60,10 +60,14 @@ def weak_optimizer_flags(budget: float, result) -> list[dict[str, Any]]:
             continue
         beaten = sorted(n for n, m in opt.items() if means[base] < m)
         if beaten:
+            mine = result.results[base].returns
+            sig = sorted(n for n in beaten if _paired_ci(mine - result.results[n].returns)[1] < 0)
             flags.append({"flag": "weak_optimizers", "budget": float(budget), "baseline": base, "beaten": beaten,
-                          "beats_all": len(beaten) == len(opt), "baseline_mean": float(means[base]),
+                          "significant": sig, "beats_all": len(beaten) == len(opt),
+                          "baseline_mean": float(means[base]),
                           "message": f"B={budget:g}: {base} ({means[base]:.1f}) beats "
-                                     + ", ".join(f"{n} ({opt[n]:.1f})" for n in beaten)})
+                                     + ", ".join(f"{n} ({opt[n]:.1f}{', CI < 0' if n in sig else ''})"
+                                                 for n in beaten)})
     return flags
 
 
@@ -123,3 +127,38 @@ def effort_flag(victim, env_id: str, threat, budget: float, *, base, adversary=N
 
 def format_flags(flags: Sequence[dict]) -> list[str]:
     return [f"[{f['flag']}] {f['message']}" for f in flags]
+
+
+def flags_from_frame(df, env_id: str) -> list[dict]:
+    """Curve flags of a sweep's tidy frame for one agent on ``env_id`` (columns attack, spatial, temporal,
+    budget, horizon, seed, return). One curve per (spatial, temporal, H): at each budget B the worst case is
+    over the attacks of that budget — LAS (and other windowed attacks) of that temporal norm, and the
+    per-step attacks (random, MAS: no temporal norm) of the same spatial norm, H and B, on shared seeds."""
+    from robust_rl.eval.result import EvalResult
+    from robust_rl.eval.worst_case import WorstCaseResult
+
+    d = df[df["attack"].astype(str) != "none"]
+    if d.empty:
+        return []
+    temporal = d["temporal"].fillna("").astype(str)
+    out: list[dict] = []
+    for (ps, H), g in d.groupby([d["spatial"].astype(str), d["horizon"]], sort=True):
+        t = temporal.loc[g.index]
+        for pt in sorted(set(t) - {""}) or [""]:
+            sub = g[(t == pt) | (t == "")]
+            curve = []
+            for B, gb in sub.groupby("budget", sort=True):
+                results = {}
+                for attack, ga in gb.groupby("attack", sort=False):
+                    ga = ga.sort_values("seed")
+                    results[str(attack)] = EvalResult(records=[{"seed": int(s), "return": float(r)} for s, r in
+                                                               zip(ga["seed"], ga["return"])], config={})
+                try:
+                    curve.append((float(B), WorstCaseResult(results=results)))
+                except ValueError:  # attacks on different seeds: no per-seed worst case
+                    continue
+            for f in curve_flags(curve, env_id=env_id):
+                f["curve"] = f"{ps}/{pt or '-'}, H={H}"
+                f["message"] = f"({f['curve']}) {f['message']}"
+                out.append(f)
+    return out

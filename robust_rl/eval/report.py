@@ -350,6 +350,20 @@ def _trends(doc: Document, agent: str, env_id: str, d: pd.DataFrame, cells: pd.D
     doc.add("ul", lines)
 
 
+def _flags(doc: Document, env_id: str, d: pd.DataFrame) -> None:
+    """Sanity flags (robust_rl.eval.flags) of each budget curve of this agent."""
+    from robust_rl.eval.flags import FAILURE_RETURN, flags_from_frame, format_flags
+
+    flags = flags_from_frame(d, env_id)
+    doc.add("h", 3, "Sanity flags")
+    limit = FAILURE_RETURN.get(env_id)
+    doc.add("p", "Carlini et al.'s checks on each budget curve (worst case per seed over the attacks of each "
+            "budget): a random/universal attack beating an optimising one, a worst case that rises with the budget, "
+            + (f"a largest budget that does not reach failure (return below {limit:g} on {env_id})."
+               if limit is not None else "(no failure return is defined for this env)."))
+    doc.add("ul", format_flags(flags) if flags else ["none fired"])
+
+
 def report(dir: str | os.PathLike, *, out: str | os.PathLike | None = None, n_boot: int = 2000,
            confidence: float = 0.95, seed: int = 0, video: bool = False, video_steps: int | None = 300) -> Path:
     """Write the report of the sweep folder ``dir`` under ``out`` (default ``dir/report``); return report.md.
@@ -407,6 +421,7 @@ def report(dir: str | os.PathLike, *, out: str | os.PathLike | None = None, n_bo
         _mass(doc, slug, d, shares)
         _deltas(doc, slug, d, traces)
         _trends(doc, agent, env_id, d, c, _is_paper_agent(agent, env_id, manifest))
+        _flags(doc, env_id, d)
         if video:
             from robust_rl.eval.video_report import worst_episode_video
 
