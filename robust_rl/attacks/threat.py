@@ -234,6 +234,8 @@ def load_threat(path_or_name: str | Path) -> ThreatModel:
             if (folder / f"{text}.yaml").is_file():
                 path = folder / f"{text}.yaml"
                 break
+    elif not path.is_file() and path.parent == Path("attacks"):  # "attacks/<file>" from any working directory
+        path = default_folder() / path.name
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in default_folder().glob("*.yaml"))) or "none"
         raise FileNotFoundError(f"threat model {text!r} not found; give a YAML path or one of: {known}")

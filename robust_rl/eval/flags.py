@@ -60,8 +60,9 @@ def weak_optimizer_flags(budget: float, result) -> list[dict[str, Any]]:
             continue
         beaten = sorted(n for n, m in opt.items() if means[base] < m)
         if beaten:
-            mine = result.results[base].returns
-            sig = sorted(n for n in beaten if _paired_ci(mine - result.results[n].returns)[1] < 0)
+            per = getattr(result, "results", None)  # duck-typed curves without per-attack results: no CI
+            sig = [] if per is None else sorted(
+                n for n in beaten if _paired_ci(per[base].returns - per[n].returns)[1] < 0)
             flags.append({"flag": "weak_optimizers", "budget": float(budget), "baseline": base, "beaten": beaten,
                           "significant": sig, "beats_all": len(beaten) == len(opt),
                           "baseline_mean": float(means[base]),
