@@ -45,7 +45,7 @@ def track_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "rank": rank, "name": e["name"], "algo": e["algo"], "quick": e["quick"],
             "json": f"entries/{e['track']}/{e['name']}.json",
             "clean": e["clean"]["mean"], "clean_text": _fmt(e["clean"]["mean"]),
-            "clean_ci": "[{} , {}]".format(*(_fmt(v) for v in e["clean"]["ci95"])),
+            "clean_ci": "[{}, {}]".format(*(_fmt(v) for v in e["clean"]["ci95"])),
             "auc": auc["mean"], "auc_text": _fmt(auc["mean"], 3),
             "auc_ci": "[{}, {}]".format(*(_fmt(v, 3) for v in auc["ci95"])),
             "worst": [{"budget": b["budget"], "value": b["worst"]["mean"], "text": _fmt(b["worst"]["mean"])}
