@@ -33,6 +33,25 @@ AGENTS = {"Hopper-v5": ["zoo:ppo-Hopper-v5"], "Walker2d-v5": ["zoo:ppo-Walker2d-
           "HalfCheetah-v5": ["zoo:ppo-HalfCheetah-v5"], "BipedalWalker-v3": ["zoo:ppo-BipedalWalker-v3"],
           "LunarLanderContinuous-v3": ["zoo:ppo-LunarLanderContinuous-v3", "zoo:ddqn-LunarLanderContinuous-v3"]}
 ATTACKS = ("las", "universal", "plan", "learned")
+#: Why each env's grid (attacks/action-l2l2-h5.yaml) is what it is: quick probes, before this table.
+GRID_NOTES = {
+    "Hopper-v5": "LAS (10 episodes, ATTACKS.md): 3510 nominal, 1029 at B = 0.25, 650 at 0.5. Universal probes "
+                 "(3 episodes; CEM 16 x 3 on 2 training episodes capped at 400 steps): 3502 at B = 0.02, 3484 at "
+                 "0.05; at 0.5 a constant δ on the third joint gives 369 (5 episodes, CEM 24 x 4). So 0.05 barely "
+                 "hurts and 0.5 destroys under both attacks; 0.1 and 0.25 sit between.",
+    "Walker2d-v5": "LAS (5-10 episodes, ATTACKS.md): 4914 nominal, 3983 / 1076 / 522 at B = 0.25 / 0.5 / 1; a "
+                   "constant δ gave 317 at 0.5 (issue 9). The constant δ is stronger than LAS, so the grid adds 0.1 "
+                   "below 0.25.",
+    "HalfCheetah-v5": "LAS (5 episodes, ATTACKS.md): 6099 nominal, 5762 / 4171 / 428 at B = 0.25 / 0.5 / 1; a "
+                      "constant δ gave 2808 at 0.5 (issue 9). Grid 0.1 (expected to barely hurt) to 1 (destroys).",
+    "BipedalWalker-v3": "LAS probe (3 episodes, seed 0): 302 nominal, 299 at B = 0.5, 223 at 1, 36 at 2, -41 at 4. "
+                        "0.5 barely hurts, 4 reaches failure (below 0).",
+    "LunarLanderContinuous-v3": "PPO: LAS unhurt up to B = 1 and 128 at 2 (ATTACKS.md); universal probes (3 episodes, "
+                                "CEM 16 x 3 on 2 full training episodes): 248 at 0.5, 272 at 1, -343 at 2. DDQN LAS "
+                                "probe (3 episodes): 290 nominal, 285 at 0.5, 201 at 1, 123 at 2. So 0.5-1 barely "
+                                "hurts, 1.5 catches the transition, 2 destroys the PPO agent and 3 is there for DDQN "
+                                "to reach failure (below 0).",
+}
 STATE_DEPENDENT = ("plan", "learned")
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -175,8 +194,35 @@ def aggregate(env_id: str, out: Path, threat, load_avg: float | None = None) -> 
         summary["agents"][agent] = entry
     summary["load_average"] = load_avg
     atomic_json(out / "summary.json", summary)
-    (out / "table.md").write_text(markdown(summary))
+    table = markdown(summary)
+    (out / "table.md").write_text(table)
+    (out / "README.md").write_text(readme(env_id, threat, summary, table))
     return summary
+
+
+def readme(env_id: str, threat, summary: dict, table: str) -> str:
+    grid = ", ".join(f"{b:g}" for b in threat.budgets_for(env_id))
+    walls = [row["attacks"][a]["wall_s"] for e in summary["agents"].values() for row in e["budgets"]
+             for a in row["attacks"] if row["attacks"][a].get("wall_s")]
+    return "\n".join([
+        f"# Attack strength on {env_id}", "",
+        f"Threat model `attacks/{threat.name}.yaml`: {threat.spatial} spatial, {threat.temporal} temporal, windows of "
+        f"H = {threat.horizon} steps, absolute budgets. Every attack is held to the same windows (per window the "
+        f"{threat.temporal} norm of the per-step {threat.spatial} norms is at most B).", "",
+        f"**Budget grid** ({grid}): {GRID_NOTES.get(env_id, '')}", "",
+        "Each cell: full episodes, deterministic nominal actions, the same episode seeds for every attack "
+        "(`episode_seeds(0, n)`). The universal perturbation is fitted against this agent at this budget by CEM "
+        "on 2 training episodes whose seeds are disjoint from the evaluation seeds (recorded in each cell's "
+        "config); plan is E's PlanAttack (candidates 8, iterations 2, tail H, seeded with the universal pattern); "
+        "learned is F's adversary, where one was trained for the agent. A missing entry (–) was not run by the "
+        "deadline.", "",
+        "Reproduce / resume: `nice -n 10 python benchmarks/attack_strength.py --env " + env_id + "` "
+        "(then `--aggregate-only` to rebuild the tables).", "",
+        table, "",
+        f"Files: `cells/*.json` (one EvalResult per cell), `results.csv` (tidy, one row per episode), "
+        f"`summary.json`. Evaluation wall time per cell {min(walls):.0f}-{max(walls):.0f} s on the shared 2-core "
+        f"machine (load average {summary['load_average']:.0f} at aggregation): timings here are not benchmarks."
+        if walls else "", ""])
 
 
 def _ci(d: dict | None) -> str:
