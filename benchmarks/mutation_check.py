@@ -29,6 +29,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
+VECNORM_TESTS = ["tests/test_obs_normalization.py", "tests/test_victims.py",
+                 "tests/test_zoo.py::test_agent_loads_by_name_and_replays_its_card_exactly[ppo-Hopper-v5]"]
+
 # name, what it breaks, file, exact text, replacement, test files to run
 MUTANTS = [
     ("proj-l1-threshold", "ℓ1 ball projection: soft threshold divided by ρ + 1 instead of ρ",
@@ -84,12 +87,12 @@ MUTANTS = [
      "robust_rl/agents/victims.py",
      "return np.clip((obs - self.mean) / self.std, -self.clip_obs, self.clip_obs).astype(np.float32)",
      "return np.clip(obs / self.std, -self.clip_obs, self.clip_obs).astype(np.float32)",
-     ["tests/test_victims.py", "tests/test_zoo.py"]),
+     VECNORM_TESTS),
     ("vecnormalize-eps-outside", "VecNormalize application: ε added outside the square root (sqrt(var) + ε)",
      "robust_rl/agents/victims.py",
      "self.std = np.sqrt(np.asarray(var, dtype=np.float64) + epsilon)",
      "self.std = np.sqrt(np.asarray(var, dtype=np.float64)) + epsilon",
-     ["tests/test_victims.py", "tests/test_zoo.py"]),
+     VECNORM_TESTS),
 ]
 
 
@@ -117,6 +120,15 @@ def _pytest(copy: Path, tests: list[str], timeout: float) -> tuple[int, list[str
     failed = sorted(set(re.findall(r"^(?:FAILED|ERROR) (\S+)", out, flags=re.M)))
     summary = next((ln for ln in reversed(out.strip().splitlines()) if " in " in ln), "")
     return code, failed, time.time() - t0, summary
+
+
+def _grouped(node_ids: list[str]) -> str:
+    """'test_a (3 params), test_b' from pytest node ids."""
+    counts: dict[str, int] = {}
+    for node in node_ids:
+        func = node.split("::")[-1].split("[")[0]
+        counts[func] = counts.get(func, 0) + 1
+    return ", ".join(f"`{f}`" + (f" ({n} cases)" if n > 1 else "") for f, n in counts.items()) or "none"
 
 
 def main(argv=None) -> int:
@@ -151,18 +163,17 @@ def main(argv=None) -> int:
             path.write_text(text.replace(old, new))
             code, failed, secs, summary = _pytest(copy, tests, args.timeout)
             shutil.rmtree(copy, ignore_errors=True)
-            caught = code != 0 and baselines[key]["passed"]
+            caught_by = [f for f in failed if f not in baselines[key]["failed"]]  # new failures only
+            caught = bool(caught_by) or (code != 0 and baselines[key]["passed"])
             rows.append({"mutant": name, "what": what, "file": rel, "tests_run": tests, "caught": caught,
-                         "caught_by": [f for f in failed if f not in baselines[key]["failed"]],
+                         "caught_by": caught_by,
                          "seconds": round(secs, 1), "summary": summary})
             print(f"{name}: {'CAUGHT' if caught else 'NOT CAUGHT'} by {len(rows[-1]['caught_by'])} tests "
                   f"({secs:.0f} s)", flush=True)
     print("\n| mutant | what it breaks | caught | caught by (tests failing) |\n|---|---|---|---|")
     for r in rows:
-        shown = ", ".join(f"`{f.split('::')[-1]}`" for f in r["caught_by"][:3])
-        more = f" (+{len(r['caught_by']) - 3} more)" if len(r["caught_by"]) > 3 else ""
         print(f"| `{r['mutant']}` | {r['what']} | {'yes' if r['caught'] else '**no**'} | "
-              f"{len(r['caught_by'])}: {shown}{more} |")
+              f"{_grouped(r['caught_by'])} |")
     if not args.only:
         result = {"mutants": rows, "baselines": list(baselines.values()),
                   "all_caught": all(r["caught"] for r in rows), "source": "worktree" if args.worktree else "HEAD",
