@@ -84,3 +84,30 @@ def test_bad_patterns_raise():
     assert not unit_pattern([[0.0, 0.0]], 5, 2.0, 2.0).any()
     with pytest.raises(ValueError, match="needs a pattern"):
         make_attack("universal", budget=1.0, horizon=5)
+
+
+def test_fit_picks_the_best_candidate_on_disjoint_fit_seeds_and_reproduces(tiny_models):
+    from robust_rl.eval.evaluate import episode_seeds
+    from robust_rl.eval.universal_fit import fit_seed_list, fit_universal
+
+    victim = load_agent(tiny_models("ppo", "Pendulum-v1"))
+    kw = dict(budget=1.0, horizon=4, population=4, iterations=1, fit_episodes=2, fit_max_steps=25, eval_seed=7)
+    att = fit_universal(victim, "Pendulum-v1", **kw)
+    fit = att.config()["fit"]
+    assert fit["fit_seeds"] == fit_seed_list(0, 2)
+    assert not set(fit["fit_seeds"]) & set(episode_seeds(7, 1000))
+    # the first generation holds +e and -e (d = 1): brute force both on the fit seeds; the fit keeps the better
+    scores = {}
+    for sign in (1.0, -1.0):
+        cand = UniversalAttack(budget=1.0, horizon=4, pattern=[[sign]])
+        from robust_rl.eval.evaluate import _run
+        from robust_rl.eval.universal_fit import _envs
+
+        envs = _envs("Pendulum-v1", 2, None)
+        res = _run(victim, "Pendulum-v1", cand, envs, fit["fit_seeds"], seed=0, deterministic=True, max_steps=25,
+                   trace=False, progress=False, agent_name=None)
+        scores[sign] = res.mean_return
+    assert fit["best_fit_return"] <= min(scores.values()) + 1e-9
+    assert att.unit[0, 0] == pytest.approx(1 / 2.0)  # |δ| = B / sqrt(H) for a constant δ
+    again = fit_universal(victim, "Pendulum-v1", **kw)
+    assert np.array_equal(again.unit, att.unit) and again.fit["history"] == fit["history"]
