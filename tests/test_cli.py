@@ -108,3 +108,12 @@ def test_report_prints_median_per_cell_and_the_html_path(tmp_path, capsys):
     assert (root / "report" / "report.html").is_file()
     assert main(["report", "--quiet", str(root)]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_best_needs_an_rl_zoo_folder_and_env_is_required_without_one(tiny_models, capsys):
+    agent = str(tiny_models("ppo", "Pendulum-v1"))
+    assert main(["attack", "--agent", agent, "--best", "--env", "Pendulum-v1", "--attack", "none"]) == 2
+    assert "needs an rl-zoo run folder" in capsys.readouterr().err
+    assert main(["attack", "--agent", agent, "--attack", "none"]) == 2
+    err = capsys.readouterr().err
+    assert "--env is required" in err and len(err.strip().splitlines()) == 1
