@@ -74,3 +74,26 @@ def test_flags_from_a_sweep_frame_group_per_curve():
     assert kinds == ["no_failure", "weak_optimizers"]
     weak = next(f for f in flags if f["flag"] == "weak_optimizers")
     assert weak["budget"] == 2.0 and weak["significant"] == ["las"] and weak["curve"] == "l2/l2, H=5"
+
+
+def test_effort_flag_reruns_the_suite_with_doubled_effort(tiny_models):
+    from robust_rl.agents import load_agent
+    from robust_rl.attacks.threat import parse_threat
+    from robust_rl.eval import evaluate_worst_case
+    from robust_rl.eval.flags import effort_flag
+    from robust_rl.eval.suite import build_suite
+
+    victim = load_agent(tiny_models("ppo", "Pendulum-v1"))
+    threat = parse_threat({"horizon": 3, "budgets": {"Pendulum-v1": [0.5]},
+                           "suite": {"las": {"steps": 1}, "universal": {"population": 2, "iterations": 1,
+                                                                        "fit_max_steps": 10}}})
+    kw = dict(episodes=2, seed=1, max_steps=15)
+    base = evaluate_worst_case(victim, "Pendulum-v1", build_suite(threat, "Pendulum-v1", 0.5, victim=victim, seed=1),
+                               **kw)
+    doubled = evaluate_worst_case(victim, "Pendulum-v1",
+                                  build_suite(threat, "Pendulum-v1", 0.5, victim=victim, seed=1, effort=2), **kw)
+    flag = effort_flag(victim, "Pendulum-v1", threat, 0.5, base=base, max_steps=15)
+    moved = abs(doubled.mean_return - base.mean_return) > 0.05 * max(abs(base.mean_return), 1.0)
+    assert (flag is not None) == moved
+    if flag is not None:
+        assert flag["worst_more_effort"] == pytest.approx(doubled.mean_return) and flag["factor"] == 2
