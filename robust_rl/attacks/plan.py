@@ -20,11 +20,16 @@ constant directions, and LAS's plan plus noise). ``iterations − 1`` CEM rounds
 ``elite_frac`` best candidates so far and draw ``candidates`` more. The best candidate ever scored wins, so
 its J is never above any seeded candidate's; its first δ is executed, and the planner re-plans next step.
 
-Options (defaults): candidates K = 8 random draws per round, iterations = 2 rounds, tail = H steps after
-the window, elite_frac = 0.25, noise = 0.3 (initial CEM spread, a fraction of the per-step budget
-B / H^{1/p_t}), bootstrap = True (use the critic when there is one), value_scale / gamma (override the
-critic's reward scale and discount). The LAS options (steps, step_size, …) configure the LAS candidate.
-Cost per real step: about (3 + K · iterations) · L virtual env steps plus one LAS step.
+Options (defaults): candidates K = 4 random draws per round, iterations = 1 round (each further round is a CEM
+refit), tail = H steps after the window, elite_frac = 0.25, noise = 0.3 (spread of the noisy LAS candidates
+and floor of the CEM spread, a fraction of the per-step budget B / H^{1/p_t}), bootstrap = True (use the
+critic when there is one), value_scale / gamma (override the critic's reward scale and discount). The LAS
+options (steps, step_size, …) configure the LAS candidate. Across real steps the previous plan, shifted,
+carries the search on (a receding-horizon warm start), which is why one round suffices by default: on zoo
+PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5), K = 8 with 2 rounds scored the same as K = 4 with 1 round
+(benchmarks/results/plan_cost_hopper.json) at 2.4× the cost.
+Cost per real step: about (2 + K · iterations) · L virtual env steps (+ 1 with ``universal``) plus one LAS
+step; defaults ≈ 50 on Hopper, ~30× a nominal step there.
 """
 
 from __future__ import annotations
@@ -92,8 +97,8 @@ class PlanAttack(LAS):
 
     name = "plan"
 
-    def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, candidates: int = 8,
-                 iterations: int = 2, tail: int | None = None, elite_frac: float = 0.25, noise: float = 0.3,
+    def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, candidates: int = 4,
+                 iterations: int = 1, tail: int | None = None, elite_frac: float = 0.25, noise: float = 0.3,
                  bootstrap: bool = True, value_scale: float | None = None, gamma: float | None = None,
                  universal=None, relative: bool = False, start_step: int = 0, seed: int | None = 0, **las_options):
         super().__init__(budget=budget, horizon=horizon, spatial_p=spatial_p, temporal_p=temporal_p,

@@ -32,9 +32,9 @@ def add_parser(sub) -> None:
     a.add_argument("--steps", type=positive_int, default=None, help="gradient steps K per attacked state")
     a.add_argument("--step-size", type=number, default=None, help="gradient step size eta")
     a.add_argument("--candidates", type=positive_int, default=None,
-                   help="--attack plan: random candidate sequences per CEM round (default 8)")
+                   help="--attack plan: random candidate sequences per CEM round (default 4)")
     a.add_argument("--iterations", type=positive_int, default=None,
-                   help="--attack plan: CEM rounds per real step (default 2)")
+                   help="--attack plan: CEM rounds per real step (default 1)")
     a.add_argument("--tail", type=int, default=None,
                    help="--attack plan: rollout steps after the window, the pattern continued (default H)")
     a.add_argument("--adversary", default=None, metavar="PATH",
