@@ -176,7 +176,7 @@ def test_report_embeds_the_worst_attacked_episode(tiny_models, tmp_path):
     out = sweep(grid, tmp_path / "sweep", progress=False)
     md = report(out, video=True, video_steps=6).read_text()
     gif = out / "report" / "figures" / "worst_episode_tiny__LunarLanderContinuous-v3.gif"
-    assert f"](figures/{gif.name})" in md and len(imageio.mimread(gif)) == 7
+    assert f"](figures/{gif.name})" in md and len(imageio.mimread(gif)) == 4  # 7 frames, every 2nd kept
     assert "data:image/gif;base64," in (out / "report" / "report.html").read_text()
     meta = json.loads((out / "videos" / "worst_tiny__LunarLanderContinuous-v3.json").read_text())
     df = pd.read_csv(out / "results.csv")

@@ -38,6 +38,8 @@ from robust_rl.eval import _frames
 __all__ = ["Film", "VideoResult", "film_attack", "headless_gl", "record_attack_video", "write_video"]
 
 FORMATS = ("mp4", "gif")
+GIF_COLOURS = 64
+PAN_AT, PAN_LEAD = 0.25, 0.15  # recentre a MuJoCo camera when its body is this far off (x camera distance)
 _DIM_NAMES = {"LunarLanderContinuous": ("main engine", "side engines"), "Pendulum": ("torque",),
               "BipedalWalker": ("hip 1", "knee 1", "hip 2", "knee 2"), "MountainCarContinuous": ("force",)}
 
@@ -92,10 +94,14 @@ class _Filming:
         self.spec = getattr(env, "spec", None)
         self.shape: tuple[int, int] | None = None
         self.frames: list[np.ndarray] = []
+        self._centre = True
 
     def _viewer(self):
-        """MuJoCo's off-screen viewer (started on first use), without shadows and reflections; None for others."""
-        renderer = getattr(getattr(self.env, "unwrapped", None), "mujoco_renderer", None)
+        """MuJoCo's off-screen viewer (started on first use), without shadows and reflections, its camera over the
+        body that the env's camera config tracks (gymnasium renders with a free camera, so a walker would leave
+        the picture); None for other envs."""
+        base = getattr(self.env, "unwrapped", None)
+        renderer = getattr(base, "mujoco_renderer", None)
         if renderer is None or not hasattr(renderer, "_get_viewer"):
             return None
         viewer = renderer._get_viewer("rgb_array")
@@ -104,6 +110,15 @@ class _Filming:
 
             viewer.scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             viewer.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        body = int(viewer.cam.trackbodyid)
+        if body >= 0:  # pan after it in steps: between pans the floor stands still (small GIFs, steady picture)
+            where = base.data.subtree_com[body][:2]
+            gap = where - viewer.cam.lookat[:2]
+            if self._centre:  # the first frame of an episode: on the body
+                viewer.cam.lookat[:2] = where
+            elif np.abs(gap).max() > PAN_AT * viewer.cam.distance:
+                viewer.cam.lookat[:2] = where + PAN_LEAD * viewer.cam.distance * np.sign(gap)
+        self._centre = False
         return viewer
 
     def _grab(self) -> None:
@@ -127,7 +142,7 @@ class _Filming:
 
     def reset(self, *, seed=None, options=None):
         out = self.env.reset(seed=seed, options=options)
-        self.frames = []
+        self.frames, self._centre = [], True
         self._grab()
         return out
 
@@ -193,7 +208,7 @@ def _jsonable(value):
 
 
 def _status(t: int, length: int, ret: float) -> str:
-    return f"t={t}  return {ret:.1f}" + ("  (ended)" if t >= length and length > 0 else "")
+    return f"t={t}  R={ret:.1f}" + (" end" if t >= length and length > 0 else "")
 
 
 def _trace_arrays(result, d: int) -> tuple[np.ndarray, np.ndarray]:
@@ -296,14 +311,16 @@ def write_video(frames: np.ndarray, path: str | os.PathLike, *, fps: float = 30.
 
 
 def _write_gif(frames: np.ndarray, path: Path, *, duration_ms: int) -> None:
-    """One 255-colour palette for the whole GIF (from the first, middle and last frames, plus the bar colours),
-    no dithering: 5-10x faster than a palette per frame, and frames that differ only where the scene moves."""
+    """One palette of ``GIF_COLOURS`` for the whole GIF (from the first, middle and last frames, plus the bar
+    colours), no dithering: 5-10x faster than a palette per frame, frames that differ only where the scene moves,
+    and a third smaller than 255 colours (the MP4 has the full colours)."""
     from PIL import Image
 
     colors = np.stack([_frames.POS_COLOR, _frames.NEG_COLOR, _frames.BG, _frames.AXIS, _frames.SEP_COLOR])
     swatch = np.broadcast_to(np.resize(colors.repeat(8, 0), (frames.shape[2], 3))[None], (8, frames.shape[2], 3))
     sample = np.concatenate([frames[0], frames[len(frames) // 2], frames[-1], swatch], 0)
-    palette = Image.fromarray(np.ascontiguousarray(sample)).quantize(colors=255, method=Image.Quantize.FASTOCTREE)
+    palette = Image.fromarray(np.ascontiguousarray(sample)).quantize(colors=GIF_COLOURS,
+                                                                     method=Image.Quantize.FASTOCTREE)
     images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
     images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=duration_ms, loop=0)
 

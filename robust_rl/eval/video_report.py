@@ -37,9 +37,10 @@ def _cached(meta_path: Path, want: dict[str, Any]) -> bool:
 
 
 def worst_episode_video(doc, slug: str, d: pd.DataFrame, manifest: dict[str, Any], sweep_dir: str | Path, *,
-                        max_steps: int | None = 300, size: int = 160, fps: float = 30.0) -> None:
+                        max_steps: int | None = 300, size: int = 160, fps: float = 30.0, gif_every: int = 2) -> None:
     """Add to ``doc`` a section with the GIF of the worst attacked episode among the rows ``d`` (one agent on
-    one env); ``max_steps`` caps the filmed episode (None: the whole episode), ``size`` the rows of each half."""
+    one env); ``max_steps`` caps the filmed episode (None: the whole episode), ``size`` the rows of each half,
+    ``gif_every`` keeps every k-th frame in the GIF (the report embeds it; the MP4 beside it has every frame)."""
     from robust_rl.eval.video import _imageio, _jsonable, record_attack_video
 
     doc.add("h", 3, "Worst attacked episode")
@@ -70,7 +71,8 @@ def worst_episode_video(doc, slug: str, d: pd.DataFrame, manifest: dict[str, Any
     attack = _attack(cell)
     stem = f"worst_{slug}"
     out = Path(sweep_dir) / "videos"
-    want = json.loads(json.dumps({"episode_seed": seed, "max_steps": cap, "size": size, "agent": cell["agent"],
+    want = json.loads(json.dumps({"episode_seed": seed, "max_steps": cap, "size": size, "gif_every": gif_every,
+                                  "agent": cell["agent"],
                                   "attack": attack.config(), "deterministic": bool(cell["deterministic"])},
                                  default=_jsonable))
     if not _cached(out / f"{stem}.json", want):
@@ -82,7 +84,7 @@ def worst_episode_video(doc, slug: str, d: pd.DataFrame, manifest: dict[str, Any
             doc.add("note", f"No video: agent `{cell['agent_path']}` could not be loaded ({e}).")
             return
         record_attack_video(victim, cell["env_id"], attack, seed=int(cell["seed"]), episode=episode,
-                            out_dir=out, max_steps=cap, fps=fps, size=size, formats=("gif", "mp4"),
+                            out_dir=out, max_steps=cap, fps=fps, size=size, formats=("gif", "mp4"), gif_every=gif_every,
                             deterministic=bool(cell["deterministic"]), agent_name=cell["agent"], stem=stem)
     meta = json.loads((out / f"{stem}.json").read_text())
     nominal = d[(d["attack"] == "none") & (d["seed"] == seed)]["return"]
