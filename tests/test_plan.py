@@ -175,3 +175,17 @@ def test_universal_of_the_wrong_width_is_refused():
     attack = PlanAttack(budget=1.0, universal=np.zeros((3, 2)))
     with pytest.raises(ValueError, match="action dims"):
         attack.reset(1, gym.spaces.Box(-1, 1, (3,)))
+
+
+def test_naf_critic_is_its_value_head_in_env_reward_units():
+    import torch
+
+    from robust_rl.attacks.plan import _critic
+
+    victim = load_agent("zoo:ddqn-LunarLanderContinuous-v3")
+    value, gamma = _critic(victim, None, None)
+    obs = make_env("LunarLanderContinuous-v3", snapshot="replay").reset(seed=0)[0][None]
+    with torch.no_grad():
+        raw = victim.policy.naf_terms(victim.obs_tensor(obs))[0].item()
+    assert value(obs)[0] == pytest.approx(raw / victim.model.reward_scale, rel=1e-6)
+    assert gamma == victim.model.gamma
