@@ -312,6 +312,10 @@ def test_mujoco_snapshots_are_values():
         assert first.time == t0 and first.elapsed_steps == 0
         restore(env, first)
         _identical(_rollout(env, planned), reference)
+        import pickle
+
+        restore(env, pickle.loads(pickle.dumps(first)))  # a pickled snapshot carries its own mjData
+        _identical(_rollout(env, planned), reference)
     finally:
         env.close()
 
