@@ -38,6 +38,7 @@ ADVERSARY_KEYS = {
     "eval_freq": "RobustEvalCallback period in steps (default 50000)",
     "eval_episodes": "episodes per robust evaluation (default 5)",
     "best_metric": "robust metric that picks best_model.zip: worst | mean | <attack name> (default worst)",
+    "atla": "learned without an adversary: alternating training options (robust_rl.train.alternating)",
 }
 
 
@@ -157,5 +158,7 @@ def find_adversary(env) -> AdversarialActionVecEnv | None:
 
 
 def wrap_adversary(venv, cfg: dict[str, Any], *, seed: int = 0) -> AdversarialActionVecEnv:
-    return AdversarialActionVecEnv(venv, build_attack(cfg, seed=seed), prob=float(cfg.get("prob", 1.0)),
-                                   seed=seed)
+    from robust_rl.train.alternating import is_alternating, population_for
+
+    attack = population_for(cfg, seed=seed) if is_alternating(cfg) else build_attack(cfg, seed=seed)
+    return AdversarialActionVecEnv(venv, attack, prob=float(cfg.get("prob", 1.0)), seed=seed)

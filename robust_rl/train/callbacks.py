@@ -232,6 +232,10 @@ class RobustEvalCallback(BaseCallback):
 def adversary_callbacks(cfg: dict[str, Any], *, env_id: str, seed: int, run_dir=None) -> list:
     """The callbacks of an adversary config: ``AdversarialTrainingCallback`` (schedule, ``adv/*``) and
     ``RobustEvalCallback`` (``robust/*``, best model by the robust metric)."""
+    from robust_rl.train.alternating import alternating_callbacks, is_alternating
+
+    if is_alternating(cfg):  # 'learned' with no adversary given: train one in alternation (ATLA)
+        return alternating_callbacks(cfg, env_id=env_id, seed=seed, run_dir=run_dir)
     callbacks = [AdversarialTrainingCallback(
         prob=float(cfg.get("prob", 1.0)), warmup_steps=int(cfg.get("warmup_steps", 0)),
         curriculum_steps=int(cfg.get("curriculum_steps", 0)), curriculum_start=float(cfg.get("curriculum_start", 0.25)),
