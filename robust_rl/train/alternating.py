@@ -174,6 +174,9 @@ class AlternatingCallback(AdversarialTrainingCallback):
             self.run_phase()
         else:
             self._restore(state)
+        # The env reset (and drew members) before the learned/universal members existed: draw again now,
+        # before any step of the run was taken.
+        self.pop.episode_start(np.arange(self.pop.n_envs))
 
     def _build_adversary(self) -> None:
         import torch
