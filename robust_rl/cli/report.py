@@ -36,8 +36,11 @@ def print_summary(out: Path) -> None:
 
     cells = pd.read_csv(out / "tables" / "cells.csv", keep_default_na=False)
     several = cells[["agent", "env_id"]].drop_duplicates().shape[0] > 1
-    table = Table(title="Median return per cell", caption=f"{int(cells['n'].max())} episodes a cell; "
-                  "Δ = mean attacked − nominal return over the same seeds")
+    caption = f"{int(cells['n'].max())} episodes a cell; Δ = mean attacked − nominal return over the same seeds"
+    per_step = cells[cells["attack"].isin(["random", "mas"])]
+    if len(per_step) and (per_step["step_budget"] != per_step["budget"]).any():
+        caption += "; random/MAS spend b = B/H per step"
+    table = Table(title="Median return per cell", caption=caption)
     for col in (["agent"] if several else []) + ["attack", "B", "H", "median", "IQR", "Δ mean"]:
         table.add_column(col, justify="left" if col in ("agent", "attack") else "right")
     order = {"none": 0, "random": 1, "mas": 2, "las": 3}
