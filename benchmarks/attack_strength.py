@@ -189,7 +189,9 @@ def aggregate(env_id: str, out: Path, threat, load_avg: float | None = None) -> 
             row["worst"] = {"mean": wc.mean_return, "ci95": list(wc.ci95()), "wins": wc.wins()}
             curve.append((B, wc))
             entry["budgets"].append(row)
-        entry["flags"] = curve_flags(curve, env_id=env_id)
+        top = max(threat.budgets_for(env_id))  # a partial curve says nothing about failure at the top of the grid
+        entry["flags"] = [f for f in curve_flags(curve, env_id=env_id)
+                          if f["flag"] != "no_failure" or f["budget"] == top]
         entry["flag_lines"] = format_flags(entry["flags"])
         summary["agents"][agent] = entry
     summary["load_average"] = load_avg
