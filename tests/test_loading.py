@@ -156,6 +156,7 @@ def test_zoo_folder_applies_its_normalisation(zoo_run, tmp_path):
     without = _returns(load_agent(lone))
     assert abs(np.mean(with_stats) - np.mean(without)) > 1.0
     assert load_agent(zoo_run / f"{ENV}.zip").vecnormalize_path == victim.vecnormalize_path  # plain zip inside
+    assert load_agent(zoo_run / ENV).path == victim.path  # its <EnvId>/ folder names the same run
 
 
 def test_zoo_folder_best_model(zoo_run, tmp_path):

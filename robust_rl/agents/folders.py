@@ -252,6 +252,9 @@ def inspect_agent(path: str | Path, *, best: bool = False) -> AgentFolder | None
     model that lies in neither layout."""
     path = Path(path)
     if path.is_dir():
+        if (path.parent / f"{path.name}.zip").is_file() and ((path / "config.yml").is_file()
+                                                              or (path / "args.yml").is_file()):
+            path = path.parent  # the run folder's <EnvId>/ itself: read it as its run folder
         found = _zoo_run(path, None, best) or _hub(path, None)
         if found is None and best:
             raise ValueError(f"best=True / --best needs an rl-zoo run folder; {str(path)!r} is not one")
