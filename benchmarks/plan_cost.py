@@ -26,6 +26,7 @@ import torch
 
 from robust_rl.agents import load_agent
 from robust_rl.attacks import make_attack
+from robust_rl.attacks.universal import UniversalAttack
 from robust_rl.eval import evaluate
 
 
@@ -84,18 +85,26 @@ def strength(args, victim) -> dict:
     configs = {"las": ("las", {}), "plan": ("plan", {})}
     for text in args.plan:
         configs[f"plan ({text})"] = ("plan", _parse_plan(text))
+    if args.universal:  # a fitted universal pattern: the universal attack itself, and plan seeded with it
+        unit = [[float(x) for x in row.split(",")] for row in args.universal.split(";")]
+        configs["universal"] = ("universal", {"pattern": unit})
+        pattern = UniversalAttack(budget=args.budget, horizon=args.horizon, pattern=unit).pattern
+        configs["plan (universal-seeded)"] = ("plan", {"universal": pattern})
     for key, (name, opts) in configs.items():
+        if key in args.skip:
+            continue
         t0 = time.perf_counter()
         result = evaluate(victim, args.env, _attack(name, args.budget, args.horizon, opts), episodes=args.episodes,
                           seed=args.seed, n_envs=1)
         out[key] = {"returns": [round(r["return"], 1) for r in result.records],
                     "lengths": [r["length"] for r in result.records], "mean": result.mean_return,
                     "max_window_norm": max(r["max_window_norm"] for r in result.records),
-                    "wall_s": round(time.perf_counter() - t0, 1), "options": opts}
+                    "wall_s": round(time.perf_counter() - t0, 1),
+                    "options": {k: np.asarray(v).tolist() for k, v in opts.items()}}
         print(key, out[key], flush=True)
-    las = np.array(out["las"]["returns"])
+    las = np.array(out["las"]["returns"]) if "las" in out else None
     for key in out:
-        if key != "las":
+        if key != "las" and las is not None:
             diff = np.array(out[key]["returns"]) - las
             out[key]["paired_diff_vs_las"] = {"mean": float(diff.mean()), "wins": int((diff < 0).sum()),
                                               "episodes": len(diff)}
@@ -112,6 +121,10 @@ def main() -> None:
     parser.add_argument("--strength", action="store_true")
     parser.add_argument("--plan", action="append", default=[], metavar="K=V,...",
                         help="an extra plan variant, e.g. candidates=16,iterations=3,tail=10 (repeatable)")
+    parser.add_argument("--universal", default=None, metavar="U",
+                        help="strength: a universal pattern 'u1,u2;...' (unit, as UniversalAttack takes it, e.g. "
+                        "from a fitted cell's config): also run universal and plan seeded with it")
+    parser.add_argument("--skip", action="append", default=[], help="strength: skip this config (e.g. plan)")
     parser.add_argument("--max-steps", type=int, default=100, help="cost: steps per timed episode")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--episodes", type=int, default=5)
