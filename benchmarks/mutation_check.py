@@ -30,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 VECNORM_TESTS = ["tests/test_obs_normalization.py", "tests/test_victims.py",
-                 "tests/test_zoo.py::test_agent_loads_by_name_and_replays_its_card_exactly[ppo-Hopper-v5]"]
+                 "tests/test_zoo.py::test_agent_loads_by_name_and_replays_its_card[ppo-Hopper-v5]"]
 
 # name, what it breaks, file, exact text, replacement, test files to run
 MUTANTS = [

@@ -33,16 +33,50 @@ def test_card_matches_files_and_target(name):
     assert card["command"] and card["recipe_file"]
 
 
-@pytest.mark.parametrize("name", NAMES)
+REPLAY_EPISODES = 16  # the card's first batch: evaluate() ran its 100 episodes 16 at a time
+# Default run: the LunarLander agents (short episodes) and one MuJoCo agent; the rest are `expensive`.
+CHEAP = {"ppo-LunarLanderContinuous-v3", "ppo-las-LunarLanderContinuous-v3", "ddqn-LunarLanderContinuous-v3",
+         "ddqn-las-LunarLanderContinuous-v3", "ppo-Hopper-v5"}
+
+
+def _replay(victim, card, *, torch_forward: bool, n_envs: int = 16):
+    if torch_forward:
+        victim._fast = None  # SB3's torch forward pass instead of the numpy twin
+    result = evaluate(victim, card["env_id"], None, episodes=REPLAY_EPISODES, seed=card["eval_seed"],
+                      n_envs=n_envs)
+    return result.returns, np.array([r["length"] for r in result.records])
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=() if n in CHEAP else pytest.mark.expensive)
+                                  for n in NAMES])
 def test_agent_loads_by_name_and_replays_its_card(name):
+    """The card's first 16 episodes, replayed with the card's batch layout (16 envs stepped together).
+
+    float32 matrix products round differently for other batch sizes (HalfCheetah's first episode moves by 70
+    with one env instead of 16), so a replay is exact only while its batch is the card's. All 16 episodes
+    run in the card's batch until the first one ends; after that the card's run refills the slot and this
+    one does not. So: episodes that end first (all of them where episodes have a fixed length) reproduce the
+    card to its last stored digit (3 decimals), with the forward pass the card was evaluated with (torch, or
+    the numpy twin for cards written after it). The rest agree within the spread that a change of batch
+    layout alone causes, measured here by replaying the same episodes 8 at a time."""
     card = json.loads((ZOO_DIR / name / "card.json").read_text())
     victim = load_agent(f"zoo:{name}")
     assert victim.algo == card["algo"]
-    result = evaluate(victim, card["env_id"], None, episodes=3, seed=card["eval_seed"])
-    # Same seeds as the card's first three episodes; bit-equality is not portable across CPUs (BLAS kernels),
-    # so compare within the spread the card measured.
-    expected = np.array(card["returns"][:3])
-    assert np.abs(result.returns - expected).max() <= max(3 * card["std_return"], 1e-6) + 1.0
+    expected = np.array(card["returns"][:REPLAY_EPISODES])
+    has_numpy = getattr(victim, "_fast", None) is not None
+
+    def exact(returns):
+        return np.round(returns, 3) == expected
+
+    got, lengths = _replay(victim, card, torch_forward=not has_numpy)
+    if has_numpy and not exact(got).all():
+        got, lengths = _replay(victim, card, torch_forward=True)
+    same_batch = lengths == lengths.min()
+    assert exact(got)[same_batch].all(), (name, (got - expected)[same_batch])
+    if not same_batch.all():
+        other_layout, _ = _replay(victim, card, torch_forward=victim._fast is None, n_envs=8)
+        tol = np.abs(other_layout - got).max() + 1e-3
+        assert np.abs(got - expected).max() <= tol, (name, got - expected, tol)
 
 
 def test_list_zoo_cards_have_the_table_fields():
