@@ -44,6 +44,7 @@ RUNNER_KEYS = {
     "adversary": "in-loop adversary (see robust_rl.train.adversarial)",
     "max_cpu_s": "stop training after this many CPU seconds of the training process (--cpu-budget)",
     "init_from": "start from this model (path or zoo:NAME): fine-tuning, e.g. hardening a vanilla agent",
+    "prev_action": "append the last executed action to the observation (memory; robust_rl.envs.prev_action)",
 }
 
 ACTIVATIONS = {"relu": "ReLU", "tanh": "Tanh", "elu": "ELU", "leaky_relu": "LeakyReLU", "gelu": "GELU",

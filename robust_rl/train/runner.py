@@ -56,9 +56,10 @@ def _normalize_kwargs(value: Any) -> dict[str, Any] | None:
 
 
 def build_vec_env(env_id: str, *, n_envs: int, seed: int, env_kwargs: dict | None = None,
-                  vec_env: str = "dummy", exact: bool = False):
+                  vec_env: str = "dummy", exact: bool = False, prev_action: bool = False):
     """SB3 VecEnv of ``n_envs`` monitored envs. ``exact=True`` builds them with ``robust_rl.envs.make_env``
-    (exact snapshots, needed by a LAS adversary in the loop)."""
+    (exact snapshots, needed by a LAS adversary in the loop). ``prev_action=True`` appends the last executed
+    action to the observation (``robust_rl.envs.prev_action.PrevActionEnv``)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -68,14 +69,18 @@ def build_vec_env(env_id: str, *, n_envs: int, seed: int, env_kwargs: dict | Non
     if vec_env not in ("dummy", "subproc"):
         raise RecipeError(f"vec_env: expected 'dummy' or 'subproc', got {vec_env!r}")
     cls = SubprocVecEnv if vec_env == "subproc" else DummyVecEnv
+    wrap = None
+    if prev_action:
+        from robust_rl.envs.prev_action import PrevActionEnv as wrap
     if exact:
         from robust_rl.envs import make_env
 
         def factory(**kw):
             return make_env(env_id, **kw)
 
-        return make_vec_env(factory, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls)
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls)
+        return make_vec_env(factory, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls,
+                            wrapper_class=wrap)
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls, wrapper_class=wrap)
 
 
 class _Checkpointer:
@@ -242,8 +247,10 @@ def train(
 
     adv_cfg = runner.get("adversary")
     venv = build_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=runner.get("env_kwargs"),
-                         vec_env=runner.get("vec_env", "dummy"), exact=bool(adv_cfg))
-    eval_env = build_vec_env(env_id, n_envs=1, seed=seed + 10_000, env_kwargs=runner.get("env_kwargs"))
+                         vec_env=runner.get("vec_env", "dummy"), exact=bool(adv_cfg),
+                         prev_action=bool(runner.get("prev_action")))
+    eval_env = build_vec_env(env_id, n_envs=1, seed=seed + 10_000, env_kwargs=runner.get("env_kwargs"),
+                             prev_action=bool(runner.get("prev_action")))
     norm = _normalize_kwargs(runner.get("normalize"))
     checkpointer = _Checkpointer(run_dir)
     latest = checkpointer.latest()
