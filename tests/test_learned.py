@@ -31,7 +31,8 @@ def trained(victim, tmp_path_factory):
     out = tmp_path_factory.mktemp("adv") / "adv"
     return train_adversary(victim, ENV, budgets=(1.0, 2.0), timesteps=256, seed=3, out=out, n_envs=2,
                            init_candidates=3, init_episodes=1, init_max_steps=60, checkpoints=2,
-                           ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, victim_name="zoo:test")
+                           ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, victim_name="zoo:test",
+                           select_episodes=1)
 
 
 def _window_norms(deltas: np.ndarray, horizon: int, ps: float, pt: float) -> np.ndarray:
@@ -105,12 +106,26 @@ def test_card_and_checkpoints(trained):
     assert att.in_dim == card["observation"]["dim"] == 8 + 2 + 3
 
 
+def test_selection_keeps_the_best_checkpoint(trained):
+    card = json.loads((trained / "card.json").read_text())
+    sel = card["selection"]
+    scores = sel["victim_return_on_training_seeds"]
+    assert set(scores) == {c["path"] for c in card["checkpoints"]} >= {"checkpoints/step_0", "checkpoints/step_256"}
+    assert sel["chosen"] == min(scores, key=scores.get)
+    assert (trained / "adversary.zip").read_bytes() == (trained / sel["chosen"] / "adversary.zip").read_bytes()
+    step0 = LearnedAttack(adversary=trained / "checkpoints" / "step_0", budget=1.0)
+    x = np.random.default_rng(1).normal(size=(4, step0.in_dim)).astype(np.float32)
+    u0 = card["training"]["init_search"]["u"]
+    np.testing.assert_allclose(step0.policy_mean(x), np.broadcast_to(u0, (4, 2)), atol=1e-7)  # the constant δ
+
+
 def test_seeded_training_reproduces(victim, trained, tmp_path):
     from robust_rl.train.adversary import train_adversary
 
     again = train_adversary(victim, ENV, budgets=(1.0, 2.0), timesteps=256, seed=3, out=tmp_path / "b", n_envs=2,
                             init_candidates=3, init_episodes=1, init_max_steps=60, checkpoints=2,
-                            ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, victim_name="zoo:test")
+                            ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, victim_name="zoo:test",
+                            select_episodes=1)
     a, b = (LearnedAttack(adversary=p, budget=1.0) for p in (trained, again))
     for (wa, ba), (wb, bb) in zip(a._layers, b._layers):
         assert np.array_equal(wa, wb) and np.array_equal(ba, bb)

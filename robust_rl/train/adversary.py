@@ -16,8 +16,14 @@ Defaults (chosen for ≤ 20 CPU-minutes per victim on one thread):
   universal-perturbation strategy and only has to improve on it (a learned adversary can represent a
   constant δ; one that cannot beat it is undertrained).
 
+Selection (``select_episodes``, default 2): the saved adversary is the best of step 0, the checkpoints and
+the final policy, deterministic, on training episodes (``select_checkpoint``; the card's ``selection`` has
+every candidate's score). The card's curve is PPO's *stochastic* training return over the budget mixture
+(early rows are biased toward short episodes, the only ones finished by then): not the attack's strength.
+
 Seeds: PPO ``seed``; training episodes from ``training_seeds`` streams seed·1000 + i (env i) and the init
-search from stream seed·1000 + 999, all in [2^31, 2^32) — disjoint from evaluation seeds by construction.
+search from stream seed·1000 + 999, selection from seed·1000 + 998, all in [2^31, 2^32) — disjoint from
+evaluation seeds by construction.
 
 Card (``card.json``): kind, env_id, victim (name, algo, sha256), threat (spatial, temporal, horizon,
 per_step, relative, budgets, budget_conditioned, budget_scale, map), observation layout, policy, training
@@ -130,7 +136,7 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
                     init_episodes: int | None = None, init_max_steps: int | None = 400, checkpoints: int = 4,
                     command: str | None = None,
                     victim_name: str | None = None, ppo_kwargs: dict | None = None,
-                    policy_kwargs: dict | None = None) -> Path:
+                    policy_kwargs: dict | None = None, select_episodes: int = 2) -> Path:
     """Train a δ-adversary against ``victim`` (a Victim, or an agent spec for ``load_agent``) on ``env_id``.
 
     budgets: the window budget B, or several (budget-conditioned: one adversary for the whole grid).
@@ -237,4 +243,86 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     card["training"]["env_steps"] = int(model.num_timesteps)
     save_adversary(model, venv, out, card)
     venv.close()
+    if select_episodes:
+        add_selection(out, victim, episodes=select_episodes, seed=seed)
     return out
+
+
+def add_selection(out, victim, *, episodes: int = 2, seed: int = 0) -> dict[str, Any]:
+    """Make ``out``'s adversary the best of its checkpoints on training seeds (``select_checkpoint``): adds
+    the step-0 checkpoint (the constant-δ start: output weights zero, bias u0 — rebuilt from the final model
+    if missing) and the final policy as checkpoints, copies the chosen one to ``out``, records it in the card."""
+    import torch
+    from stable_baselines3 import PPO
+
+    out = Path(out)
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
+    card = json.loads((out / "card.json").read_text())
+    paths = {c["path"] for c in card["checkpoints"]}
+    steps = int(card["training"].get("env_steps", card["training"]["timesteps"]))
+    final = f"checkpoints/step_{steps}"
+    if final not in paths:
+        (out / final).mkdir(parents=True, exist_ok=True)
+        for name in ("adversary.zip", "obs_norm.npz"):
+            if (out / name).is_file():
+                shutil.copyfile(out / name, out / final / name)
+        _atomic_json(out / final / "card.json", {**card, "checkpoints": []})
+        card["checkpoints"].append({"timesteps": steps, "path": final})
+    u0 = (card["training"].get("init_search") or {}).get("u")
+    if "checkpoints/step_0" not in paths and u0 is not None:
+        model = PPO.load(out / "adversary.zip", device="cpu")
+        with torch.no_grad():
+            model.policy.action_net.weight.zero_()
+            model.policy.action_net.bias.copy_(torch.as_tensor(u0, dtype=torch.float32))
+        zero = out / "checkpoints" / "step_0"
+        zero.mkdir(parents=True, exist_ok=True)
+        model.save(zero / "adversary.zip")  # obs normalisation is irrelevant: the mean is the bias
+        _atomic_json(zero / "card.json", {**card, "checkpoints": [], "curve": [],
+                                          "training": {**card["training"], "timesteps": 0}})
+        card["checkpoints"].insert(0, {"timesteps": 0, "path": "checkpoints/step_0"})
+    card["selection"] = select_checkpoint(victim, card["env_id"], out, card, episodes=episodes, seed=seed)
+    best = out / card["selection"]["chosen"]
+    for name in ("adversary.zip", "obs_norm.npz"):
+        if (best / name).is_file():
+            shutil.copyfile(best / name, out / f"{name}.tmp")
+            os.replace(out / f"{name}.tmp", out / name)
+        elif name == "obs_norm.npz" and (out / name).is_file():
+            (out / name).unlink()
+    card["selection"]["wall_s"] = round(time.perf_counter() - t_wall, 1)
+    card["selection"]["cpu_s"] = round(time.process_time() - t_cpu, 1)
+    _atomic_json(out / "card.json", card)
+    return card
+
+
+def select_checkpoint(victim, env_id: str, out: Path, card: dict[str, Any], *, episodes: int = 2,
+                      seed: int = 0) -> dict[str, Any]:
+    """Pick the checkpoint (step 0 = the constant-δ start, ..., final) whose deterministic policy gives the
+    victim the lowest mean return on ``episodes`` training episodes per budget of the grid (seed stream
+    seed·1000 + 998, in [2^31, 2^32): never evaluation seeds). PPO's stochastic training return is not the
+    attack's strength, and it can drift below its start; this is SB3's best-model selection on training seeds."""
+    from robust_rl.attacks.learned import LearnedAttack
+
+    threat = card["threat"]
+    budgets = threat["budgets"]
+    seeds = training_seeds(seed * 1000 + 998, episodes * len(budgets))
+    env = AdversaryEnv(env_id, victim, budgets=budgets, horizon=threat["horizon"], spatial=threat["spatial"],
+                       temporal=threat["temporal"], per_step=threat["per_step"],
+                       conditioned=threat["budget_conditioned"], budget_scale=threat["budget_scale"])
+    scores = {}
+    for ck in card["checkpoints"]:
+        policy = LearnedAttack(adversary=out / ck["path"], budget=budgets[0], horizon=threat["horizon"],
+                               spatial_p=threat["spatial"], temporal_p=threat["temporal"],
+                               per_step=threat["per_step"])
+        total = 0.0
+        for i, s in enumerate(seeds):
+            x, _ = env.reset(options={"episode_seed": int(s), "budget": budgets[i % len(budgets)]})
+            done = False
+            while not done:
+                x, r, term, trunc, _ = env.step(np.clip(policy.policy_mean(x[None])[0], -1, 1))
+                total -= r
+                done = term or trunc
+        scores[ck["path"]] = round(total / len(seeds), 2)
+    env.close()
+    chosen = min(scores, key=scores.get)
+    return {"chosen": chosen, "victim_return_on_training_seeds": scores, "episodes_per_budget": episodes,
+            "seed_stream": seed * 1000 + 998, "deterministic_policy": True}
