@@ -66,12 +66,17 @@ def main() -> None:
         else:  # no per-rollout times: charge the whole run per rollout (an over-estimate)
             slope, fixed = card["training"]["wall_s"] / max(1, args.adv_timesteps // rollout), 0.0
         adv_full = fixed + slope * math.ceil(full_timesteps / rollout)
+        # CPU seconds of the child (single-threaded: what the wall time would be on an idle core)
+        adv_cpu = json.loads((work / "cells" / "adversary.json").read_text())["result"]["cpu_s"]
+        adv_cpu_full = adv_cpu * adv_full / max(card["training"]["wall_s"], 1e-9)
 
         clean = next(c for c in cells if c["kind"] == "clean")
         t0 = time.perf_counter()
         run_protocol_cell({**clean, "episodes": args.clean_episodes}, str(work))
         clean_measured = time.perf_counter() - t0
         clean_full = clean_measured * P.CLEAN_EPISODES / args.clean_episodes
+        clean_cpu = json.loads((work / "cells" / "clean.json").read_text())["result"]["cpu_s"]
+        clean_cpu_full = clean_cpu * P.CLEAN_EPISODES / args.clean_episodes
 
         budget_cells = [c for c in cells if c["kind"] == "budget"]
         measured = {}
@@ -81,11 +86,17 @@ def main() -> None:
             per_attack = {n: w * P.ATTACK_EPISODES / args.episodes for n, w in res["attack_wall_s"].items()}
             measured[c["budget"]] = {"suite_build_s": res["suite_wall_s"], "attack_eval_s_at_20": per_attack,
                                      "measured_cell_s": res["wall_s"],
-                                     "full_cell_s": res["suite_wall_s"] + sum(per_attack.values())}
+                                     "full_cell_s": res["suite_wall_s"] + sum(per_attack.values()),
+                                     "suite_cpu_s": res["suite_cpu_s"], "eval_cpu_s": res["cpu_s"] - res["suite_cpu_s"],
+                                     "full_cell_cpu_s": res["suite_cpu_s"] + (res["cpu_s"] - res["suite_cpu_s"])
+                                     * P.ATTACK_EPISODES / args.episodes}
     middle = len(budget_cells) - 2
     mean_cell = sum(m["full_cell_s"] for m in measured.values()) / len(measured)
     budgets_full = sum(m["full_cell_s"] for m in measured.values()) + middle * mean_cell
     total = adv_full + clean_full + budgets_full
+    mean_cpu = sum(m["full_cell_cpu_s"] for m in measured.values()) / len(measured)
+    budgets_cpu = sum(m["full_cell_cpu_s"] for m in measured.values()) + middle * mean_cpu
+    total_cpu = adv_cpu_full + clean_cpu_full + budgets_cpu
     out = {
         "env": args.env, "model": args.model, "protocol_version": P.PROTOCOL_VERSION,
         "full_entry": {"clean_episodes": P.CLEAN_EPISODES, "attack_episodes": P.ATTACK_EPISODES,
@@ -97,7 +108,11 @@ def main() -> None:
                      "budget_cells": {f"{b:g}": m for b, m in measured.items()}, "episodes": args.episodes},
         "estimate_s": {"adversary": round(adv_full, 1), "clean": round(clean_full, 1),
                        "budgets": round(budgets_full, 1), "total": round(total, 1)},
+        "estimate_cpu_s": {"adversary": round(adv_cpu_full, 1), "clean": round(clean_cpu_full, 1),
+                           "budgets": round(budgets_cpu, 1), "total": round(total_cpu, 1),
+                           "note": "child CPU time: the wall time on an idle core (every cell is single-threaded)"},
         "target_s": TARGET_S, "ratio_to_target": round(total / TARGET_S, 2),
+        "ratio_to_target_cpu": round(total_cpu / TARGET_S, 2),
         "benchmark_wall_s": round(time.perf_counter() - t_all, 1),
         "load_average_start": load_start, "load_average_end": list(os.getloadavg()), "cpus": os.cpu_count(),
     }

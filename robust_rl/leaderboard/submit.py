@@ -52,7 +52,7 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
 
     victim = load_untrusted(cell["model"], env_id=cell["env_id"], algo=cell["algo"], obs_norm=cell["obs_norm"],
                             name=cell["name"])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if cell["kind"] == "adversary":
         from robust_rl.train.adversary import train_adversary
 
@@ -60,27 +60,27 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
                               spatial=cell["spatial"], temporal=cell["temporal"], timesteps=cell["timesteps"],
                               seed=cell["seed"], out=cell["adversary"], victim_sha256=victim.model_sha256,
                               victim_name=cell["name"])
-        return {"adversary": str(out), "wall_s": time.perf_counter() - t0}
+        return {"adversary": str(out), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
     if cell["kind"] == "clean":
         from robust_rl.eval.evaluate import evaluate
 
         res = evaluate(victim, cell["env_id"], None, episodes=cell["episodes"], seed=cell["seed"], deterministic=True)
         return {"seeds": [r["seed"] for r in res.records], "returns": [float(r["return"]) for r in res.records],
-                "wall_s": time.perf_counter() - t0}
+                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
     from robust_rl.eval.suite import build_suite
     from robust_rl.eval.worst_case import evaluate_worst_case
 
     attacks = build_suite(cell["threat"], cell["env_id"], cell["budget"], victim=victim,
                           adversary=cell["adversary"], seed=cell["seed"], quick=cell["quick"],
                           attacks=tuple(cell["attacks"]))
-    t_suite = time.perf_counter() - t0
+    t_suite, c_suite = time.perf_counter() - t0, time.process_time() - c0
     wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
                              deterministic=True)
     return {"seeds": list(wc.seeds), "attacks": {n: [float(r["return"]) for r in res.records]
                                                  for n, res in wc.results.items()},
             "configs": {n: res.config.get("attack", {}) for n, res in wc.results.items()},
             "suite_wall_s": t_suite, "attack_wall_s": {n: res.config.get("wall_s") for n, res in wc.results.items()},
-            "wall_s": time.perf_counter() - t0}
+            "suite_cpu_s": c_suite, "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
 
 
 def run_protocol_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
