@@ -122,6 +122,7 @@ def test_las_video_files_decode_to_the_frame_count(tiny_models, tmp_path):
     assert meta["actuators"] == ["main engine", "side engines"] and meta["attack"]["attack"] == "las"
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # gymnasium's half-built viewer
 def test_bad_inputs_are_one_line_value_errors(tiny_models, tmp_path, monkeypatch):
     victim = _victim(tiny_models)
     with pytest.raises(ValueError, match="pass an attack"):
@@ -130,6 +131,10 @@ def test_bad_inputs_are_one_line_value_errors(tiny_models, tmp_path, monkeypatch
         record_attack_video(victim, LUNAR, make_attack("mas", budget=0.1), out_dir=tmp_path, formats=("avi",))
     with pytest.raises(ValueError, match=r"\.mp4 or \.gif"):
         write_video(np.zeros((2, 4, 4, 3), np.uint8), tmp_path / "x.webm")
+    hopper = _victim(tiny_models, "Hopper-v5")
+    monkeypatch.setenv("MUJOCO_GL", "nonsense")  # refused at the first render (or mujoco's import): one line
+    with pytest.raises(ValueError, match=r"cannot render Hopper-v5 headless \(MUJOCO_GL=nonsense\).*libegl1"):
+        film_attack(hopper, "Hopper-v5", make_attack("mas", budget=0.1), max_steps=2)
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
     with pytest.raises(ValueError, match="needs EGL or OSMesa"):

@@ -84,6 +84,14 @@ def _dim_names(env, env_id: str, d: int) -> list[str]:
     return list(names) if names is not None and len(names) == d else [str(i) for i in range(d)]
 
 
+def _render_error(env_id: str, backend: str | None, exc: BaseException) -> ValueError:
+    msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    fix = ("install EGL (libegl1) or OSMesa (libosmesa6) and set MUJOCO_GL=egl or osmesa" if backend
+           else "Box2D envs render with pygame: pip install 'gymnasium[box2d]'")
+    how = f"MUJOCO_GL={backend}" if backend else "render_mode='rgb_array'"
+    return ValueError(f"cannot render {env_id} headless ({how}): {msg}; {fix}")
+
+
 class _Filming:
     """The env as ``evaluate``'s loop sees it, plus one frame per reset and per step (resized on capture).
     Not an exact layer itself: ``robust_rl.envs.snapshot.exact_layer`` walks ``.env`` to the real one."""
@@ -130,10 +138,7 @@ class _Filming:
         except Exception as exc:  # the first render starts the GL / pygame machinery: say what to fix
             if self.frames or self.shape is not None:
                 raise
-            how = f"MUJOCO_GL={self.backend}" if self.backend else "render_mode='rgb_array'"
-            msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-            raise ValueError(f"cannot render {self.env_id} headless ({how}): {msg}; install EGL (libegl1) or "
-                             f"OSMesa (libosmesa6) and set MUJOCO_GL=egl or osmesa") from None
+            raise _render_error(self.env_id, self.backend, exc) from None
         if img is None:
             raise ValueError(f"{self.env_id} rendered nothing; it needs render_mode='rgb_array'")
         if self.shape is None:
@@ -237,6 +242,10 @@ def film_attack(victim, env_id: str, attack: Attack, *, seed: int = 0, episode: 
     backend = None
     if env_family(env_id) == "mujoco":
         backend = headless_gl()
+        try:
+            import mujoco  # noqa: F401  (its first import reads MUJOCO_GL)
+        except RuntimeError as exc:
+            raise _render_error(env_id, backend, exc) from None
         kwargs = {"width": int(size), "height": int(size), **kwargs}
     env = make_env(env_id, **kwargs)
     try:
