@@ -190,3 +190,17 @@ def test_report_embeds_the_worst_attacked_episode(tiny_models, tmp_path):
     stamp = kept.stat().st_mtime_ns
     report(out, video=True, video_steps=6)  # same cell, seed and settings: the filmed episode is reused
     assert kept.stat().st_mtime_ns == stamp
+
+
+
+def test_no_video_no_imports(tiny_models, monkeypatch):
+    """Without --video nothing of the video machinery is imported: with those modules made unimportable, an
+    attack runs as before."""
+    import sys
+
+    from robust_rl.cli import main
+
+    for name in ("imageio", "imageio.v2", "imageio_ffmpeg", "robust_rl.eval.video", "robust_rl.eval.video_report"):
+        monkeypatch.setitem(sys.modules, name, None)  # any import of these now raises ImportError
+    assert main(["attack", "--agent", str(tiny_models("ppo", LUNAR)), "--algo", "ppo", "--env", LUNAR, "--attack",
+                 "mas", "--budget", "0.5", "--episodes", "1", "--no-progress"]) == 0
