@@ -96,8 +96,8 @@ def worst_episode_video(doc, slug: str, d: pd.DataFrame, manifest: dict[str, Any
     elif abs(shown["return"] - float(row["return"])) <= 1e-6 * max(1.0, abs(float(row["return"]))):
         replay = "Filmed alone, the episode replays the sweep's return exactly."
     else:
-        replay = (f"Filmed alone it returns {shown['return']:.1f}: the sweep ran it in a batch, and the attack "
-                  "draws its random numbers per batch.")
+        replay = (f"Filmed alone it returns {shown['return']:.1f}: the sweep ran it in a batch, and random draws "
+                  "(LAS's random start, sampled actions) are made per batch.")
     name = f"worst_episode_{slug}.gif"
     doc.figs[name] = (out / f"{stem}.gif").read_bytes()
     doc.add("img", name, doc.figs[name],
