@@ -170,6 +170,9 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
     for a in attacks:
         if a not in ATTACK_NAMES:
             raise GridError(f"grid key 'attacks': unknown attack {a!r}; use {', '.join(ATTACK_NAMES)}")
+        if a == "universal":  # fitted per agent and budget: not a cell the sweep can build from options
+            raise GridError("grid key 'attacks': 'universal' is fitted per agent and budget; run it with "
+                            "`robust-rl attack --attack universal|worst` or benchmarks/attack_strength.py")
     spatial = [norm_name(v) for v in _list(raw.get("spatial", ["l2"]), "spatial", str, _check_norm)]
     temporal = [norm_name(v) for v in _list(raw.get("temporal", ["l2"]), "temporal", str, _check_norm)]
     if "linf" in temporal:
