@@ -33,7 +33,27 @@ def add_parser(sub) -> None:
     t.add_argument("--seed", type=int, default=0, help="training seed (episode seeds are disjoint from evaluation's)")
     t.add_argument("--out", required=True, help="output folder")
     t.add_argument("--no-progress", action="store_true")
-    a.set_defaults(func=run)
+    t.set_defaults(func=run)
+    s = asub.add_parser("select", help="make DIR's adversary the best of its checkpoints on training seeds "
+                        "(done by train; for folders trained before it)")
+    s.add_argument("--victim", required=True, help="the frozen agent the adversary was trained against")
+    s.add_argument("--algo", default=None)
+    s.add_argument("--out", required=True, help="the adversary folder")
+    s.add_argument("--episodes", type=positive_int, default=2, help="training episodes per budget (default 2)")
+    s.add_argument("--seed", type=int, default=0, help="the training seed")
+    s.set_defaults(func=run_select)
+
+
+def run_select(args) -> int:
+    from robust_rl.agents import load_agent
+    from robust_rl.attacks.learned import read_card
+    from robust_rl.train.adversary import add_selection
+
+    read_card(args.out)
+    card = add_selection(args.out, load_agent(args.victim, args.algo), episodes=args.episodes, seed=args.seed)
+    sel = card["selection"]
+    print(f"chose {sel['chosen']} (victim return on training seeds: {sel['victim_return_on_training_seeds']})")
+    return 0
 
 
 def _threat(args):
