@@ -185,7 +185,10 @@ def test_report_embeds_the_worst_attacked_episode(tiny_models, tmp_path):
     assert "data:image/gif;base64," in (out / "report" / "report.html").read_text()
     meta = json.loads((out / "videos" / "worst_tiny__LunarLanderContinuous-v3.json").read_text())
     df = pd.read_csv(out / "results.csv")
-    assert meta["episode_seed"] == int(df.loc[df["attack"] == "mas"].sort_values("return")["seed"].iloc[0])
+    worst = df.loc[df["attack"] == "mas"].sort_values("return").iloc[0]
+    assert meta["episode_seed"] == int(worst["seed"])
+    assert f"episode seed {int(worst['seed'])}: return {worst['return']:.1f} in the sweep" in md
+    assert f"The video shows its first 6 of {int(worst['length'])} steps." in md  # --video-steps 6 < 10
     kept = out / "videos" / "worst_tiny__LunarLanderContinuous-v3.json"
     stamp = kept.stat().st_mtime_ns
     report(out, video=True, video_steps=6)  # same cell, seed and settings: the filmed episode is reused
