@@ -26,7 +26,7 @@ submit sac-LunarLanderContinuous-v3 LunarLanderContinuous-v3 sac $A/sac-LunarLan
 submit ppo-Hopper-v5 Hopper-v5 ppo $Z/ppo-Hopper-v5/model.zip $S/ppo-Hopper-v5.npz
 submit ppo-las-Hopper-v5 Hopper-v5 ppo $Z/ppo-las-Hopper-v5/model.zip $S/ppo-las-Hopper-v5.npz
 submit ddqn-LunarLanderContinuous-v3 LunarLanderContinuous-v3 ddqn $Z/ddqn-LunarLanderContinuous-v3/model.zip
-[ -f $A/td3-LunarLanderContinuous-v3/model.zip ] || $PY $A/train_sb3.py td3 LunarLanderContinuous-v3 20000 0
+[ -f $A/td3-LunarLanderContinuous-v3/model.zip ] || $PY $A/train_sb3.py td3 LunarLanderContinuous-v3 10000 0
 submit td3-LunarLanderContinuous-v3 LunarLanderContinuous-v3 td3 $A/td3-LunarLanderContinuous-v3/model.zip
 submit ppo-las-LunarLanderContinuous-v3 LunarLanderContinuous-v3 ppo $Z/ppo-las-LunarLanderContinuous-v3/model.zip
 submit ddqn-las-LunarLanderContinuous-v3 LunarLanderContinuous-v3 ddqn $Z/ddqn-las-LunarLanderContinuous-v3/model.zip
