@@ -68,9 +68,12 @@ class _PopulationAttack(Attack):
         return self.budget * self.scale * self.units[c, j]
 
 
-def _envs(env_id: str, n: int, env_kwargs: dict | None):
+def _envs(env_id: str, n: int, env_kwargs: dict | None, victim=None):
     import gymnasium as gym
 
+    make = getattr(victim, "make_gym_env", None)  # the victim's env_kwargs and observation pipeline, if any
+    if make is not None:
+        return [make(env_id, **(env_kwargs or {})) for _ in range(n)]
     return [gym.make(env_id, **(env_kwargs or {})) for _ in range(n)]  # in-process: the fit needs no snapshots
 
 
@@ -81,7 +84,7 @@ def _score(victim, env_id, units, fit_seeds, *, budget, spatial_p, relative, max
 
     per = len(fit_seeds)
     seeds = [s for _ in range(len(units)) for s in fit_seeds]
-    envs = _envs(env_id, len(seeds), env_kwargs)
+    envs = _envs(env_id, len(seeds), env_kwargs, victim)
     try:
         victim.check_env(envs[0], env_id)
         attack = _PopulationAttack(budget=budget, units=units, per=per, spatial_p=spatial_p, relative=relative)
