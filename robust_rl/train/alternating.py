@@ -110,15 +110,21 @@ def population_for(cfg: dict[str, Any], *, seed: int = 0) -> PopulationAttack:
     return pop
 
 
-def frozen_victim(model):
-    """A victim over a deep copy of ``model``'s policy and a copy of its observation statistics (PPO/A2C)."""
+def frozen_victim(model, *, prev_action: bool = False):
+    """A victim over a deep copy of ``model``'s policy and a copy of its observation statistics (PPO/A2C).
+    ``prev_action``: the agent sees the last executed action (its envs get ``PrevActionEnv``)."""
     from robust_rl.agents.victims import GaussianPolicyVictim, ObsNormalizer
 
     vn = model.get_vec_normalize_env()
     normalizer = ObsNormalizer.from_vecnormalize(vn) if vn is not None and vn.norm_obs else None
     shim = SimpleNamespace(policy=copy.deepcopy(model.policy), action_space=model.action_space,
                            observation_space=model.observation_space)
-    return GaussianPolicyVictim(shim, algo="ppo", normalizer=normalizer, name="learner-frozen", fast=True)
+    victim = GaussianPolicyVictim(shim, algo="ppo", normalizer=normalizer, name="learner-frozen", fast=True)
+    if prev_action:
+        from robust_rl.envs.prev_action import PrevActionPipeline
+
+        victim.obs_pipeline = PrevActionPipeline()
+    return victim
 
 
 class AlternatingCallback(AdversarialTrainingCallback):
@@ -168,6 +174,9 @@ class AlternatingCallback(AdversarialTrainingCallback):
         if not isinstance(self.pop, PopulationAttack):
             raise ValueError("AlternatingCallback needs the PopulationAttack of population_for(cfg) in the loop")
         self.rollout_size = int(self.model.n_steps * self.model.n_envs)
+        from robust_rl.envs.prev_action import PrevActionEnv
+
+        self.prev_action = bool(self.model.get_env().env_is_wrapped(PrevActionEnv)[0])
         self._build_adversary()
         state = self._latest_phase()
         if state is None:
@@ -186,13 +195,13 @@ class AlternatingCallback(AdversarialTrainingCallback):
         from robust_rl.train.adversary import POLICY_DEFAULTS, PPO_DEFAULTS, constant_search
         from robust_rl.train.adversary_env import AdversaryEnv
 
-        victim = frozen_victim(self.model)
+        victim = self.frozen()
         kw = {"budgets": self.adv_budgets, "horizon": self.horizon, "spatial": self.spatial,
               "temporal": self.temporal, "conditioned": len(self.adv_budgets) > 1}
         base = self.seed * 1000 + 500
 
         def factory(i):
-            return lambda: AdversaryEnv(self.env_id, victim, seed=base + i, **kw)
+            return lambda: AdversaryEnv(victim.make_gym_env(self.env_id), victim, seed=base + i, **kw)
 
         n = int(self.opts["adversary_n_envs"])
         venv = DummyVecEnv([factory(i) for i in range(n)])
@@ -228,6 +237,9 @@ class AlternatingCallback(AdversarialTrainingCallback):
             self.card["training"]["init_search"] = init
         self._set_learned()
 
+    def frozen(self):
+        return frozen_victim(self.model, prev_action=self.prev_action)
+
     def _set_learned(self) -> None:
         w = self.opts["weights"]["learned"]
         self.pop.set_member("learned", LearnedAttack(
@@ -244,7 +256,7 @@ class AlternatingCallback(AdversarialTrainingCallback):
     def run_phase(self) -> None:
         """M adversary PPO iterations against a frozen copy of the current agent; then snapshot, refit the
         universal perturbation, save the phase."""
-        victim = frozen_victim(self.model)
+        victim = self.frozen()
         self.phase_victim = victim
         for env in self.adv_venv.venv.venv.envs:
             env.victim = victim
