@@ -21,15 +21,15 @@ constant directions, and LAS's plan plus noise). ``iterations − 1`` CEM rounds
 its J is never above any seeded candidate's; its first δ is executed, and the planner re-plans next step.
 
 Options (defaults): candidates K = 4 random draws per round, iterations = 1 round (each further round is a CEM
-refit), tail = H steps after the window, elite_frac = 0.25, noise = 0.3 (spread of the noisy LAS candidates
-and floor of the CEM spread, a fraction of the per-step budget B / H^{1/p_t}), bootstrap = True (use the
-critic when there is one), value_scale / gamma (override the critic's reward scale and discount). The LAS
-options (steps, step_size, …) configure the LAS candidate. Across real steps the previous plan, shifted,
-carries the search on (a receding-horizon warm start), which is why one round suffices by default: on zoo
-PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5), K = 8 with 2 rounds scored the same as K = 4 with 1 round
-(benchmarks/results/plan_cost_hopper.json) at 2.4× the cost.
+refit), tail = 30 steps after the window (``DEFAULT_TAIL``), elite_frac = 0.25, noise = 0.3 (spread of the
+noisy LAS candidates and floor of the CEM spread, a fraction of the per-step budget B / H^{1/p_t}),
+bootstrap = True (use the critic when there is one), value_scale / gamma (override the critic's reward scale
+and discount). The LAS options (steps, step_size, …) configure the LAS candidate. Across real steps the
+previous plan, shifted, carries the search on (a receding-horizon warm start), which is why one round
+suffices by default: on zoo PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5, tail 5), K = 8 with 2 rounds scored the
+same as K = 4 with 1 round at 2.4× the cost (benchmarks/results/plan_strength_hopper.json).
 Cost per real step: about (2 + K · iterations) · L virtual env steps (+ 1 with ``universal``) plus one LAS
-step; defaults ≈ 50 on Hopper, ~30× a nominal step there.
+step: tail 5 ≈ 50 virtual steps on Hopper (~39× a nominal step), tail 30 ≈ 200 (benchmarks/plan_cost.py).
 """
 
 from __future__ import annotations
@@ -47,6 +47,11 @@ from robust_rl.attacks.projections import project_mixed_ball_np
 from robust_rl.attacks.sampling import uniform_sphere
 
 SEEDS = ("las", "shifted", "universal")
+DEFAULT_TAIL = 30
+"""Rollout steps after the window (the candidate's pattern continued, then the critic). Shorter tails do not
+see sustained pressure: on zoo PPO Hopper at B = 0.5 the plan seeded with the universal pattern scored 389
+with tail 5 or 15 and 354 with tail 30, below the universal pattern's own 366 (2 seeds); without the critic
+bootstrap, 575 (benchmarks/results/plan_strength_hopper_tail.json)."""
 
 
 def _critic(victim, value_scale, gamma):
@@ -105,7 +110,7 @@ class PlanAttack(LAS):
                          relative=relative, start_step=start_step, seed=seed, **las_options)
         self.candidates = check_positive_int(candidates, "candidates")
         self.iterations = check_positive_int(iterations, "iterations")
-        tail = self.horizon if tail is None else tail
+        tail = DEFAULT_TAIL if tail is None else tail
         if isinstance(tail, bool) or not isinstance(tail, (int, np.integer)) or tail < 0:
             raise ValueError(f"tail must be an integer >= 0 (steps after the window), got {tail!r}")
         self.tail = int(tail)

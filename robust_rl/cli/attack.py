@@ -36,7 +36,7 @@ def add_parser(sub) -> None:
     a.add_argument("--iterations", type=positive_int, default=None,
                    help="--attack plan: CEM rounds per real step (default 1)")
     a.add_argument("--tail", type=int, default=None,
-                   help="--attack plan: rollout steps after the window, the pattern continued (default H)")
+                   help="--attack plan: rollout steps after the window, the pattern continued (default 30)")
     a.add_argument("--adversary", default=None, metavar="PATH",
                    help="--attack learned: adversary folder (or its zip) from `robust-rl adversary train`")
     a.add_argument("--stochastic", action="store_true", help="sample nominal actions (default: deterministic)")
