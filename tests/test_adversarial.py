@@ -14,7 +14,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from robust_rl.envs import make_env
-from robust_rl.train.adversarial import AdversarialActionVecEnv, build_attack, wrap_adversary
+from robust_rl.train import wrap_adversary
+from robust_rl.train.adversarial import AdversarialActionVecEnv, build_attack
 from robust_rl.train.callbacks import AdversarialTrainingCallback, RobustEvalCallback
 
 

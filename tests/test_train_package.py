@@ -35,3 +35,20 @@ def test_no_import_circle():
     # adversarial.py never imports callbacks; callbacks imports adversarial once, at the top (no lazy imports)
     assert _train_imports(TRAIN / "adversarial.py") == []
     assert _train_imports(TRAIN / "callbacks.py") == [("robust_rl.train.adversarial", True)]
+    # and the package's import graph, lazy imports included, has no cycle at all (floors, not circles)
+    graph = {p.stem: {m.rsplit(".", 1)[-1] for m, _top in _train_imports(p) if m != "robust_rl.train"}
+             for p in TRAIN.glob("*.py") if p.stem != "__init__"}
+    state: dict[str, int] = {}
+
+    def visit(node, path):
+        if state.get(node) == 1:
+            raise AssertionError(f"import cycle in robust_rl.train: {' -> '.join([*path, node])}")
+        if state.get(node) == 2:
+            return
+        state[node] = 1
+        for dep in sorted(graph.get(node, ())):
+            visit(dep, [*path, node])
+        state[node] = 2
+
+    for node in sorted(graph):
+        visit(node, [])

@@ -155,10 +155,3 @@ def find_adversary(env) -> AdversarialActionVecEnv | None:
             return layer
         layer = getattr(layer, "venv", None)
     return None
-
-
-def wrap_adversary(venv, cfg: dict[str, Any], *, seed: int = 0) -> AdversarialActionVecEnv:
-    from robust_rl.train.alternating import is_alternating, population_for
-
-    attack = population_for(cfg, seed=seed) if is_alternating(cfg) else build_attack(cfg, seed=seed)
-    return AdversarialActionVecEnv(venv, attack, prob=float(cfg.get("prob", 1.0)), seed=seed)

@@ -80,7 +80,7 @@ class AdversarialTrainingCallback(BaseCallback):
         self.adversary = find_adversary(self.model.get_env())
         if self.adversary is None:
             raise ValueError("AdversarialTrainingCallback: the training env has no AdversarialActionVecEnv; "
-                             "wrap it with robust_rl.train.adversarial.wrap_adversary(venv, cfg)")
+                             "wrap it with robust_rl.train.wrap_adversary(venv, cfg)")
         self.adversary.victim = live_victim(self.model)
         n = self.adversary.num_envs
         self._ep_attacked = np.zeros(n, dtype=bool)
@@ -227,23 +227,3 @@ class RobustEvalCallback(BaseCallback):
         if vn is not None:
             vn.save(str(out / "best_vecnormalize.pkl.tmp"))
             os.replace(out / "best_vecnormalize.pkl.tmp", out / "best_vecnormalize.pkl")
-
-
-def adversary_callbacks(cfg: dict[str, Any], *, env_id: str, seed: int, run_dir=None) -> list:
-    """The callbacks of an adversary config: ``AdversarialTrainingCallback`` (schedule, ``adv/*``) and
-    ``RobustEvalCallback`` (``robust/*``, best model by the robust metric)."""
-    from robust_rl.train.alternating import alternating_callbacks, is_alternating
-
-    if is_alternating(cfg):  # 'learned' with no adversary given: train one in alternation (ATLA)
-        return alternating_callbacks(cfg, env_id=env_id, seed=seed, run_dir=run_dir)
-    callbacks = [AdversarialTrainingCallback(
-        prob=float(cfg.get("prob", 1.0)), warmup_steps=int(cfg.get("warmup_steps", 0)),
-        curriculum_steps=int(cfg.get("curriculum_steps", 0)), curriculum_start=float(cfg.get("curriculum_start", 0.25)),
-        hparams={f"adv/{k}": v for k, v in cfg.items() if isinstance(v, (int, float, str, bool))})]
-    eval_attacks = cfg.get("eval_attacks") or [{k: v for k, v in cfg.items() if k in (
-        "attack", "budget", "horizon", "spatial", "temporal", "steps", "step_size", "per_step_from_window",
-        "adversary")}]
-    callbacks.append(RobustEvalCallback(env_id, eval_attacks, eval_freq=int(cfg.get("eval_freq", 50_000)),
-                                        episodes=int(cfg.get("eval_episodes", 5)), seed=seed + 20_000,
-                                        best_metric=str(cfg.get("best_metric", "worst")), save_dir=run_dir))
-    return callbacks

@@ -260,7 +260,8 @@ def train(
 
         init_from = resolve_agent_path(init_from)
     if adv_cfg:  # below VecNormalize: the adversary sees raw observations, like the evaluator
-        from robust_rl.train.adversarial import MirrorVecEnv, wrap_adversary
+        from robust_rl.train.adversarial import MirrorVecEnv
+        from robust_rl.train.wiring import wrap_adversary
 
         venv = wrap_adversary(venv, adv_cfg, seed=seed)
         # SB3's EvalCallback copies VecNormalize statistics by walking both wrapper chains in lockstep.
@@ -304,7 +305,7 @@ def train(
         model = cls(env=venv, seed=seed, tensorboard_log=tb, verbose=verbose, device="cpu", **algo_kwargs)
     callbacks = _callbacks(run_dir, venv, eval_env, runner, n_envs, checkpointer, wall_offset, prior, cpu_offset)
     if adv_cfg:
-        from robust_rl.train.callbacks import adversary_callbacks
+        from robust_rl.train.wiring import adversary_callbacks
 
         callbacks = adversary_callbacks(adv_cfg, env_id=env_id, seed=seed, run_dir=run_dir) + callbacks
     remaining = total - int(model.num_timesteps if latest is not None else 0)
