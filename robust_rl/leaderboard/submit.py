@@ -35,7 +35,8 @@ __all__ = ["submit", "verify", "run_protocol_cell", "SANDBOX_LIMITS", "compare_e
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,99}$")
 #: Limits of each cell's child process (memory in MiB, CPU seconds, largest file in MiB).
 SANDBOX_LIMITS = {"memory_mb": 8192, "cpu_s": 3 * 3600, "fsize_mb": 64}
-DETERMINISTIC_FIELDS = ("clean", "budgets", "robust_auc", "flags", "seeds", "model_sha256", "obs_norm_sha256")
+DETERMINISTIC_FIELDS = ("clean", "budgets", "robust_auc", "flags", "seeds", "model_sha256", "obs_norm_sha256",
+                        "threat_model")
 
 
 def _atomic_json(path: Path, data: Any) -> None:
@@ -242,7 +243,9 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
         cells=[{"budget": c["budget"], "attacks": done[c["cell"]]["result"]["attacks"]} for c in budget_cells],
         flags=flags, versions=_versions(), commit=code.get("commit"),
         extra={"threat_model": {"name": tm.name, "spatial": tm.spatial, "temporal": tm.temporal,
-                                "horizon": tm.horizon, "relative": tm.relative, "suite": tm.suite},
+                                "horizon": tm.horizon, "relative": tm.relative, "suite": tm.suite,
+                                "budgets": list(tm.budgets_for(env_id)), "file": f"attacks/{Path(tm.source).name}",
+                                "sha256": sha256_file(tm.source)},
                "adversary": {"timesteps": adversary["timesteps"], "seed": adversary["seed"]},
                "attack_configs": {f"{c['budget']:g}": _strip_paths(done[c["cell"]]["result"].get("configs", {}),
                                                                  work)
@@ -296,6 +299,14 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
                          f"{old['model_sha256'][:12]}...: pass the submitted file")
     import tempfile
 
+    from robust_rl.attacks.threat import load_threat
+
+    recorded = old.get("threat_model", {}).get("sha256")
+    current = load_threat(old["threat"])
+    if recorded is not None and sha256_file(current.source) != recorded:
+        raise ValueError(f"the threat file {current.source!r} changed since this entry was made (sha256 "
+                         f"{recorded[:12]}... then): the track is no longer the one it was evaluated on; "
+                         "resubmit instead of verifying")
     with tempfile.TemporaryDirectory(prefix="robust-rl-verify-") as tmp:
         path = submit(model, env_id=old["env"], algo=old["algo"], name=old["name"], obs_norm=obs_norm,
                       threat=old["threat"], quick=old["quick"], out=Path(tmp) / "out", backend=backend,
