@@ -91,11 +91,22 @@ def _wrappers(env: gym.Env):
         layer = layer.env
 
 
-def _never_reset(env: gym.Env) -> bool:
-    for w in _wrappers(env):
-        if type(w).__name__ == "OrderEnforcing" and not w._has_reset:
-            return True
-        if type(w).__name__ == "PassiveEnvChecker" and not w.checked_reset:
+def _cached(env: gym.Env) -> tuple[tuple, list, list]:
+    """(model layout, wrappers with state to snapshot, all wrappers) of ``env``, computed once per env: neither
+    the model nor the wrapper stack changes while an env lives."""
+    cache = env.__dict__.get("_rr_snapshot_cache")
+    if cache is None:
+        base = env.unwrapped
+        layers = list(_wrappers(env))
+        stateful = [(w, type(w).__name__, attr) for w in layers for attr in _WRAPPER_ATTRS.get(type(w).__name__, ())]
+        cache = env.__dict__["_rr_snapshot_cache"] = (_layout(base.model, base.data), stateful, layers)
+    return cache
+
+
+def _never_reset(layers) -> bool:
+    for w in layers:
+        name = type(w).__name__
+        if (name == "OrderEnforcing" and not w._has_reset) or (name == "PassiveEnvChecker" and not w.checked_reset):
             return True
     return False
 
@@ -104,15 +115,11 @@ def capture_mujoco(env: gym.Env, env_id: str) -> MujocoSnapshot:
     import mujoco
 
     base = env.unwrapped
-    layout = _layout(base.model, base.data)
+    layout, stateful, _ = _cached(env)
     pool = _POOLS.get(layout)
     data = pool.pop() if pool else mujoco.MjData(base.model)
     mujoco.mj_copyData(data, base.model, base.data)
-    wrapper_state = tuple(
-        (type(w).__name__, attr, getattr(w, attr))
-        for w in _wrappers(env)
-        for attr in _WRAPPER_ATTRS.get(type(w).__name__, ())
-    )
+    wrapper_state = tuple((cls, attr, getattr(w, attr)) for w, cls, attr in stateful)
     # The getter builds a fresh dict each call and the setter copies values in: no deepcopy needed either way.
     return MujocoSnapshot(env_id, data, layout, base.np_random.bit_generator.state,
                           getattr(base, "_np_random_seed", None), wrapper_state)
@@ -122,11 +129,12 @@ def restore_mujoco(env: gym.Env, snap: MujocoSnapshot) -> None:
     import mujoco
 
     base = env.unwrapped
-    if snap._layout != _layout(base.model, base.data):
+    layout, stateful, layers = _cached(env)
+    if snap._layout != layout:
         raise ValueError(f"snapshot of {snap.env_id!r} does not fit this env's MuJoCo model (another layout: "
-                         f"{snap._layout[:6]} vs {_layout(base.model, base.data)[:6]}); restore into an env "
-                         f"made with the same id and keyword arguments")
-    if _never_reset(env):
+                         f"{snap._layout[:6]} vs {layout[:6]}); restore into an env made with the same id and "
+                         f"keyword arguments")
+    if _never_reset(layers):
         # gymnasium's wrappers (PassiveEnvChecker, OrderEnforcing) need a first reset before a step; the
         # restore below overwrites everything that reset sets.
         env.reset(seed=0)
@@ -134,10 +142,14 @@ def restore_mujoco(env: gym.Env, snap: MujocoSnapshot) -> None:
     base.np_random.bit_generator.state = snap.rng_state
     if hasattr(base, "_np_random_seed"):
         base._np_random_seed = snap.np_random_seed
-    by_class = {}
+    if [(cls, attr) for w, cls, attr in stateful] == [(cls, attr) for cls, attr, _ in snap.wrapper_state]:
+        for (w, _cls, attr), (_c, _a, value) in zip(stateful, snap.wrapper_state):
+            setattr(w, attr, value)
+        return
+    by_class = {}  # another wrapper stack (same model): match by wrapper class
     for cls, attr, value in snap.wrapper_state:
         by_class.setdefault(cls, []).append((attr, value))
-    for w in _wrappers(env):
+    for w in layers:
         for attr, value in by_class.get(type(w).__name__, ()):
             setattr(w, attr, value)
 
