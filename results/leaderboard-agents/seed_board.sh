@@ -20,9 +20,9 @@ for n in ppo-Hopper-v5 ppo-las-Hopper-v5 ppo-Walker2d-v5 ppo-HalfCheetah-v5 ppo-
   [ -f $S/$n.npz ] || $RR leaderboard convert-stats $Z/$n/vecnormalize.pkl --out $S/$n.npz
 done
 [ -f $A/sac-LunarLanderContinuous-v3/model.zip ] || $PY $A/train_sb3.py sac LunarLanderContinuous-v3 20000 0
+[ -n "${BENCH:-}" ] && $PY benchmarks/leaderboard_cost.py --episodes 1 --clean-episodes 3
 submit ppo-LunarLanderContinuous-v3 LunarLanderContinuous-v3 ppo $Z/ppo-LunarLanderContinuous-v3/model.zip
 submit sac-LunarLanderContinuous-v3 LunarLanderContinuous-v3 sac $A/sac-LunarLanderContinuous-v3/model.zip
-[ -n "${BENCH:-}" ] && $PY benchmarks/leaderboard_cost.py
 submit ppo-Hopper-v5 Hopper-v5 ppo $Z/ppo-Hopper-v5/model.zip $S/ppo-Hopper-v5.npz
 submit ppo-las-Hopper-v5 Hopper-v5 ppo $Z/ppo-las-Hopper-v5/model.zip $S/ppo-las-Hopper-v5.npz
 submit ddqn-LunarLanderContinuous-v3 LunarLanderContinuous-v3 ddqn $Z/ddqn-LunarLanderContinuous-v3/model.zip
