@@ -7,6 +7,7 @@ under a mutant is the mutant's doing. A mutant is *caught* when at least one tes
 
     python benchmarks/mutation_check.py                   # all mutants -> benchmarks/results/mutation_check.json
     python benchmarks/mutation_check.py --only las-charge-l1   # one mutant (no result file written)
+    python benchmarks/mutation_check.py --only resume-from-scratch --merge   # ... its row replaced in the file
 
 Each mutant runs the test files of its area (listed in the output), not the whole suite, to keep the check
 at a few minutes on 2 cores.
@@ -93,6 +94,11 @@ MUTANTS = [
      "self.std = np.sqrt(np.asarray(var, dtype=np.float64) + epsilon)",
      "self.std = np.sqrt(np.asarray(var, dtype=np.float64)) + epsilon",
      VECNORM_TESTS),
+    ("resume-from-scratch", "training resume ignores the checkpoint and restarts from scratch",
+     "robust_rl/train/runner.py",
+     "    latest = checkpointer.latest()\n",
+     "    latest = None\n",
+     ["tests/test_train.py::test_killed_training_resumes_from_its_last_checkpoint"]),
 ]
 
 
@@ -133,7 +139,9 @@ def _grouped(node_ids: list[str]) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", nargs="*", help="run only these mutants (no result file)")
+    parser.add_argument("--only", nargs="*", help="run only these mutants")
+    parser.add_argument("--merge", action="store_true", help="with --only: replace these mutants' rows in the "
+                        "result file (each row records the commit it ran on)")
     parser.add_argument("--worktree", action="store_true", help="copy the working tree instead of HEAD")
     parser.add_argument("--timeout", type=float, default=1200.0, help="seconds per pytest run")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "mutation_check.json"))
@@ -142,6 +150,8 @@ def main(argv=None) -> int:
     if args.only and len(chosen) != len(args.only):
         parser.error(f"unknown mutant; choose from {', '.join(m[0] for m in MUTANTS)}")
     load_before = os.getloadavg()
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True).stdout.strip()
     rows, baselines = [], {}
     with tempfile.TemporaryDirectory(prefix="mutation-check-") as tmp:
         base = Path(tmp) / "base"
@@ -166,6 +176,7 @@ def main(argv=None) -> int:
             caught_by = [f for f in failed if f not in baselines[key]["failed"]]  # new failures only
             caught = bool(caught_by) or (code != 0 and baselines[key]["passed"])
             rows.append({"mutant": name, "what": what, "file": rel, "tests_run": tests, "caught": caught,
+                         "commit": commit,
                          "caught_by": caught_by,
                          "seconds": round(secs, 1), "summary": summary})
             print(f"{name}: {'CAUGHT' if caught else 'NOT CAUGHT'} by {len(rows[-1]['caught_by'])} tests "
@@ -174,15 +185,21 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"| `{r['mutant']}` | {r['what']} | {'yes' if r['caught'] else '**no**'} | "
               f"{_grouped(r['caught_by'])} |")
-    if not args.only:
+    out = Path(args.out)
+    if args.only and args.merge and out.is_file():
+        old = json.loads(out.read_text())
+        names = [m[0] for m in MUTANTS]
+        kept = {r["mutant"]: {**r, "commit": r.get("commit", old.get("commit"))} for r in old["mutants"]}
+        kept.update({r["mutant"]: r for r in rows})
+        rows = sorted(kept.values(), key=lambda r: names.index(r["mutant"]) if r["mutant"] in names else 99)
+        baselines = {tuple(b["tests"]): b for b in old.get("baselines", [])} | baselines
+    if not args.only or args.merge:
         result = {"mutants": rows, "baselines": list(baselines.values()),
                   "all_caught": all(r["caught"] for r in rows), "source": "worktree" if args.worktree else "HEAD",
-                  "commit": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                                           capture_output=True, text=True).stdout.strip(),
+                  "commit": commit, "commits": sorted({r["commit"] for r in rows}),
                   "load_avg_before": [round(x, 2) for x in load_before],
                   "load_avg_after": [round(x, 2) for x in os.getloadavg()],
                   "python": sys.version.split()[0], "created": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
-        out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp_out = out.with_name(out.name + ".tmp")
         tmp_out.write_text(json.dumps(result, indent=1) + "\n")
