@@ -144,3 +144,17 @@ def test_ray_backend_runs_the_same_cell(tmp_path: Path) -> None:
     _run_ray([cell], tmp_path, 1, _Bars(False, 1, 0, 0), None, fn=run_protocol_cell)
     res = json.loads((tmp_path / "cells" / "clean.json").read_text())["result"]
     assert res["returns"] == load_entry(LLC_ENTRY)["clean"]["returns"][:2]
+
+
+def test_verify_refuses_a_changed_track_or_another_model(tmp_path: Path) -> None:
+    from robust_rl.leaderboard import write_entry
+    from robust_rl.leaderboard.submit import verify
+
+    e = load_entry(LLC_ENTRY)
+    e["threat_model"] = {**e.get("threat_model", {}), "sha256": "0" * 64}
+    path = write_entry(e, tmp_path)
+    with pytest.raises(ValueError, match="changed since this entry"):
+        verify(path, model=ZOO_LLC)
+    other = ROOT / "robust_rl" / "agents" / "zoo" / "ppo-las-LunarLanderContinuous-v3" / "model.zip"
+    with pytest.raises(ValueError, match="pass the submitted file"):
+        verify(path, model=other)
