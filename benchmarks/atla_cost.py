@@ -5,7 +5,7 @@
 Runs the recipe's env entry three times in this process, interleaved so that load drift hits both sides:
 plain (the same entry without its ``adversary:`` block), ATLA (the entry as is), plain again; each for
 ``rollouts`` agent rollouts from the same ``init_from`` model, with torch on one thread. Reports env steps per
-second of each, the ratio plain / ATLA (the ATLA run's wall time as a multiple of plain, over the same agent
+second of each, the ratio (the ATLA run's wall time as a multiple of plain, over the same agent
 steps), the split of the ATLA run into adversary phases (adversary PPO + universal refit + phase save) and the
 rest (the agent's rollouts with the population in the loop, its updates), and the load average before and
 after. The ATLA run includes its phase 0 (the adversary's first training, at training start), so with N agent
@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -25,12 +26,18 @@ from pathlib import Path
 import yaml
 
 
+def _cpu() -> float:
+    """CPU seconds of this process plus its reaped children (the env servers of Box2D envs, once closed)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _timed_train(recipe_path: Path, env_id: str, timesteps: int, out: Path, name: str) -> dict:
     from robust_rl.train import train
 
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), _cpu()
     train(recipe_path, env_id, timesteps=timesteps, out=out, name=name, progress=False, threads=1)
-    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": _cpu() - c0}
 
 
 def main() -> int:
@@ -81,12 +88,15 @@ def main() -> int:
         "runs": {k: {kk: round(vv, 2) for kk, vv in v.items()} for k, v in runs.items()},
         "plain_steps_per_s": round(timesteps / plain_wall, 1), "atla_steps_per_s": round(timesteps / atla_wall, 1),
         "ratio": round(atla_wall / plain_wall, 3), "steady_ratio": None if steady is None else round(steady, 3),
+        "cpu_ratio": round(runs["atla"]["cpu_s"] / ((runs["plain_1"]["cpu_s"] + runs["plain_2"]["cpu_s"]) / 2), 3),
         "phase_wall_s": [round(s, 2) for s in phase_s],
         "phase_share_of_atla_wall": round(sum(phase_s) / atla_wall, 3),
         "plain_drift": round(runs["plain_2"]["wall_s"] / runs["plain_1"]["wall_s"], 3),
         "loadavg_before": [round(x, 2) for x in load_before], "loadavg_after": [round(x, 2) for x in load_after],
         "cpus": os.cpu_count(), "torch_threads": 1,
-        "note": "ratio = ATLA wall / mean plain wall over the same agent steps (interleaved plain, ATLA, plain)",
+        "note": "ratio = ATLA wall / mean plain wall over the same agent steps (interleaved plain, ATLA, plain); "
+                "cpu_ratio the same with CPU time (this process + its reaped env-server children), the less "
+                "load-sensitive of the two on a shared machine",
     }
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
