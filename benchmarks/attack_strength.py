@@ -252,7 +252,9 @@ def markdown(summary: dict) -> str:
                          f"{_ci(row.get('best_minus_universal'))} |")
     flags = [f"- {agent}: {line}" for agent, e in summary["agents"].items() for line in e["flag_lines"]]
     if flags:
-        lines += ["", "Flags (robust_rl.eval.flags, over the attacks of each cell):", *flags]
+        lines += ["", "Flags (robust_rl.eval.flags; the worst case of a budget is over the attacks run at that budget, "
+                  "so where plan/learned ran at some budgets only, a non_monotone flag can come from the attack set "
+                  "rather than the attacks):", *flags]
     if summary["skipped"]:
         lines += ["", "Skipped cells:", *(f"- {s['agent']} {s['attack']} B={s['budget']:g}: {s['reason']}"
                                           for s in summary["skipped"])]
