@@ -247,7 +247,8 @@ def film_attack(victim, env_id: str, attack: Attack, *, seed: int = 0, episode: 
         except RuntimeError as exc:
             raise _render_error(env_id, backend, exc) from None
         kwargs = {"width": int(size), "height": int(size), **kwargs}
-    env = make_env(env_id, **kwargs)
+    make = getattr(victim, "make_env", None) or make_env  # the env_kwargs and obs pipeline its folder names
+    env = make(env_id, **kwargs)
     try:
         victim.check_env(env, env_id)
         film = _Filming(env, env_id, size, backend)
