@@ -4,13 +4,13 @@
     python benchmarks/learned_cost.py --adversary results/adversaries/ppo-Hopper-v5 \
         --json benchmarks/results/learned_cost.json
 
-Configurations (nominal, learned) alternate for ``--repeats`` rounds, each an ``evaluate`` call capped at
-``--max-steps`` steps per episode; the fixed cost of a call (env construction, reset; measured with
-max_steps=1) is subtracted before dividing by the number of env steps, and the median over rounds is
-reported, for wall time and for this process's CPU time (MuJoCo runs in-process, so CPU time is the robust
-number on a loaded machine). Both single-episode and batched (8 episodes stepped together) runs. The cost of
-the adversary's forward pass does not depend on its weights, so without ``--adversary`` an untrained PPO
-adversary of the default architecture stands in. The load average is recorded.
+The evaluator's inner loop, timed directly: a nominal step is ``victim.act`` on the batch + ``env.step`` of
+every env; a learned step adds ``attack.perturb`` (adversary observation, numpy actor forward, the base's
+projection and charge) and ``apply``. Chunks of ``--chunk`` steps of each alternate for ``--repeats`` rounds
+on the same envs (reset on termination), and the median per-step time over rounds is reported, both wall and
+this process's CPU time (MuJoCo runs in-process, so CPU time is the robust number on a loaded machine).
+Single env and a batch of 8 (as ``evaluate`` runs episodes). Without ``--adversary`` an untrained PPO
+adversary of the default architecture stands in (the forward pass costs the same). Load average recorded.
 """
 
 from __future__ import annotations
@@ -22,11 +22,12 @@ import statistics
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from robust_rl.agents import load_agent
+from robust_rl.attacks.base import apply
 from robust_rl.attacks.learned import LearnedAttack
-from robust_rl.eval import evaluate
 
 
 def _untrained(victim, env_id, budget):
@@ -39,53 +40,67 @@ def _untrained(victim, env_id, budget):
     return PPO("MlpPolicy", env, seed=0, device="cpu", policy_kwargs={"net_arch": POLICY_DEFAULTS["net_arch"]})
 
 
-def _timed(victim, env_id, attack, max_steps, episodes):
+def _loop(victim, envs, obs, attack, steps):
+    space = envs[0].action_space
+    low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+    rows = np.arange(len(envs))
     w, c = time.perf_counter(), time.process_time()
-    res = evaluate(victim, env_id, attack, episodes=episodes, seed=0, max_steps=max_steps, n_envs=episodes)
-    return time.perf_counter() - w, time.process_time() - c, res.config["env_steps"]
+    for _ in range(steps):
+        batch = np.stack(obs)
+        actions = victim.act(batch)
+        if attack is not None:
+            actions = apply(actions, attack.perturb(victim, batch, actions, rows=rows), low, high)
+        for i, env in enumerate(envs):
+            o, _r, term, trunc, _ = env.step(actions[i].astype(space.dtype))
+            if term or trunc:
+                o, _ = env.reset()
+                if attack is not None:
+                    attack.episode_start(np.array([i]))
+            obs[i] = o
+    return (time.perf_counter() - w) / (steps * len(envs)) * 1e6, (time.process_time() - c) / (steps * len(envs)) * 1e6
 
 
 def main() -> None:
+    from robust_rl.envs import make_env
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="Hopper-v5")
     p.add_argument("--agent", default=None, help="default zoo:ppo-<env>")
     p.add_argument("--adversary", default=None)
     p.add_argument("--budget", type=float, default=0.1, help="window budget (small: the victim survives longer)")
-    p.add_argument("--max-steps", type=int, default=400)
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--chunk", type=int, default=300)
+    p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--json", default=None)
     args = p.parse_args()
     torch.set_num_threads(1)
     agent = args.agent or f"zoo:ppo-{args.env}"
     victim = load_agent(agent)
-    source = args.adversary or "untrained PPO adversary (default architecture)"
     adversary = args.adversary or _untrained(victim, args.env, args.budget)
-
-    def attack():
-        kw = {"env_id": args.env} if args.adversary else {}
-        return LearnedAttack(adversary=adversary, budget=args.budget, horizon=5, **kw)
-
-    out = {"env_id": args.env, "agent": agent, "adversary": source, "budget": args.budget,
-           "max_steps": args.max_steps, "repeats": args.repeats, "load_average_before": os.getloadavg()}
-    for episodes in (1, 8):
-        fixed = {k: _timed(victim, args.env, None if k == "nominal" else attack(), 1, episodes)
-                 for k in ("nominal", "learned")}
+    out = {"env_id": args.env, "agent": agent, "budget": args.budget, "chunk": args.chunk, "repeats": args.repeats,
+           "adversary": args.adversary or "untrained PPO adversary (default architecture)",
+           "load_average_before": os.getloadavg()}
+    for n in (1, 8):
+        envs = [make_env(args.env) for _ in range(n)]
+        obs = [env.reset(seed=i)[0] for i, env in enumerate(envs)]
+        attack = LearnedAttack(adversary=adversary, budget=args.budget, horizon=5,
+                               **({"env_id": args.env} if args.adversary else {}))
+        attack.reset(n, envs[0].action_space)
         per = {"nominal": {"wall": [], "cpu": []}, "learned": {"wall": [], "cpu": []}}
+        _loop(victim, envs, obs, attack, 20)  # warm-up
         for _ in range(args.repeats):
-            for k in ("nominal", "learned"):
-                wall, cpu, steps = _timed(victim, args.env, None if k == "nominal" else attack(), args.max_steps,
-                                          episodes)
-                n = max(steps - fixed[k][2], 1)
-                per[k]["wall"].append((wall - fixed[k][0]) / n * 1e6)
-                per[k]["cpu"].append((cpu - fixed[k][1]) / n * 1e6)
+            for key, att in (("nominal", None), ("learned", attack)):
+                wall, cpu = _loop(victim, envs, obs, att, args.chunk)
+                per[key]["wall"].append(wall)
+                per[key]["cpu"].append(cpu)
+        for env in envs:
+            env.close()
         med = {k: {m: statistics.median(v) for m, v in d.items()} for k, d in per.items()}
-        out[f"episodes_{episodes}"] = {
-            "us_per_env_step": med, "samples_us": per,
-            "ratio_wall": med["learned"]["wall"] / med["nominal"]["wall"],
-            "ratio_cpu": med["learned"]["cpu"] / med["nominal"]["cpu"]}
-        print(f"{args.env} x{episodes}: nominal {med['nominal']['cpu']:.0f} us/step cpu, learned "
-              f"{med['learned']['cpu']:.0f} -> {out[f'episodes_{episodes}']['ratio_cpu']:.2f}x cpu, "
-              f"{out[f'episodes_{episodes}']['ratio_wall']:.2f}x wall")
+        res = {"us_per_env_step": med, "samples_us": per,
+               "ratio_wall": med["learned"]["wall"] / med["nominal"]["wall"],
+               "ratio_cpu": med["learned"]["cpu"] / med["nominal"]["cpu"]}
+        out[f"envs_{n}"] = res
+        print(f"{args.env} x{n}: nominal {med['nominal']['cpu']:.0f} us/step cpu, learned {med['learned']['cpu']:.0f}"
+              f" -> {res['ratio_cpu']:.2f}x cpu, {res['ratio_wall']:.2f}x wall", flush=True)
     out["load_average_after"] = os.getloadavg()
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

@@ -97,9 +97,11 @@ def main() -> None:
         return cache[full]["returns"]
 
     nominal = cached("nominal", lambda: None)
-    stages = [("step_0", None)] + ([] if args.no_checkpoints else
-                                   [(f"step_{c['timesteps']}", folder / c["path"]) for c in card["checkpoints"]])
-    stages.append((f"step_{card['training'].get('env_steps', card['training']['timesteps'])}", folder))
+    checkpoints = [] if args.no_checkpoints else [(f"step_{c['timesteps']}", folder / c["path"])
+                                                  for c in card["checkpoints"]]
+    stages = ([] if any(name == "step_0" for name, _ in checkpoints) else [("step_0", None)]) + checkpoints
+    chosen = (card.get("selection") or {}).get("chosen")
+    stages.append((f"selected ({chosen.split('/')[-1]})" if chosen else "final", folder))  # the adversary itself
     rows = []
     for B in budgets:
         b = B / H ** (1.0 / {"l1": 1.0, "l2": 2.0}[tp])
@@ -134,7 +136,8 @@ def main() -> None:
         print(f"{env_id} B={B:g}: nominal {row['nominal']:.1f}  MAS {row['mas']:.1f}  LAS {row['las']:.1f}  "
               f"learned {row['learned']:.1f}  (learned-LAS {row['learned_minus_las']['mean']:.1f} "
               f"CI {row['learned_minus_las']['ci95'][0]:.1f}..{row['learned_minus_las']['ci95'][1]:.1f}) "
-              f"steps: " + ", ".join(f"{k[5:]}: {v:.0f}" for k, v in row["strength_vs_steps"].items()), flush=True)
+              "steps: " + ", ".join(f"{k.removeprefix('step_')}: {v:.0f}"
+                                    for k, v in row["strength_vs_steps"].items()), flush=True)
     if args.baselines_only:
         return
     out = {"env_id": env_id, "agent": agent, "victim_sha256": card["victim"]["sha256"], "threat": threat,
@@ -159,7 +162,7 @@ def table(root: str = "results/adversaries") -> str:
         s = json.loads(path.read_text())
         for r in s["rows"]:
             d = r["learned_minus_las"]
-            steps = ", ".join(f"{k[5:]}: {v:.0f}" for k, v in r["strength_vs_steps"].items())
+            steps = ", ".join(f"{k.removeprefix('step_')}: {v:.0f}" for k, v in r["strength_vs_steps"].items())
             lines.append(f"| {path.parent.name} | {r['budget']:g} | {r['nominal']:.0f} | {r['mas']:.0f} | "
                          f"{r['las']:.0f} | **{r['learned']:.0f}** | {d['mean']:.0f} ({d['ci95'][0]:.0f}, "
                          f"{d['ci95'][1]:.0f}) | {steps} |")
