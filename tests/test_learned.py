@@ -239,3 +239,15 @@ def test_observation_layout():
     x = adversary_observation(np.arange(6.0).reshape(2, 3), np.ones((2, 2)), np.array([0.5, 1.0]), 0.375, 0.25)
     np.testing.assert_array_equal(x, [[0, 1, 2, 1, 1, 0.5, 0.375, 0.25], [3, 4, 5, 1, 1, 1.0, 0.375, 0.25]])
     assert x.dtype == np.float32
+
+
+def test_adversary_train_cli_bad_options_exit_2(tmp_path, capsys):
+    from robust_rl.cli import main
+
+    base = ["adversary", "train", "--victim", f"zoo:ppo-{ENV}", "--env", ENV, "--out", str(tmp_path / "a")]
+    assert main([*base, "--budget", "-1"]) == 2
+    assert main([*base, "--budget", "1", "--spatial", "l3"]) == 2
+    assert main([*base, "--budget", "1", "--temporal", "linf"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and "--budget" in err[0] and "--spatial" in err[1] and "--temporal" in err[2]
+    assert not (tmp_path / "a").exists()
