@@ -20,6 +20,7 @@ import json
 import os
 import resource
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -27,17 +28,60 @@ import yaml
 
 
 def _cpu() -> float:
-    """CPU seconds of this process plus its reaped children (the env servers of Box2D envs, once closed)."""
+    """CPU seconds of this process plus its reaped children."""
     me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _descendants_cpu() -> dict[int, float]:
+    """Cumulative CPU seconds (utime + stime) of every live descendant of this process, from /proc."""
+    tick = os.sysconf("SC_CLK_TCK")
+    stats = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as fh:
+                    fields = fh.read().rsplit(")", 1)[1].split()
+                stats[int(entry)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick)
+            except (OSError, IndexError, ValueError):
+                continue
+    me, out, frontier = os.getpid(), {}, {os.getpid()}
+    while frontier:
+        frontier = {pid for pid, (ppid, _c) in stats.items() if ppid in frontier and pid not in out and pid != me}
+        out.update({pid: stats[pid][1] for pid in frontier})
+    return out
+
+
+class TreeCpu(threading.Thread):
+    """Samples the descendants' CPU every ``period`` s; ``total()`` = the last value seen per pid (a process
+    that lives shorter than a period is missed: an undercount, reported as such)."""
+
+    def __init__(self, period: float = 0.5):
+        super().__init__(daemon=True)
+        self.period, self.seen, self.stop = period, {}, threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            self.seen.update(_descendants_cpu())
+            self.stop.wait(self.period)
+
+    def total(self) -> float:
+        return float(sum(self.seen.values()))
 
 
 def _timed_train(recipe_path: Path, env_id: str, timesteps: int, out: Path, name: str) -> dict:
     from robust_rl.train import train
 
-    t0, c0 = time.perf_counter(), _cpu()
+    sampler = TreeCpu()
+    sampler.start()
+    t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
     train(recipe_path, env_id, timesteps=timesteps, out=out, name=name, progress=False, threads=1)
-    return {"wall_s": time.perf_counter() - t0, "cpu_s": _cpu() - c0}
+    c1 = resource.getrusage(resource.RUSAGE_SELF)
+    sampler.stop.set()
+    sampler.join()
+    own = (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime)
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": own + sampler.total(), "cpu_own_s": own,
+            "cpu_children_s": sampler.total()}
 
 
 def main() -> int:
@@ -95,8 +139,8 @@ def main() -> int:
         "loadavg_before": [round(x, 2) for x in load_before], "loadavg_after": [round(x, 2) for x in load_after],
         "cpus": os.cpu_count(), "torch_threads": 1,
         "note": "ratio = ATLA wall / mean plain wall over the same agent steps (interleaved plain, ATLA, plain); "
-                "cpu_ratio the same with CPU time (this process + its reaped env-server children), the less "
-                "load-sensitive of the two on a shared machine",
+                "cpu_ratio the same with CPU time (this process + its env-server children, sampled from /proc every "
+                "0.5 s), the less load-sensitive of the two on a shared machine",
     }
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
