@@ -202,3 +202,22 @@ def test_every_shipped_grid_parses():
         if missing:  # grids for zoo agents still training are checked once the agent ships
             continue
         assert expand(load_grid(path)), path
+
+
+def test_plan_cells_get_the_window_budget_and_learned_is_refused():
+    from robust_rl.attacks.plan import PlanAttack
+    from robust_rl.eval.grid import GridError, expand, parse_grid
+    from robust_rl.eval.sweep import _attack
+
+    raw = {"agents": ["zoo:ppo-LunarLanderContinuous-v3"], "attacks": ["plan", "mas"], "budgets": [1.5],
+           "horizons": [5], "temporal": ["l1", "l2"], "episodes": 1}
+    cells = expand(parse_grid(raw))
+    plan = [c for c in cells if c["attack"] == "plan"]
+    assert sorted(c["temporal"] for c in plan) == ["l1", "l2"]  # windowed: one cell per temporal norm
+    for c in plan:
+        attack = _attack(c)
+        assert isinstance(attack, PlanAttack) and attack.budget == 1.5 and attack.horizon == 5  # B, not b
+    mas = [c for c in cells if c["attack"] == "mas"]
+    assert len(mas) == 1 and _attack(mas[0]).budget == pytest.approx(1.5 / 5)
+    with pytest.raises(GridError, match="'learned' needs an adversary"):
+        parse_grid({**raw, "attacks": ["learned"]})

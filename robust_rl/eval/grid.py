@@ -173,6 +173,9 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
         if a == "universal":  # fitted per agent and budget: not a cell the sweep can build from options
             raise GridError("grid key 'attacks': 'universal' is fitted per agent and budget; run it with "
                             "`robust-rl attack --attack universal|worst` or benchmarks/attack_strength.py")
+        if a == "learned":  # trained per agent: a grid has no adversary to give it
+            raise GridError("grid key 'attacks': 'learned' needs an adversary trained against each agent; run it "
+                            "with `robust-rl attack --attack learned --adversary DIR` or benchmarks/attack_strength.py")
     spatial = [norm_name(v) for v in _list(raw.get("spatial", ["l2"]), "spatial", str, _check_norm)]
     temporal = [norm_name(v) for v in _list(raw.get("temporal", ["l2"]), "temporal", str, _check_norm)]
     if "linf" in temporal:
@@ -249,13 +252,13 @@ def expand(grid: Grid) -> list[dict[str, Any]]:
             for B in grid.budgets_for(spec.env_id):
                 for H in grid.horizons:
                     for ps in grid.spatial:
-                        temporals = grid.temporal if attack == "las" else [""]
+                        temporals = grid.temporal if attack in ("las", "plan") else [""]  # windowed attacks
                         for pt in temporals:
                             cells.append({**common, "attack": attack, "spatial": ps, "temporal": pt,
                                           "budget": float(B), "horizon": int(H), "step_budget": float(rule(B, H)),
                                           "options": dict(grid.attack_options), "trace": trace})
-    order = {"las": 0, "mas": 1, "random": 2, "none": 3}
-    cells.sort(key=lambda c: order[c["attack"]])
+    order = {"plan": 0, "las": 1, "mas": 2, "random": 3, "none": 4}  # slowest first: shorter makespan
+    cells.sort(key=lambda c: order.get(c["attack"], 0))
     for c in cells:
         c["cell"] = cell_id(c)
     return cells

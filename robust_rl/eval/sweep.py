@@ -42,6 +42,9 @@ def _victim(cell):
     return _VICTIMS[key]
 
 
+WINDOWED_ATTACKS = ("las", "plan")
+
+
 def _attack(cell):
     from robust_rl.attacks import make_attack
 
@@ -49,8 +52,8 @@ def _attack(cell):
         return None
     opts = dict(cell["options"])
     common = {"seed": cell["seed"], "relative": cell["relative"], **opts}
-    if cell["attack"] == "las":
-        return make_attack("las", budget=cell["budget"], horizon=cell["horizon"], spatial=cell["spatial"],
+    if cell["attack"] in WINDOWED_ATTACKS:  # the window budget B over H steps, not the per-step b
+        return make_attack(cell["attack"], budget=cell["budget"], horizon=cell["horizon"], spatial=cell["spatial"],
                            temporal=cell["temporal"], **common)
     return make_attack(cell["attack"], budget=cell["step_budget"], spatial=cell["spatial"], **common)
 
