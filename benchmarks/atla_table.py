@@ -47,7 +47,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hardened", required=True)
     ap.add_argument("--vanilla", required=True)
-    ap.add_argument("--vanilla-agent", default="ppo-LunarLanderContinuous-v3", help="the vanilla agent's label in --vanilla")
+    ap.add_argument("--vanilla-agent", default="ppo-LunarLanderContinuous-v3",
+                    help="the vanilla agent's label in --vanilla")
     ap.add_argument("--env", default="LunarLanderContinuous-v3")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
