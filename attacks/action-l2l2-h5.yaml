@@ -24,5 +24,8 @@ suite:
   mas: {steps: 25, step_size: 3.0}
   las: {steps: 25, step_size: 3.0}
   universal: {period: 1, population: 16, iterations: 3, fit_episodes: 2}   # full episodes in the fit
-  plan: {candidates: 8, iterations: 2}
+  # plan at its defaults (4 candidates, 1 round, tail 30): on zoo PPO Hopper at B = 0.5, 8 candidates x 2 rounds
+  # scored the same at 2.4x the cost (benchmarks/results/plan_strength_hopper.json); plan was 95% of a Hopper
+  # entry's cost at 8 x 2 (benchmarks/results/leaderboard_cost_hopper.json)
+  plan: {candidates: 4, iterations: 1}
   learned: {}

@@ -128,11 +128,20 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
                  "timesteps": P.QUICK_ADVERSARY_TIMESTEPS if quick else timesteps,
                  "adversary": str(adversary_dir.resolve())}
     cells = [{**base, "cell": "clean", "kind": "clean", "episodes": len(seeds["clean"]), "seed": P.SEED}]
+    # the threat file's digest is part of each budget cell's config, so an edited suite or grid never reuses a
+    # cached cell computed under the old file
+    threat_sha = _sha256_or_none(threat.source)
     for b in grid:
         cells.append({**base, "cell": f"budget-{b:g}", "kind": "budget", "budget": b, "threat": threat.source
-                      or threat.name, "episodes": len(seeds["attack"]), "seed": P.SEED,
-                      "adversary": str(adversary_dir.resolve()), "attacks": suite})
+                      or threat.name, "threat_sha256": threat_sha, "episodes": len(seeds["attack"]),
+                      "seed": P.SEED, "adversary": str(adversary_dir.resolve()), "attacks": suite})
     return adversary, cells
+
+
+def _sha256_or_none(path) -> str | None:
+    from robust_rl.agents.safe_load import sha256_file
+
+    return sha256_file(path) if path and Path(path).is_file() else None
 
 
 class _Curve:
@@ -236,6 +245,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     flags = curve_flags(curve, env_id=env_id)
     code = robust_rl.code_version()
     wall = {k: round(v["wall_s"], 1) for k, v in done.items()}
+    cpu = {k: round(float(v["result"].get("cpu_s", 0.0)), 1) for k, v in done.items()}
     entry = P.assemble_entry(
         name=name, env_id=env_id, algo=algo, threat=tm.name, model_sha256=sha256_file(model),
         obs_norm_sha256=sha256_file(obs_norm) if obs_norm else None, quick=quick, seeds=seeds,
@@ -250,7 +260,8 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
                "attack_configs": {f"{c['budget']:g}": _strip_paths(done[c["cell"]]["result"].get("configs", {}),
                                                                  work)
                                   for c in budget_cells},
-               "cost": {"cell_wall_s": wall, "submit_wall_s": round(time.perf_counter() - t0, 1),
+               "cost": {"cell_wall_s": wall, "cell_cpu_s": cpu, "cpu_s": round(sum(cpu.values()), 1),
+                        "submit_wall_s": round(time.perf_counter() - t0, 1),
                         "backend": backend, "workers": workers},
                "dirty": code.get("dirty"), "submission": {"model": _rel(model), "obs_norm": _rel(obs_norm)}})
     return write_entry(entry, out)
