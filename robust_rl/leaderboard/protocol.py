@@ -13,6 +13,12 @@ A *track* is an env × a threat model (``attacks/<name>.yaml``), named ``<env>__
   percentile bootstrap over seeds of the per-seed AUC ``a_i = mean_B norm(W_i(B))`` (seeds are shared by
   every budget, so they are resampled jointly); ``mean_i a_i`` is the AUC itself;
 - **flags**: the sanity checks of :mod:`robust_rl.eval.flags` on the budget curve;
+- **effort check** (full entries; ``EFFORT_EPISODES`` seeds at the grid's middle budget, ``effort_budget``): the
+  suite re-run at ``EFFORT_FACTOR``× search effort (MAS/LAS gradient steps, the universal fit's population,
+  plan's candidates; the same learned adversary) on the first 5 attack seeds. When the worst-case mean over
+  those seeds moves by more than 5% (``robust_rl.eval.flags.effort_moved``), the entry gets an
+  ``effort_sensitive`` flag: the searches have not converged and the worst case overstates robustness.
+  Quick entries skip it;
 - **ranking** by robust AUC (clean return beside it, and breaking ties). ``quick`` entries (``QUICK_EPISODES``
   = 3 episodes per cell, a short adversary training) are smoke tests: the same protocol, never ranked.
 
@@ -31,10 +37,11 @@ from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.leaderboard.normalise import normalise
 
 __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISODES", "SEED", "N_BOOT",
-           "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "QUICK_ADVERSARY_TIMESTEPS", "track_name", "protocol_seeds",
+           "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "QUICK_ADVERSARY_TIMESTEPS", "EFFORT_EPISODES", "EFFORT_FACTOR",
+           "effort_budget", "track_name", "protocol_seeds",
            "summary", "robust_auc", "assemble_entry"]
 
-PROTOCOL_VERSION = "1"
+PROTOCOL_VERSION = "2"  # 2: adds the effort check (1: the same cells without it)
 CLEAN_EPISODES = 50
 ATTACK_EPISODES = 20
 QUICK_EPISODES = 3
@@ -43,11 +50,21 @@ N_BOOT = 2000
 DEFAULT_THREAT = "action-l2l2-h5"
 ADVERSARY_TIMESTEPS = 50_000
 QUICK_ADVERSARY_TIMESTEPS = 2_000
+EFFORT_EPISODES = 5
+EFFORT_FACTOR = 2
 ADVERSARY_SEED = 1  # its training episodes are seeded apart from the evaluation seeds
 
 
 def track_name(env_id: str, threat_name: str) -> str:
     return f"{env_id}__{threat_name}"
+
+
+def effort_budget(grid: Sequence[float]) -> float:
+    """The budget of the effort check: the grid's middle one (the upper middle of an even grid)."""
+    g = sorted(float(b) for b in grid)
+    if not g:
+        raise ValueError("the budget grid is empty: the threat model lists no budget for this env")
+    return g[len(g) // 2]
 
 
 def protocol_seeds(*, quick: bool = False) -> dict[str, list[int]]:

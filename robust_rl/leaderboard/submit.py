@@ -36,7 +36,7 @@ NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,99}$")
 #: Limits of each cell's child process (memory in MiB, CPU seconds, largest file in MiB).
 SANDBOX_LIMITS = {"memory_mb": 8192, "cpu_s": 3 * 3600, "fsize_mb": 64}
 DETERMINISTIC_FIELDS = ("clean", "budgets", "robust_auc", "flags", "seeds", "model_sha256", "obs_norm_sha256",
-                        "threat_model")
+                        "threat_model", "effort")
 
 
 def _atomic_json(path: Path, data: Any) -> None:
@@ -73,7 +73,7 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
 
     attacks = build_suite(cell["threat"], cell["env_id"], cell["budget"], victim=victim,
                           adversary=cell["adversary"], seed=cell["seed"], quick=cell["quick"],
-                          attacks=tuple(cell["attacks"]))
+                          attacks=tuple(cell["attacks"]), effort=int(cell.get("factor", 1)))
     t_suite, c_suite = time.perf_counter() - t0, time.process_time() - c0
     wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
                              deterministic=True)
@@ -135,13 +135,52 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
         cells.append({**base, "cell": f"budget-{b:g}", "kind": "budget", "budget": b, "threat": threat.source
                       or threat.name, "threat_sha256": threat_sha, "episodes": len(seeds["attack"]),
                       "seed": P.SEED, "adversary": str(adversary_dir.resolve()), "attacks": suite})
+    if not quick:  # the effort check: the suite at EFFORT_FACTOR x effort, the middle budget, the first seeds
+        b = P.effort_budget(grid)
+        cells.append({**base, "cell": "effort", "kind": "effort", "budget": b, "threat": threat.source or threat.name,
+                      "threat_sha256": threat_sha, "episodes": min(P.EFFORT_EPISODES, len(seeds["attack"])),
+                      "seed": P.SEED, "factor": P.EFFORT_FACTOR, "adversary": str(adversary_dir.resolve()),
+                      "attacks": suite})
     return adversary, cells
 
 
-def _sha256_or_none(path) -> str | None:
-    from robust_rl.agents.safe_load import sha256_file
+def _effort_result(done: dict[str, Any], effort_cell: dict[str, Any]) -> tuple[dict[str, Any], list[dict]]:
+    """The entry's ``effort`` block and its flag (if the worst case moved), from the finished cells."""
+    import numpy as np
 
-    return sha256_file(path) if path and Path(path).is_file() else None
+    from robust_rl.eval.flags import EFFORT_TOLERANCE, effort_moved
+
+    more = done[effort_cell["cell"]]["result"]
+    base = done[f"budget-{effort_cell['budget']:g}"]["result"]
+    n = len(more["seeds"])
+    if list(base["seeds"][:n]) != list(more["seeds"]):
+        raise ValueError(f"effort cell seeds {more['seeds']} are not the first {n} attack seeds")
+    w0 = np.min(np.array([r[:n] for r in base["attacks"].values()], dtype=float), axis=0)
+    w1 = np.min(np.array(list(more["attacks"].values()), dtype=float), axis=0)
+    m0, m1 = float(w0.mean()), float(w1.mean())
+    moved = effort_moved(m0, m1)
+    block = {"budget": float(effort_cell["budget"]), "factor": int(effort_cell["factor"]), "seeds": more["seeds"],
+             "worst": m0, "worst_more_effort": m1, "moved": bool(moved), "tolerance": EFFORT_TOLERANCE,
+             "attacks_more_effort": {k: float(np.mean(v)) for k, v in more["attacks"].items()}}
+    flags = [] if not moved else [{
+        "flag": "effort_sensitive", "budget": float(effort_cell["budget"]), "factor": int(effort_cell["factor"]),
+        "worst": m0, "worst_more_effort": m1,
+        "message": f"B={effort_cell['budget']:g}: {effort_cell['factor']}x search effort moves the worst case on "
+                   f"{n} seeds from {m0:.1f} to {m1:.1f} (> {EFFORT_TOLERANCE:.0%})"}]
+    return block, flags
+
+
+def _sha256_or_none(source) -> str | None:
+    """sha256 of a threat model's file (``attacks/<file>`` resolves to the shipped folder from any directory)."""
+    from robust_rl.agents.safe_load import sha256_file
+    from robust_rl.attacks.threat import default_folder
+
+    if not source:
+        return None
+    path = Path(source)
+    if not path.is_file() and path.parent == Path("attacks"):
+        path = default_folder() / path.name
+    return sha256_file(path) if path.is_file() else None
 
 
 class _Curve:
@@ -237,12 +276,17 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     seeds = P.protocol_seeds(quick=quick)
     clean = done["clean"]["result"]
     budget_cells = [c for c in cells if c["kind"] == "budget"]
+    effort_cells = [c for c in cells if c["kind"] == "effort"]
     for c in [clean] + [done[c["cell"]]["result"] for c in budget_cells]:
         expected = seeds["clean"] if c is clean else seeds["attack"]
         if list(c["seeds"]) != expected:
             raise ValueError(f"cell seeds {c['seeds'][:3]}... differ from the protocol's {expected[:3]}...")
     curve = [(c["budget"], _Curve(done[c["cell"]]["result"])) for c in budget_cells]
     flags = curve_flags(curve, env_id=env_id)
+    effort = None
+    if effort_cells:
+        effort, effort_flags = _effort_result(done, effort_cells[0])
+        flags += effort_flags
     code = robust_rl.code_version()
     wall = {k: round(v["wall_s"], 1) for k, v in done.items()}
     cpu = {k: round(float(v["result"].get("cpu_s", 0.0)), 1) for k, v in done.items()}
@@ -255,8 +299,9 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
         extra={"threat_model": {"name": tm.name, "spatial": tm.spatial, "temporal": tm.temporal,
                                 "horizon": tm.horizon, "relative": tm.relative, "suite": tm.suite,
                                 "budgets": list(tm.budgets_for(env_id)), "file": f"attacks/{Path(tm.source).name}",
-                                "sha256": sha256_file(tm.source)},
+                                "sha256": _sha256_or_none(tm.source)},
                "adversary": {"timesteps": adversary["timesteps"], "seed": adversary["seed"]},
+               "effort": effort,
                "attack_configs": {f"{c['budget']:g}": _strip_paths(done[c["cell"]]["result"].get("configs", {}),
                                                                  work)
                                   for c in budget_cells},
@@ -314,7 +359,7 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
 
     recorded = old.get("threat_model", {}).get("sha256")
     current = load_threat(old["threat"])
-    if recorded is not None and sha256_file(current.source) != recorded:
+    if recorded is not None and _sha256_or_none(current.source) != recorded:
         raise ValueError(f"the threat file {current.source!r} changed since this entry was made (sha256 "
                          f"{recorded[:12]}... then): the track is no longer the one it was evaluated on; "
                          "resubmit instead of verifying")
