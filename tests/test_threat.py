@@ -124,3 +124,23 @@ def test_recipe_adversary_blocks_take_a_threat_file(tmp_path):
                                                                   "horizon": 3, "budget": 1}}}))
     with pytest.raises(RecipeError, match=r"\['horizon'\] are set by 'threat: action-l2l2-h5'"):
         resolve_recipe(recipe, "Hopper-v5")
+
+
+def test_cli_adversary_overrides_are_expanded_with_the_threat(tmp_path):
+    """``robust-rl train ... --adversary mas --adv-budget B [--threat T]``: the override goes through the threat
+    model like the recipe's own block (MAS gets the per-step cap b = B / sqrt(H), not B itself)."""
+    from robust_rl.train.adversarial import build_attack
+    from robust_rl.train.recipes import resolve_recipe
+
+    recipe = tmp_path / "ppo.yaml"
+    recipe.write_text(yaml.safe_dump({"Hopper-v5": {"adversary": {"attack": "las", "threat": "action-l2l2-h5",
+                                                                  "budget": 0.5}}}))
+    adv = resolve_recipe(recipe, "Hopper-v5", adversary={"attack": "mas", "budget": 0.25})["adversary"]
+    assert build_attack(adv).budget == pytest.approx(0.25 / math.sqrt(5))
+    adv = resolve_recipe(recipe, "Hopper-v5", adversary={"threat": "paper-l1l2-h10", "budget": 1.0})["adversary"]
+    las = build_attack(adv)
+    assert (las.budget, las.horizon, las.spatial_p, las.temporal_p) == (1.0, 10, 1.0, 2.0)
+    plain = tmp_path / "plain.yaml"
+    plain.write_text(yaml.safe_dump({"Hopper-v5": {"adversary": {"attack": "las", "horizon": 3, "budget": 1}}}))
+    adv = resolve_recipe(plain, "Hopper-v5", adversary={"threat": "action-l2l2-h5"})["adversary"]
+    assert build_attack(adv).horizon == 5  # the override's threat replaces the hand-set horizon

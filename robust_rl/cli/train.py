@@ -15,7 +15,10 @@ def add_parser(sub) -> None:
     t.add_argument("--name", default=None, help="run folder name (default <algo>-<env>-s<seed>)")
     t.add_argument("--tensorboard", default=None, metavar="DIR", help="TensorBoard log folder")
     t.add_argument("--init-from", default=None, metavar="ZIP", help="start from this model (fine-tuning)")
-    t.add_argument("--adversary", default=None, help="in-loop attack: random | mas | las")
+    t.add_argument("--adversary", default=None, help="in-loop attack: random | mas | las | learned (ATLA)")
+    t.add_argument("--threat", default=None, metavar="THREAT",
+                   help="threat model (attacks/<name>.yaml) of the in-loop attack: its horizon, norms and "
+                        "per-step rule; --adv-budget is then its window budget B")
     t.add_argument("--adv-budget", type=number, default=None)
     t.add_argument("--adv-horizon", type=positive_int, default=None)
     t.add_argument("--adv-prob", type=number, default=None, help="fraction of episodes attacked")
@@ -30,9 +33,10 @@ def run(args) -> int:
     from robust_rl.train.runner import train
 
     adversary = None
-    if args.adversary:
-        adversary = {"attack": args.adversary}
-        for key, value in (("budget", args.adv_budget), ("horizon", args.adv_horizon), ("prob", args.adv_prob)):
+    if args.adversary or args.threat:
+        adversary = {"attack": args.adversary} if args.adversary else {}
+        for key, value in (("budget", args.adv_budget), ("horizon", args.adv_horizon), ("prob", args.adv_prob),
+                           ("threat", args.threat)):
             if value is not None:
                 adversary[key] = value
     run_dir = train(args.recipe, args.env, seed=args.seed, timesteps=args.timesteps, out=args.out, name=args.name,

@@ -68,8 +68,12 @@ def load_recipe_file(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def resolve_recipe(path: str | Path, env_id: str) -> dict[str, Any]:
-    """The hyperparameters for ``env_id``: the ``default:`` entry updated by the env's own entry."""
+def resolve_recipe(path: str | Path, env_id: str, *, adversary: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The hyperparameters for ``env_id``: the ``default:`` entry updated by the env's own entry.
+
+    ``adversary`` (the CLI's ``--adversary/--adv-*/--threat``) updates the recipe's ``adversary:`` block
+    *before* its ``threat:`` is expanded, so a threat model (the recipe's or the override's) sets the horizon,
+    the norms and the per-step rule of the attack actually trained against."""
     data = load_recipe_file(path)
     entry = data.get(env_id)
     if entry is None and "default" not in data:
@@ -82,6 +86,12 @@ def resolve_recipe(path: str | Path, env_id: str) -> dict[str, Any]:
         else:
             merged[key] = value
     merged.setdefault("algo", Path(path).stem)
+    if adversary:
+        block = dict(merged.get("adversary") or {})
+        if "threat" in adversary:  # the override's threat replaces what the recipe's block fixed by hand
+            for key in ("horizon", "spatial", "temporal", "per_step_from_window"):
+                block.pop(key, None)
+        merged["adversary"] = {**block, **adversary}
     if isinstance(merged.get("adversary"), dict):
         merged["adversary"] = expand_threat(merged["adversary"], "adversary")
     return merged

@@ -219,9 +219,7 @@ def train(
 
     if threads:
         torch.set_num_threads(int(threads))
-    hp = resolve_recipe(recipe, env_id)
-    if adversary:
-        hp["adversary"] = {**(hp.get("adversary") or {}), **adversary}
+    hp = resolve_recipe(recipe, env_id, adversary=adversary)
     try:
         algo = canonical_algo(hp.pop("algo"))
     except ValueError as exc:
