@@ -41,6 +41,11 @@ def add_parser(sub) -> None:
     li = lsub.add_parser("list", help="print the board, one table per track")
     li.add_argument("--root", default="results/leaderboard", help="entries root")
     li.add_argument("--markdown", action="store_true", help="print Markdown tables (the README's)")
+    cm = lsub.add_parser("compare", help="entry A against entry B of the same track (hardened vs vanilla): paired "
+                                         "differences, probability of improvement, the hardening targets")
+    cm.add_argument("a", help="results/leaderboard/<track>/<A>.json")
+    cm.add_argument("b", help="results/leaderboard/<track>/<B>.json (the baseline)")
+    cm.add_argument("--json", action="store_true", help="print the comparison as JSON")
     c = lsub.add_parser("convert-stats", help="convert YOUR OWN vecnormalize.pkl to the .npz submissions use "
                                               "(this unpickles it: only for files you saved)")
     c.add_argument("pkl", help="vecnormalize.pkl written by VecNormalize.save")
@@ -50,7 +55,18 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     return {"submit": _submit, "verify": _verify, "build": _build, "list": _list,
-            "convert-stats": _convert}[args.leaderboard_command](args)
+            "convert-stats": _convert, "compare": _compare}[args.leaderboard_command](args)
+
+
+def _compare(args) -> int:
+    import json
+
+    from robust_rl.leaderboard.compare import compare_entries_pair, format_comparison
+    from robust_rl.leaderboard.entry import load_entry
+
+    c = compare_entries_pair(load_entry(args.a), load_entry(args.b))
+    print(json.dumps(c, indent=1) if args.json else format_comparison(c))
+    return 0
 
 
 def _submit(args) -> int:

@@ -1,0 +1,89 @@
+"""``robust-rl leaderboard compare``: hardened vs vanilla from two entries, known answers on built entries."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from robust_rl.cli import main
+from robust_rl.leaderboard import assemble_entry, normalise
+from robust_rl.leaderboard.compare import compare_entries_pair, format_comparison
+from robust_rl.leaderboard.protocol import protocol_seeds
+
+GRID = (0.05, 0.1, 0.25, 0.5)
+
+
+def _entry(name, clean, worst, *, quick=False, grid=GRID, shift=0.0):
+    seeds = protocol_seeds(quick=quick)
+    n = len(seeds["attack"])
+    noise = np.linspace(-10, 10, n)  # the same per-seed pattern in every entry: paired differences are constant
+    cells = [{"budget": b, "attacks": {"las": list(w + 100 + noise), "universal": list(w + noise + shift)}}
+             for b, w in zip(grid, worst)]
+    return assemble_entry(name=name, env_id="Hopper-v5", algo="ppo", threat="action-l2l2-h5", model_sha256="ab" * 32,
+                          obs_norm_sha256=None, quick=quick, seeds=seeds,
+                          clean_returns=list(np.full(len(seeds["clean"]), clean)), cells=cells, flags=[],
+                          versions={"robust_rl": "0"}, commit=None)
+
+
+HARD = _entry("hardened", 3400.0, [3300.0, 2500.0, 1200.0, 700.0])
+VAN = _entry("vanilla", 3510.0, [3200.0, 1000.0, 550.0, 366.0])
+
+
+def test_known_answers_of_a_paired_comparison() -> None:
+    c = compare_entries_pair(HARD, VAN)
+    mid = c["middle"]
+    assert mid["budget"] == 0.25 and mid["ratio"] == pytest.approx(1200 / 550)
+    assert mid["degradation_a"] == pytest.approx(2200) and mid["degradation_b"] == pytest.approx(2960)
+    assert mid["degradation_ratio"] == pytest.approx(2200 / 2960)
+    for x, a, b in zip(c["budgets"], HARD["budgets"], VAN["budgets"]):
+        d = a["worst"]["mean"] - b["worst"]["mean"]
+        assert x["diff_ci95"] == pytest.approx([d, d])  # a constant paired difference has a zero-width CI
+    auc = lambda w: float(np.mean(normalise("Hopper-v5", np.array(w))))  # noqa: E731
+    assert c["auc"]["a"] == pytest.approx(auc([3300, 2500, 1200, 700]))
+    assert c["auc"]["ratio"] == pytest.approx(c["auc"]["a"] / c["auc"]["b"])
+    assert c["poi"]["poi"] > 0.5 and c["clean"]["within_10pct"]  # 3400 vs 3510: 3.1% lower
+    t = c["targets"]
+    assert t["middle_worst_2x"] and not t["middle_half_degradation"] and t["robustness_met"]
+    assert t["auc_2x"] == (c["auc"]["ratio"] >= 2)
+
+
+def test_reversed_comparison_and_targets_not_met() -> None:
+    c = compare_entries_pair(VAN, HARD)
+    assert c["middle"]["ratio"] == pytest.approx(550 / 1200) and c["poi"]["poi"] < 0.5
+    assert not c["targets"]["robustness_met"]
+
+
+def test_clean_far_off_is_reported() -> None:
+    low = _entry("low", 2000.0, [1900.0, 1800.0, 1200.0, 900.0])
+    assert not compare_entries_pair(low, VAN)["targets"]["clean_within_10pct"]
+
+
+@pytest.mark.parametrize("other, match", [
+    (_entry("q", 3000.0, [1, 2, 3, 4], quick=True), "different seeds"),
+    (_entry("g", 3000.0, [1, 2, 3], grid=(0.1, 0.2, 0.3)), "budget grids differ"),
+])
+def test_incomparable_entries_are_refused(other, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        compare_entries_pair(other, VAN)
+
+
+def test_other_track_is_refused() -> None:
+    other = dict(VAN, track="Walker2d-v5__action-l2l2-h5")
+    with pytest.raises(ValueError, match="compare entries of one track"):
+        compare_entries_pair(HARD, other)
+
+
+def test_cli_compare_prints_the_table_and_json(tmp_path, capsys) -> None:
+    track = tmp_path / HARD["track"]
+    track.mkdir()
+    pa, pb = track / "hardened.json", track / "vanilla.json"
+    pa.write_text(json.dumps(HARD))
+    pb.write_text(json.dumps(VAN))
+    assert main(["leaderboard", "compare", str(pa), str(pb)]) == 0
+    out = capsys.readouterr().out
+    assert "hardened vs vanilla" in out and "| worst B=0.25 | 1200.0 | 550.0 | 2.18× |" in out
+    assert main(["leaderboard", "compare", str(pa), str(pb), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["middle"]["budget"] == 0.25
+    assert format_comparison(compare_entries_pair(HARD, VAN)).startswith("**hardened vs vanilla**")
