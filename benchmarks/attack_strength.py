@@ -121,6 +121,33 @@ def run_cells(env_id: str, agents, threat, budgets, attacks, *, episodes, seed, 
                     f"({time.perf_counter() - t0:.0f} s incl. fit/build)")
 
 
+def cells_from_entries(env_id: str, threat, out: Path, root: Path, *, include_quick: bool = False) -> list[str]:
+    """Write the cells of every full (non-quick) leaderboard entry of ``env_id`` on ``threat``'s track into
+    ``out/cells`` (same format as ``run_cells``): an entry holds, per budget, every suite attack's returns on the
+    protocol's 20 attack seeds, plus the clean returns (whose first 20 seeds are those). Returns the agents."""
+    from robust_rl.leaderboard.entry import find_entries
+
+    agents = []
+    track = f"{env_id}__{threat.name}"
+    for _, e in find_entries(root) if root.is_dir() else []:
+        if (e["quick"] and not include_quick) or e["track"] != track:
+            continue
+        agent, seeds = e["name"] + ("-quick" if e["quick"] else ""), e["seeds"]["attack"]
+        clean = e["clean"]["returns"][: len(seeds)]
+        cells = [("none", 0.0, clean, {})] + [
+            (a, b["budget"], r["returns"], e.get("attack_configs", {}).get(f"{b['budget']:g}", {}).get(a, {}))
+            for b in e["budgets"] for a, r in b["attacks"].items()]
+        for attack, B, returns, cfg in cells:
+            episodes = [{"episode": i, "seed": s, "return": float(r), "length": None}
+                        for i, (s, r) in enumerate(zip(seeds, returns))]
+            atomic_json(cell_path(out, agent, attack, B),
+                        {"episodes": episodes, "mean_return": float(np.mean(returns)), "attack": attack, "budget": B,
+                         "config": {"attack": cfg, "source": f"results/leaderboard/{e['track']}/{agent}.json",
+                                    "commit": e.get("commit")}})
+        agents.append(agent)
+    return agents
+
+
 def log(msg: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
@@ -143,7 +170,7 @@ def _paired(a: np.ndarray, b: np.ndarray) -> dict:
             "significant_above_0": bool(lo > 0)}
 
 
-def aggregate(env_id: str, out: Path, threat, load_avg: float | None = None) -> dict:
+def aggregate(env_id: str, out: Path, threat, load_avg: float | None = None, from_entries: bool = False) -> dict:
     from robust_rl.eval import EvalResult, WorstCaseResult
     from robust_rl.eval.flags import curve_flags, failure_return, format_flags
     from robust_rl.eval.stats import bootstrap_ci
@@ -198,11 +225,24 @@ def aggregate(env_id: str, out: Path, threat, load_avg: float | None = None) -> 
     atomic_json(out / "summary.json", summary)
     table = markdown(summary)
     (out / "table.md").write_text(table)
-    (out / "README.md").write_text(readme(env_id, threat, summary, table))
+    (out / "README.md").write_text(readme(env_id, threat, summary, table, from_entries=from_entries))
     return summary
 
 
-def readme(env_id: str, threat, summary: dict, table: str) -> str:
+PROTOCOL_NOTE = (
+    "Each cell comes from a full leaderboard entry (`results/leaderboard/<track>/<agent>.json`, protocol v2): the "
+    "track's suite at each budget on the protocol's 20 attack seeds, full episodes, deterministic nominal actions. "
+    "The universal perturbation is fitted against the agent at that budget (CEM, fit seeds disjoint from the "
+    "evaluation seeds); plan runs at its defaults (4 candidates, 1 round, tail 30, critic bootstrap, seeded with "
+    "the universal pattern); learned is the budget-conditioned adversary trained against this agent by the "
+    "protocol (50,000 steps). Nominal is the first 20 of the entry's 50 clean episodes.")
+
+
+def readme(env_id: str, threat, summary: dict, table: str, *, from_entries: bool = False) -> str:
+    if from_entries:
+        return "\n".join([f"# Attack strength on {env_id}, from the leaderboard's full entries", "", PROTOCOL_NOTE, "",
+                          "Rebuild: `python benchmarks/attack_strength.py --env " + env_id + " --from-entries`.", "",
+                          table, ""])
     grid = ", ".join(f"{b:g}" for b in threat.budgets_for(env_id))
     walls = [row["attacks"][a]["wall_s"] for e in summary["agents"].values() for row in e["budgets"]
              for a in row["attacks"] if row["attacks"][a].get("wall_s")]
@@ -273,6 +313,12 @@ def main(argv=None) -> int:
     p.add_argument("--adversary", action="append", default=[], metavar="AGENT=PATH")
     p.add_argument("--out", default=None)
     p.add_argument("--aggregate-only", action="store_true")
+    p.add_argument("--from-entries", action="store_true",
+                   help="the table of the full leaderboard entries of this env's track (20 seeds per cell, the "
+                        "protocol's suite, learned adversary trained against each agent) into --out (default "
+                        "results/attacks-<env>/protocol); runs nothing")
+    p.add_argument("--include-quick", action="store_true", help="with --from-entries: quick entries too (3 seeds, "
+                   "a 2,000-step adversary: a smoke table, agents suffixed -quick)")
     args = p.parse_args(argv)
     import torch
 
@@ -280,13 +326,19 @@ def main(argv=None) -> int:
     from robust_rl.attacks.threat import load_threat
 
     threat = load_threat(args.threat)
-    out = Path(args.out or ROOT / "results" / f"attacks-{args.env}")
+    out = Path(args.out or ROOT / "results" / f"attacks-{args.env}" / ("protocol" if args.from_entries else ""))
+    if args.from_entries:
+        agents = cells_from_entries(args.env, threat, out, ROOT / "results" / "leaderboard",
+                                    include_quick=args.include_quick)
+        if not agents:
+            raise SystemExit(f"no full leaderboard entry for {args.env} on {threat.name}: submit one without --quick")
+        args.aggregate_only = True
     budgets = threat.budgets_for(args.env) if args.budgets is None else [float(b) for b in args.budgets.split(",")]
     adversaries = dict(a.split("=", 1) for a in args.adversary)
     if not args.aggregate_only:
         run_cells(args.env, args.agents or AGENTS[args.env], threat, budgets, args.attacks.split(","),
                   episodes=args.episodes, seed=args.seed, out=out, adversaries=adversaries)
-    aggregate(args.env, out, threat, load_avg=os.getloadavg()[0])
+    aggregate(args.env, out, threat, load_avg=os.getloadavg()[0], from_entries=args.from_entries)
     print((out / "table.md").read_text())
     return 0
 
