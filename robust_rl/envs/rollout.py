@@ -9,8 +9,10 @@ terminated) after its last step, its last observation and the number of steps it
 
 Simulators, per env family:
 
-- MuJoCo: the copies are ``MjData`` objects of one spare simulator, restored from each row's exact snapshot
-  (``mujoco_state.restore_mujoco``) and stepped in-process by swapping them into the spare env; no IPC.
+- MuJoCo: the copies are pooled ``MjData`` objects of one spare simulator, restored from each row's exact
+  snapshot (``mujoco_state.restore_mujoco``) and stepped in-process; no IPC. Hopper, Walker2d and HalfCheetah
+  (v5) step through ``mujoco_batch`` (``mj_step`` per copy, rewards/terminations/observations for all copies at
+  once, bit-identical to the env's ``step``); other envs by swapping each copy into the spare env's ``step``.
 - Anything else (env servers, replay): one exact ``fork`` per copy, stepped concurrently (one round trip
   per virtual step; ``remote`` envs run the whole rollout inside the server instead when the policy has a
   ``spec``, see ``RemoteEnv.rr_rollout_async``).
@@ -26,6 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from robust_rl.envs.snapshot import exact_layer
+
+FAST_MUJOCO = True
+"""Step MuJoCo copies with ``mujoco_batch`` where it reproduces the env (False: always through the env's own
+``step``, the reference path that tests and benchmarks compare against)."""
 
 
 @dataclass
@@ -99,6 +105,7 @@ def _loop(m, K, deltas, lengths, policy, gamma, obs0, step_all, low, high) -> Ro
 def _mujoco(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
     import mujoco
 
+    from robust_rl.envs.mujoco_batch import batch_stepper, views_for
     from robust_rl.envs.mujoco_state import restore_mujoco
 
     m, K = deltas.shape[:2]
@@ -107,7 +114,8 @@ def _mujoco(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
     own = base.data
     pool = getattr(layers[0], "_rr_batch_data", None)
     if pool is None or pool[0] is not base.model or len(pool[1]) < m * K:
-        pool = (base.model, [mujoco.MjData(base.model) for _ in range(m * K)])
+        datas = [mujoco.MjData(base.model) for _ in range(m * K)]
+        pool = (base.model, datas, views_for(datas))
         layers[0]._rr_batch_data = pool
     datas = pool[1]
     try:
@@ -118,13 +126,18 @@ def _mujoco(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
             for j in range(K):
                 base.data = datas[i * K + j]
                 restore_mujoco(spare, snap)
+        base.data = own
         space = layers[0].action_space
         dtype = space.dtype
+        # None: an env that mujoco_batch does not reproduce; then step it through gymnasium
+        fast = batch_stepper(spare, pool[2]) if FAST_MUJOCO else None
 
         def step_all(live, actions):
+            acts = actions.astype(dtype)
+            if fast is not None:
+                return fast(live, acts)
             out_o, out_r = [], np.empty(live.size)
             term = np.zeros(live.size, dtype=bool)
-            acts = actions.astype(dtype)
             for c, idx in enumerate(live):
                 base.data = datas[idx]
                 o, r, t, _tr, _info = base.step(acts[c])
