@@ -189,3 +189,16 @@ def test_naf_critic_is_its_value_head_in_env_reward_units():
         raw = victim.policy.naf_terms(victim.obs_tensor(obs))[0].item()
     assert value(obs)[0] == pytest.approx(raw / victim.model.reward_scale, rel=1e-6)
     assert gamma == victim.model.gamma
+
+
+def test_rollout_policy_shortcut_is_act_and_params_bit_for_bit(hopper):
+    """The planner's rollout policy skips act_and_params' wrappers for Gaussian numpy actors: same numbers for
+    every batch size (the matmul's rounding depends on it, so each size is checked)."""
+    from robust_rl.attacks.plan import _Policy
+
+    policy = _Policy(hopper, True, None)
+    assert policy._mean is not None
+    obs = np.random.default_rng(0).standard_normal((40, 11)) * 2
+    for n in (1, 2, 3, 5, 6, 7, 17, 40):
+        assert np.array_equal(policy(obs[:n]), hopper.act_and_params(obs[:n], deterministic=True)[0])
+    assert _Policy(hopper, False, None)._mean is None  # sampled actions keep the victim's own path

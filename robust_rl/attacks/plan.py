@@ -305,9 +305,22 @@ class _Policy:
         self.victim, self.deterministic, self.spec = victim, deterministic, spec
         if spec is None:
             del self.spec
+        self._mean = _numpy_mean(victim) if deterministic else None
 
     def __call__(self, obs):
+        if self._mean is not None:  # the same numpy ops as act_and_params, minus its wrappers (once per step)
+            victim = self.victim
+            return victim._to_env_units(self._mean(victim.prepare_obs(obs)))
         return self.victim.act_and_params(obs, deterministic=self.deterministic)[0]
+
+
+def _numpy_mean(victim):
+    """The numpy actor of a Gaussian-policy victim whose deterministic ``act_and_params`` is exactly
+    ``_to_env_units(actor(prepare_obs(obs)))`` (its own methods, not overridden), else None."""
+    cls = type(victim)
+    same = all(getattr(getattr(cls, name, None), "__qualname__", "") == f"GaussianPolicyVictim.{name}"
+               for name in ("act_and_params", "_params_raw"))
+    return getattr(victim, "_fast", None) if same else None
 
 
 def _pattern(universal) -> np.ndarray | None:
