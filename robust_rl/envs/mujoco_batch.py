@@ -63,33 +63,33 @@ def batch_stepper(env, views: _Views):
     nq, nv = model.nq, model.nv
     mj_step, rne = mujoco.mj_step, mujoco.mj_rnePostConstraint
     datas, qpos, qvel, ctrl = views.datas, views.qpos, views.qvel, views.ctrl
+    first = 1 if exclude else 0
 
     def step(idx, actions):
         n = len(idx)
         x_before = np.empty(n)
-        Q, V = np.empty((n, nq)), np.empty((n, nv))
+        S = np.empty((n, nq + nv))  # per copy: qpos, qvel (the state vector)
         for c, i in enumerate(idx.tolist()):
-            q = qpos[i]
+            q, data = qpos[i], datas[i]
             x_before[c] = q[0]
             ctrl[i][:] = actions[c]
-            mj_step(model, datas[i], nstep)
-            rne(model, datas[i])
-            Q[c] = q
-            V[c] = qvel[i]
-        x_velocity = (Q[:, 0] - x_before) / dt
-        forward = fw * x_velocity
-        acts = np.ascontiguousarray(actions)
-        ctrl_cost = cw * np.square(acts).sum(axis=1)
-        vel = V if kind == "cheetah" else np.clip(V, -10, 10)
-        obs = np.concatenate((Q[:, 1:] if exclude else Q, vel), axis=1)
+            mj_step(model, data, nstep)
+            rne(model, data)
+            S[c, :nq] = q
+            S[c, nq:] = qvel[i]
+        forward = fw * ((S[:, 0] - x_before) / dt)
+        ctrl_cost = cw * np.square(actions).sum(axis=1)  # float32 rows (C order): np.sum of each row
+        obs = S[:, first:].copy()
         if kind == "cheetah":
             return obs, forward - ctrl_cost, np.zeros(n, dtype=bool)
-        z, angle = Q[:, 1], Q[:, 2]
+        vel = obs[:, nq - first:]
+        np.clip(vel, -10, 10, out=vel)
+        z, angle = S[:, 1], S[:, 2]
         healthy = (min_z < z) & (z < max_z) & (min_a < angle) & (angle < max_a)
         if kind == "hopper":
-            state = np.concatenate((Q, V), axis=1)[:, 2:]
-            healthy &= np.all((min_s < state) & (state < max_s), axis=1)
+            state = S[:, 2:]
+            healthy &= ((min_s < state) & (state < max_s)).all(axis=1)
         rewards = (forward + healthy * hr) - ctrl_cost
-        return obs, rewards, ~healthy & twu
+        return obs, rewards, ~healthy & twu if twu else np.zeros(n, dtype=bool)
 
     return step
