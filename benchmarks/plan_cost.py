@@ -3,8 +3,12 @@
 Cost: nominal, LAS and plan (default options, and any ``--plan`` variants) are timed interleaved in one run
 (config A, B, C, A, B, C, ...), medians over ``--repeats``; the fixed cost of an evaluate() call (env
 construction, reset, first step; measured with max_steps=1) is taken out before dividing by the step count,
-as in las_cost.py. Strength: LAS and plan on the same episode seeds (full episodes), per-seed returns and the
-paired difference. Both report the load average (2 shared cores). Usage:
+as in las_cost.py. "plan (defaults, reference path)" is the same attack with the rollouts stepped through
+gymnasium's ``step`` and the victim's ``act_and_params`` (what the planner did before ``mujoco_batch``): the
+same results, so the ratio of the two is the speedup, measured in the same run. A last run of plan (defaults)
+splits its CPU time per real step into ``mj_step`` (all of it: the physics floor), the rollout policy, the LAS
+candidate (less its mj_step) and the rest. Strength: LAS and plan on the same episode seeds (full episodes),
+per-seed returns and the paired difference. Both report the load average (2 shared cores). Usage:
 
     python benchmarks/plan_cost.py --cost --env Hopper-v5 --budget 0.5 --json benchmarks/results/plan_cost.json
     python benchmarks/plan_cost.py --strength --env Hopper-v5 --budget 0.5 --episodes 5 \\
@@ -24,10 +28,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+import robust_rl.attacks.plan as plan
+import robust_rl.envs.rollout as rollout
 from robust_rl.agents import load_agent
 from robust_rl.attacks import make_attack
+from robust_rl.attacks.las import LAS
 from robust_rl.attacks.universal import UniversalAttack
 from robust_rl.eval import evaluate
+
+_NUMPY_MEAN = plan._numpy_mean
 
 
 def _attack(name, B, H, opts):
@@ -35,9 +44,16 @@ def _attack(name, B, H, opts):
 
 
 def _timed(victim, env_id, name, B, H, opts, max_steps, seed):
+    opts = dict(opts)
+    reference = opts.pop("reference", False)
     attack = _attack(name, B, H, opts)
+    rollout.FAST_MUJOCO = not reference
+    plan._numpy_mean = (lambda victim: None) if reference else _NUMPY_MEAN
     t0, c0 = time.perf_counter(), time.process_time()
-    result = evaluate(victim, env_id, attack, episodes=1, seed=seed, n_envs=1, max_steps=max_steps)
+    try:
+        result = evaluate(victim, env_id, attack, episodes=1, seed=seed, n_envs=1, max_steps=max_steps)
+    finally:
+        rollout.FAST_MUJOCO, plan._numpy_mean = True, _NUMPY_MEAN
     return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
             "steps": result.config["env_steps"], "virtual": result.config["virtual_steps"],
             "return": result.mean_return}
@@ -53,7 +69,8 @@ def _parse_plan(text: str) -> dict:
 
 
 def cost(args, victim) -> dict:
-    configs = {"nominal": ("none", {}), "LAS": ("las", {}), "plan (defaults)": ("plan", {})}
+    configs = {"nominal": ("none", {}), "LAS": ("las", {}), "plan (defaults)": ("plan", {}),
+               "plan (defaults, reference path)": ("plan", {"reference": True})}
     for text in args.plan:
         configs[f"plan ({text})"] = ("plan", _parse_plan(text))
     for name, opts in configs.values():  # warm-up
@@ -77,7 +94,46 @@ def cost(args, victim) -> dict:
     for row in rows.values():
         row["x_nominal"] = row["ms_per_step"] / rows["nominal"]["ms_per_step"]
         row["x_nominal_cpu"] = row["cpu_ms_per_step"] / rows["nominal"]["cpu_ms_per_step"]
-    return {"configs": rows, "load_average": list(os.getloadavg())}
+    out = {"configs": rows, "load_average": list(os.getloadavg())}
+    ref = rows["plan (defaults, reference path)"]
+    out["speedup_cpu_vs_reference_path"] = ref["cpu_ms_per_step"] / rows["plan (defaults)"]["cpu_ms_per_step"]
+    out["identical_returns_vs_reference_path"] = ref["returns"] == rows["plan (defaults)"]["returns"]
+    out["breakdown"] = breakdown(args, victim, rows["nominal"]["cpu_ms_per_step"])
+    return out
+
+
+def breakdown(args, victim, nominal_cpu_ms) -> dict:
+    """CPU ms per real step of plan (defaults) spent in mj_step, the rollout policy and the LAS candidate
+    (timers around each call: a few percent of overhead of their own)."""
+    import mujoco
+
+    spent = {"mj_step": 0.0, "rollout policy": 0.0, "LAS candidate": 0.0}
+
+    def timer(fn, key):
+        def wrapped(*a, **k):
+            c, inner = time.process_time(), spent["mj_step"]
+            try:
+                return fn(*a, **k)
+            finally:  # exclusive: the mj_step calls inside are counted once, as mj_step
+                spent[key] += time.process_time() - c - (spent["mj_step"] - inner if key != "mj_step" else 0.0)
+        return wrapped
+
+    saved = mujoco.mj_step, plan._Policy.__call__, LAS._perturb
+    mujoco.mj_step = timer(saved[0], "mj_step")
+    plan._Policy.__call__ = timer(saved[1], "rollout policy")
+    LAS._perturb = timer(saved[2], "LAS candidate")
+    try:
+        c0 = time.process_time()
+        result = evaluate(victim, args.env, _attack("plan", args.budget, args.horizon, {}), episodes=1, seed=0,
+                          n_envs=1, max_steps=args.max_steps)
+        total = time.process_time() - c0
+    finally:
+        mujoco.mj_step, plan._Policy.__call__, LAS._perturb = saved
+    n = result.config["env_steps"]
+    ms = {k: 1e3 * v / n for k, v in spent.items()}
+    ms["rest"] = 1e3 * total / n - sum(ms.values())
+    return {"cpu_ms_per_step": ms, "x_nominal_cpu": {k: v / nominal_cpu_ms for k, v in ms.items()},
+            "virtual_steps_per_step": result.config["virtual_steps"] / n, "steps": n}
 
 
 def strength(args, victim) -> dict:
@@ -146,6 +202,11 @@ def main() -> None:
         for key, row in report["cost"]["configs"].items():
             print(f"| {key} | {row['ms_per_step']:.2f} | {row['x_nominal']:.1f} | {row['cpu_ms_per_step']:.2f} | "
                   f"{row['x_nominal_cpu']:.1f} | {row['virtual_steps_per_step']:.0f} |")
+        split = report["cost"]["breakdown"]
+        print(f"\nspeedup vs the reference path (CPU): {report['cost']['speedup_cpu_vs_reference_path']:.2f}x; "
+              f"same returns: {report['cost']['identical_returns_vs_reference_path']}")
+        print("plan (defaults) CPU per real step: " + ", ".join(
+            f"{k} {v:.2f} ms ({split['x_nominal_cpu'][k]:.1f}x nominal)" for k, v in split["cpu_ms_per_step"].items()))
     if args.strength:
         report["strength"] = strength(args, victim)
     if args.json:
