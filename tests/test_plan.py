@@ -202,3 +202,20 @@ def test_rollout_policy_shortcut_is_act_and_params_bit_for_bit(hopper):
     for n in (1, 2, 3, 5, 6, 7, 17, 40):
         assert np.array_equal(policy(obs[:n]), hopper.act_and_params(obs[:n], deterministic=True)[0])
     assert _Policy(hopper, False, None)._mean is None  # sampled actions keep the victim's own path
+
+
+def test_plan_on_the_fast_path_equals_the_reference_path(hopper, monkeypatch):
+    """The batched MuJoCo step and the policy shortcut change no executed δ and no return (vs gymnasium's step
+    and act_and_params)."""
+    import robust_rl.attacks.plan as plan_module
+    import robust_rl.envs.rollout as rollout
+
+    def run():
+        attack = PlanAttack(budget=0.5, horizon=3, seed=0, **SMALL)
+        result = evaluate(hopper, "Hopper-v5", attack, episodes=2, seed=0, max_steps=6, trace=True)
+        return [t["delta"] for t in result.traces], [r["return"] for r in result.records], attack.virtual_steps
+
+    fast = run()
+    monkeypatch.setattr(rollout, "FAST_MUJOCO", False)
+    monkeypatch.setattr(plan_module, "_numpy_mean", lambda victim: None)
+    assert run() == fast
