@@ -15,7 +15,11 @@ approach); nominal, MAS and LAS with 8 episodes run as one vectorised batch (as 
 the batched nominal run); on Hopper, LAS at a budget the agent survives for 1000 steps, exact vs replay;
 the LAS floor (1 + virtual steps per real step); and the cost of one restore at t = 100/500/1000 by
 snapshot vs replay. On hybrid (Box2D) envs also LAS with fork snapshots only, its look-ahead run inside the env
-server (one request per real step) and, for comparison in the same run, a round trip per virtual step (before).
+server (one request per real step) and, for comparison in the same run, a round trip per virtual step; and LAS
+with the look-ahead "as before" (``robust_rl.envs.virtual.SERVED_LOOKAHEAD = False``: in-process replay forks
+while the episode is young, a request with a fresh fork per look-ahead once it lives in a server), single and
+batched, against the current path (the real step brings the look-ahead from a spare copy in the env server
+where that is cheaper). The returns of each pair must be equal: the paths change no number.
 """
 
 from __future__ import annotations
@@ -59,11 +63,16 @@ def _victim(env_id: str, override: dict[str, str]):
 
 
 def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed, n_envs=1):
+    import robust_rl.envs.virtual as virtual
+
     attack = None if attack_name == "none" else make_attack(attack_name, budget=B, horizon=H)
     served = snapshot != "fork-rt"  # "fork-rt": fork snapshots, LAS's look-ahead a round trip per virtual step
+    before = snapshot.endswith("-before")  # the look-ahead as before (see the module docstring)
+    snapshot = snapshot.removesuffix("-before")
     saved = EnvListSims.nominal_rollouts
     if not served:
         del EnvListSims.nominal_rollouts
+    virtual.SERVED_LOOKAHEAD = not before
     try:
         t0, c0 = time.perf_counter(), time.process_time()
         result = evaluate(victim, env_id, attack, episodes=n_envs, seed=seed, n_envs=n_envs, max_steps=max_steps,
@@ -71,6 +80,7 @@ def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed, n
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         EnvListSims.nominal_rollouts = saved
+        virtual.SERVED_LOOKAHEAD = True
     steps = result.config["env_steps"]
     return {"s_per_step": wall / steps, "cpu_per_step": cpu / steps, "steps": steps,
             "virtual_per_step": result.config["virtual_steps"] / steps, "return": result.mean_return,
@@ -122,6 +132,7 @@ def main() -> None:
     torch.set_num_threads(1)
     report = {}
     for env_id in args.envs:
+        load_start = list(__import__("os").getloadavg())
         victim, agent = _victim(env_id, dict(a.split("=", 1) for a in args.agent))
         B = BUDGETS.get(env_id, 3.0)
         # Random spends the same b per step at almost no compute: its episodes end as early as MAS's, so the
@@ -131,12 +142,17 @@ def main() -> None:
                    "LAS H=5": ("las", B, 5, "auto"), "LAS H=10": ("las", B, 10, "auto"),
                    "LAS H=5, replay snapshots": ("las", B, 5, "replay")}
         if snapshot_method_of(env_id) == "hybrid":  # the two methods the hybrid combines, on their own
+            configs["LAS H=5, look-ahead as before"] = ("las", B, 5, "auto-before")
             configs["LAS H=5, fork snapshots only"] = ("las", B, 5, "fork")  # look-ahead inside the server
+            configs["LAS H=5, fork snapshots only, look-ahead as before"] = ("las", B, 5, "fork-before")
             configs["LAS H=5, fork snapshots, a round trip per virtual step"] = ("las", B, 5, "fork-rt")
         if args.batch > 1:  # episodes run as one vectorised batch, as sweeps run them: per-step overhead shared
             configs.update({f"nominal, {args.batch} envs batched": ("none", B, 5, "auto", args.batch),
                             f"MAS (b=B/5), {args.batch} envs batched": ("mas", B, 5, "auto", args.batch),
                             f"LAS H=5, {args.batch} envs batched": ("las", B, 5, "auto", args.batch)})
+            if snapshot_method_of(env_id) == "hybrid":
+                configs[f"LAS H=5, {args.batch} envs batched, look-ahead as before"] = ("las", B, 5, "auto-before",
+                                                                                        args.batch)
         long_b = LONG_BUDGETS.get(env_id) if not args.no_long else None
         if long_b is not None:
             configs[f"LAS H=5 B={long_b} (full episode)"] = ("las", long_b, 5, "auto")
@@ -180,6 +196,9 @@ def main() -> None:
         report[env_id] = {"agent": agent, "budget": B, "snapshot_method": method, "attacks": rows,
                           "replay_vs_exact_LAS": med["LAS H=5, replay snapshots"] / med["LAS H=5"],
                           "replay_vs_exact_LAS_cpu": cpu["LAS H=5, replay snapshots"] / cpu["LAS H=5"],
+                          **({"LAS_vs_before": med["LAS H=5"] / med["LAS H=5, look-ahead as before"]}
+                             if "LAS H=5, look-ahead as before" in med else {}),
+                          "load_average_start": load_start,
                           "load_average": list(__import__("os").getloadavg()),
                           **_long_ratios(long_b, med, cpu),
                           "restore": restores}

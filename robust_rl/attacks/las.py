@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
+import os
+
 import numpy as np
 
 from robust_rl.attacks.base import Attack, check_positive_int
@@ -120,19 +123,40 @@ class LAS(Attack):
         params = None if store is None else tuple(field[valid] for field in store)
         return states, acts, valid, params
 
-    def _served(self, victim, sims, rows, steps):
-        """The nominal virtual rollouts run inside the rows' env servers, one request per row (see
-        ``robust_rl.envs.rollout.nominal_rollouts``), or None where that is not available. The server picks the
-        nominal actions with the victim's numpy twin (``policy_spec``): the same actions bit for bit as the
-        victim's one-row forward pass."""
-        if not hasattr(sims, "nominal_rollouts"):
-            return None
+    def _spec(self, victim):
+        """(the victim's numpy twin ``policy_spec`` or None, a token naming it for the env servers). The cache
+        holds the victim itself (compared by identity while it is alive, never by a reusable ``id``)."""
         from robust_rl.attacks.policy_spec import policy_spec
 
         cache = getattr(self, "_spec_cache", None)
         if cache is None or cache[0] is not victim or cache[1] != self.deterministic:
-            cache = self._spec_cache = (victim, self.deterministic, policy_spec(victim, self.deterministic))
-        return None if cache[2] is None else sims.nominal_rollouts(rows, steps, cache[2])
+            token = f"{os.getpid()}:{next(_SPEC_TOKENS)}"
+            cache = self._spec_cache = (victim, self.deterministic, policy_spec(victim, self.deterministic), token)
+        return cache[2], cache[3]
+
+    def _served(self, victim, sims, rows, steps):
+        """The nominal virtual rollouts run inside the rows' env servers (``EnvListSims.nominal_rollouts``: the
+        look-ahead armed with the last real step, else one request per row), or None where that is not
+        available. The server picks the nominal actions with the victim's numpy twin (``policy_spec``): the same
+        actions bit for bit as the victim's one-row forward pass."""
+        if not hasattr(sims, "nominal_rollouts"):
+            return None
+        spec, token = self._spec(victim)
+        return None if spec is None else sims.nominal_rollouts(rows, steps, spec, token=token)
+
+    def _arm(self, victim, sims, rows) -> None:
+        """Ask the rows' env servers to run the next step's look-ahead with the next real step (one request per
+        real step, ``EnvListSims.arm_lookahead``). After this step's charge a row has h − 1 steps left in its
+        window, or a fresh window of H: the next look-ahead is that many steps minus one."""
+        if not hasattr(sims, "arm_lookahead"):
+            return
+        spec, token = self._spec(victim)
+        if spec is None:
+            return
+        h_next = self.h[rows] - 1
+        h_next = np.where(h_next <= 0, self.horizon, h_next)
+        h_then = np.where(h_next - 1 <= 0, self.horizon, h_next - 1)  # the window the step after that sees
+        sims.arm_lookahead(rows, h_next - 1, spec, token, then=h_then >= 2)
 
     def _perturb(self, victim, obs, actions, rows, sims):
         self._refresh_windows(rows)
@@ -156,12 +180,16 @@ class LAS(Attack):
         plan[valid] = final - a
         plan = project_mixed_ball_np(plan, self.remaining[rows], self.spatial_p, self.temporal_p)
         self.last_plan = plan
+        self._arm(victim, sims, rows)
         return plan[:, 0]
 
     def config(self):
         return {**super().config(), "horizon": self.horizon, "temporal": norm_name(self.temporal_p),
                 "steps": self.steps, "step_size": self.step_size, "tol": self.tol,
                 "random_start": self.random_start, "grad_mode": self.grad_mode}
+
+
+_SPEC_TOKENS = itertools.count()
 
 
 def _served_step(served, positions, k):

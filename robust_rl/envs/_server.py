@@ -9,6 +9,9 @@ an exact O(1) copy of everything (Box2D's C memory, the wrappers, the RNGs). The
         "reset" / "step" / "attr" / "close"
         "replay" -> reset with a recorded RNG state and seed, re-apply the actions (``HybridExactEnv``)
         "fork"  -> the server forks; the child is an exact copy serving on a new socket, passed back
+        "rollout" -> K closed-loop rollouts from the current state, one forked copy each (numpy policy)
+        "steplook" -> a step, then a forked copy runs the nominal look-ahead from the new state and replies
+        "shadow" -> the same for a mirror of an env that the caller steps in-process (``HybridExactEnv``)
 
 Messages are length-prefixed pickles. This module must never import torch (fork-safety, start-up time).
 """
@@ -108,30 +111,37 @@ def _policy_forward(spec: dict, obs):
     return np.clip(x, low, high)
 
 
-def _rollout_child(env, obs, spec, deltas, gamma, record, cast, wfd) -> None:
-    """In a forked copy: one closed-loop rollout, its result pickled to ``wfd``; never returns."""
+def _closed_loop(env, obs, spec, deltas, gamma, record, cast):
+    """One closed-loop rollout of ``env`` from ``obs`` (the victim's nominal action plus each δ of ``deltas``,
+    clipped): (discounted return, alive, last obs, steps, states, nominal actions). Steps ``env`` itself: call
+    it in a forked copy."""
     import numpy as np
 
+    space = env.action_space
+    ret, discount, alive, steps = 0.0, 1.0, True, 0
+    states, actions = [], []
+    for delta in deltas:
+        nominal = _policy_forward(spec, np.asarray(obs)[None])[0]
+        action = np.clip(nominal + delta, space.low, space.high)
+        if cast:  # as evaluate() sends actions to the real env; LAS's look-ahead steps float64 ones
+            action = action.astype(space.dtype)
+        obs, reward, terminated, truncated, _info = env.step(action)
+        ret += discount * float(reward)
+        discount *= gamma
+        steps += 1
+        if record:
+            states.append(obs)
+            actions.append(nominal)
+        if terminated or truncated:
+            alive = not terminated and not truncated
+            break
+    return ret, alive, obs, steps, states, actions
+
+
+def _rollout_child(env, obs, spec, deltas, gamma, record, cast, wfd) -> None:
+    """In a forked copy: one closed-loop rollout, its result pickled to ``wfd``; never returns."""
     try:
-        space = env.action_space
-        ret, discount, alive, steps = 0.0, 1.0, True, 0
-        states, actions = [], []
-        for delta in deltas:
-            nominal = _policy_forward(spec, np.asarray(obs)[None])[0]
-            action = np.clip(nominal + delta, space.low, space.high)
-            if cast:  # as evaluate() sends actions to the real env; LAS's look-ahead steps float64 ones
-                action = action.astype(space.dtype)
-            obs, reward, terminated, truncated, _info = env.step(action)
-            ret += discount * float(reward)
-            discount *= gamma
-            steps += 1
-            if record:
-                states.append(obs)
-                actions.append(nominal)
-            if terminated or truncated:
-                alive = not terminated and not truncated
-                break
-        out = ("ok", (ret, alive, obs, steps, states, actions))
+        out = ("ok", _closed_loop(env, obs, spec, deltas, gamma, record, cast))
     except Exception as exc:  # pragma: no cover - reported to the caller
         out = ("err", f"{type(exc).__name__}: {exc}")
     with os.fdopen(wfd, "wb") as fh:
@@ -165,6 +175,10 @@ def _rollouts(env, obs, spec, deltas, gamma, record, cast):
 def _serve_env(sock: socket.socket, env, obs=None) -> None:
     """Command loop of one env server (and of every forked copy of it). ``obs``: the env's last observation
     (for rollouts that start from the current state)."""
+    from robust_rl.envs._lookahead import Spares
+
+    specs: dict = {}  # policy specs sent with ``steplook``/``shadow``, by the caller's token (forks inherit them)
+    spares = Spares()  # pre-forked copies for the next look-ahead (``_lookahead``)
     while True:
         try:
             msg = recv_msg(sock)
@@ -174,8 +188,12 @@ def _serve_env(sock: socket.socket, env, obs=None) -> None:
         try:
             if cmd == "step":
                 obs, reward, terminated, truncated, info = env.step(msg[1])
+                spares.clear()  # (a plain step: no look-aheads wanted)
                 send_msg(sock, ("ok", (obs, float(reward), bool(terminated), bool(truncated), info)))
+            elif cmd in ("steplook", "shadow"):  # (action, steps, token, spec or None, prefork): step + look-ahead
+                obs = spares.step_and_look(sock, env, specs, msg)
             elif cmd == "reset":
+                spares.clear()
                 reply = env.reset(seed=msg[1], options=msg[2])
                 obs = reply[0]
                 send_msg(sock, ("ok", reply))
@@ -190,11 +208,13 @@ def _serve_env(sock: socket.socket, env, obs=None) -> None:
                 obs = env.reset(seed=seed, options=options)[0]
                 for action in actions:
                     obs = env.step(action)[0]
+                spares.clear(len(actions))
                 send_msg(sock, ("ok", len(actions)))
             elif cmd == "fork":
                 child = _fork_child(sock)
                 if child is not None:
                     sock = child
+                    spares.clear(spares.steps)  # the original's spares, not this copy's
             elif cmd == "attr":
                 target = env
                 for part in msg[1].split("."):

@@ -40,6 +40,8 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
         self.switch_at = switch_at
         self._local = ReplayExactEnv(gym.make(env_id, **kwargs), env_id, kwargs)
         self._remote: RemoteEnv | None = None
+        self._shadow: RemoteEnv | None = None  # a server mirroring the in-process episode (LAS's look-ahead)
+        self._rolling: RemoteEnv | None = None  # where the last ``rr_rollout_async`` went
         self._virtual = None
         self._pending: tuple | None = None
         self.observation_space = self._local.observation_space
@@ -64,9 +66,12 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
                 state = self._remote.get_attr("unwrapped.np_random.bit_generator.state")
                 self._local.env.unwrapped.np_random.bit_generator.state = state
             self._drop_remote()
+        self._drop_shadow()
         return self._local.reset(seed=seed, options=options)
 
     def step(self, action):
+        if self._remote is None and self._shadow is not None:
+            self._shadow.rr_shadow_step(action)
         return (self._remote or self._local).step(action)
 
     def step_async(self, action) -> None:
@@ -74,6 +79,8 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
             self._remote.step_async(action)
             self._pending = None
         else:
+            if self._shadow is not None:  # sent first: the mirror steps (and looks ahead) meanwhile
+                self._shadow.rr_shadow_step(action)
             self._pending = (action,)
 
     def step_wait(self):
@@ -90,6 +97,7 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
             self._virtual.close()
             self._virtual = None
         self._drop_remote()
+        self._drop_shadow()
         self._local.close()
 
     # -- exact copies -----------------------------------------------------------------------------------
@@ -98,13 +106,33 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
             self._remote.close()
             self._remote = None
 
-    def _migrate(self) -> None:
-        """Move the running episode into an env server (one replay of its log there)."""
+    def _drop_shadow(self) -> None:
+        if self._shadow is not None:
+            self._shadow.close()
+            self._shadow = None
+
+    def _replayed(self) -> RemoteEnv:
+        """A fresh env server holding the running episode (one replay of its log there)."""
         snap = self._local.rr_capture()
         remote = RemoteEnv(self.env_id, **self._kwargs)
         remote._call("replay", snap.reset_rng_state, snap.seed, snap.options, list(snap.actions))
         remote.elapsed_steps = snap.elapsed_steps
-        self._remote = remote
+        return remote
+
+    def _migrate(self) -> None:
+        """Move the running episode into an env server: its mirror if it has one, else a replay there."""
+        if self._shadow is not None:
+            self._shadow._drain()
+            self._remote, self._shadow = self._shadow, None
+        else:
+            self._remote = self._replayed()
+
+    def _mirror(self) -> RemoteEnv:
+        """The server that mirrors the in-process episode, made (one replay) on first use. Every later step is
+        sent to it too (without waiting), so it stays an exact copy at the same instant."""
+        if self._shadow is None:
+            self._shadow = self._replayed()
+        return self._shadow
 
     def _maybe_migrate(self) -> None:
         if self._remote is None and self._local.elapsed_steps >= self.switch_at:
@@ -119,6 +147,7 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
                 snapshot, ReplaySnapshot | RemoteSnapshot):
             raise ValueError(f"cannot restore a snapshot of {getattr(snapshot, 'env_id', snapshot)!r} into "
                              f"{self.env_id!r}; capture it from an env of the same id")
+        self._drop_shadow()  # the episode jumps: a mirror would be out of step
         if isinstance(snapshot, ReplaySnapshot):
             self._drop_remote()
             self._local.rr_restore(snapshot)
@@ -129,18 +158,37 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
 
     def rr_can_rollout(self) -> bool:
         """Whether rollouts run inside a server now: once the episode is (or is due to move) there. While it is
-        young, forks are in-process replays, cheaper than a forked server (``HYBRID_SWITCH_AT``)."""
-        return self._remote is not None or self._local.elapsed_steps >= self.switch_at
+        young, forks are in-process replays, cheaper than a forked server (``HYBRID_SWITCH_AT``). A mirror
+        (``rr_arm``) does not count: which path a batched look-ahead takes stays what it was."""
+        return self._remote is not None or self.elapsed_steps >= self.switch_at
 
     def rr_rollout_async(self, deltas, spec: dict, gamma: float = 1.0, record: bool = False,
-                         cast: bool = True) -> None:
-        """Rollouts inside the env server (see ``RemoteEnv.rr_rollout_async``); moves the episode there first."""
-        if self._remote is None:
+                         cast: bool = True, *, early: bool = False) -> None:
+        """Rollouts inside the env server (see ``RemoteEnv.rr_rollout_async``); moves the episode there first,
+        or with ``early=True`` runs them in its mirror (the episode stays in-process; ``rr_arm``)."""
+        if self._remote is None and not early:
             self._migrate()
-        self._remote.rr_rollout_async(deltas, spec, gamma, record, cast)
+        self._rolling = self._remote or self._mirror()
+        self._rolling.rr_rollout_async(deltas, spec, gamma, record, cast)
 
     def rr_rollout_wait(self) -> list:
-        return self._remote.rr_rollout_wait()
+        return self._rolling.rr_rollout_wait()
+
+    def rr_arm(self, steps: int, token: str, spec: dict, *, prefork: bool = True, move: bool = False) -> bool:
+        """Have the next step bring LAS's next look-ahead (``RemoteEnv.rr_arm``): from the env server where the
+        episode lives there, else from its mirror (made now if needed) where the episode is due to move
+        (``switch_at``) or with ``move=True``; the episode itself stays in-process. Returns whether armed."""
+        target = self._remote or self._shadow
+        if target is None:
+            if not move and self.elapsed_steps + 1 < self.switch_at:
+                return False
+            target = self._mirror()
+        target.rr_arm(steps, token, spec, prefork=prefork)
+        return True
+
+    def rr_take_lookahead(self, steps: int, token: str):
+        target = self._remote or self._shadow
+        return None if target is None else target.rr_take_lookahead(steps, token)
 
     def rr_fork(self):
         self._maybe_migrate()

@@ -130,6 +130,11 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
         self._finalizer = weakref.finalize(self, _close_sock, self._sock)
         self._pending = False
         self._virtual: RemoteEnv | None = None
+        self._armed: tuple | None = None  # (steps, token, spec): look ahead with the next step (``rr_arm``)
+        self._looking: tuple | None = None  # (steps, token) of the step in flight
+        self._lookahead: tuple | None = None  # (elapsed_steps, steps, token, result) of the last step
+        self._specs_sent: set = set()  # spec tokens this server holds
+        self._inbox: list = []  # replies owed for ``rr_shadow_step``s, oldest first: (elapsed, steps, token)
         self.elapsed_steps = 0
         meta = self._call("attr", "observation_space", (), {}, False), self._call("attr", "action_space", (), {},
                                                                                  False)
@@ -140,8 +145,17 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
 
     # -- transport ------------------------------------------------------------------------------------
     def _call(self, *msg):
+        self._drain()
         send_msg(self._sock, msg)
         return self._reply()
+
+    def _drain(self) -> None:
+        """Read the replies owed for shadow steps (in order); keep the look-ahead the last one brought."""
+        while self._inbox:
+            elapsed, steps, token = self._inbox.pop(0)
+            look = self._reply()
+            if look is not None and not self._inbox:
+                self._lookahead = (elapsed, steps, token, look)
 
     def _reply(self):
         reply = recv_msg(self._sock)
@@ -152,6 +166,7 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
     # -- gymnasium API --------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self.elapsed_steps = 0
+        self._armed = self._lookahead = None
         return self._call("reset", seed, options)
 
     def step(self, action):
@@ -159,14 +174,64 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
         return self.step_wait()
 
     def step_async(self, action) -> None:
-        """Send a step without waiting (step several servers concurrently, then ``step_wait`` each)."""
-        send_msg(self._sock, ("step", np.asarray(action)))
+        """Send a step without waiting (step several servers concurrently, then ``step_wait`` each). When armed
+        (``rr_arm``), the same request also asks for the nominal look-ahead from the state the step reaches."""
+        self._drain()
+        armed, self._armed, self._lookahead = self._armed, None, None
+        if armed is None:
+            send_msg(self._sock, ("step", np.asarray(action)))
+        else:
+            steps, token, spec, prefork = armed
+            send_msg(self._sock, ("steplook", np.asarray(action), steps, token,
+                                  None if token in self._specs_sent else spec, prefork))
+            self._specs_sent.add(token)
+            self._looking = (steps, token)
         self._pending = True
 
     def step_wait(self):
         self._pending = False
         self.elapsed_steps += 1
-        return self._reply()
+        looking, self._looking = self._looking, None
+        if looking is None:
+            return self._reply()
+        *step, look = self._reply()
+        if look is not None:
+            self._lookahead = (self.elapsed_steps, *looking, look)
+        return tuple(step)
+
+    # -- LAS's look-ahead, one request per real step ----------------------------------------------------------
+    def rr_arm(self, steps: int, token: str, spec: dict, *, prefork: bool = True, move: bool = False) -> bool:
+        """With the next ``step``, also run LAS's nominal look-ahead of ``steps`` steps (the victim's numpy
+        ``spec``, sent once per server under ``token``) from the state that step reaches, in a copy of the
+        server (``_lookahead``): the step's reply carries it. Collect it with ``rr_take_lookahead``.
+        ``prefork``: the step after that wants a look-ahead too (the server forks a spare copy for it).
+        (``move``: for ``HybridExactEnv``'s signature.) Returns True: armed."""
+        self._armed = (int(steps), str(token), spec, bool(prefork))
+        return True
+
+    def rr_shadow_step(self, action) -> None:
+        """Step this env as a mirror of one the caller steps itself (``HybridExactEnv``), without waiting: the
+        reply (the armed look-ahead, or None) is read when needed (``rr_take_lookahead``, or before any other
+        request)."""
+        if any(owed[1] > 0 for owed in self._inbox):  # a copy is still to reply: keep the replies in order
+            self._drain()
+        armed, self._armed, self._lookahead = self._armed, None, None
+        steps, token, spec, prefork = (0, None, None, False) if armed is None else armed
+        send_msg(self._sock, ("shadow", np.asarray(action), steps, token,
+                              None if token is None or token in self._specs_sent else spec, prefork))
+        if token is not None:
+            self._specs_sent.add(token)
+        self.elapsed_steps += 1
+        self._inbox.append((self.elapsed_steps, steps, token))
+
+    def rr_take_lookahead(self, steps: int, token: str):
+        """The look-ahead armed for the current state, (states, nominal actions, ended), or None (not armed,
+        another length or spec, or the env moved since)."""
+        self._drain()
+        look, self._lookahead = self._lookahead, None
+        if look is None or look[:3] != (self.elapsed_steps, int(steps), str(token)):
+            return None
+        return look[3]
 
     def get_attr(self, name: str):
         return self._call("attr", name, (), {}, False)
@@ -185,11 +250,13 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
 
     # -- rollouts inside the server ----------------------------------------------------------------------
     def rr_rollout_async(self, deltas, spec: dict, gamma: float = 1.0, record: bool = False,
-                         cast: bool = True) -> None:
+                         cast: bool = True, *, early: bool = False) -> None:
         """Start K closed-loop rollouts from the current state inside the server (one forked copy each, the
         victim's numpy ``spec`` choosing the nominal actions there): one request, however many virtual steps.
         ``deltas`` (K, L, d). ``cast``: step with actions in the action space's dtype (as ``evaluate`` steps the
-        real env) rather than float64. Collect with ``rr_rollout_wait``; send to several servers first."""
+        real env) rather than float64. Collect with ``rr_rollout_wait``; send to several servers first.
+        (``early``: for ``HybridExactEnv``'s signature; this env always lives in a server.)"""
+        self._drain()
         send_msg(self._sock, ("rollout", spec, np.asarray(deltas, dtype=np.float64), float(gamma), bool(record),
                               bool(cast)))
 
@@ -203,6 +270,7 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
 
     # -- exact copies -----------------------------------------------------------------------------------
     def _fork_sock(self) -> socket.socket:
+        self._drain()
         return _fork_over(self._sock)
 
     def rr_capture(self) -> RemoteSnapshot:
@@ -217,6 +285,9 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
         self._sock = new
         self._finalizer = weakref.finalize(self, _close_sock, new)
         self.elapsed_steps = snapshot.elapsed_steps
+        self._armed = self._lookahead = None
+        self._inbox = []  # the old server's owed replies went with it
+        self._specs_sent = set()  # the snapshot's server may predate some of them
 
     def rr_fork(self) -> RemoteEnv:
         clone = RemoteEnv.__new__(RemoteEnv)
@@ -225,6 +296,9 @@ class RemoteEnv(VirtualRolloutMixin, gym.Env):
         clone._finalizer = weakref.finalize(clone, _close_sock, clone._sock)
         clone._virtual = None
         clone._pending = False
+        clone._armed = clone._looking = clone._lookahead = None
+        clone._inbox = []
+        clone._specs_sent = set(self._specs_sent)  # a fork of this server holds the same specs
         return clone
 
     def __repr__(self) -> str:

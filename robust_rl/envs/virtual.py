@@ -11,6 +11,7 @@ servers are stepped concurrently (send all, then wait for all). ``VecEnvSims(ven
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -26,14 +27,48 @@ def _stack(results):
     return obs, rewards, terminated, truncated
 
 
+SERVED_LOOKAHEAD = True
+"""LAS's look-ahead brought by the real step from spare copies in the env servers (False: as before, a request
+per look-ahead once the episode lives in a server, in-process replay before; benchmarks compare the two)."""
+REPLAY_OFFSET = 5
+"""A replay fork costs about (t + REPLAY_OFFSET) env steps (the reset included)."""
+SERVED_GUESS = 1.5e-3
+"""Seconds a look-ahead from the env server is guessed to cost before one has been timed."""
+
+
 class EnvListSims:
     def __init__(self, envs: Sequence):
         self.envs = [exact_layer(e) for e in envs]
         self._copies: dict[int, object] = {}
+        # One env: its look-ahead may run in-process (replay forks, O(t)) or in its env server (O(1) but a few
+        # process hand-offs, slow on a loaded machine): the numbers are the same, so the cheaper one is taken,
+        # from timings of both (exponential averages: s per replayed step, s per served look-ahead).
+        self._replay_cost: float | None = None
+        self._served_cost: float | None = None
+
+    def _time(self, name: str, seconds: float) -> None:
+        old = getattr(self, name)
+        setattr(self, name, seconds if old is None else 0.8 * old + 0.2 * seconds)
+
+    def _serve_single(self, layer, ahead: int = 0) -> bool:
+        """Whether the single env's look-ahead (``ahead`` steps from now) runs in its server."""
+        t = int(getattr(layer, "elapsed_steps", 0)) + ahead
+        if getattr(layer, "_shadow", None) is not None or getattr(layer, "_remote", None) is not None:
+            return True
+        if layer.rr_can_rollout() and not hasattr(layer, "_shadow"):
+            return True
+        if self._replay_cost is None:
+            return layer.rr_can_rollout()
+        served = SERVED_GUESS if self._served_cost is None else self._served_cost
+        return (t + REPLAY_OFFSET) * self._replay_cost >= served or t >= getattr(layer, "switch_at", t)
 
     def virtual_begin(self, rows: np.ndarray) -> None:
+        timed = len(self.envs) == 1 and getattr(self.envs[0], "where", None) == "local"
+        t0 = time.perf_counter()
         for r in rows:
             self._copies[int(r)] = fork(self.envs[int(r)])
+        if timed:
+            self._time("_replay_cost", (time.perf_counter() - t0) / (self.envs[0].elapsed_steps + REPLAY_OFFSET))
 
     def virtual_step(self, rows: np.ndarray, actions: np.ndarray):
         copies = [self._copies[int(r)] for r in rows]
@@ -43,12 +78,54 @@ class EnvListSims:
             return _stack([c.step_wait() for c in copies])
         return _stack([c.step(a) for c, a in zip(copies, actions)])
 
-    def nominal_rollouts(self, rows: np.ndarray, steps, spec):
-        """Nominal rollouts inside the rows' env servers, one request each (``rollout.nominal_rollouts``);
-        None when these envs do not run in servers."""
-        from robust_rl.envs.rollout import nominal_rollouts
+    def nominal_rollouts(self, rows: np.ndarray, steps, spec, token: str | None = None):
+        """LAS's nominal look-ahead inside the rows' env servers: per row (states, nominal actions, ended), or
+        None where the look-ahead is to run on forked copies from the main process.
 
-        return nominal_rollouts(self.envs, rows, steps, spec)
+        Which path a look-ahead takes never changes a number where it matters: the servers' nominal actions are
+        the victim's one-row forward pass, and a batched forward pass can differ from it in the last bits. So a
+        batch of rows runs in the servers exactly where it did before (every row's episode in a server for its
+        own reasons, ``rollout.nominal_rollouts``); the row of a single env (one-row passes either way) always
+        does. With
+        ``token`` (LAS's name for ``spec``), a row armed by ``arm_lookahead`` takes the look-ahead its last step
+        brought; the others send one request each."""
+        from robust_rl.envs.rollout import _served, nominal_rollouts
+
+        layers = [exact_layer(self.envs[int(r)]) for r in rows]
+        fast = SERVED_LOOKAHEAD and token is not None and all(hasattr(layer, "rr_take_lookahead") for layer in layers)
+        single = len(self.envs) == 1
+        if not fast or not ((single and self._serve_single(layers[0])) or all(_served(layer) for layer in layers)):
+            return None if single and fast else nominal_rollouts(self.envs, rows, steps, spec)
+        t0 = time.perf_counter()
+        out = [layer.rr_take_lookahead(s, token) for layer, s in zip(layers, steps)]
+        asked = [i for i, o in enumerate(out) if o is None]
+        for i in asked:  # float64 actions, as LAS steps forked copies (``virtual_step``): the same numbers
+            zeros = np.zeros((1, int(steps[i]), layers[i].action_space.shape[0]))
+            layers[i].rr_rollout_async(zeros, spec, 1.0, True, False, early=True)
+        for i in asked:
+            _ret, alive, _obs, _n, states, actions = layers[i].rr_rollout_wait()[0]
+            out[i] = (states, actions, not alive)
+        if single and not asked:  # a look-ahead that came with the step: what the served path costs
+            self._time("_served_cost", time.perf_counter() - t0)
+        return out
+
+    def arm_lookahead(self, rows: np.ndarray, steps: np.ndarray, spec, token: str, then=None) -> None:
+        """Have the next real step of each row bring LAS's next look-ahead (``steps`` nominal steps from the
+        state it reaches; ``RemoteEnv.rr_arm``): one request per real step instead of two. ``then``: per row,
+        whether the step after that wants a look-ahead too (default: yes). Rows that the next
+        ``nominal_rollouts`` would serve from the main process are left alone."""
+        layers = [exact_layer(self.envs[int(r)]) for r in rows]
+        if not SERVED_LOOKAHEAD or not all(hasattr(layer, "rr_arm") for layer in layers):
+            return
+        single = len(self.envs) == 1  # one row: its look-ahead runs where it is cheaper, whatever its age
+        if single and not self._serve_single(layers[0], ahead=1):
+            return
+        if not single and not all(layer.rr_can_rollout() for layer in layers):
+            return
+        then = np.ones(len(layers), dtype=bool) if then is None else then
+        for layer, s, more in zip(layers, steps, then):
+            if s >= 1:
+                layer.rr_arm(int(s), token, spec, prefork=bool(more), move=single)
 
     def virtual_end(self, rows: np.ndarray) -> None:
         for r in rows:
