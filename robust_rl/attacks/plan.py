@@ -29,10 +29,10 @@ previous plan, shifted, carries the search on (a receding-horizon warm start), w
 suffices by default: on zoo PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5, tail 5), K = 8 with 2 rounds scored the
 same as K = 4 with 1 round at 2.4× the cost (benchmarks/results/plan_strength_hopper.json).
 Cost per real step: about (2 + K · iterations) · L virtual env steps (+ 1 with ``universal``) plus one LAS
-step. On zoo PPO Hopper (B = 0.5, one env; benchmarks/plan_cost.py, CPU time, 2 shared cores at load 6–7):
-the defaults run ≈ 200 virtual steps, 86× a nominal step (73× in another run; 112× through gymnasium's
-``step``, the reference path, in the same run), of which ``mj_step`` alone is 55×: the floor while results
-stay bit-identical (the rollout policy is 9×, LAS 3×); tail 5 ≈ 50 virtual steps, 28×
+step. On zoo PPO Hopper (B = 0.5, one env; benchmarks/plan_cost.py, CPU time, 2 shared cores): the defaults
+run ≈ 200 virtual steps, 73–96× a nominal step over three runs (103–133× through gymnasium's ``step``, the
+reference path, in the same runs: 1.3–1.4× slower), of which ``mj_step`` alone is 46–73×, the floor while
+results stay bit-identical (the rollout policy is 8–10×, LAS 3–4×); tail 5 ≈ 50 virtual steps, 28×
 (benchmarks/results/plan_cost_hopper.json).
 """
 
