@@ -21,6 +21,7 @@ ppo-Hopper-v5 Hopper-v5 ppo $Z/ppo-Hopper-v5/model.zip
 ppo-las-Hopper-v5 Hopper-v5 ppo $Z/ppo-las-Hopper-v5/model.zip
 ppo-robust-Hopper-v5 Hopper-v5 ppo $Z/ppo-robust-Hopper-v5/model.zip
 ppo-Walker2d-v5 Walker2d-v5 ppo $Z/ppo-Walker2d-v5/model.zip
+ppo-robust-Walker2d-v5 Walker2d-v5 ppo $Z/ppo-robust-Walker2d-v5/model.zip
 ppo-HalfCheetah-v5 HalfCheetah-v5 ppo $Z/ppo-HalfCheetah-v5/model.zip
 ppo-LunarLanderContinuous-v3 LunarLanderContinuous-v3 ppo $Z/ppo-LunarLanderContinuous-v3/model.zip
 ppo-las-LunarLanderContinuous-v3 LunarLanderContinuous-v3 ppo $Z/ppo-las-LunarLanderContinuous-v3/model.zip
