@@ -116,26 +116,36 @@ class Attack(ABC):
                 sims=None) -> np.ndarray:
         """δ for the attacked rows (final: projects onto the per-step cap and charges the budget)."""
         actions = np.asarray(actions, dtype=np.float64)
-        rows = np.arange(actions.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
+        if rows is None:
+            rows = np.arange(actions.shape[0])
+        elif type(rows) is not np.ndarray or rows.dtype != np.int64:
+            rows = np.asarray(rows, dtype=np.int64)
         if self.n_envs == 0:
             raise ValueError(f"call {type(self).__name__}.reset(n_envs, action_space) before perturb()")
         if actions.shape != (rows.size, self.action_dim):
             raise ValueError(f"actions must have shape ({rows.size}, {self.action_dim}), got {actions.shape}")
         if self.needs_simulators and sims is None:
             raise ValueError(f"{self.name} needs the envs for its look-ahead (pass sims=...)")
-        live = self.t[rows] >= self.start_step
-        every = bool(live.size) and bool(live.all())
+        if self.start_step == 0:  # step counters are >= 0: every row is live (the common case, no arrays)
+            live, every = None, rows.size > 0
+        else:
+            live = self.t[rows] >= self.start_step
+            every = bool(live.size) and bool(live.all())
         delta = None if every else np.zeros_like(actions)
-        if every or live.any():
-            idx = slice(None) if every else np.nonzero(live)[0]  # the common case: views, no scatter
-            raw = self._perturb(victim, obs[idx], actions[idx], rows[idx], sims)
-            raw = raw.numpy() if torch.is_tensor(raw) else np.asarray(raw, dtype=np.float64)
+        if every or (live is not None and live.any()):
+            idx = slice(None) if every else np.nonzero(live)[0]  # the common case: the arrays as given
+            if every:
+                raw = self._perturb(victim, obs, actions, rows, sims)
+            else:
+                raw = self._perturb(victim, obs[idx], actions[idx], rows[idx], sims)
+            if type(raw) is not np.ndarray:  # (the projection makes float64 of any array)
+                raw = raw.numpy() if torch.is_tensor(raw) else np.asarray(raw, dtype=np.float64)
             proj = project_lp_ball_np(raw, self._cap(rows[idx]), self.spatial_p)  # raises on NaN/inf
             if every:
                 delta = proj
             else:
                 delta[idx] = proj
-            self._charge(rows[idx], proj)
+            self._charge(rows if every else rows[idx], proj)
         self.t[rows] += 1
         return delta
 

@@ -98,25 +98,49 @@ def descend(
 
 
 def _descend_np(grad, start, *, steps, step_size, project, tol):
-    a = np.array(start, dtype=np.float64)
-    active = np.ones(a.shape[0], dtype=bool)
+    # The per-step hot path of MAS (and LAS's batched descent): the same iterates as the plain loop
+    #   new = a − η ∇f(a); a[active] = new[active]; active &= ‖new − a‖∞ ≥ tol; stop when none is active,
+    # with fewer numpy calls on tiny arrays: while every row is active (``every``) the iterate is replaced
+    # whole and one reduction decides whether any row stopped; ``start`` is never written to (the first
+    # iteration always replaces the iterate), so it is not copied.
+    a = np.asarray(start, dtype=np.float64)
+    stopping = tol > 0
+    every, active = True, None
+    single = a.ndim == 2 and a.shape[0] == 1 and a.shape[1] > 0
     it = 0
     for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
         new = a - step_size * grad(a)
         if project is not None:
             new = project(new)
-        if tol > 0:
-            moved = np.abs(new - a).max(-1) if a.shape[-1] else np.zeros(a.shape[0])
-            if active.all():
-                a = new
-            else:
-                a[active] = new[active]
-            active &= moved >= tol
-            if not active.any():
-                break
-        else:
+        if not stopping:
             a = new
-    if not np.isfinite(a).all():
+            continue
+        if every and single:  # one row: its ℓ∞ move as a scalar
+            a, moved = new, _max_reduce(np.abs(new - a), axis=None)
+            if moved >= tol:
+                continue
+            break
+        moved = _max_reduce(np.abs(new - a), axis=-1) if a.shape[-1] else np.zeros(a.shape[0])
+        if every:
+            a = new
+            if a.shape[0] and _min_reduce(moved) >= tol:  # every row moved at least tol: all stay active
+                continue
+            every, active = False, moved >= tol
+        else:
+            a[active] = new[active]
+            active &= moved >= tol
+        if not active.any():
+            break
+    if it == 0:  # steps < 1: the start itself, as a copy
+        a = np.array(a)
+    if not _isfinite_all(a):
         raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
                          "surrogate='density' / project_each_step=True")
     return a, it
+
+
+_max_reduce, _min_reduce = np.maximum.reduce, np.minimum.reduce  # ndarray.max/min minus their Python wrappers
+
+
+def _isfinite_all(x: np.ndarray) -> bool:
+    return bool(np.logical_and.reduce(np.isfinite(x), axis=None))

@@ -34,7 +34,12 @@ import numpy as np
 import torch
 
 from robust_rl.attacks.base import Attack, check_positive_int
-from robust_rl.attacks.projections import norm_name, norm_order
+from robust_rl.attacks.projections import _any, _max, _sum, norm_name, norm_order
+
+try:  # what np.clip(x, lo, hi) calls for float arrays, minus its Python-level wrappers (per-step hot path)
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover - another numpy layout
+    _clip = np.clip
 
 CARD_KIND = "robust_rl.learned_adversary"
 OBS_FEATURES = ("env_obs", "nominal_action", "window_budget_left_frac", "window_steps_left_frac")
@@ -88,18 +93,24 @@ class WindowedProposal(Attack):
         self.remaining[rows] = self.budget * self.scale
         self.h[rows] = self.horizon
 
-    def _refresh_windows(self, rows: np.ndarray) -> None:
-        fresh = rows[self.h[rows] <= 0]
+    def _refresh_windows(self, rows: np.ndarray, h: np.ndarray | None = None) -> bool:
+        """Open a fresh window on the rows whose window is spent (``h``: ``self.h[rows]`` if at hand).
+        Returns whether any did."""
+        spent = (self.h[rows] if h is None else h) <= 0
+        if not _any(spent, axis=None):
+            return False
+        fresh = rows[spent]
         self.remaining[fresh] = self.budget * self.scale
         self.h[fresh] = self.horizon
+        return True
 
     def _cap(self, rows: np.ndarray) -> np.ndarray:
         return self.remaining[rows]
 
     def _charge(self, rows: np.ndarray, delta: np.ndarray) -> None:
         p = self.spatial_p
-        u = np.sqrt((delta * delta).sum(-1)) if p == 2.0 else np.abs(delta).sum(-1) if p == 1.0 \
-            else np.abs(delta).max(-1)
+        u = np.sqrt(_sum(delta * delta, axis=-1)) if p == 2.0 else _sum(np.abs(delta), axis=-1) if p == 1.0 \
+            else _max(np.abs(delta), axis=-1)
         if self.temporal_p == 1.0:
             self.remaining[rows] = np.maximum(0.0, self.remaining[rows] - u)
         else:
@@ -110,15 +121,17 @@ class WindowedProposal(Attack):
     def observe(self, obs: np.ndarray, actions: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """The adversary's observation of ``rows`` now (opens a fresh window where the last one is spent)."""
         rows = np.asarray(rows, dtype=np.int64)
-        self._refresh_windows(rows)
+        h = self.h[rows]
+        if self._refresh_windows(rows, h):
+            h = self.h[rows]
         full = self.budget * self.scale
         left = self.remaining[rows] / full if full > 0 else np.zeros(rows.size)
-        steps = self.h[rows] / self.horizon
+        steps = h / self.horizon
         budget = None if self.budget_scale is None else self.budget / self.budget_scale
         return adversary_observation(obs, actions, left, steps, budget)
 
     def _perturb(self, victim, obs, actions, rows, sims):
-        u = np.clip(np.asarray(self._raw(self.observe(obs, actions, rows), rows), dtype=np.float64), -1.0, 1.0)
+        u = _clip(np.asarray(self._raw(self.observe(obs, actions, rows), rows), dtype=np.float64), -1.0, 1.0)
         return (self.budget * self.scale) * u  # the base projects onto the cap and charges it
 
     def _raw(self, x: np.ndarray, rows: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
@@ -215,6 +228,10 @@ class LearnedAttack(WindowedProposal):
         self.policy_deterministic = bool(deterministic)
         self._live_norm = live
         self._norm = norm
+        # Statistics read from the adversary's folder are private copies: their divisor sqrt(var + eps) is
+        # computed once (the same array every step). A dict passed in is read at every call, as before.
+        self._norm_std = np.sqrt(norm["var"] + norm["epsilon"]) \
+            if norm is not None and isinstance(adversary, (str, Path)) else None
         self._layers = _actor_layers(state)
         if isinstance(adversary, (str, Path)):  # a file: float64 copies; in-memory: live float32 views
             self._layers = [(np.ascontiguousarray(w, np.float64), b.astype(np.float64)) for w, b in self._layers]
@@ -269,15 +286,17 @@ class LearnedAttack(WindowedProposal):
 
     # -- the policy ---------------------------------------------------------------------------------------------
     def normalize(self, x: np.ndarray) -> np.ndarray:
-        norm = self._norm
-        if self._live_norm is not None:
+        norm, std = self._norm, self._norm_std
+        if self._live_norm is not None:  # read live (alternation updates the statistics)
             rms = self._live_norm.obs_rms
             norm = {"mean": rms.mean, "var": rms.var, "epsilon": self._live_norm.epsilon,
                     "clip_obs": self._live_norm.clip_obs}
         if norm is None:
             return np.asarray(x, dtype=np.float64)
-        z = (x - norm["mean"]) / np.sqrt(norm["var"] + norm["epsilon"])
-        return np.clip(z, -norm["clip_obs"], norm["clip_obs"])
+        if std is None or self._live_norm is not None:
+            std = np.sqrt(norm["var"] + norm["epsilon"])
+        z = (x - norm["mean"]) / std
+        return _clip(z, -norm["clip_obs"], norm["clip_obs"])
 
     def policy_mean(self, x: np.ndarray) -> np.ndarray:
         """The actor's mean u (before clipping) for adversary observations ``x`` (m, in_dim)."""

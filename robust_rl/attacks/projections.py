@@ -20,10 +20,17 @@ import numpy as np
 import torch
 
 _NAMES = {"l1": 1.0, "1": 1.0, "l2": 2.0, "2": 2.0, "linf": math.inf, "inf": math.inf}
+_ORDERS = (1.0, 2.0, math.inf)
+# ufunc reductions called directly: ndarray.sum/min/max/all/any minus their Python-level wrappers (the same
+# reductions, so the same results), for the per-step projection on tiny arrays
+_sum, _min, _max = np.add.reduce, np.minimum.reduce, np.maximum.reduce
+_all, _any, _isfinite = np.logical_and.reduce, np.logical_or.reduce, np.isfinite
 
 
 def norm_order(p: float | int | str) -> float:
     """Parse a norm order: 1, 2, inf or 'l1', 'l2', 'linf'. Anything else raises ValueError."""
+    if type(p) is float and p in _ORDERS:  # already parsed (the attacks' hot paths pass their own spatial_p)
+        return p
     if isinstance(p, str):
         key = p.strip().lower()
         if key in _NAMES:
@@ -91,7 +98,12 @@ def project_lp_ball_np(x: np.ndarray, radius: float | np.ndarray, p: float | int
     for the per-step hot path where a handful of torch calls on tiny arrays would dominate the cost."""
     order = norm_order(p)
     x = np.asarray(x, dtype=np.float64)
-    if not np.isfinite(x).all():
+    if order == 2.0 and x.ndim:  # the squared norms first: finite iff x is (unless they overflow: then look)
+        sq = _sum(x * x, axis=-1)
+        finite = math.isfinite(_sum(sq, axis=None)) or _all(_isfinite(x), axis=None)
+    else:
+        finite = _all(_isfinite(x), axis=None)
+    if not finite:
         raise ValueError(f"input to project_lp_ball contains {'NaN' if np.isnan(x).any() else 'inf'}; "
                          "check the victim's outputs and the attack's step size")
     if isinstance(radius, float | int) and not isinstance(radius, bool):  # the common scalar case: no arrays
@@ -99,8 +111,10 @@ def project_lp_ball_np(x: np.ndarray, radius: float | np.ndarray, p: float | int
             raise ValueError(f"radius must be finite and >= 0, got {radius}; budgets are non-negative")
         r = float(radius)
     else:
-        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), x.shape[:-1])
-        if not np.isfinite(r).all() or (r < 0).any():
+        r = radius if type(radius) is np.ndarray and radius.dtype == np.float64 and radius.shape == x.shape[:-1] \
+            else np.broadcast_to(np.asarray(radius, dtype=np.float64), x.shape[:-1])  # (a cap per row: as given)
+        # finite and >= 0 everywhere, in two reductions (NaN fails the first: min propagates it)
+        if r.size and not (_min(r, axis=None) >= 0.0 and _max(r, axis=None) < math.inf):
             raise ValueError(f"radius must be finite and >= 0, got {np.min(r)}; budgets are non-negative")
     if x.shape[-1] == 0:
         return x.copy()
@@ -108,9 +122,16 @@ def project_lp_ball_np(x: np.ndarray, radius: float | np.ndarray, p: float | int
     if order == math.inf:
         return np.clip(x, -r_col, r_col)
     if order == 2.0:
-        norm = np.sqrt((x * x).sum(-1))[..., None]
-        # Inside: factor exactly 1.0, so x comes back bit for bit; outside: rescale onto the sphere.
-        return x * np.where(norm > r_col, r_col / np.where(norm > 0.0, norm, 1.0), 1.0)
+        norm = np.sqrt(sq)[..., None]
+        # Inside: factor exactly 1.0, so x comes back bit for bit; outside: rescale onto the sphere (there
+        # norm > r >= 0, so r / norm is the factor the general expression below selects).
+        outside = norm > r_col
+        k = np.count_nonzero(outside)
+        if k == 0:
+            return x.copy()  # x * 1.0, bit for bit
+        if k == outside.size:
+            return x * (r_col / norm)
+        return x * np.where(outside, r_col / np.where(norm > 0.0, norm, 1.0), 1.0)
     if isinstance(r, float):
         r = np.full(x.shape[:-1], r)
     norm = np.abs(x).sum(-1)

@@ -24,8 +24,8 @@ class RandomAttack(Attack):
         super().__init__(budget=budget, spatial_p=spatial_p, relative=relative, start_step=start_step, seed=seed)
         self.paper_code = bool(paper_code)
 
-    def _cap(self, rows: np.ndarray) -> np.ndarray:
-        return np.full(len(rows), self.effective_budget)
+    def _cap(self, rows: np.ndarray) -> float:
+        return float(self.effective_budget)  # the same for every row: the projection's scalar fast path
 
     def _perturb(self, victim, obs, actions, rows, sims):
         m, d = actions.shape

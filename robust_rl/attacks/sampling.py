@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from robust_rl.attacks.projections import norm_order
+from robust_rl.attacks.projections import _sum, norm_order
 
 
 def uniform_sphere(n: int, d: int, p, rng: np.random.Generator) -> np.ndarray:
@@ -14,7 +14,7 @@ def uniform_sphere(n: int, d: int, p, rng: np.random.Generator) -> np.ndarray:
     order = norm_order(p)
     if order == 2.0:
         x = rng.standard_normal((n, d))
-        return x / np.maximum(np.sqrt((x * x).sum(-1, keepdims=True)), 1e-300)
+        return x / np.maximum(np.sqrt(_sum(x * x, axis=-1, keepdims=True)), 1e-300)
     if order == 1.0:
         # |x_i| ~ Dirichlet(1, …, 1) (normalised exponentials) with random signs: uniform on the ℓ1 sphere.
         e = rng.standard_exponential((n, d))
