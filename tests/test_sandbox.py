@@ -126,3 +126,21 @@ def test_untrusted_submission_in_the_sandbox(tmp_path):
     with pytest.raises(ValueError, match="weights_only") as info:
         run_limited(probe_untrusted, str(hostile), kwargs={"env_id": "LunarLanderContinuous-v3", "algo": "ddqn"})
     assert "\n" not in str(info.value) and not marker.exists()
+
+
+def _blas_env() -> dict:
+    import os
+
+    return {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+
+
+def test_children_run_single_threaded_blas() -> None:
+    """A cell is accounted one core: its BLAS pools are single-threaded (the forkserver inherits the setting)."""
+    from robust_rl.agents.sandbox import run_limited
+
+    env = run_limited(_blas_env, cpu_s=30)
+    assert all(v is not None for v in env.values()), env
+    import os
+
+    for var, value in env.items():  # the caller's own setting wins; otherwise 1
+        assert value == os.environ.get(var, "1")
