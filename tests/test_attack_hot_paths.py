@@ -99,6 +99,13 @@ def _cases(rng):
     yield np.zeros((3, 0)), 1.0
     yield rng.standard_normal((5, 2)).astype(np.float32), 0.4  # cast to float64
     yield rng.standard_normal((3, 2)), 0  # integer radius 0
+    yield rng.standard_normal((1, 4)), np.array([0.2])  # one row, a per-row radius (a single episode's window)
+    yield 0.01 * rng.standard_normal((1, 4)), np.array([0.2])
+    yield rng.standard_normal((1, 4)), np.float64(0.2)
+    yield rng.standard_normal((1, 4)), np.array(0.0)
+    yield rng.standard_normal(4), 0.5  # a single vector
+    yield np.array([[1e200, -1e200, 3.0]]), 1.0  # one row whose squares overflow
+    yield np.array([[-0.0, 0.0, -0.0]]), 0.0
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered")
@@ -119,6 +126,9 @@ def test_projection_fast_paths_are_bit_identical_to_the_reference(p):
     (np.array([[1.0, 1.0]]), np.array([np.nan]), "radius must be"),
     (np.array([[1.0, 1.0]]), np.array([np.inf]), "radius must be"),
     (np.array([[np.nan, 1.0]]), -1.0, "contains NaN"),  # the input is checked first, as before
+    (np.array([[1.0, 2.0], [np.inf, 1.0]]), 1.0, "contains inf"),
+    (np.array([[1.0, 1.0]]), np.array([[0.5]]), "dimensions"),  # does not broadcast to the row shape
+    (np.array([[1.0, 1.0]]), np.array([0.5, 0.5]), "broadcast"),
 ])
 @pytest.mark.parametrize("p", [1, 2, math.inf])
 def test_projection_keeps_every_check(bad_x, bad_r, match, p):

@@ -100,6 +100,8 @@ def project_lp_ball_np(x: np.ndarray, radius: float | np.ndarray, p: float | int
     x = np.asarray(x, dtype=np.float64)
     if order == 2.0 and x.ndim:  # the squared norms first: finite iff x is (unless they overflow: then look)
         sq = _sum(x * x, axis=-1)
+        if sq.size == 1 and x.shape[-1]:
+            return _project_l2_row(x, sq.item(), radius)
         finite = math.isfinite(_sum(sq, axis=None)) or _all(_isfinite(x), axis=None)
     else:
         finite = _all(_isfinite(x), axis=None)
@@ -149,6 +151,30 @@ def project_lp_ball_np(x: np.ndarray, radius: float | np.ndarray, p: float | int
         proj[ro == 0] = 0.0
         out[outside] = proj
     return out
+
+
+def _project_l2_row(x: np.ndarray, sq: float, radius) -> np.ndarray:
+    """``project_lp_ball_np`` for one row in ℓ2 (MAS, random and a single episode's learned step), in Python
+    scalars: the same checks in the same order, the same IEEE operations (sqrt, division and the product with
+    x are correctly rounded in numpy and Python alike), so the same result bit for bit."""
+    if not (math.isfinite(sq) or _all(_isfinite(x), axis=None)):
+        raise ValueError(f"input to project_lp_ball contains {'NaN' if np.isnan(x).any() else 'inf'}; "
+                         "check the victim's outputs and the attack's step size")
+    if isinstance(radius, float | int) and not isinstance(radius, bool):
+        if not (math.isfinite(radius) and radius >= 0):
+            raise ValueError(f"radius must be finite and >= 0, got {radius}; budgets are non-negative")
+        r = float(radius)
+    else:
+        r_arr = np.asarray(radius, dtype=np.float64)
+        if r_arr.shape != x.shape[:-1]:  # a radius that does not broadcast to the row: the general path's error
+            np.broadcast_to(r_arr, x.shape[:-1])
+        r = r_arr.item()
+        if not (r >= 0.0 and r < math.inf):
+            raise ValueError(f"radius must be finite and >= 0, got {r}; budgets are non-negative")
+    norm = math.sqrt(sq)
+    if not norm > r:
+        return x.copy()  # inside: x * 1.0, bit for bit
+    return x * (r / norm)  # outside (norm > r >= 0)
 
 
 def mixed_norm(X: torch.Tensor, spatial_p: float | int | str, temporal_p: float | int | str) -> torch.Tensor:
