@@ -180,3 +180,65 @@ def test_descent_rows_stop_independently_as_before():
     got = descend(None, start, steps=25, step_size=3.0, tol=1e-3, grad_np=grad)
     want = _descend_reference(grad, start, steps=25, step_size=3.0, project=None, tol=1e-3)
     assert 1 < got[1] and _same(got[0], want[0]) and got[1] == want[1]
+
+
+@pytest.mark.parametrize("temporal", ["l1", "l2"])
+def test_one_episode_window_charge_is_bit_identical_to_the_batched_charge(temporal):
+    """The learned attack's one-row charge (Python floats) against the vectorised charge of the same rows."""
+    from gymnasium.spaces import Box
+
+    from robust_rl.attacks.learned import WindowedProposal
+
+    class GivenU(WindowedProposal):
+        name = "given"
+
+        def _raw(self, x, rows):
+            return self.u[rows]
+
+    rng = np.random.default_rng(5)
+    space = Box(-1.0, 1.0, (3,))
+    one = [GivenU(budget=0.7, horizon=5, temporal_p=temporal) for _ in range(4)]
+    batched = GivenU(budget=0.7, horizon=5, temporal_p=temporal)
+    for att in one:
+        att.reset(1, space)
+    batched.reset(4, space)
+    for _ in range(23):  # several windows, spent and refreshed
+        u = rng.uniform(-1, 1, (4, 3)) * rng.uniform(0, 1, (4, 1))
+        obs, acts = rng.standard_normal((4, 2)), rng.uniform(-1, 1, (4, 3))
+        batched.u = u
+        want = batched.perturb(None, obs, acts)
+        for i, att in enumerate(one):
+            att.u = u[i:i + 1]
+            got = att.perturb(None, obs[i:i + 1], acts[i:i + 1], rows=np.array([0]))
+            assert _same(got[0], want[i]) and att.remaining[0] == batched.remaining[i]
+            assert att.h[0] == batched.h[i] and att.t[0] == batched.t[i]
+
+
+@pytest.mark.parametrize("m", [1, 3])
+def test_descent_still_raises_on_a_non_finite_iterate(m):
+    def grad(a):
+        g = np.ones_like(a)
+        g[0, 0] = np.nan
+        return g
+
+    for fn in (lambda s: descend(None, s, steps=5, step_size=1.0, tol=1e-4, grad_np=grad),
+               lambda s: _descend_reference(grad, s, steps=5, step_size=1.0, project=None, tol=1e-4)):
+        with pytest.raises(ValueError, match="non-finite"):
+            fn(np.zeros((m, 3)))
+
+
+def test_one_point_sphere_samples_are_bit_identical_to_the_batched_formula():
+    from robust_rl.attacks.sampling import uniform_ball, uniform_sphere
+
+    for d in (1, 3, 8):
+        g1, g2 = np.random.default_rng(d), np.random.default_rng(d)
+        for _ in range(50):
+            got = uniform_sphere(1, d, 2, g1)
+            x = g2.standard_normal((1, d))
+            assert _same(got, x / np.maximum(np.sqrt((x * x).sum(-1, keepdims=True)), 1e-300))
+        b1, b2 = np.random.default_rng(d), np.random.default_rng(d)
+        for _ in range(50):
+            got = uniform_ball(1, d, "l2", b1)
+            x = b2.standard_normal((1, d))
+            want = x / np.maximum(np.sqrt((x * x).sum(-1, keepdims=True)), 1e-300) * b2.random((1, 1)) ** (1.0 / d)
+            assert _same(got, want)

@@ -146,7 +146,10 @@ class Attack(ABC):
             else:
                 delta[idx] = proj
             self._charge(rows if every else rows[idx], proj)
-        self.t[rows] += 1
+        if rows.size == 1:
+            self.t[rows[0]] += 1
+        else:
+            self.t[rows] += 1
         return delta
 
     @abstractmethod

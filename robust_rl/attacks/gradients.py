@@ -115,8 +115,8 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
         if not stopping:
             a = new
             continue
-        if every and single:  # one row: its ℓ∞ move as a scalar
-            a, moved = new, _max_reduce(np.abs(new - a), axis=None)
+        if single:  # one row: its ℓ∞ move in Python floats (a NaN iterate still ends in the check below)
+            a, moved = new, max(map(abs, (new - a)[0].tolist()))
             if moved >= tol:
                 continue
             break

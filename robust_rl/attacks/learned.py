@@ -109,6 +109,12 @@ class WindowedProposal(Attack):
 
     def _charge(self, rows: np.ndarray, delta: np.ndarray) -> None:
         p = self.spatial_p
+        if rows.size == 1 and p == 2.0 and delta.shape[-1]:  # one episode: the same IEEE ops on Python floats
+            r, u = rows[0], math.sqrt(_sum(delta * delta, axis=-1).item())
+            rem = float(self.remaining[r])
+            self.remaining[r] = max(0.0, rem - u) if self.temporal_p == 1.0 else math.sqrt(max(0.0, rem * rem - u * u))
+            self.h[r] -= 1
+            return
         u = np.sqrt(_sum(delta * delta, axis=-1)) if p == 2.0 else _sum(np.abs(delta), axis=-1) if p == 1.0 \
             else _max(np.abs(delta), axis=-1)
         if self.temporal_p == 1.0:

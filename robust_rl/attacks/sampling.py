@@ -14,6 +14,8 @@ def uniform_sphere(n: int, d: int, p, rng: np.random.Generator) -> np.ndarray:
     order = norm_order(p)
     if order == 2.0:
         x = rng.standard_normal((n, d))
+        if n == 1 and d:  # one point (a single episode's step): the same IEEE ops on a Python float
+            return x / max(math.sqrt(_sum(x * x, axis=-1).item()), 1e-300)
         return x / np.maximum(np.sqrt(_sum(x * x, axis=-1, keepdims=True)), 1e-300)
     if order == 1.0:
         # |x_i| ~ Dirichlet(1, …, 1) (normalised exponentials) with random signs: uniform on the ℓ1 sphere.
