@@ -64,6 +64,7 @@ def test_lookaheads_from_spares_equal_rollout_requests(lander):
 def _las(lander, monkeypatch, served, **kw):
     monkeypatch.setattr(virtual, "SERVED_LOOKAHEAD", served)
     monkeypatch.setattr(virtual, "SERVED_GUESS", 0.0)  # the server as soon as a replay has been timed
+    monkeypatch.setattr(virtual, "_COSTS", {})  # (no timings from earlier runs)
     hits = []
     take = RemoteEnv.rr_take_lookahead
 

@@ -238,7 +238,7 @@ def _zygote(sock: socket.socket) -> None:
     import gymnasium as gym
 
     # Pre-import the simulators so that every forked server starts warm.
-    for mod in ("gymnasium.envs.box2d", "gymnasium.envs.classic_control"):
+    for mod in ("gymnasium.envs.box2d", "gymnasium.envs.classic_control", "robust_rl.envs._lookahead"):
         try:
             __import__(mod)
         except Exception:  # pragma: no cover - optional simulators

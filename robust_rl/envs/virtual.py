@@ -11,7 +11,9 @@ servers are stepped concurrently (send all, then wait for all). ``VecEnvSims(ven
 
 from __future__ import annotations
 
+import statistics
 import time
+from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -32,8 +34,60 @@ SERVED_LOOKAHEAD = True
 per look-ahead once the episode lives in a server, in-process replay before; benchmarks compare the two)."""
 REPLAY_OFFSET = 5
 """A replay fork costs about (t + REPLAY_OFFSET) env steps (the reset included)."""
+MIN_SAMPLES = 3
+"""Timings of a path before its median is trusted."""
 SERVED_GUESS = 1.5e-3
-"""Seconds a look-ahead from the env server is guessed to cost before one has been timed."""
+"""Seconds a real step is guessed to cost more with the look-ahead from the env server, before it is timed."""
+
+
+class _PathCosts:
+    """Wall-clock seconds per real step of a single env's two look-ahead paths: ``base + replay · (t +
+    REPLAY_OFFSET)`` in-process (``replay``: per replayed step of a replay fork) and ``served`` from its server,
+    each the median of its last ``SAMPLES`` timings. Timed from one look-ahead to the next, everything included:
+    on a loaded machine the server's hand-offs and forks cost more than their own time, and this sees it."""
+
+    SAMPLES = 16
+
+    def __init__(self):
+        self.samples = {name: deque(maxlen=self.SAMPLES) for name in ("replay", "base", "served")}
+        self._mark: list | None = None  # [time, steps, path of this look-ahead, replay seconds since]
+
+    def __getattr__(self, name):  # replay, base, served: the medians (None before MIN_SAMPLES timings)
+        samples = self.__dict__.get("samples", {}).get(name)
+        if samples is None:
+            raise AttributeError(name)
+        return statistics.median(samples) if len(samples) >= MIN_SAMPLES else None
+
+    def tick(self, steps: int, path: str | None) -> None:
+        """A look-ahead at episode step ``steps`` takes ``path`` ('served', 'replay' or None: not timed)."""
+        now = time.perf_counter()
+        if self._mark is not None and steps > self._mark[1]:
+            then, before, last, replayed = self._mark
+            n = steps - before
+            if last == "served":
+                self.samples["served"].append((now - then) / n)
+            elif last == "replay":
+                self.samples["base"].append((now - then - replayed) / n)
+        self._mark = [now, steps, path, 0.0]
+
+    def untimed(self) -> None:
+        if self._mark is not None:
+            self._mark[2] = None
+
+    def replayed(self, seconds: float, steps: int) -> None:
+        self.samples["replay"].append(seconds / (steps + REPLAY_OFFSET))
+        if self._mark is not None:
+            self._mark[3] += seconds
+
+    def serve(self, steps: int) -> bool:
+        replay, base, served = self.replay, self.base, self.served
+        if replay is None or base is None:
+            return False
+        served = base + SERVED_GUESS if served is None else served
+        return served <= base + replay * (steps + REPLAY_OFFSET)
+
+
+_COSTS: dict = {}
 
 
 class EnvListSims:
@@ -42,25 +96,18 @@ class EnvListSims:
         self._copies: dict[int, object] = {}
         # One env: its look-ahead may run in-process (replay forks, O(t)) or in its env server (O(1) but a few
         # process hand-offs, slow on a loaded machine): the numbers are the same, so the cheaper one is taken,
-        # from timings of both (exponential averages: s per replayed step, s per served look-ahead).
-        self._replay_cost: float | None = None
-        self._served_cost: float | None = None
-
-    def _time(self, name: str, seconds: float) -> None:
-        old = getattr(self, name)
-        setattr(self, name, seconds if old is None else 0.8 * old + 0.2 * seconds)
+        # from timings kept per env id for the whole process (they describe the machine, not one evaluation).
+        env_id = getattr(self.envs[0], "env_id", None) if len(self.envs) == 1 else None
+        self._costs = _COSTS.setdefault(env_id, _PathCosts())
 
     def _serve_single(self, layer, ahead: int = 0) -> bool:
         """Whether the single env's look-ahead (``ahead`` steps from now) runs in its server."""
         t = int(getattr(layer, "elapsed_steps", 0)) + ahead
-        if getattr(layer, "_shadow", None) is not None or getattr(layer, "_remote", None) is not None:
-            return True
-        if layer.rr_can_rollout() and not hasattr(layer, "_shadow"):
-            return True
-        if self._replay_cost is None:
+        if not hasattr(layer, "_shadow"):  # not a hybrid env: it lives in its server
             return layer.rr_can_rollout()
-        served = SERVED_GUESS if self._served_cost is None else self._served_cost
-        return (t + REPLAY_OFFSET) * self._replay_cost >= served or t >= getattr(layer, "switch_at", t)
+        if layer._shadow is not None or layer._remote is not None or t >= layer.switch_at:
+            return True  # (a mirror made is kept for the episode)
+        return self._costs.serve(t)
 
     def virtual_begin(self, rows: np.ndarray) -> None:
         timed = len(self.envs) == 1 and getattr(self.envs[0], "where", None) == "local"
@@ -68,7 +115,7 @@ class EnvListSims:
         for r in rows:
             self._copies[int(r)] = fork(self.envs[int(r)])
         if timed:
-            self._time("_replay_cost", (time.perf_counter() - t0) / (self.envs[0].elapsed_steps + REPLAY_OFFSET))
+            self._costs.replayed(time.perf_counter() - t0, self.envs[0].elapsed_steps)
 
     def virtual_step(self, rows: np.ndarray, actions: np.ndarray):
         copies = [self._copies[int(r)] for r in rows]
@@ -95,8 +142,12 @@ class EnvListSims:
         fast = SERVED_LOOKAHEAD and token is not None and all(hasattr(layer, "rr_take_lookahead") for layer in layers)
         single = len(self.envs) == 1
         if not fast or not ((single and self._serve_single(layers[0])) or all(_served(layer) for layer in layers)):
-            return None if single and fast else nominal_rollouts(self.envs, rows, steps, spec)
-        t0 = time.perf_counter()
+            if single and fast:
+                self._costs.tick(layers[0].elapsed_steps, "replay")
+                return None
+            return nominal_rollouts(self.envs, rows, steps, spec)
+        if single:
+            self._costs.tick(layers[0].elapsed_steps, "served")
         out = [layer.rr_take_lookahead(s, token) for layer, s in zip(layers, steps)]
         asked = [i for i, o in enumerate(out) if o is None]
         for i in asked:  # float64 actions, as LAS steps forked copies (``virtual_step``): the same numbers
@@ -105,8 +156,8 @@ class EnvListSims:
         for i in asked:
             _ret, alive, _obs, _n, states, actions = layers[i].rr_rollout_wait()[0]
             out[i] = (states, actions, not alive)
-        if single and not asked:  # a look-ahead that came with the step: what the served path costs
-            self._time("_served_cost", time.perf_counter() - t0)
+        if single and asked:  # timed where it came with the step (a request, the first of an episode, is not)
+            self._costs.untimed()
         return out
 
     def arm_lookahead(self, rows: np.ndarray, steps: np.ndarray, spec, token: str, then=None) -> None:
