@@ -37,6 +37,32 @@ from robust_rl.leaderboard.submit import plan_cells, run_protocol_cell
 TARGET_S = 30 * 60
 
 
+def makespan(cells: dict[str, float], workers: int) -> float:
+    """Longest-processing-time schedule of the evaluation cells on ``workers`` (the adversary runs first, alone:
+    every budget cell needs it)."""
+    load = [0.0] * workers
+    for t in sorted((t for k, t in cells.items() if k != "adversary"), reverse=True):
+        load[load.index(min(load))] += t
+    return cells.get("adversary", 0.0) + max(load)
+
+
+def from_entry(path: str) -> dict:
+    """The measured cost of a finished full entry: per-cell CPU seconds (each cell is one single-threaded child,
+    so its CPU time is what it costs an idle core), their sum, and the 1- and 2-worker makespans."""
+    e = json.loads(Path(path).read_text())
+    if e["quick"]:
+        raise SystemExit(f"{path} is a quick entry: the cost target is about full entries")
+    cpu = {k: float(v) for k, v in e["cost"]["cell_cpu_s"].items()}
+    out = {"entry": path, "env": e["env"], "protocol_version": e["protocol_version"], "commit": e.get("commit"),
+           "cell_cpu_s": cpu, "cpu_s": round(sum(cpu.values()), 1),
+           "idle_makespan_s": {str(w): round(makespan(cpu, w), 1) for w in (1, 2)},
+           "run": {"workers": e["cost"]["workers"], "submit_wall_s": e["cost"]["submit_wall_s"],
+                   "cell_wall_s": e["cost"]["cell_wall_s"]},
+           "target_s": TARGET_S}
+    out["meets_target_on_2_idle_cores"] = out["idle_makespan_s"]["2"] <= TARGET_S
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="robust_rl/agents/zoo/ppo-Hopper-v5/model.zip")
@@ -46,7 +72,18 @@ def main() -> None:
     ap.add_argument("--clean-episodes", type=int, default=5)
     ap.add_argument("--adv-timesteps", type=int, default=8192, help="2 rollouts of 4 envs x 1024 steps")
     ap.add_argument("--json", default="benchmarks/results/leaderboard_cost_hopper.json")
+    ap.add_argument("--from-entry", default=None, metavar="ENTRY.json",
+                    help="report the measured cost of a finished full entry instead (no run); its JSON goes "
+                         "under 'measured_entry' of --json")
     args = ap.parse_args()
+    if args.from_entry:
+        res = from_entry(args.from_entry)
+        path = Path(args.json)
+        data = json.loads(path.read_text()) if path.is_file() else {}
+        data["measured_entry"] = res
+        path.write_text(json.dumps(data, indent=1) + "\n")
+        print(json.dumps(res, indent=1))
+        return
     load_start = list(os.getloadavg())
     threat = load_threat(P.DEFAULT_THREAT)
     t_all = time.perf_counter()
