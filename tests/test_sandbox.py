@@ -128,19 +128,41 @@ def test_untrusted_submission_in_the_sandbox(tmp_path):
     assert "\n" not in str(info.value) and not marker.exists()
 
 
-def _blas_env() -> dict:
+def _blas_threads() -> dict:
+    import ctypes
     import os
 
-    return {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    import numpy  # noqa: F401  (maps numpy's OpenBLAS)
+
+    from robust_rl.agents.sandbox import _openblas_libs
+
+    counts = []
+    for lib in _openblas_libs():
+        for name in ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads", "openblas_get_num_threads"):
+            if hasattr(lib, name):
+                getattr(lib, name).restype = ctypes.c_int
+                counts.append(int(getattr(lib, name)()))
+                break
+    return {"env": {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")},
+            "openblas_threads": counts}
 
 
 def test_children_run_single_threaded_blas() -> None:
-    """A cell is accounted one core: its BLAS pools are single-threaded (the forkserver inherits the setting)."""
+    """A cell is accounted one core: its OpenBLAS pools run one thread, even when the forkserver had loaded numpy
+    with more, and what it starts inherits the setting."""
     from robust_rl.agents.sandbox import run_limited
 
-    env = run_limited(_blas_env, cpu_s=30)
-    assert all(v is not None for v in env.values()), env
-    import os
+    got = run_limited(_blas_threads, cpu_s=30)
+    assert got["env"] == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    assert got["openblas_threads"] and set(got["openblas_threads"]) == {1}, got
 
-    for var, value in env.items():  # the caller's own setting wins; otherwise 1
-        assert value == os.environ.get(var, "1")
+
+def test_set_blas_threads_sets_every_loaded_openblas() -> None:
+    from robust_rl.agents.sandbox import set_blas_threads
+
+    before = _blas_threads()["openblas_threads"]
+    try:
+        assert set_blas_threads(2) >= 1 and set(_blas_threads()["openblas_threads"]) == {2}
+        assert set_blas_threads(1) >= 1 and set(_blas_threads()["openblas_threads"]) == {1}
+    finally:
+        set_blas_threads(before[0] if before else 1)

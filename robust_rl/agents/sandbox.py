@@ -126,6 +126,9 @@ def _child(conn, fn, args, kwargs, limits) -> None:
     try:
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(int(limits["torch_threads"]))
+        for var in BLAS_THREAD_VARS:  # for what the child starts; numpy's pool is set directly below
+            os.environ[var] = "1"
+        set_blas_threads(1)
         _set_limits(limits)
     except Exception as exc:
         send({"status": "error", "type": type(exc).__name__, "message": f"cannot set the limits: {exc}"})
@@ -152,6 +155,39 @@ def _child(conn, fn, args, kwargs, limits) -> None:
 #: so a cell uses the one core it is accounted for and ``workers`` cells never oversubscribe the machine.
 #: OpenBLAS's gemm gives bit-identical results with 1 or 2 threads at the sizes our policies use (checked).
 BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+_BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
+                 "openblas_set_num_threads")
+
+
+def _openblas_libs() -> list:
+    """The OpenBLAS libraries mapped into this process (numpy's and scipy's wheels bundle their own)."""
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = sorted({line.split()[-1] for line in fh if "openblas" in line.lower() and "/" in line})
+    except OSError:
+        return []
+    libs = []
+    for path in paths:
+        try:
+            libs.append(ctypes.CDLL(path))
+        except OSError:
+            continue
+    return libs
+
+
+def set_blas_threads(n: int) -> int:
+    """Set every loaded OpenBLAS's thread count to ``n`` (the forkserver may have loaded numpy before the
+    environment variables were set); returns how many libraries took it."""
+    done = 0
+    for lib in _openblas_libs():
+        for name in _BLAS_SETTERS:
+            if hasattr(lib, name):
+                getattr(lib, name)(ctypes.c_int(int(n)))
+                done += 1
+                break
+    return done
 
 
 def _context():
