@@ -151,7 +151,7 @@ def _child(conn, fn, args, kwargs, limits) -> None:
 
 
 # -- the parent ------------------------------------------------------------------------------------------
-#: BLAS thread pools of the limited children (read when the forkserver imports numpy): one thread per child,
+#: BLAS thread pools of the limited children (set in each child by ``_child``): one thread per child,
 #: so a cell uses the one core it is accounted for and ``workers`` cells never oversubscribe the machine.
 #: OpenBLAS's gemm gives bit-identical results with 1 or 2 threads at the sizes our policies use (checked).
 BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
@@ -191,8 +191,6 @@ def set_blas_threads(n: int) -> int:
 
 
 def _context():
-    for var in BLAS_THREAD_VARS:  # before the forkserver starts (once per process), it inherits them
-        os.environ.setdefault(var, "1")
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload([__name__, "robust_rl.agents.safe_load"])  # torch, SB3 loaded once
     return ctx
