@@ -349,8 +349,56 @@ def test_converted_stats_round_trip(tmp_path):
     np.testing.assert_array_equal(s["mean"], vn.obs_rms.mean)
     np.testing.assert_array_equal(s["var"], vn.obs_rms.var)
     assert (s["clip_obs"], s["epsilon"]) == (vn.clip_obs, vn.epsilon)
+    assert s["reward_std"] == np.sqrt(vn.ret_rms.var + vn.epsilon)  # norm_reward=True: the critic's units
     with np.load(out, allow_pickle=False) as z:
-        assert sorted(z.files) == ["clip_obs", "epsilon", "mean", "var"]
+        assert sorted(z.files) == ["clip_obs", "epsilon", "mean", "reward_std", "var"]
+
+
+def test_untrusted_critic_units_match_the_trusted_loader(tmp_path):
+    """The planning attack's critic bootstrap reads gamma and the reward scale; from a zip + converted stats
+    they must equal what load_agent (which unpickles) gives, so plan scores the same on both paths."""
+    from robust_rl.agents import load_agent
+    from robust_rl.attacks.plan import _critic, _reward_scale
+
+    stats = convert_stats(HOPPER / "vecnormalize.pkl", tmp_path / "s.npz")
+    safe = load_untrusted(HOPPER / "model.zip", env_id="Hopper-v5", algo="ppo", obs_norm=stats)
+    trusted = load_agent("zoo:ppo-Hopper-v5")
+    assert _reward_scale(safe) == _reward_scale(trusted) > 50  # ~124: VecNormalize's return std
+    obs = np.random.default_rng(0).standard_normal((4, 11)) * 0.1
+    (v_safe, g_safe), (v_trusted, g_trusted) = _critic(safe, None, None), _critic(trusted, None, None)
+    assert g_safe == g_trusted == trusted.model.gamma
+    np.testing.assert_allclose(v_safe(obs), v_trusted(obs), rtol=1e-12)
+    # without reward_std (a hand-made npz of rewards never normalised) the raw value net is read
+    z = dict(np.load(stats))
+    z.pop("reward_std")
+    np.savez(tmp_path / "plain.npz", **z)
+    plain = load_untrusted(HOPPER / "model.zip", env_id="Hopper-v5", algo="ppo", obs_norm=tmp_path / "plain.npz")
+    assert _reward_scale(plain) == 1.0
+
+
+def test_stats_reward_std_must_be_a_positive_scalar(tmp_path):
+    base = {"mean": np.zeros(11), "var": np.ones(11), "clip_obs": np.float64(10), "epsilon": np.float64(1e-8)}
+    for bad, match in ((np.float64(-1.0), "reward_std must be > 0"), (np.ones(2), "'reward_std' must be a scalar"),
+                       (np.float64(np.nan), "NaN")):
+        np.savez(tmp_path / "bad.npz", **base, reward_std=bad)
+        one_line_error(read_obs_stats, tmp_path / "bad.npz", match=match)
+
+
+def test_untrusted_zip_gamma_is_read_and_checked(tmp_path):
+    """gamma comes from the zip's plain data (HalfCheetah's zoo PPO uses 0.98, not the 0.99 default)."""
+    cheetah = ZOO / "ppo-HalfCheetah-v5" / "model.zip"
+    v = load_untrusted(cheetah, env_id="HalfCheetah-v5", algo="ppo")
+    assert v.model.gamma == 0.98
+    bad = tmp_path / "bad.zip"
+    with zipfile.ZipFile(cheetah) as src, zipfile.ZipFile(bad, "w") as dst:
+        for info in src.infolist():
+            raw = src.read(info.filename)
+            if info.filename == "data":
+                data = json.loads(raw)
+                data["gamma"] = "0.99; import os"
+                raw = json.dumps(data).encode()
+            dst.writestr(info.filename, raw)
+    one_line_error(load_untrusted, bad, env_id="HalfCheetah-v5", algo="ppo", match="data field 'gamma'")
 
 
 def test_cli_convert_stats(tmp_path, capsys):

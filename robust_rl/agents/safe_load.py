@@ -31,9 +31,9 @@ import torch
 from torch import nn
 
 from robust_rl.agents.registry import canonical_algo
-from robust_rl.agents.safe_stats import load_obs_stats
+from robust_rl.agents.safe_stats import read_obs_stats
 from robust_rl.agents.safe_zip import DEFAULT_LIMITS, ZipLimits, plain_json, read_members
-from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, Victim
+from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, ObsNormalizer, Victim
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU, "silu": nn.SiLU,
@@ -85,15 +85,32 @@ class FrozenOptimizer:
 class UntrustedModel:
     """What a Victim wraps: our own policy holding the submitted weights, and the env's spaces."""
 
-    def __init__(self, policy, *, algo: str, observation_space: gym.spaces.Box, action_space: gym.spaces.Box):
+    def __init__(self, policy, *, algo: str, observation_space: gym.spaces.Box, action_space: gym.spaces.Box,
+                 gamma: float = 0.99, reward_scale: float = 1.0):
         self.policy = policy
         self.algo = algo
+        self.gamma = float(gamma)  # the critic's discount (the planning attack's bootstrap uses it)
+        self.reward_scale = float(reward_scale)  # NAF: Q values are in reward_scale units
         self.observation_space = observation_space
         self.action_space = action_space
         self.device = torch.device("cpu")
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
         return self.policy.predict(observation, state, episode_start, deterministic)
+
+
+def _plain_float(data: dict, key: str, default: float, path: Path, *, low: float, high: float | None) -> float:
+    """A plain number of the zip's ``data`` (``gamma``, NAF's ``reward_scale``), or ``default`` if absent;
+    ValueError (one line) for a value that is not a finite number in (low, high]."""
+    value = data.get(key)
+    if value is None:
+        return float(default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or not value > low or (high is not None and value > high):
+        bound = f"({low:g}, {high:g}]" if high is not None else f"> {low:g}"
+        raise ValueError(f"{str(path)!r}: data field {key!r} is {value!r}, not a number {bound}; submit the file "
+                         "model.save wrote")
+    return float(value)
 
 
 def _plain(value):
@@ -332,13 +349,18 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
     with torch.random.fork_rng(devices=[]):  # building initialises weights from torch's global RNG
         policy = build_policy(algo, kwargs, obs_space, act_space)
     _load_into(policy, state, path)
-    normalizer = load_obs_stats(obs_norm, obs_space.shape) if obs_norm is not None else None
+    stats = read_obs_stats(obs_norm, obs_space.shape) if obs_norm is not None else None
+    normalizer = None if stats is None else ObsNormalizer(stats["mean"], stats["var"], stats["epsilon"],
+                                                          stats["clip_obs"])
     victim_cls = {"ac": GaussianPolicyVictim, "ddqn": NAFVictim}.get(_FAMILY[algo], CriticVictim)
-    model = UntrustedModel(policy, algo=algo, observation_space=obs_space, action_space=act_space)
+    model = UntrustedModel(policy, algo=algo, observation_space=obs_space, action_space=act_space,
+                           gamma=_plain_float(data, "gamma", 0.99, path, low=0.0, high=1.0),
+                           reward_scale=_plain_float(data, "reward_scale", 1.0, path, low=0.0, high=None))
     victim = victim_cls(model, algo=algo, normalizer=normalizer, surrogate=surrogate,
                         name=name or (path.stem if path.stem != "model" else path.parent.name))
     victim.path = path
     victim.vecnormalize_path = None
+    victim.reward_scale = None if stats is None else stats["reward_std"]  # the critic's reward units
     victim.obs_norm_path = Path(obs_norm) if obs_norm is not None else None
     victim.model_sha256 = sha256_file(path)
     victim.obs_norm_sha256 = sha256_file(obs_norm) if obs_norm is not None else None

@@ -1,7 +1,10 @@
 """Observation statistics for untrusted submissions: an ``.npz`` read without unpickling.
 
 The only accepted form is an ``.npz`` with exactly the arrays ``mean`` and ``var`` (the observation's
-shape) and the scalars ``clip_obs`` and ``epsilon``, read member by member under the zip caps of
+shape) and the scalars ``clip_obs`` and ``epsilon`` — plus, optionally, the scalar ``reward_std``: VecNormalize's
+return std sqrt(ret_rms.var + epsilon) when the agent trained with ``norm_reward=True``, by which its critic's
+values are scaled (the planning attack's critic bootstrap undoes it; without it the critic is read in the
+units it was trained in, which understates it ~100× on MuJoCo) — read member by member under the zip caps of
 :mod:`robust_rl.agents.safe_zip` with ``np.load(..., allow_pickle=False)``: an object array (a pickle inside
 the ``.npz``) is refused, not loaded. ``VecNormalize.load`` is a raw ``pickle.load``, so a ``vecnormalize.pkl``
 is refused too; its owner converts it on their own machine with :func:`convert_stats`
@@ -23,6 +26,7 @@ from robust_rl.agents.safe_zip import ZipLimits, read_members
 from robust_rl.agents.victims import ObsNormalizer
 
 STATS_KEYS = ("mean", "var", "clip_obs", "epsilon")
+OPTIONAL_KEYS = ("reward_std",)
 STATS_LIMITS = ZipLimits(max_file_bytes=64 << 20, max_members=16, max_member_bytes=16 << 20,
                          max_total_bytes=64 << 20)
 CONVERT_WARNING = ("robust-rl: warning: convert-stats unpickles {path!r} (VecNormalize.load is pickle.load): "
@@ -36,8 +40,9 @@ def _fix() -> str:
 
 def read_obs_stats(path: str | Path, obs_shape: tuple[int, ...] | None = None) -> dict:
     """The validated statistics of the ``.npz`` ``path``: ``{"mean", "var": float64 arrays, "clip_obs",
-    "epsilon": float}``. ValueError (one line) for a pickle, a missing or extra key, an object array, a shape
-    other than ``obs_shape``, a non-finite value, a negative variance or a non-positive ``clip_obs``."""
+    "epsilon": float, "reward_std": float or None}``. ValueError (one line) for a pickle, a missing or extra
+    key, an object array, a shape other than ``obs_shape``, a non-finite value, a negative variance or a
+    non-positive ``clip_obs``."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"observation statistics {str(path)!r} not found; pass an .npz ({_fix()})")
@@ -47,19 +52,21 @@ def read_obs_stats(path: str | Path, obs_shape: tuple[int, ...] | None = None) -
         kind = "a pickle (e.g. VecNormalize.save)" if magic[:1] == b"\x80" else "not an .npz"
         raise ValueError(f"observation statistics {str(path)!r} are {kind}; untrusted statistics are never "
                          f"unpickled: {_fix()}")
-    members = read_members(path, (), tuple(f"{k}.npy" for k in STATS_KEYS), limits=STATS_LIMITS,
+    keys = STATS_KEYS + OPTIONAL_KEYS
+    members = read_members(path, (), tuple(f"{k}.npy" for k in keys), limits=STATS_LIMITS,
                            what="observation statistics")
     with zipfile.ZipFile(path) as archive:  # names only, to refuse extra arrays by name
         names = archive.namelist()
-    extra = sorted(set(names) - {f"{k}.npy" for k in STATS_KEYS})
+    extra = sorted(set(names) - {f"{k}.npy" for k in keys})
     if extra:
         raise ValueError(f"observation statistics {str(path)!r} hold unknown arrays "
-                         f"{', '.join(n.removesuffix('.npy') for n in extra)}; keep only {', '.join(STATS_KEYS)}")
+                         f"{', '.join(n.removesuffix('.npy') for n in extra)}; keep only {', '.join(STATS_KEYS)} "
+                         f"(and optionally {', '.join(OPTIONAL_KEYS)})")
     missing = [k for k in STATS_KEYS if f"{k}.npy" not in members]
     if missing:
         raise ValueError(f"observation statistics {str(path)!r} lack {', '.join(missing)}; {_fix()}")
     arrays = {}
-    for key in STATS_KEYS:
+    for key in [k for k in keys if f"{k}.npy" in members]:
         _check_npy_header(path, key, members[f"{key}.npy"])
         try:
             arr = np.load(io.BytesIO(members[f"{key}.npy"]), allow_pickle=False)
@@ -98,7 +105,7 @@ def _check_npy_header(path: Path, key: str, raw: bytes) -> None:
 
 def _validate(path: Path, arrays: dict, obs_shape: tuple[int, ...] | None) -> dict:
     mean, var = arrays["mean"], arrays["var"]
-    for key in ("clip_obs", "epsilon"):
+    for key in ("clip_obs", "epsilon", *[k for k in OPTIONAL_KEYS if k in arrays]):
         if arrays[key].shape != ():
             raise ValueError(f"observation statistics {str(path)!r}: {key!r} must be a scalar, got shape "
                              f"{arrays[key].shape}; {_fix()}")
@@ -121,7 +128,11 @@ def _validate(path: Path, arrays: dict, obs_shape: tuple[int, ...] | None) -> di
     if epsilon < 0 or np.any(var + epsilon <= 0):
         raise ValueError(f"observation statistics {str(path)!r}: var + epsilon must be > 0 everywhere "
                          f"(epsilon {epsilon!r}; VecNormalize's default is 1e-8)")
-    return {"mean": mean, "var": var, "clip_obs": clip_obs, "epsilon": epsilon}
+    reward_std = float(arrays["reward_std"]) if "reward_std" in arrays else None
+    if reward_std is not None and not reward_std > 0:
+        raise ValueError(f"observation statistics {str(path)!r}: reward_std must be > 0 (VecNormalize's "
+                         f"sqrt(ret_rms.var + epsilon)), got {reward_std!r}; drop it if rewards were not normalised")
+    return {"mean": mean, "var": var, "clip_obs": clip_obs, "epsilon": epsilon, "reward_std": reward_std}
 
 
 def load_obs_stats(path: str | Path, obs_shape: tuple[int, ...] | None = None) -> ObsNormalizer:
@@ -158,6 +169,9 @@ def convert_stats(vecnormalize_pkl: str | Path, out_npz: str | Path | None = Non
                          "--obs-norm")
     arrays = {"mean": np.asarray(rms.mean, dtype=np.float64), "var": np.asarray(rms.var, dtype=np.float64),
               "clip_obs": np.float64(vn.clip_obs), "epsilon": np.float64(vn.epsilon)}
+    ret = getattr(vn, "ret_rms", None)
+    if getattr(vn, "norm_reward", False) and ret is not None:  # the critic's values are in these units
+        arrays["reward_std"] = np.float64(np.sqrt(float(ret.var) + float(vn.epsilon)))
     _validate(src, arrays, None)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.npz")

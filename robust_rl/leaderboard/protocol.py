@@ -1,4 +1,4 @@
-"""The leaderboard protocol, version 1: what one entry measures, and how its numbers are put together.
+"""The leaderboard protocol (version ``PROTOCOL_VERSION``; history beside it): what one entry measures, and how its numbers are put together.
 
 A *track* is an env × a threat model (``attacks/<name>.yaml``), named ``<env>__<threat name>``. For one agent:
 
@@ -41,7 +41,13 @@ __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISO
            "effort_budget", "track_name", "protocol_seeds",
            "summary", "robust_auc", "assemble_entry"]
 
-PROTOCOL_VERSION = "2"  # 2: adds the effort check (1: the same cells without it)
+PROTOCOL_VERSION = "3"
+"""3: the untrusted loader reads the critic's units (the zip's plain ``gamma``, NAF's ``reward_scale``, the
+stats' ``reward_std``), so plan's critic bootstrap is in env reward units. Under 2 it used γ = 0.99 and the
+value net's raw output for every submission: ~120-200× too small for agents trained with
+VecNormalize(norm_reward=True) (every zoo MuJoCo/BipedalWalker PPO), which left plan nearly blind to falls
+(zoo PPO Hopper, B = 0.25: 3488 under 2 against 510 on the same first seed with the critic in reward units).
+2: adds the effort check (1: the same cells without it)."""
 CLEAN_EPISODES = 50
 ATTACK_EPISODES = 20
 QUICK_EPISODES = 3
