@@ -123,6 +123,24 @@ def test_ranking_by_auc_quick_never_ranked() -> None:
         ranked([strong, {**weak, "track": "Walker2d-v5__x"}])
 
 
+def test_older_protocol_full_entries_are_listed_unranked() -> None:
+    """A full entry measured under an older protocol (different rules) is never ranked against current ones,
+    however good its numbers; the board says why."""
+    from robust_rl.leaderboard.entry import unranked_label
+    from robust_rl.leaderboard.site import markdown_tables
+
+    strong, weak = make_entry("strong", drop=0.0), make_entry("weak", drop=400.0)
+    strong["protocol_version"] = "2"
+    quick_old = make_entry("quick-old", quick=True, drop=0.0)
+    quick_old["protocol_version"] = "2"
+    board = ranked([strong, weak, quick_old])
+    assert [(r, e["name"]) for r, e in board] == [(1, "weak"), (None, "strong"), (None, "quick-old")]
+    assert unranked_label(strong) == "protocol 2 (unranked)" and unranked_label(quick_old) == "quick, protocol 2"
+    assert unranked_label(make_entry("q", quick=True)) == "quick (unranked)"
+    table = markdown_tables([strong, weak, quick_old])
+    assert "| 1 | weak |" in table and "| protocol 2 (unranked) | strong |" in table
+
+
 def test_site_lists_every_entry_links_json_and_embeds_plots(tmp_path: Path) -> None:
     root = tmp_path / "board"
     for e in (make_entry("vanilla", drop=300.0), make_entry("hardened", drop=100.0, flags=[
@@ -137,7 +155,7 @@ def test_site_lists_every_entry_links_json_and_embeds_plots(tmp_path: Path) -> N
         assert f'href="../entries/Hopper-v5__action-l2l2-h5/{name}.json"' in page
         assert (tmp_path / "site" / "entries" / "Hopper-v5__action-l2l2-h5" / f"{name}.json").is_file()
     assert page.count("<svg") == 2 and "http://" not in html.replace("http://www.w3.org", "")
-    assert "quick, unranked" in page and "non_monotone" in page and "https://" not in page.split("<svg")[0]
+    assert "quick (unranked)" in page and "non_monotone" in page and "https://" not in page.split("<svg")[0]
     # probability of improvement: hardened beats vanilla under the worst case on every seed here
     assert "P(X &gt; Y)" in page
     assert [e["name"] for _, e in find_entries(root)] == ["hardened", "smoke", "vanilla"]

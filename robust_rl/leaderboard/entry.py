@@ -147,14 +147,19 @@ def find_entries(root: str | Path = DEFAULT_ROOT) -> list[tuple[Path, dict[str, 
 
 
 def ranked(entries: list[dict[str, Any]]) -> list[tuple[int | None, dict[str, Any]]]:
-    """One track's entries in board order: ranked ones by robust AUC (ties: clean return), then quick ones unranked.
+    """One track's entries in board order: full entries of the current protocol ranked by robust AUC (ties:
+    clean return), then, unranked, full entries of an older protocol (their numbers were measured by different
+    rules: resubmit to rank them) and quick ones.
 
     Equal robust AUC and clean return share a rank (1, 2, 2, 4, ...).
     """
+    from robust_rl.leaderboard.protocol import PROTOCOL_VERSION
+
     tracks = {e["track"] for e in entries}
     if len(tracks) > 1:
         raise ValueError(f"ranked() takes one track's entries, got tracks {sorted(tracks)}")
-    full = sorted((e for e in entries if not e["quick"]),
+    current = [e for e in entries if e["protocol_version"] == PROTOCOL_VERSION]
+    full = sorted((e for e in current if not e["quick"]),
                   key=lambda e: (-e["robust_auc"]["mean"], -e["clean"]["mean"], e["name"]))
     out: list[tuple[int | None, dict[str, Any]]] = []
     for i, e in enumerate(full):
@@ -162,5 +167,17 @@ def ranked(entries: list[dict[str, Any]]) -> list[tuple[int | None, dict[str, An
         same = prev is not None and (prev[1]["robust_auc"]["mean"], prev[1]["clean"]["mean"]) == (
             e["robust_auc"]["mean"], e["clean"]["mean"])
         out.append((prev[0] if same else i + 1, e))  # type: ignore[index]
+    old = sorted((e for e in entries if not e["quick"] and e["protocol_version"] != PROTOCOL_VERSION),
+                 key=lambda e: e["name"])
     quick = sorted((e for e in entries if e["quick"]), key=lambda e: e["name"])
-    return out + [(None, e) for e in quick]
+    return out + [(None, e) for e in old + quick]
+
+
+def unranked_label(entry: dict[str, Any]) -> str:
+    """Why an entry has no rank: "quick (unranked)", "protocol 2 (unranked)" or "quick, protocol 2"."""
+    from robust_rl.leaderboard.protocol import PROTOCOL_VERSION
+
+    old = entry["protocol_version"] != PROTOCOL_VERSION
+    if entry["quick"]:
+        return f"quick, protocol {entry['protocol_version']}" if old else "quick (unranked)"
+    return f"protocol {entry['protocol_version']} (unranked)"

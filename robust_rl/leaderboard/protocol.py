@@ -1,4 +1,4 @@
-"""The leaderboard protocol (version ``PROTOCOL_VERSION``; history beside it): what one entry measures, and how its numbers are put together.
+"""The leaderboard protocol (``PROTOCOL_VERSION``, history beside it): what one entry measures, and how.
 
 A *track* is an env × a threat model (``attacks/<name>.yaml``), named ``<env>__<threat name>``. For one agent:
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from robust_rl.leaderboard.entry import DEFAULT_ROOT, find_entries, ranked
+from robust_rl.leaderboard.entry import DEFAULT_ROOT, find_entries, ranked, unranked_label
 from robust_rl.leaderboard.normalise import normalise
 
 __all__ = ["build_site", "track_rows", "poi_matrix", "markdown_tables"]
@@ -43,6 +43,7 @@ def track_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
         auc = e["robust_auc"]
         rows.append({
             "rank": rank, "name": e["name"], "algo": e["algo"], "quick": e["quick"],
+            "protocol": e["protocol_version"], "unranked": None if rank is not None else unranked_label(e),
             "json": f"entries/{e['track']}/{e['name']}.json",
             "clean": e["clean"]["mean"], "clean_text": _fmt(e["clean"]["mean"]),
             "clean_ci": "[{}, {}]".format(*(_fmt(v) for v in e["clean"]["ci95"])),
@@ -69,7 +70,7 @@ def markdown_tables(entries: list[dict[str, Any]]) -> str:
         lines = [f"**{track}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for r in rows:
             worst = {w["budget"]: w["text"] for w in r["worst"]}
-            cells = ["quick (unranked)" if r["rank"] is None else str(r["rank"]), r["name"], r["algo"],
+            cells = [r["unranked"] if r["rank"] is None else str(r["rank"]), r["name"], r["algo"],
                      r["clean_text"], f"{r['auc_text']} {r['auc_ci']}", *[worst.get(b, "–") for b in budgets],
                      r["flags"] or "—"]
             lines.append("| " + " | ".join(cells) + " |")
@@ -174,8 +175,8 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
         first = entries[0]
         budgets = [b["budget"] for b in max(entries, key=lambda e: len(e["budgets"]))["budgets"]]
         info = {"track": track, "env": first["env"], "threat": track.split("__", 1)[1], "rows": rows,
-                "budgets": budgets, "n_ranked": sum(not e["quick"] for e in entries),
-                "n_quick": sum(e["quick"] for e in entries), "page": f"tracks/{track}.html",
+                "budgets": budgets, "n_ranked": sum(r["rank"] is not None for r in rows),
+                "n_quick": sum(r["rank"] is None for r in rows), "page": f"tracks/{track}.html",
                 "protocol": sorted({e["protocol_version"] for e in entries})}
         tracks.append(info)
         page = env.get_template("track.html").render(
