@@ -1,24 +1,45 @@
-"""Training cost of alternating (ATLA-style) training as a multiple of plain training, measured in one run.
+"""Training cost of alternating (ATLA-style) training as a multiple of plain PPO, per agent step, in one run.
 
-    python benchmarks/atla_cost.py --recipe train/ppo-atla.yaml --env LunarLanderContinuous-v3 --rollouts 4
+    nice -n 10 python benchmarks/atla_cost.py --recipe train/ppo-atla.yaml --env Hopper-v5 --rollouts 4 \
+        --json benchmarks/results/atla_cost_hopper.json
+    nice -n 10 python benchmarks/atla_cost.py --env LunarLanderContinuous-v3 --rollouts 4   # -> atla_cost.json
 
-Runs the recipe's env entry three times in this process, interleaved so that load drift hits both sides:
-plain (the same entry without its ``adversary:`` block), ATLA (the entry as is), plain again; each for
-``rollouts`` agent rollouts from the same ``init_from`` model, with torch on one thread. Reports env steps per
-second of each, the ratio (the ATLA run's wall time as a multiple of plain, over the same agent
-steps), the split of the ATLA run into adversary phases (adversary PPO + universal refit + phase save) and the
-rest (the agent's rollouts with the population in the loop, its updates), and the load average before and
-after. The ATLA run includes its phase 0 (the adversary's first training, at training start), so with N agent
-rollouts per phase and R rollouts it holds 1 + R // N phases; ``steady_ratio`` removes the extra phase 0
-(the cost per agent step of a long run). Output: benchmarks/results/atla_cost.json (atomic).
+The recipe's env entry is trained interleaved plain, ATLA, plain (``--repeats K``: K ATLA runs, K + 1 plain
+runs), each in a fresh Python process (same imports warmed before the clock starts, so no run pays another's
+start-up), from the same ``init_from`` model, for the same ``rollouts`` agent rollouts (checked: both logs
+end at the same ``num_timesteps``), torch on one thread. Plain is the same entry without its ``adversary:``
+block: same n_envs, n_steps, VecEnv, updates; evaluations and checkpoints are off in both; both build their
+envs without a render mode (see below).
+
+What the numbers mean (all over the ``learn()`` call, i.e. the agent's rollouts and updates plus, for ATLA, the
+adversary phases; the loading of the model and the building of the envs before it are reported apart):
+
+- ``wall_ratio`` / ``cpu_ratio``: ATLA's wall / CPU time as a multiple of plain PPO's over the same agent
+  steps. CPU is the whole process tree: the training process (less this benchmark's sampler thread) plus
+  every descendant (env servers and their forks), see ``TreeCpu``. CPU is the less load-sensitive measure on
+  a shared machine.
+- ``steady_wall_ratio`` / ``steady_cpu_ratio``: the same without ATLA's one-off start (the adversary's build
+  and initial search, then phase 0 against the initial agent), i.e. the cost per agent step of a long run:
+  with N agent rollouts per phase a run of R rollouts holds R // N phases after phase 0, one per N rollouts,
+  as a long run does.
+
+Render mode: SB3's ``make_vec_env(env_id)`` (the runner's path for training without an adversary) creates
+envs with ``render_mode="rgb_array"``; LunarLander then adds a particle body to its Box2D world on every
+engine firing and only ages them in ``render()``, so the world grows to hundreds of bodies per episode and a
+step costs ~1 ms instead of ~60 µs. The exact-snapshot envs of adversarial training have no render mode. That
+made plain training look 2x dearer than ATLA; here both sides get ``env_kwargs: {render_mode: null}``.
+
+Output (atomic): the JSON given by ``--json`` (default benchmarks/results/atla_cost.json).
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
-import resource
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -26,128 +47,254 @@ from pathlib import Path
 
 import yaml
 
-
-def _cpu() -> float:
-    """CPU seconds of this process plus its reaped children."""
-    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+_PR_SET_CHILD_SUBREAPER = 36
 
 
-def _descendants_cpu() -> dict[int, float]:
-    """Cumulative CPU seconds (utime + stime) of every live descendant of this process, from /proc."""
+def _proc_table() -> dict[int, tuple[int, int, float]]:
+    """pid -> (ppid, start time in ticks, own CPU seconds utime + stime) of every process, from /proc."""
     tick = os.sysconf("SC_CLK_TCK")
-    stats = {}
+    table = {}
     for entry in os.listdir("/proc"):
         if entry.isdigit():
             try:
                 with open(f"/proc/{entry}/stat") as fh:
                     fields = fh.read().rsplit(")", 1)[1].split()
-                stats[int(entry)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick)
+                table[int(entry)] = (int(fields[1]), int(fields[19]), (int(fields[11]) + int(fields[12])) / tick)
             except (OSError, IndexError, ValueError):
                 continue
-    me, out, frontier = os.getpid(), {}, {os.getpid()}
-    while frontier:
-        frontier = {pid for pid, (ppid, _c) in stats.items() if ppid in frontier and pid not in out and pid != me}
-        out.update({pid: stats[pid][1] for pid in frontier})
-    return out
+    return table
+
+
+def _set_subreaper(on: bool) -> None:
+    """Make this process a child subreaper (Linux): orphaned descendants are reparented to it, not to init."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, int(on), 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: orphans leave the tree (an undercount)
+        pass
 
 
 class TreeCpu(threading.Thread):
-    """Samples the descendants' CPU every ``period`` s; ``total()`` = the last value seen per pid (a process
-    that lives shorter than a period is missed: an undercount, reported as such)."""
+    """CPU seconds of this process and all its descendants, including those that nobody's RUSAGE_CHILDREN
+    ever sees (env servers ignore SIGCHLD, so their forks are reaped by the kernel with their CPU time).
 
-    def __init__(self, period: float = 0.5):
+    Every ``period`` s it reads each descendant's own CPU from /proc and keeps the last value per process
+    (pid + start time). The process is made a child subreaper, so a fork whose parent exits stays in the tree;
+    such orphans are reaped here with ``wait4``, which gives their final CPU exactly. What it misses: a process
+    that is born and dies between two samples, and a descendant's last ``period`` before it exits.
+    ``total()`` = this process (less the sampler thread's own CPU) + the descendants.
+    """
+
+    def __init__(self, period: float = 0.2, *, subreaper: bool = True):
         super().__init__(daemon=True)
-        self.period, self.seen, self.stop = period, {}, threading.Event()
+        self.period, self.stop = period, threading.Event()
+        self.me = os.getpid()
+        self.lock = threading.Lock()
+        self.seen: dict[tuple[int, int], float] = {}
+        self.orphans: dict[int, tuple[int, int]] = {}  # pid -> key, for processes first seen under another parent
+        self.own_cpu = 0.0
+        if subreaper:
+            _set_subreaper(True)
+
+    def sample(self) -> None:
+        t = time.thread_time()
+        with self.lock:
+            table = _proc_table()
+            tree, frontier = {}, {self.me}
+            while frontier:
+                frontier = {p for p, row in table.items() if row[0] in frontier and p not in tree and p != self.me}
+                tree.update({p: table[p] for p in frontier})
+            for pid, (ppid, start, cpu) in tree.items():
+                key = (pid, start)
+                self.seen[key] = max(cpu, self.seen.get(key, 0.0))
+                if ppid != self.me:
+                    self.orphans[pid] = key  # not our child (yet): if it is reparented to us, we reap it
+            for pid, key in list(self.orphans.items()):
+                if table.get(pid, (None,))[0] == self.me:
+                    try:
+                        got, _status, ru = os.wait4(pid, os.WNOHANG)
+                    except ChildProcessError:
+                        got = 0
+                    if got == pid:
+                        self.seen[key] = max(ru.ru_utime + ru.ru_stime, self.seen.get(key, 0.0))
+                        del self.orphans[pid]
+                elif pid not in table:
+                    del self.orphans[pid]
+        self.own_cpu += time.thread_time() - t
 
     def run(self) -> None:
         while not self.stop.is_set():
-            self.seen.update(_descendants_cpu())
+            self.sample()
             self.stop.wait(self.period)
 
-    def total(self) -> float:
+    def children(self) -> float:
         return float(sum(self.seen.values()))
 
-
-def _timed_train(recipe_path: Path, env_id: str, timesteps: int, out: Path, name: str) -> dict:
-    from robust_rl.train import train
-
-    sampler = TreeCpu()
-    sampler.start()
-    t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
-    train(recipe_path, env_id, timesteps=timesteps, out=out, name=name, progress=False, threads=1)
-    c1 = resource.getrusage(resource.RUSAGE_SELF)
-    sampler.stop.set()
-    sampler.join()
-    own = (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime)
-    return {"wall_s": time.perf_counter() - t0, "cpu_s": own + sampler.total(), "cpu_own_s": own,
-            "cpu_children_s": sampler.total()}
+    def total(self) -> float:
+        """Current CPU seconds of the tree (samples first)."""
+        self.sample()
+        return time.process_time() - self.own_cpu + self.children()
 
 
-def main() -> int:
+def _child(spec: dict) -> dict:
+    """One training run in this (fresh) process; returns its timings."""
+    import torch
+    import torch._dynamo  # noqa: F401  (imported by Adam's first construction: warmed before the clock)
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    from robust_rl.train import alternating, train
+
+    torch.set_num_threads(1)
+    del PPO
+    tree = TreeCpu()
+    tree.start()
+    marks: dict[str, list] = {"learn": [], "start": [], "phases": []}
+    depth = [0]
+
+    def clock():
+        return time.perf_counter(), tree.total()
+
+    def timed(fn, key):
+        def wrapper(self, *a, **kw):
+            outer = depth[0] == 0 or key != "learn"
+            depth[0] += key == "learn"
+            w0, c0 = clock() if outer else (0, 0)
+            try:
+                return fn(self, *a, **kw)
+            finally:
+                depth[0] -= key == "learn"
+                if outer:
+                    w1, c1 = clock()
+                    marks[key].append({"wall_s": w1 - w0, "cpu_s": c1 - c0})
+        return wrapper
+
+    OnPolicyAlgorithm.learn = timed(OnPolicyAlgorithm.learn, "learn")
+    alternating.AlternatingCallback._build_adversary = timed(alternating.AlternatingCallback._build_adversary, "start")
+    alternating.AlternatingCallback.run_phase = timed(alternating.AlternatingCallback.run_phase, "phases")
+    load0 = os.getloadavg()[0]
+    w0, c0 = clock()
+    run = train(spec["recipe"], spec["env"], timesteps=spec["timesteps"], out=spec["out"], name=spec["name"],
+                progress=False, threads=1)
+    w1, c1 = clock()
+    tree.stop.set()
+    done = json.loads((run / "done.json").read_text())
+    states = sorted((run / "atla").glob("phase-*/state.json")) if (run / "atla").is_dir() else []
+    adv_steps = json.loads(states[-1].read_text())["adversary_timesteps"] if states else 0
+    learn = marks["learn"][0]
+    return {"kind": spec["kind"], "wall_s": w1 - w0, "cpu_s": c1 - c0, "learn_wall_s": learn["wall_s"],
+            "learn_cpu_s": learn["cpu_s"], "children_cpu_s": tree.children(), "descendants_seen": len(tree.seen),
+            "sampler_cpu_s": tree.own_cpu, "agent_timesteps": int(done["num_timesteps"]),
+            "adversary_timesteps": int(adv_steps), "start": marks["start"], "phases": marks["phases"],
+            "loadavg_1m_start": load0, "loadavg_1m_end": os.getloadavg()[0]}
+
+
+def _run_child(spec: dict, tmp: Path) -> dict:
+    spec_path, out_path = tmp / f"{spec['name']}.spec.json", tmp / f"{spec['name']}.out.json"
+    spec_path.write_text(json.dumps({**spec, "result": str(out_path)}))
+    subprocess.run([sys.executable, __file__, "--_child", str(spec_path)], check=True)
+    return json.loads(out_path.read_text())
+
+
+def _mean(xs) -> float:
+    xs = list(xs)
+    return sum(xs) / len(xs)
+
+
+def summarise(runs: list[dict]) -> dict:
+    """Ratios from the runs' timings: plain = the mean of the plain runs, ATLA = the mean of the ATLA runs;
+    steady removes each ATLA run's start (adversary build + initial search) and phase 0."""
+    plain, atla = [r for r in runs if r["kind"] == "plain"], [r for r in runs if r["kind"] == "atla"]
+    steps = {r["agent_timesteps"] for r in runs}
+    if len(steps) != 1:
+        raise ValueError(f"runs took different numbers of agent steps {sorted(steps)}: the ratio would compare "
+                         "unequal work")
+    out = {"agent_timesteps": steps.pop()}
+    for unit in ("wall", "cpu"):
+        p = _mean(r[f"learn_{unit}_s"] for r in plain)
+        a = _mean(r[f"learn_{unit}_s"] for r in atla)
+        once = _mean(sum(s[f"{unit}_s"] for s in r["start"]) + (r["phases"][0][f"{unit}_s"] if r["phases"] else 0.0)
+                     for r in atla)
+        out[f"plain_{unit}_s"], out[f"atla_{unit}_s"], out[f"atla_start_{unit}_s"] = p, a, once
+        out[f"{unit}_ratio"], out[f"steady_{unit}_ratio"] = a / p, (a - once) / p
+        out[f"phase_share_of_atla_{unit}"] = _mean(sum(s[f"{unit}_s"] for s in r["phases"]) / r[f"learn_{unit}_s"]
+                                                   for r in atla)
+    out["plain_drift_wall"] = plain[-1]["learn_wall_s"] / plain[0]["learn_wall_s"]
+    out["plain_drift_cpu"] = plain[-1]["learn_cpu_s"] / plain[0]["learn_cpu_s"]
+    return out
+
+
+def _rounded(obj):
+    if isinstance(obj, float):
+        return round(obj, 3)
+    if isinstance(obj, dict):
+        return {k: _rounded(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_rounded(v) for v in obj]
+    return obj
+
+
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--recipe", default="train/ppo-atla.yaml")
     ap.add_argument("--env", default="LunarLanderContinuous-v3")
     ap.add_argument("--rollouts", type=int, default=4, help="agent rollouts per run")
+    ap.add_argument("--repeats", type=int, default=1, help="ATLA runs (interleaved with repeats + 1 plain runs)")
     ap.add_argument("--json", default="benchmarks/results/atla_cost.json")
-    args = ap.parse_args()
+    ap.add_argument("--_child", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args._child:
+        spec = json.loads(Path(args._child).read_text())
+        Path(spec["result"]).write_text(json.dumps(_child(spec)))
+        return 0
 
     from robust_rl.train import alternating
-    from robust_rl.train.recipes import load_recipe_file, resolve_recipe
+    from robust_rl.train.recipes import load_recipe_file
 
-    hp = resolve_recipe(args.recipe, args.env)
-    rollout = int(hp.get("n_envs", 1)) * int(hp["n_steps"])
-    timesteps = args.rollouts * rollout
     data = load_recipe_file(args.recipe)
+    if args.env not in data:
+        raise SystemExit(f"{args.recipe} has no entry for {args.env!r}")
     entry = {**(data.get("default") or {}), **data[args.env]}
     entry["eval_freq"] = entry["checkpoint_freq"] = 10**9  # no evaluations or checkpoints in the timing
+    entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), "render_mode": None}  # see the docstring
     plain = {k: v for k, v in entry.items() if k != "adversary"}
-    phase_s: list[float] = []
-    original = alternating.AlternatingCallback.run_phase
-
-    def timed_phase(self):
-        t = time.perf_counter()
-        original(self)
-        phase_s.append(time.perf_counter() - t)
-
-    alternating.AlternatingCallback.run_phase = timed_phase
+    timesteps = args.rollouts * int(entry.get("n_envs", 1)) * int(entry["n_steps"])
+    per_phase = int(((entry.get("adversary") or {}).get("atla") or {}).get(
+        "agent_rollouts", alternating.ATLA_DEFAULTS["agent_rollouts"]))
+    kinds = ["plain"] + ["atla", "plain"] * args.repeats
     load_before = os.getloadavg()
+    t0 = time.time()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        (tmp / "plain.yaml").write_text(yaml.safe_dump({args.env: plain}))
-        (tmp / "atla.yaml").write_text(yaml.safe_dump({args.env: entry}))
-        runs = {"plain_1": _timed_train(tmp / "plain.yaml", args.env, timesteps, tmp, "p1"),
-                "atla": _timed_train(tmp / "atla.yaml", args.env, timesteps, tmp, "a"),
-                "plain_2": _timed_train(tmp / "plain.yaml", args.env, timesteps, tmp, "p2")}
-    load_after = os.getloadavg()
-    plain_wall = (runs["plain_1"]["wall_s"] + runs["plain_2"]["wall_s"]) / 2
-    atla_wall = runs["atla"]["wall_s"]
-    n_rollouts_per_phase = int(((entry.get("adversary") or {}).get("atla") or {}).get(
-        "agent_rollouts", alternating.ATLA_DEFAULTS["agent_rollouts"]))
-    mean_phase = sum(phase_s) / max(len(phase_s), 1)
-    steady = (atla_wall - mean_phase) / plain_wall if phase_s else None
+        recipes = {"plain": tmp / "plain.yaml", "atla": tmp / "atla.yaml"}
+        recipes["plain"].write_text(yaml.safe_dump({args.env: plain}))
+        recipes["atla"].write_text(yaml.safe_dump({args.env: entry}))
+        runs = []
+        for i, kind in enumerate(kinds):
+            spec = {"kind": kind, "recipe": str(recipes[kind]), "env": args.env, "timesteps": timesteps,
+                    "out": str(tmp), "name": f"{i}-{kind}"}
+            runs.append(_run_child(spec, tmp))
+            print(f"{kind}: learn {runs[-1]['learn_wall_s']:.1f} s wall, {runs[-1]['learn_cpu_s']:.1f} CPU-s",
+                  file=sys.stderr, flush=True)
     result = {
-        "recipe": args.recipe, "env_id": args.env, "agent_timesteps": timesteps, "rollouts": args.rollouts,
-        "agent_rollouts_per_phase": n_rollouts_per_phase, "phases": len(phase_s),
-        "runs": {k: {kk: round(vv, 2) for kk, vv in v.items()} for k, v in runs.items()},
-        "plain_steps_per_s": round(timesteps / plain_wall, 1), "atla_steps_per_s": round(timesteps / atla_wall, 1),
-        "ratio": round(atla_wall / plain_wall, 3), "steady_ratio": None if steady is None else round(steady, 3),
-        "cpu_ratio": round(runs["atla"]["cpu_s"] / ((runs["plain_1"]["cpu_s"] + runs["plain_2"]["cpu_s"]) / 2), 3),
-        "phase_wall_s": [round(s, 2) for s in phase_s],
-        "phase_share_of_atla_wall": round(sum(phase_s) / atla_wall, 3),
-        "plain_drift": round(runs["plain_2"]["wall_s"] / runs["plain_1"]["wall_s"], 3),
-        "loadavg_before": [round(x, 2) for x in load_before], "loadavg_after": [round(x, 2) for x in load_after],
-        "cpus": os.cpu_count(), "torch_threads": 1,
-        "note": "ratio = ATLA wall / mean plain wall over the same agent steps (interleaved plain, ATLA, plain); "
-                "cpu_ratio the same with CPU time (this process + its env-server children, sampled from /proc every "
-                "0.5 s), the less load-sensitive of the two on a shared machine",
+        "recipe": args.recipe, "env_id": args.env, "rollouts": args.rollouts, "agent_rollouts_per_phase": per_phase,
+        "phases_per_atla_run": len(runs[1]["phases"]), "order": kinds, **summarise(runs), "runs": runs,
+        "loadavg_before": list(load_before), "loadavg_after": list(os.getloadavg()), "cpus": os.cpu_count(),
+        "torch_threads": 1, "elapsed_s": time.time() - t0, "python": sys.version.split()[0],
+        "command": "python benchmarks/atla_cost.py " + " ".join(
+            f"--{k} {v}" for k, v in (("recipe", args.recipe), ("env", args.env), ("rollouts", args.rollouts),
+                                      ("repeats", args.repeats), ("json", args.json))),
+        "note": "ratios: ATLA over plain PPO per agent step, over learn() (agent rollouts + updates + adversary "
+                "phases); cpu = the whole process tree (training process + env servers and their forks, "
+                "/proc-sampled every 0.2 s, orphans reaped); steady_* without ATLA's start (adversary build + "
+                "initial search + phase 0). Both sides build envs with render_mode None.",
     }
+    result = _rounded(result)
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = out.with_suffix(".tmp")
-    tmp_out.write_text(json.dumps(result, indent=1))
+    tmp_out.write_text(json.dumps(result, indent=1) + "\n")
     os.replace(tmp_out, out)
-    print(json.dumps(result, indent=1))
+    print(json.dumps({k: v for k, v in result.items() if k != "runs"}, indent=1))
     return 0
 
 
