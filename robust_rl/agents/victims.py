@@ -255,26 +255,99 @@ class GaussianPolicyVictim(Victim):
 
         return f
 
+    def params(self, obs: np.ndarray) -> tuple | None:
+        # The cache check of ``Victim.params`` with a byte comparison first (a fraction of np.array_equal's
+        # cost on one row): equal bytes are the observations ``act`` saw, whose terms are the cached ones.
+        cache = getattr(self, "_cache", None)
+        if cache is not None and type(obs) is np.ndarray and cache[0].shape == obs.shape \
+                and cache[0].dtype == obs.dtype and cache[0].tobytes() == obs.tobytes():
+            self._cache = None
+            return cache[1]
+        return super().params(obs)
+
     def grad_fn(self, obs: np.ndarray, params: tuple | None = None) -> GradFn | None:
         if self.policy.squash_output:
             return None
         mean, std = self.params(obs) if params is None else params
-        inv_var = 1.0 / (std * std)
         density = self.surrogate_kind == "density"
+        return GaussianGrad(mean, *self._grad_terms(mean, std, density), density)
+
+    def _grad_terms(self, mean, std, density: bool) -> tuple:
+        """(1/σ², const, the row terms of ``GaussianGrad``) for ``grad_fn``: the last call's when ``std``
+        has the same bytes (this victim's σ is state-independent: the same every step), else computed."""
+        key = (std.shape, mean.shape[-1], density, std.tobytes()) \
+            if type(std) is np.ndarray and std.dtype == np.float64 else None
+        cached = getattr(self, "_grad_cache", None)
+        if key is not None and cached is not None and cached[0] == key:
+            return cached[1]
+        inv_var = 1.0 / (std * std)
         const = -np.log(std).sum(-1) - 0.5 * mean.shape[-1] * np.log(2 * np.pi) if density else 0.0
-
-        def grad(a: np.ndarray) -> np.ndarray:
-            diff = a - mean
-            g = -diff * inv_var  # ∇ log p
-            if density:  # ∇ p = p ∇ log p
-                g *= np.exp(const - 0.5 * (diff * diff * inv_var).sum(-1))[:, None]
-            return g
-
-        return grad
+        terms = (inv_var, const)
+        for t in terms:
+            if type(t) is np.ndarray:
+                t.setflags(write=False)
+        terms = (*terms, GaussianGrad.row_terms(*terms, density))
+        if key is not None:
+            self._grad_cache = (key, terms)
+        return terms
 
     def gaussian_params(self, obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         mean, std = self._params_raw(obs)
         return torch.as_tensor(mean), torch.as_tensor(std)
+
+
+class GaussianGrad:
+    """``∇_a`` of a diagonal Gaussian's density (``density=True``) or log-density at ``a`` (m, d) -> (m, d):
+    ∇ log p = −(a − μ)/σ², ∇ p = p ∇ log p with p = exp(const − ½ Σ (a − μ)²/σ²). ``row_fn()`` gives the same
+    gradient for one row as a function of a list of Python floats (the descent's one-episode path: the same
+    IEEE operations in the same order, a fraction of numpy's per-call cost on tiny arrays), or None where that
+    is not implemented (several rows; more than ``ROW_MAX_DIM`` dimensions)."""
+
+    ROW_MAX_DIM = 7  # numpy sums d < 8 values in sequence (pairwise beyond): the row's sum repeats that order
+
+    __slots__ = ("mean", "inv_var", "const", "density", "rows")
+
+    def __init__(self, mean, inv_var, const, rows, density: bool):
+        self.mean, self.inv_var, self.const = mean, inv_var, const
+        self.rows, self.density = rows, bool(density)
+
+    def __call__(self, a: np.ndarray) -> np.ndarray:
+        diff = a - self.mean
+        g = -diff * self.inv_var  # ∇ log p
+        if self.density:  # ∇ p = p ∇ log p
+            g *= _exp(self.const - 0.5 * _sum(diff * diff * self.inv_var, axis=-1))[:, None]
+        return g
+
+    @classmethod
+    def row_terms(cls, inv_var, const, density: bool) -> tuple | None:
+        """(1/σ², const) of one row as Python floats, or None (not one row of at most ROW_MAX_DIM)."""
+        if type(inv_var) is not np.ndarray or inv_var.ndim != 2 or inv_var.shape[0] != 1 \
+                or not 1 <= inv_var.shape[1] <= cls.ROW_MAX_DIM or (density and np.shape(const) != (1,)):
+            return None
+        return inv_var[0].tolist(), float(const[0]) if density else 0.0
+
+    def row_fn(self) -> Callable[[list], list] | None:
+        mean = self.mean
+        if self.rows is None or type(mean) is not np.ndarray or mean.shape != self.inv_var.shape:
+            return None
+        mu, (iv, c) = mean[0].tolist(), self.rows
+        if not self.density:
+            return lambda x: [-(xi - m) * v for xi, m, v in zip(x, mu, iv)]
+        buf = np.empty(1)  # p as the array path takes it: numpy's exp of a one-element array
+
+        def row(x: list) -> list:
+            diff = [xi - m for xi, m in zip(x, mu)]
+            s = 0.0
+            for di, v in zip(diff, iv):
+                s += di * di * v
+            buf[0] = c - 0.5 * s
+            p = _exp(buf).item()
+            return [-di * v * p for di, v in zip(diff, iv)]
+
+        return row
+
+
+_exp, _sum = np.exp, np.add.reduce
 
 
 class NAFVictim(Victim):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -107,6 +108,11 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
     stopping = tol > 0
     every, active = True, None
     single = a.ndim == 2 and a.shape[0] == 1 and a.shape[1] > 0
+    if single and project is None and steps >= 1:  # one row, unprojected: in Python floats where grad can
+        row_fn = getattr(grad, "row_fn", None)
+        row = row_fn() if row_fn is not None else None
+        if row is not None:
+            return _descend_row(row, a, steps=steps, step_size=step_size, tol=tol)
     it = 0
     for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
         new = a - step_size * grad(a)
@@ -137,6 +143,35 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
         raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
                          "surrogate='density' / project_each_step=True")
     return a, it
+
+
+def _descend_row(row, a, *, steps, step_size, tol):
+    x, it = descend_row(row, a[0].tolist(), steps=steps, step_size=step_size, tol=tol)
+    return np.array([x], dtype=np.float64), it
+
+
+def descend_row(row: Callable[[list], list], x: list, *, steps: int, step_size: float,
+                tol: float) -> tuple[list, int]:
+    """``descend``'s loop for one row (one episode's step, unprojected) in Python floats: ``row`` maps the
+    iterate (a list) to the gradient (``grad.row_fn()``). The same IEEE operations per coordinate as the array
+    loop (â − η·g, the ℓ∞ move, the stop test), so the same iterates, at a fraction of numpy's per-call cost.
+    Raises ValueError, as the array loop does, if the final iterate is not finite."""
+    stopping = tol > 0
+    it = 0
+    for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
+        g = row(x)
+        new = [xi - step_size * gi for xi, gi in zip(x, g)]
+        if stopping:
+            moved = max(map(abs, [ni - xi for ni, xi in zip(new, x)]))
+            x = new
+            if not moved >= tol:  # (a NaN move stops too, and ends in the check below)
+                break
+        else:
+            x = new
+    if not all(map(math.isfinite, x)):
+        raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
+                         "surrogate='density' / project_each_step=True")
+    return x, it
 
 
 _max_reduce, _min_reduce = np.maximum.reduce, np.minimum.reduce  # ndarray.max/min minus their Python wrappers

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from robust_rl.attacks.base import Attack
-from robust_rl.attacks.gradients import descend, set_gradient_options
-from robust_rl.attacks.projections import project_lp_ball_np
+from robust_rl.attacks.gradients import descend, descend_row, set_gradient_options
+from robust_rl.attacks.projections import _sum, project_lp_ball_np
 from robust_rl.attacks.sampling import uniform_ball
 
 
@@ -44,6 +46,14 @@ class MAS(Attack):
     def _perturb(self, victim, obs, actions, rows, sims):
         b = self.effective_budget
         a = np.asarray(actions, dtype=np.float64)
+        f = grad = None
+        if a.shape[0] == 1 and a.shape[1] and self.grad_mode == "autograd" and not self.project_each_step \
+                and self.spatial_p == 2.0:  # one episode: in Python floats where the victim's gradient can
+            f, grad = self._objective(victim, obs)
+            row_fn = getattr(grad, "row_fn", None)
+            row = row_fn() if row_fn is not None else None
+            if row is not None:
+                return self._perturb_row(row, a, b)
         start = a
         if self.random_start:
             r0 = b if self.init_radius is None else self.init_radius * self.scale
@@ -52,11 +62,28 @@ class MAS(Attack):
         if self.project_each_step:
             def project(x):
                 return a + project_lp_ball_np(x - a, b, self.spatial_p)
-        f, grad = self._objective(victim, obs)
+        if f is None and grad is None:
+            f, grad = self._objective(victim, obs)
         final, self.last_iterations = descend(f, start, steps=self.steps, step_size=self.step_size,
                                               mode=self.grad_mode, project=project, tol=self.tol,
                                               fd_eps=self.fd_eps, rng=self.rng, grad_np=grad)
         return final - a
+
+    def _perturb_row(self, row, a, b):
+        """``_perturb`` for one row (ℓ2, unprojected iterates) in Python floats: the same random start
+        (``uniform_ball``'s draws and operations for one ℓ2 point), ``descend_row`` and â − a, bit for bit."""
+        a0 = a[0].tolist()
+        start = a0
+        if self.random_start:
+            r0 = b if self.init_radius is None else self.init_radius * self.scale
+            d, rng = len(a0), self.rng
+            x = rng.standard_normal((1, d))
+            norm = max(math.sqrt(_sum(x * x, axis=-1).item()), 1e-300)
+            radius = (rng.random((1, 1)) ** (1.0 / d)).item()
+            start = [ai + r0 * (xi / norm * radius) for ai, xi in zip(a0, x[0].tolist())]
+        final, self.last_iterations = descend_row(row, start, steps=self.steps, step_size=self.step_size,
+                                                  tol=self.tol)
+        return np.array([[fi - ai for fi, ai in zip(final, a0)]], dtype=np.float64)
 
     def config(self):
         return {**super().config(), "steps": self.steps, "step_size": self.step_size,
