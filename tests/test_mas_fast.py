@@ -145,11 +145,12 @@ def test_gradient_is_bit_identical_to_the_replaced_closure(victim_factory, kind)
                 want = _old_grad_fn(victim, obs, (mean, std))
                 got = victim.grad_fn(obs, (mean, std))
                 assert _same(got(a), want(a)), (d, m)
-                row = got.row_fn()
-                assert (row is not None) == (m == 1 and d <= GaussianGrad.ROW_MAX_DIM)
-                if row is not None:
-                    assert _same(np.array([row(a[0].tolist())]), want(a)), (d, a)
-                    rows_checked += 1
+                for eta in (3.0, 0.05):
+                    step = got.row_step(eta)
+                    assert (step is not None) == (m == 1 and d <= GaussianGrad.ROW_MAX_DIM)
+                    if step is not None:  # the array loop's step: a − η ∇
+                        assert _same(np.array([step(a[0].tolist())]), a - eta * want(a)), (d, a)
+                        rows_checked += 1
                 # the same σ again (the cached constants) and another σ (recomputed)
                 std2 = std * 1.5
                 assert _same(victim.grad_fn(obs, (mean, std2))(a), _old_grad_fn(victim, obs, (mean, std2))(a))
@@ -164,7 +165,7 @@ def test_gradient_keeps_non_finite_values_as_before(victim_factory):
         a = np.array([[0.1, bad, -0.3]])
         want = _old_grad_fn(victim, None, (mean, std))(a)
         got = victim.grad_fn(None, (mean, std))
-        assert _same(got(a), want) and _same(np.array([got.row_fn()(a[0].tolist())]), want)
+        assert _same(got(a), want) and _same(np.array([got.row_step(3.0)(a[0].tolist())]), a - 3.0 * want)
     zero_std = np.array([[0.2, 0.0, 0.1]])  # 1/σ² = inf
     a = np.array([[0.1, 0.0, -0.3]])
     want = _old_grad_fn(victim, None, (mean, zero_std))(a)

@@ -298,10 +298,10 @@ class GaussianPolicyVictim(Victim):
 
 class GaussianGrad:
     """``∇_a`` of a diagonal Gaussian's density (``density=True``) or log-density at ``a`` (m, d) -> (m, d):
-    ∇ log p = −(a − μ)/σ², ∇ p = p ∇ log p with p = exp(const − ½ Σ (a − μ)²/σ²). ``row_fn()`` gives the same
-    gradient for one row as a function of a list of Python floats (the descent's one-episode path: the same
-    IEEE operations in the same order, a fraction of numpy's per-call cost on tiny arrays), or None where that
-    is not implemented (several rows; more than ``ROW_MAX_DIM`` dimensions)."""
+    ∇ log p = −(a − μ)/σ², ∇ p = p ∇ log p with p = exp(const − ½ Σ (a − μ)²/σ²).
+    ``row_step(η)`` gives the descent's step a − η ∇ for one row as a function of a list of Python floats (the
+    one-episode path: the same IEEE operations in the same order as the arrays, a fraction of numpy's per-call
+    cost on tiny arrays), or None where that is not implemented (several rows; d > ``ROW_MAX_DIM``)."""
 
     ROW_MAX_DIM = 7  # numpy sums d < 8 values in sequence (pairwise beyond): the row's sum repeats that order
 
@@ -326,25 +326,26 @@ class GaussianGrad:
             return None
         return inv_var[0].tolist(), float(const[0]) if density else 0.0
 
-    def row_fn(self) -> Callable[[list], list] | None:
+    def row_step(self, step_size: float) -> Callable[[list], list] | None:
+        """The descent's step x ↦ x − η ∇(x) for one row, x a list of Python floats (``descend_row``), or None."""
         mean = self.mean
         if self.rows is None or type(mean) is not np.ndarray or mean.shape != self.inv_var.shape:
             return None
-        mu, (iv, c) = mean[0].tolist(), self.rows
+        mu, (iv, c), eta = mean[0].tolist(), self.rows, float(step_size)
         if not self.density:
-            return lambda x: [-(xi - m) * v for xi, m, v in zip(x, mu, iv)]
+            return lambda x: [xi - eta * (-(xi - m) * v) for xi, m, v in zip(x, mu, iv)]
         buf = np.empty(1)  # p as the array path takes it: numpy's exp of a one-element array
 
-        def row(x: list) -> list:
+        def step(x: list) -> list:
             diff = [xi - m for xi, m in zip(x, mu)]
             s = 0.0
             for di, v in zip(diff, iv):
                 s += di * di * v
             buf[0] = c - 0.5 * s
             p = _exp(buf).item()
-            return [-di * v * p for di, v in zip(diff, iv)]
+            return [xi - eta * (-di * v * p) for xi, di, v in zip(x, diff, iv)]
 
-        return row
+        return step
 
 
 _exp, _sum = np.exp, np.add.reduce

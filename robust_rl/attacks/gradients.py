@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from operator import sub as _sub
 
 import numpy as np
 import torch
@@ -109,10 +110,11 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
     every, active = True, None
     single = a.ndim == 2 and a.shape[0] == 1 and a.shape[1] > 0
     if single and project is None and steps >= 1:  # one row, unprojected: in Python floats where grad can
-        row_fn = getattr(grad, "row_fn", None)
-        row = row_fn() if row_fn is not None else None
-        if row is not None:
-            return _descend_row(row, a, steps=steps, step_size=step_size, tol=tol)
+        row_step = getattr(grad, "row_step", None)
+        step = row_step(step_size) if row_step is not None else None
+        if step is not None:
+            x, it = descend_row(step, a[0].tolist(), steps=steps, tol=tol, step_size=step_size)
+            return np.array([x], dtype=np.float64), it
     it = 0
     for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
         new = a - step_size * grad(a)
@@ -145,24 +147,19 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
     return a, it
 
 
-def _descend_row(row, a, *, steps, step_size, tol):
-    x, it = descend_row(row, a[0].tolist(), steps=steps, step_size=step_size, tol=tol)
-    return np.array([x], dtype=np.float64), it
-
-
-def descend_row(row: Callable[[list], list], x: list, *, steps: int, step_size: float,
-                tol: float) -> tuple[list, int]:
-    """``descend``'s loop for one row (one episode's step, unprojected) in Python floats: ``row`` maps the
-    iterate (a list) to the gradient (``grad.row_fn()``). The same IEEE operations per coordinate as the array
-    loop (â − η·g, the ℓ∞ move, the stop test), so the same iterates, at a fraction of numpy's per-call cost.
-    Raises ValueError, as the array loop does, if the final iterate is not finite."""
+def descend_row(step: Callable[[list], list], x: list, *, steps: int, tol: float,
+                step_size: float | None = None) -> tuple[list, int]:
+    """``descend``'s loop for one row (one episode's step, unprojected iterates) in Python floats: ``step`` maps
+    the iterate (a list) to â − η ∇f(â) (``grad.row_step(η)``, with the IEEE operations of the array loop), and
+    the ℓ∞ move and the stop test are the array loop's, so the iterates are the same, at a fraction of numpy's
+    per-call cost. Returns (final iterate, iterations run); raises ValueError, as the array loop does, if the
+    final iterate is not finite (``step_size`` only names the step in that message)."""
     stopping = tol > 0
     it = 0
     for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
-        g = row(x)
-        new = [xi - step_size * gi for xi, gi in zip(x, g)]
+        new = step(x)
         if stopping:
-            moved = max(map(abs, [ni - xi for ni, xi in zip(new, x)]))
+            moved = max(map(abs, map(_sub, new, x)))
             x = new
             if not moved >= tol:  # (a NaN move stops too, and ends in the check below)
                 break

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from operator import sub as _sub
 
 import numpy as np
 
 from robust_rl.attacks.base import Attack
 from robust_rl.attacks.gradients import descend, descend_row, set_gradient_options
-from robust_rl.attacks.projections import _sum, project_lp_ball_np
+from robust_rl.attacks.projections import project_lp_ball_np
 from robust_rl.attacks.sampling import uniform_ball
 
 
@@ -50,10 +51,10 @@ class MAS(Attack):
         if a.shape[0] == 1 and a.shape[1] and self.grad_mode == "autograd" and not self.project_each_step \
                 and self.spatial_p == 2.0:  # one episode: in Python floats where the victim's gradient can
             f, grad = self._objective(victim, obs)
-            row_fn = getattr(grad, "row_fn", None)
-            row = row_fn() if row_fn is not None else None
-            if row is not None:
-                return self._perturb_row(row, a, b)
+            row_step = getattr(grad, "row_step", None)
+            step = row_step(self.step_size) if row_step is not None else None
+            if step is not None:
+                return self._perturb_row(step, a, b)
         start = a
         if self.random_start:
             r0 = b if self.init_radius is None else self.init_radius * self.scale
@@ -69,21 +70,29 @@ class MAS(Attack):
                                               fd_eps=self.fd_eps, rng=self.rng, grad_np=grad)
         return final - a
 
-    def _perturb_row(self, row, a, b):
+    def _perturb_row(self, step, a, b):
         """``_perturb`` for one row (ℓ2, unprojected iterates) in Python floats: the same random start
-        (``uniform_ball``'s draws and operations for one ℓ2 point), ``descend_row`` and â − a, bit for bit."""
+        (``uniform_ball``'s draws and IEEE operations for one ℓ2 point in d <= 7, where numpy sums in sequence),
+        ``descend_row`` and â − a, bit for bit."""
         a0 = a[0].tolist()
         start = a0
         if self.random_start:
             r0 = b if self.init_radius is None else self.init_radius * self.scale
             d, rng = len(a0), self.rng
-            x = rng.standard_normal((1, d))
-            norm = max(math.sqrt(_sum(x * x, axis=-1).item()), 1e-300)
-            radius = (rng.random((1, 1)) ** (1.0 / d)).item()
-            start = [ai + r0 * (xi / norm * radius) for ai, xi in zip(a0, x[0].tolist())]
-        final, self.last_iterations = descend_row(row, start, steps=self.steps, step_size=self.step_size,
-                                                  tol=self.tol)
-        return np.array([[fi - ai for fi, ai in zip(final, a0)]], dtype=np.float64)
+            x = rng.standard_normal((1, d))[0].tolist()
+            sq = 0.0
+            for xi in x:
+                sq += xi * xi
+            norm = max(math.sqrt(sq), 1e-300)
+            u = self.__dict__.get("_u")  # U^{1/d} by numpy's power of a one-element array, as uniform_ball's
+            if u is None:
+                u = self._u = np.empty(1)
+            u[0] = rng.random()  # the draw rng.random((1, 1)) makes (one next double)
+            radius = (u ** (1.0 / d)).item()
+            start = [ai + r0 * (xi / norm * radius) for ai, xi in zip(a0, x)]
+        final, self.last_iterations = descend_row(step, start, steps=self.steps, tol=self.tol,
+                                                  step_size=self.step_size)
+        return np.array([list(map(_sub, final, a0))])
 
     def config(self):
         return {**super().config(), "steps": self.steps, "step_size": self.step_size,
