@@ -1,8 +1,9 @@
 """Training cost of alternating (ATLA-style) training as a multiple of plain PPO, per agent step, in one run.
 
     nice -n 10 python benchmarks/atla_cost.py --recipe train/ppo-atla.yaml --env Hopper-v5 --rollouts 4 \
-        --json benchmarks/results/atla_cost_hopper.json
-    nice -n 10 python benchmarks/atla_cost.py --env LunarLanderContinuous-v3 --rollouts 4   # -> atla_cost.json
+        --repeats 3 --json benchmarks/results/atla_cost_hopper.json
+    nice -n 10 python benchmarks/atla_cost.py --env LunarLanderContinuous-v3 --rollouts 4 --repeats 3 \
+        --shipped-plain --json benchmarks/results/atla_cost.json
 
 The recipe's env entry is trained interleaved plain, ATLA, plain (``--repeats K``: K ATLA runs, K + 1 plain
 runs), each in a fresh Python process (same imports warmed before the clock starts, so no run pays another's
@@ -28,6 +29,7 @@ envs with ``render_mode="rgb_array"``; LunarLander then adds a particle body to 
 engine firing and only ages them in ``render()``, so the world grows to hundreds of bodies per episode and a
 step costs ~1 ms instead of ~60 µs. The exact-snapshot envs of adversarial training have no render mode. That
 made plain training look 2x dearer than ATLA; here both sides get ``env_kwargs: {render_mode: null}``.
+``--shipped-plain`` adds one plain run with SB3's default, reported apart (``shipped_plain_over_plain_*``).
 
 Output (atomic): the JSON given by ``--json`` (default benchmarks/results/atla_cost.json).
 """
@@ -223,6 +225,17 @@ def summarise(runs: list[dict]) -> dict:
     return out
 
 
+def _shipped(runs: list[dict]) -> dict:
+    """The shipped-plain run (render mode left to SB3) against the plain runs, if there is one."""
+    shipped = [r for r in runs if r["kind"] == "shipped_plain"]
+    if not shipped:
+        return {}
+    plain = [r for r in runs if r["kind"] == "plain"]
+    return {f"shipped_plain_{u}_s": shipped[0][f"learn_{u}_s"] for u in ("wall", "cpu")} | {
+        f"shipped_plain_over_plain_{u}": shipped[0][f"learn_{u}_s"] / _mean(r[f"learn_{u}_s"] for r in plain)
+        for u in ("wall", "cpu")}
+
+
 def _rounded(obj):
     if isinstance(obj, float):
         return round(obj, 3)
@@ -240,6 +253,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rollouts", type=int, default=4, help="agent rollouts per run")
     ap.add_argument("--repeats", type=int, default=1, help="ATLA runs (interleaved with repeats + 1 plain runs)")
     ap.add_argument("--json", default="benchmarks/results/atla_cost.json")
+    ap.add_argument("--shipped-plain", action="store_true",
+                    help="one more plain run, last, with the runner's default render mode (as `robust-rl train` "
+                         "builds plain envs today); reported apart, not in the ratios")
     ap.add_argument("--_child", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args._child:
@@ -257,17 +273,19 @@ def main(argv=None) -> int:
     entry["eval_freq"] = entry["checkpoint_freq"] = 10**9  # no evaluations or checkpoints in the timing
     entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), "render_mode": None}  # see the docstring
     plain = {k: v for k, v in entry.items() if k != "adversary"}
+    shipped = {**plain, "env_kwargs": {k: v for k, v in plain["env_kwargs"].items() if k != "render_mode"}}
     timesteps = args.rollouts * int(entry.get("n_envs", 1)) * int(entry["n_steps"])
     per_phase = int(((entry.get("adversary") or {}).get("atla") or {}).get(
         "agent_rollouts", alternating.ATLA_DEFAULTS["agent_rollouts"]))
-    kinds = ["plain"] + ["atla", "plain"] * args.repeats
+    kinds = ["plain"] + ["atla", "plain"] * args.repeats + ["shipped_plain"] * args.shipped_plain
     load_before = os.getloadavg()
     t0 = time.time()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        recipes = {"plain": tmp / "plain.yaml", "atla": tmp / "atla.yaml"}
+        recipes = {"plain": tmp / "plain.yaml", "atla": tmp / "atla.yaml", "shipped_plain": tmp / "shipped.yaml"}
         recipes["plain"].write_text(yaml.safe_dump({args.env: plain}))
         recipes["atla"].write_text(yaml.safe_dump({args.env: entry}))
+        recipes["shipped_plain"].write_text(yaml.safe_dump({args.env: shipped}))
         runs = []
         for i, kind in enumerate(kinds):
             spec = {"kind": kind, "recipe": str(recipes[kind]), "env": args.env, "timesteps": timesteps,
@@ -277,12 +295,14 @@ def main(argv=None) -> int:
                   file=sys.stderr, flush=True)
     result = {
         "recipe": args.recipe, "env_id": args.env, "rollouts": args.rollouts, "agent_rollouts_per_phase": per_phase,
-        "phases_per_atla_run": len(runs[1]["phases"]), "order": kinds, **summarise(runs), "runs": runs,
+        "phases_per_atla_run": len(runs[1]["phases"]), "order": kinds, **summarise(runs), **_shipped(runs),
+        "runs": runs,
         "loadavg_before": list(load_before), "loadavg_after": list(os.getloadavg()), "cpus": os.cpu_count(),
         "torch_threads": 1, "elapsed_s": time.time() - t0, "python": sys.version.split()[0],
         "command": "python benchmarks/atla_cost.py " + " ".join(
             f"--{k} {v}" for k, v in (("recipe", args.recipe), ("env", args.env), ("rollouts", args.rollouts),
-                                      ("repeats", args.repeats), ("json", args.json))),
+                                      ("repeats", args.repeats), ("json", args.json))) + (
+            " --shipped-plain" if args.shipped_plain else ""),
         "note": "ratios: ATLA over plain PPO per agent step, over learn() (agent rollouts + updates + adversary "
                 "phases); cpu = the whole process tree (training process + env servers and their forks, "
                 "/proc-sampled every 0.2 s, orphans reaped); steady_* without ATLA's start (adversary build + "
