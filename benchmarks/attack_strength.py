@@ -124,13 +124,21 @@ def run_cells(env_id: str, agents, threat, budgets, attacks, *, episodes, seed, 
 def cells_from_entries(env_id: str, threat, out: Path, root: Path, *, include_quick: bool = False) -> list[str]:
     """Write the cells of every full (non-quick) leaderboard entry of ``env_id`` on ``threat``'s track into
     ``out/cells`` (same format as ``run_cells``): an entry holds, per budget, every suite attack's returns on the
-    protocol's 20 attack seeds, plus the clean returns (whose first 20 seeds are those). Returns the agents."""
+    protocol's 20 attack seeds, plus the clean returns (whose first 20 seeds are those). Entries of an older
+    protocol are skipped (their numbers follow other rules), and ``out/cells`` is rebuilt from scratch so that
+    no cell of a replaced entry survives. Returns the agents."""
     from robust_rl.leaderboard.entry import find_entries
+    from robust_rl.leaderboard.protocol import PROTOCOL_VERSION
 
+    for old in (out / "cells").glob("*.json"):
+        old.unlink()
     agents = []
     track = f"{env_id}__{threat.name}"
     for _, e in find_entries(root) if root.is_dir() else []:
         if (e["quick"] and not include_quick) or e["track"] != track:
+            continue
+        if e["protocol_version"] != PROTOCOL_VERSION:
+            log(f"skipped {e['name']}: protocol {e['protocol_version']}, not {PROTOCOL_VERSION} (resubmit it)")
             continue
         agent, seeds = e["name"] + ("-quick" if e["quick"] else ""), e["seeds"]["attack"]
         clean = e["clean"]["returns"][: len(seeds)]
@@ -230,7 +238,8 @@ def aggregate(env_id: str, out: Path, threat, load_avg: float | None = None, fro
 
 
 PROTOCOL_NOTE = (
-    "Each cell comes from a full leaderboard entry (`results/leaderboard/<track>/<agent>.json`, protocol v2): the "
+    "Each cell comes from a full leaderboard entry (`results/leaderboard/<track>/<agent>.json`, protocol "
+    "v{version}): the "
     "track's suite at each budget on the protocol's 20 attack seeds, full episodes, deterministic nominal actions. "
     "The universal perturbation is fitted against the agent at that budget (CEM, fit seeds disjoint from the "
     "evaluation seeds); plan runs at its defaults (4 candidates, 1 round, tail 30, critic bootstrap, seeded with "
@@ -240,7 +249,10 @@ PROTOCOL_NOTE = (
 
 def readme(env_id: str, threat, summary: dict, table: str, *, from_entries: bool = False) -> str:
     if from_entries:
-        return "\n".join([f"# Attack strength on {env_id}, from the leaderboard's full entries", "", PROTOCOL_NOTE, "",
+        from robust_rl.leaderboard.protocol import PROTOCOL_VERSION
+
+        note = PROTOCOL_NOTE.replace("{version}", PROTOCOL_VERSION)
+        return "\n".join([f"# Attack strength on {env_id}, from the leaderboard's full entries", "", note, "",
                           "Rebuild: `python benchmarks/attack_strength.py --env " + env_id + " --from-entries`.", "",
                           table, ""])
     grid = ", ".join(f"{b:g}" for b in threat.budgets_for(env_id))
