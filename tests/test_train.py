@@ -161,3 +161,35 @@ def test_cpu_budget_stops_training_and_is_recorded(tmp_path):
     done = json.loads((run / "done.json").read_text())
     assert done["stopped_by_cpu_budget"] and done["num_timesteps"] < 10_000_000
     assert done["cpu_s"] >= 3.0 and (run / "model.zip").is_file()
+
+
+def test_training_envs_have_no_render_mode_and_the_same_dynamics():
+    """SB3's make_vec_env would build render_mode="rgb_array" envs: LunarLander then piles up particle bodies
+    (~5x the CPU per step). The runner asks for none; the lander's trajectory is bit-identical either way (the
+    particles collide with the moon only), so this changes speed, not training."""
+    import gymnasium as gym
+    import numpy as np
+
+    from robust_rl.train.runner import build_vec_env
+
+    venv = build_vec_env("LunarLanderContinuous-v3", n_envs=1, seed=0)
+    assert venv.envs[0].unwrapped.render_mode is None
+    asked = build_vec_env("LunarLanderContinuous-v3", n_envs=1, seed=0, env_kwargs={"render_mode": "rgb_array"})
+    assert asked.envs[0].unwrapped.render_mode == "rgb_array"  # a recipe's own choice wins
+    venv.close(), asked.close()
+    trajectories = []
+    for mode in (None, "rgb_array"):
+        env, rng = gym.make("LunarLanderContinuous-v3", render_mode=mode), np.random.default_rng(0)
+        obs, _ = env.reset(seed=3)
+        out = [obs]
+        for _ in range(300):
+            obs, _r, term, trunc, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+            out.append(obs)
+            if term or trunc:
+                break
+        particles = len(env.unwrapped.particles)
+        env.close()
+        trajectories.append((np.array(out), particles))
+    (plain, none_particles), (rendered, rgb_particles) = trajectories
+    assert none_particles == 0 and rgb_particles > 50  # what the render mode costs
+    np.testing.assert_array_equal(plain, rendered)

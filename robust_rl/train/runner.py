@@ -80,6 +80,10 @@ def build_vec_env(env_id: str, *, n_envs: int, seed: int, env_kwargs: dict | Non
 
         return make_vec_env(factory, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls,
                             wrapper_class=wrap)
+    # no render mode unless the recipe asks for one: SB3's make_vec_env defaults to render_mode="rgb_array",
+    # with which LunarLander keeps a Box2D particle body per engine firing (aged only in render()), ~5x the
+    # CPU of a training step (benchmarks/atla_cost.py --shipped-plain); the lander's dynamics do not see them
+    env_kwargs = {"render_mode": None, **(env_kwargs or {})}
     return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls, wrapper_class=wrap)
 
 
