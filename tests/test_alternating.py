@@ -17,7 +17,7 @@ from robust_rl.attacks import make_attack
 from robust_rl.attacks.learned import LearnedAttack
 from robust_rl.attacks.universal import UniversalAttack
 from robust_rl.train.alternating import AlternatingCallback, atla_options
-from robust_rl.train.population import IDLE, PopulationAttack
+from robust_rl.train.population import RETIRED, PopulationAttack
 
 H, B = 3, 1.0
 
@@ -45,13 +45,44 @@ def test_population_draw_frequencies_match_weights_and_are_seeded():
     assert p.take_counts() == {k: int(n) for k, n in zip(weights, np.bincount(p.assigned))}
     np.testing.assert_array_equal(pop(3).assigned, p.assigned)  # seeded
     assert not np.array_equal(pop(4).assigned, p.assigned)
-    # A replaced member's rows go idle until their episode ends; a zero-weight member is never drawn.
+    # A replaced member's rows finish their episode on the replaced instance; a zero-weight member is never drawn.
     rows_b = np.nonzero(p.assigned == 1)[0]
     p.set_member("b", make_attack("random", budget=B, seed=1), weight=0.0)
-    assert np.all(p.assigned[rows_b] == IDLE)
+    assert np.all(p.assigned[rows_b] == RETIRED)
     p.episode_start(np.arange(p.n_envs))
-    assert not np.any(p.assigned == 1) and np.all(p.assigned >= 0)
+    assert not np.any(p.assigned == 1) and np.all(p.assigned >= 0) and p._retired == []
     assert p.weights() == pytest.approx({"a": 0.5 / 0.7, "b": 0.0, "c": 0.2 / 0.7})
+
+
+def test_replaced_member_serves_its_running_episodes_to_the_end():
+    """A refitted universal pattern replaces the old one mid-episode: rows already running keep the old
+    pattern (exactly its δ's, windows intact) until their episode ends, then draw the new one."""
+    from robust_rl.attacks.universal import UniversalAttack
+
+    d, n = 1, 3
+    old_u, new_u = np.array([[1.0]]), np.array([[-1.0]])
+    pop = PopulationAttack(budget=B, horizon=H, seed=0)
+    pop.set_member("universal", UniversalAttack(budget=B, pattern=old_u, horizon=H), weight=1.0)
+    pop.reset(n, _space())
+    obs, act = np.zeros((n, 4)), np.zeros((n, d))
+    rows = np.arange(n)
+    first = pop.perturb(None, obs, act, rows=rows)
+    pop.set_member("universal", UniversalAttack(budget=B, pattern=new_u, horizon=H), weight=1.0)
+    assert np.all(pop.assigned == RETIRED)
+    per_step = B / np.sqrt(H)
+    for _ in range(2 * H):  # the old pattern, across window boundaries, at its full per-step norm
+        delta = pop.perturb(None, obs, act, rows=rows)
+        np.testing.assert_array_equal(delta, first)
+        np.testing.assert_allclose(delta, np.full((n, 1), per_step), rtol=1e-12)
+    pop.episode_start(np.array([0]))
+    delta = pop.perturb(None, obs, act, rows=rows)
+    np.testing.assert_allclose(delta[0], [-per_step], rtol=1e-12)  # the new instance
+    np.testing.assert_array_equal(delta[1:], first[1:])
+    assert pop.assigned[0] == 0 and len([a for a in pop._retired if a is not None]) == 1
+    pop.budget = 2 * B  # the ramp reaches retired instances too
+    assert pop._retired[0].budget == 2 * B
+    pop.episode_start(np.array([1, 2]))
+    assert pop._retired == [] and np.all(pop.assigned == 0)
 
 
 def _tiny_victim():

@@ -7,8 +7,12 @@ of the threat for per-step members, e.g. b = B / H^{1/p_t} for random), so every
 window budget whatever the schedule does to B.
 
 Members can be added or replaced while episodes run (a refitted universal perturbation, a new adversary
-snapshot). A row whose member is replaced mid-episode is idle (δ = 0) until its episode ends: the new
-instance's windows would not be aligned with the row's, and the budget guarantee is per aligned window.
+snapshot). A row whose member is replaced mid-episode keeps the *replaced* instance until its episode ends
+(its windows are aligned with the row's, and the budget guarantee is per aligned window); the new instance
+serves the episodes that start after. (Before, such rows went idle, δ = 0, for the rest of their episode:
+54% of the attacked steps of a 4-rollout LunarLander ATLA run, where the universal member is refitted every
+phase.) A retired instance follows the population's budget like the members and is dropped once no row
+uses it.
 Composition counts (episodes started per member since the last ``take_counts``) feed ``adv/pop/*`` logs.
 """
 
@@ -21,7 +25,8 @@ import numpy as np
 from robust_rl.attacks.base import Attack, check_budget
 from robust_rl.attacks.projections import norm_order
 
-IDLE = -1  # a row with no member (replaced mid-episode, or no member has positive weight)
+IDLE = -1  # a row with no member (no member had positive weight at its episode start)
+RETIRED = -2  # a row finishing its episode with a member instance that has since been replaced
 
 
 class PopulationAttack(Attack):
@@ -35,10 +40,12 @@ class PopulationAttack(Attack):
     def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, seed: int | None = 0,
                  members: dict[str, tuple[Attack, float, float]] | None = None):
         self._members: dict[str, list[Any]] = {}  # name -> [attack, weight, factor]
+        self._retired: list[Attack | None] = []  # replaced instances still serving running episodes
         super().__init__(budget=budget, spatial_p=spatial_p, seed=seed)
         self.horizon, self.temporal_p = int(horizon), norm_order(temporal_p)
         self.space = None
         self.assigned = np.zeros(0, dtype=np.int64)
+        self.retired_of = np.zeros(0, dtype=np.int64)  # row -> index into self._retired (RETIRED rows only)
         self.names: list[str] = []
         self.counts: dict[str, int] = {}
         for key, (attack, weight, factor) in (members or {}).items():
@@ -54,6 +61,11 @@ class PopulationAttack(Attack):
         self._budget = check_budget(value)
         for member in self._members.values():
             member[0].budget = member[2] * self._budget
+        for attack, factor in self._retired_factors():
+            attack.budget = factor * self._budget
+
+    def _retired_factors(self):
+        return [(a, a._population_factor) for a in self._retired if a is not None]
 
     @property
     def needs_simulators(self) -> bool:  # type: ignore[override]
@@ -61,7 +73,7 @@ class PopulationAttack(Attack):
 
     # -- members ------------------------------------------------------------------------------------------------
     def set_member(self, key: str, attack: Attack, *, weight: float, factor: float = 1.0) -> None:
-        """Add or replace member ``key`` (rows running the replaced instance go idle until their episode ends)."""
+        """Add or replace member ``key`` (rows running the replaced instance keep it until their episode ends)."""
         if not float(weight) >= 0:
             raise ValueError(f"population member {key!r}: weight must be >= 0, got {weight!r}")
         attack.budget = float(factor) * self._budget
@@ -69,7 +81,13 @@ class PopulationAttack(Attack):
             attack.reset(self.n_envs, self.space)
         if key in self._members:
             idx = self.names.index(key)
-            self.assigned[self.assigned == idx] = IDLE
+            running = np.nonzero(self.assigned == idx)[0]
+            if running.size:
+                old = self._members[key][0]
+                old._population_factor = self._members[key][2]
+                self._retired.append(old)
+                self.retired_of[running] = len(self._retired) - 1
+                self.assigned[running] = RETIRED
         else:
             self.names.append(key)
             self.counts.setdefault(key, 0)
@@ -97,6 +115,8 @@ class PopulationAttack(Attack):
         self.space = action_space
         self.n_envs = int(n_envs)
         self.assigned = np.full(self.n_envs, IDLE, dtype=np.int64)
+        self.retired_of = np.full(self.n_envs, -1, dtype=np.int64)
+        self._retired = []
         for attack, _w, _f in self._members.values():
             attack.reset(self.n_envs, action_space)
         super().reset(n_envs, action_space)
@@ -104,6 +124,11 @@ class PopulationAttack(Attack):
     def _on_episode_start(self, rows: np.ndarray) -> None:
         if rows.size == 0:
             return
+        if self._retired:  # these rows leave their retired instance; drop the instances no row uses any more
+            self.retired_of[rows] = -1
+            self.assigned[rows] = IDLE  # redrawn below
+            still = set(self.retired_of[self.assigned == RETIRED].tolist())
+            self._retired = [a if i in still else None for i, a in enumerate(self._retired)] if still else []
         p = np.array([self._members[k][1] for k in self.names], dtype=np.float64)
         if p.sum() <= 0:
             self.assigned[rows] = IDLE
@@ -125,6 +150,13 @@ class PopulationAttack(Attack):
             if i == IDLE:
                 continue
             sel = np.nonzero(who == i)[0]
+            if i == RETIRED:
+                old = self.retired_of[rows[sel]]
+                for k in np.unique(old):
+                    part = sel[old == k]
+                    attack = self._retired[int(k)]
+                    delta[part] = attack.perturb(victim, obs[part], actions[part], rows=rows[part], sims=sims)
+                continue
             attack = self._members[self.names[i]][0]
             delta[sel] = attack.perturb(victim, obs[sel], actions[sel], rows=rows[sel], sims=sims)
         return delta
