@@ -14,7 +14,7 @@ from gymnasium.spaces import Box
 from robust_rl.agents import load_agent
 from robust_rl.agents.victims import GaussianGrad, GaussianPolicyVictim, Victim
 from robust_rl.attacks import MAS
-from robust_rl.attacks.gradients import descend
+from robust_rl.attacks.gradients import descend, gaussian_descend_row
 from robust_rl.attacks.projections import project_lp_ball_np
 from robust_rl.attacks.sampling import uniform_ball
 
@@ -145,11 +145,12 @@ def test_gradient_is_bit_identical_to_the_replaced_closure(victim_factory, kind)
                 want = _old_grad_fn(victim, obs, (mean, std))
                 got = victim.grad_fn(obs, (mean, std))
                 assert _same(got(a), want(a)), (d, m)
-                for eta in (3.0, 0.05):
-                    step = got.row_step(eta)
-                    assert (step is not None) == (m == 1 and d <= GaussianGrad.ROW_MAX_DIM)
-                    if step is not None:  # the array loop's step: a − η ∇
-                        assert _same(np.array([step(a[0].tolist())]), a - eta * want(a)), (d, a)
+                terms = got.row_terms()
+                assert (terms is not None) == (m == 1 and d <= GaussianGrad.ROW_MAX_DIM)
+                for eta in (3.0, 0.05) if terms is not None else ():  # one step of the array loop: a − η ∇
+                    if np.isfinite(a - eta * want(a)).all():
+                        one = gaussian_descend_row(terms, a[0].tolist(), steps=1, step_size=eta, tol=0.0)
+                        assert _same(np.array([one[0]]), a - eta * want(a)) and one[1] == 1, (d, a)
                         rows_checked += 1
                 # the same σ again (the cached constants) and another σ (recomputed)
                 std2 = std * 1.5
@@ -165,7 +166,12 @@ def test_gradient_keeps_non_finite_values_as_before(victim_factory):
         a = np.array([[0.1, bad, -0.3]])
         want = _old_grad_fn(victim, None, (mean, std))(a)
         got = victim.grad_fn(None, (mean, std))
-        assert _same(got(a), want) and _same(np.array([got.row_step(3.0)(a[0].tolist())]), a - 3.0 * want)
+        assert _same(got(a), want)
+        with pytest.raises(ValueError, match="non-finite"):  # as the array loop
+            gaussian_descend_row(got.row_terms(), a[0].tolist(), steps=1, step_size=3.0, tol=0.0)
+        with pytest.raises(ValueError, match="non-finite"):
+            _old_descend_np(_old_grad_fn(victim, None, (mean, std)), a, steps=1, step_size=3.0, project=None,
+                            tol=0.0)
     zero_std = np.array([[0.2, 0.0, 0.1]])  # 1/σ² = inf
     a = np.array([[0.1, 0.0, -0.3]])
     want = _old_grad_fn(victim, None, (mean, zero_std))(a)
@@ -237,7 +243,8 @@ def test_mas_is_bit_identical_to_the_replaced_perturb(victim_factory, options, k
     victim = victim_factory(kind)
     rng = np.random.default_rng(len(options) * 7 + len(kind))
     fast_rows = 0
-    for d, m, log_std in ((3, 1, -1.5), (1, 1, -1.0), (7, 1, -2.0), (6, 1, 0.0), (8, 1, -1.5), (3, 4, -1.5)):
+    for d, m, log_std in ((3, 1, -1.5), (1, 1, -1.0), (2, 1, -1.0), (4, 1, -0.5), (5, 1, -2.5), (7, 1, -2.0),
+                          (6, 1, 0.0), (8, 1, -1.5), (3, 4, -1.5)):
         _StateVictim(victim, d, rng, log_std)
         space = Box(-1.0, 1.0, (d,))
         budget = 0.1 if options.get("relative") else 0.6
@@ -265,28 +272,34 @@ def test_mas_one_row_descent_takes_the_python_path(victim_factory, monkeypatch):
     victim = victim_factory()
     _StateVictim(victim, 3, np.random.default_rng(0), -1.5)
     calls = []
-    monkeypatch.setattr(mas, "descend_row", lambda *a, **k: calls.append(1) or (list(a[1]), 1))
+    monkeypatch.setattr(mas, "gaussian_descend_row", lambda *a, **k: calls.append(1) or (list(a[1]), 1))
     attack = MAS(budget=0.5, seed=0)
     attack.reset(1, Box(-1.0, 1.0, (3,)))
     attack.perturb(victim, np.ones((1, 3)), np.zeros((1, 3)))
     assert calls == [1]
 
 
-def test_descend_with_a_gaussian_gradient_is_the_replaced_loop(victim_factory):
-    victim = victim_factory()
+@pytest.mark.parametrize("kind", ["density", "log_density"])
+def test_descend_with_a_gaussian_gradient_is_the_replaced_loop(victim_factory, kind):
+    """``descend`` on one row (the compiled per-d loop) against the replaced array loop, d = 1 .. ROW_MAX_DIM."""
+    victim = victim_factory(kind)
     rng = np.random.default_rng(9)
-    for mean, std, a in _gaussians(rng, 3, 1):
-        grad_new, grad_old = victim.grad_fn(None, (mean, std)), _old_grad_fn(victim, None, (mean, std))
-        for tol, steps in ((1e-4, 25), (0.0, 5), (1e3, 3)):
-            with np.errstate(all="ignore"):
-                try:
-                    want = _old_descend_np(grad_old, a, steps=steps, step_size=3.0, project=None, tol=tol)
-                except ValueError:
-                    with pytest.raises(ValueError, match="non-finite"):
-                        descend(None, a, steps=steps, step_size=3.0, tol=tol, grad_np=grad_new)
-                    continue
-                got = descend(None, a, steps=steps, step_size=3.0, tol=tol, grad_np=grad_new)
-            assert _same(got[0], want[0]) and got[1] == want[1]
+    compiled = 0
+    for d in range(1, GaussianGrad.ROW_MAX_DIM + 2):
+        for mean, std, a in _gaussians(rng, d, 1):
+            grad_new, grad_old = victim.grad_fn(None, (mean, std)), _old_grad_fn(victim, None, (mean, std))
+            compiled += grad_new.row_terms() is not None
+            for tol, steps, eta in ((1e-4, 25, 3.0), (0.0, 5, 3.0), (1e3, 3, 3.0), (1e-6, 40, 0.05)):
+                with np.errstate(all="ignore"):
+                    try:
+                        want = _old_descend_np(grad_old, a, steps=steps, step_size=eta, project=None, tol=tol)
+                    except ValueError:
+                        with pytest.raises(ValueError, match="non-finite"):
+                            descend(None, a, steps=steps, step_size=eta, tol=tol, grad_np=grad_new)
+                        continue
+                    got = descend(None, a, steps=steps, step_size=eta, tol=tol, grad_np=grad_new)
+                assert _same(got[0], want[0]) and got[1] == want[1], (d, tol, steps)
+    assert compiled == GaussianGrad.ROW_MAX_DIM * 24
 
 
 @pytest.mark.parametrize("n_envs", [1, 2])
@@ -304,3 +317,14 @@ def test_seeded_mas_evaluate_is_bit_identical_to_the_replaced_code(tiny_models, 
     (d_new, r_new), (d_old, r_old) = runs
     assert len(d_new) > 20 and _same(d_new, d_old) and r_new == r_old
     assert math.isfinite(r_new[0])
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_numpy_exp_of_a_float_is_its_exp_of_an_array():
+    """The one-row step takes p = exp(...) of a Python float through numpy (never math.exp, which differs in the
+    last bit for a few percent of inputs): numpy runs the same loop for a 0-d array as for the array path."""
+    rng = np.random.default_rng(11)
+    x = np.concatenate([rng.uniform(-30.0, 5.0, 20000), rng.uniform(-746.0, 710.0, 5000), [0.0, -0.0, 1e-300]])
+    want = np.exp(x)
+    got = np.array([np.exp(v).item() for v in x.tolist()])
+    assert _same(got, want)

@@ -286,7 +286,7 @@ class GaussianPolicyVictim(Victim):
         for t in terms:
             if type(t) is np.ndarray:
                 t.setflags(write=False)
-        terms = (*terms, GaussianGrad.row_terms(*terms, density))
+        terms = (*terms, GaussianGrad.row_constants(*terms, density))
         if key is not None:
             self._grad_cache = (key, terms)
         return terms
@@ -299,9 +299,9 @@ class GaussianPolicyVictim(Victim):
 class GaussianGrad:
     """``∇_a`` of a diagonal Gaussian's density (``density=True``) or log-density at ``a`` (m, d) -> (m, d):
     ∇ log p = −(a − μ)/σ², ∇ p = p ∇ log p with p = exp(const − ½ Σ (a − μ)²/σ²).
-    ``row_step(η)`` gives the descent's step a − η ∇ for one row as a function of a list of Python floats (the
-    one-episode path: the same IEEE operations in the same order as the arrays, a fraction of numpy's per-call
-    cost on tiny arrays), or None where that is not implemented (several rows; d > ``ROW_MAX_DIM``)."""
+    ``row_terms()`` gives one row's terms as Python floats, for a descent that does the same IEEE operations in
+    the same order as this class on arrays (the one-episode path, a fraction of numpy's per-call cost on tiny
+    arrays), or None where that is not implemented (several rows; d > ``ROW_MAX_DIM``)."""
 
     ROW_MAX_DIM = 7  # numpy sums d < 8 values in sequence (pairwise beyond): the row's sum repeats that order
 
@@ -319,33 +319,21 @@ class GaussianGrad:
         return g
 
     @classmethod
-    def row_terms(cls, inv_var, const, density: bool) -> tuple | None:
+    def row_constants(cls, inv_var, const, density: bool) -> tuple | None:
         """(1/σ², const) of one row as Python floats, or None (not one row of at most ROW_MAX_DIM)."""
         if type(inv_var) is not np.ndarray or inv_var.ndim != 2 or inv_var.shape[0] != 1 \
                 or not 1 <= inv_var.shape[1] <= cls.ROW_MAX_DIM or (density and np.shape(const) != (1,)):
             return None
         return inv_var[0].tolist(), float(const[0]) if density else 0.0
 
-    def row_step(self, step_size: float) -> Callable[[list], list] | None:
-        """The descent's step x ↦ x − η ∇(x) for one row, x a list of Python floats (``descend_row``), or None."""
+    def row_terms(self) -> tuple | None:
+        """(μ, 1/σ², const, density) of a single row as Python floats (lists of d), for the one-episode descent
+        ``robust_rl.attacks.gradients.gaussian_descend_row``; None for several rows or d > ``ROW_MAX_DIM``."""
         mean = self.mean
         if self.rows is None or type(mean) is not np.ndarray or mean.shape != self.inv_var.shape:
             return None
-        mu, (iv, c), eta = mean[0].tolist(), self.rows, float(step_size)
-        if not self.density:
-            return lambda x: [xi - eta * (-(xi - m) * v) for xi, m, v in zip(x, mu, iv)]
-        buf = np.empty(1)  # p as the array path takes it: numpy's exp of a one-element array
-
-        def step(x: list) -> list:
-            diff = [xi - m for xi, m in zip(x, mu)]
-            s = 0.0
-            for di, v in zip(diff, iv):
-                s += di * di * v
-            buf[0] = c - 0.5 * s
-            p = _exp(buf).item()
-            return [xi - eta * (-di * v * p) for xi, di, v in zip(x, diff, iv)]
-
-        return step
+        iv, c = self.rows
+        return mean.tolist()[0], iv, c, self.density
 
 
 _exp, _sum = np.exp, np.add.reduce

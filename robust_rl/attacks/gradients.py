@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from operator import sub as _sub
 
 import numpy as np
 import torch
@@ -110,11 +109,11 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
     every, active = True, None
     single = a.ndim == 2 and a.shape[0] == 1 and a.shape[1] > 0
     if single and project is None and steps >= 1:  # one row, unprojected: in Python floats where grad can
-        row_step = getattr(grad, "row_step", None)
-        step = row_step(step_size) if row_step is not None else None
-        if step is not None:
-            x, it = descend_row(step, a[0].tolist(), steps=steps, tol=tol, step_size=step_size)
-            return np.array([x], dtype=np.float64), it
+        row_terms = getattr(grad, "row_terms", None)
+        terms = row_terms() if row_terms is not None else None
+        if terms is not None:
+            x, it = gaussian_descend_row(terms, a.tolist()[0], steps=steps, step_size=step_size, tol=tol)
+            return np.array([x]), it
     it = 0
     for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
         new = a - step_size * grad(a)
@@ -147,28 +146,51 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
     return a, it
 
 
-def descend_row(step: Callable[[list], list], x: list, *, steps: int, tol: float,
-                step_size: float | None = None) -> tuple[list, int]:
-    """``descend``'s loop for one row (one episode's step, unprojected iterates) in Python floats: ``step`` maps
-    the iterate (a list) to â − η ∇f(â) (``grad.row_step(η)``, with the IEEE operations of the array loop), and
-    the ℓ∞ move and the stop test are the array loop's, so the iterates are the same, at a fraction of numpy's
-    per-call cost. Returns (final iterate, iterations run); raises ValueError, as the array loop does, if the
-    final iterate is not finite (``step_size`` only names the step in that message)."""
-    stopping = tol > 0
-    it = 0
-    for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
-        new = step(x)
-        if stopping:
-            moved = max(map(abs, map(_sub, new, x)))
-            x = new
-            if not moved >= tol:  # (a NaN move stops too, and ends in the check below)
-                break
-        else:
-            x = new
-    if not all(map(math.isfinite, x)):
+def gaussian_descend_row(terms: tuple, x: list, *, steps: int, step_size: float, tol: float) -> tuple[list, int]:
+    """``descend`` for one row (one episode's step, unprojected iterates) on a diagonal Gaussian policy's density
+    or log-density, in Python floats. ``terms`` = (μ, 1/σ², const, density) as the victim's gradient gives them
+    (``GaussianGrad.row_terms``): ∇ log p = −(a − μ)/σ², ∇ p = p ∇ log p, p = exp(const − ½ Σ (a − μ)²/σ²).
+
+    Bit for bit the array loop (``GaussianGrad.__call__`` inside ``_descend_np``): per coordinate the same IEEE
+    operations in the same order (numpy's sum over d < 8 values is sequential; p is numpy's exp), the same ℓ∞
+    move and stop test. The loop is compiled once per (d, density) with the coordinates unrolled into locals, so
+    an iteration costs a few Python float operations and one numpy exp. Returns (final iterate, iterations);
+    raises ValueError, as the array loop does, if the final iterate is not finite."""
+    mu, inv_var, const, density = terms
+    d = len(mu)
+    fn = _ROW_DESCENTS.get((d, density)) or _compile_row_descent(d, density)
+    out, it = fn(*mu, *inv_var, const, *x, steps, float(step_size), tol > 0, tol)
+    if not all(map(math.isfinite, out)):
         raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
                          "surrogate='density' / project_each_step=True")
-    return x, it
+    return out, it
+
+
+_ROW_DESCENTS: dict = {}
+
+
+def _compile_row_descent(d: int, density: bool):
+    """The source of one (d, density) row descent: only d and density vary (no outside input)."""
+    r = range(d)
+    xs, ns = ", ".join(f"x{i}" for i in r), ", ".join(f"n{i}" for i in r)
+    args = ", ".join([*(f"m{i}" for i in r), *(f"v{i}" for i in r), "c", *(f"x{i}" for i in r)])
+    lines = [f"def descend({args}, steps, eta, stopping, tol):", "    it = 0",
+             "    for it in range(1, steps + 1):"]
+    lines += [f"        d{i} = x{i} - m{i}" for i in r]
+    if density:  # g_i = ((−d_i) · v_i) · p, as g = −diff · inv_var; g *= p
+        total = " + ".join(["0.0", *(f"d{i} * d{i} * v{i}" for i in r)])
+        lines.append(f"        p = _exp(c - 0.5 * ({total})).item()")
+        lines += [f"        n{i} = x{i} - eta * (-d{i} * v{i} * p)" for i in r]
+    else:
+        lines += [f"        n{i} = x{i} - eta * (-d{i} * v{i})" for i in r]
+    moved = f"max({', '.join(f'abs(n{i} - x{i})' for i in r)})" if d > 1 else "abs(n0 - x0)"
+    lines += ["        if stopping:", f"            moved = {moved}", f"            {xs}, = {ns},",
+              "            if not moved >= tol:  # (a NaN move stops too, and ends in the finiteness check)",
+              "                break", "        else:", f"            {xs}, = {ns},", f"    return [{xs}], it"]
+    namespace = {"_exp": np.exp}
+    exec(compile("\n".join(lines), f"<gaussian_descend_row d={d} density={density}>", "exec"), namespace)
+    fn = _ROW_DESCENTS[(d, density)] = namespace["descend"]
+    return fn
 
 
 _max_reduce, _min_reduce = np.maximum.reduce, np.minimum.reduce  # ndarray.max/min minus their Python wrappers

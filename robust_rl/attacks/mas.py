@@ -8,7 +8,7 @@ from operator import sub as _sub
 import numpy as np
 
 from robust_rl.attacks.base import Attack
-from robust_rl.attacks.gradients import descend, descend_row, set_gradient_options
+from robust_rl.attacks.gradients import descend, gaussian_descend_row, set_gradient_options
 from robust_rl.attacks.projections import project_lp_ball_np
 from robust_rl.attacks.sampling import uniform_ball
 
@@ -51,10 +51,10 @@ class MAS(Attack):
         if a.shape[0] == 1 and a.shape[1] and self.grad_mode == "autograd" and not self.project_each_step \
                 and self.spatial_p == 2.0:  # one episode: in Python floats where the victim's gradient can
             f, grad = self._objective(victim, obs)
-            row_step = getattr(grad, "row_step", None)
-            step = row_step(self.step_size) if row_step is not None else None
-            if step is not None:
-                return self._perturb_row(step, a, b)
+            row_terms = getattr(grad, "row_terms", None)
+            terms = row_terms() if row_terms is not None else None
+            if terms is not None:
+                return self._perturb_row(terms, a, b)
         start = a
         if self.random_start:
             r0 = b if self.init_radius is None else self.init_radius * self.scale
@@ -70,16 +70,16 @@ class MAS(Attack):
                                               fd_eps=self.fd_eps, rng=self.rng, grad_np=grad)
         return final - a
 
-    def _perturb_row(self, step, a, b):
+    def _perturb_row(self, terms, a, b):
         """``_perturb`` for one row (ℓ2, unprojected iterates) in Python floats: the same random start
         (``uniform_ball``'s draws and IEEE operations for one ℓ2 point in d <= 7, where numpy sums in sequence),
-        ``descend_row`` and â − a, bit for bit."""
-        a0 = a[0].tolist()
+        ``gaussian_descend_row`` and â − a, bit for bit."""
+        a0 = a.tolist()[0]
         start = a0
         if self.random_start:
             r0 = b if self.init_radius is None else self.init_radius * self.scale
             d, rng = len(a0), self.rng
-            x = rng.standard_normal((1, d))[0].tolist()
+            x = rng.standard_normal((1, d)).tolist()[0]
             sq = 0.0
             for xi in x:
                 sq += xi * xi
@@ -90,8 +90,8 @@ class MAS(Attack):
             u[0] = rng.random()  # the draw rng.random((1, 1)) makes (one next double)
             radius = (u ** (1.0 / d)).item()
             start = [ai + r0 * (xi / norm * radius) for ai, xi in zip(a0, x)]
-        final, self.last_iterations = descend_row(step, start, steps=self.steps, tol=self.tol,
-                                                  step_size=self.step_size)
+        final, self.last_iterations = gaussian_descend_row(terms, start, steps=self.steps, step_size=self.step_size,
+                                                           tol=self.tol)
         return np.array([list(map(_sub, final, a0))])
 
     def config(self):
