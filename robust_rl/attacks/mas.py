@@ -27,6 +27,11 @@ class MAS(Attack):
     Norm: ℓ_{p_s} per step. Budget: b per step, env action units (``relative=True``: fraction of the box's
     ℓ_{p_s} diameter). To compare with LAS at (B, H) use b = B / H (the paper's choice).
     Paper-code defaults: η = 3, K = 25.
+
+    One episode's step (one row, ℓ2, unprojected iterates, a Gaussian-policy victim with d ≤ 7) runs in Python
+    floats: the random start, ``gaussian_descend_row`` and â − a_t, the same IEEE operations as the array path,
+    bit for bit (tests/test_mas_fast.py). Its cost per step: benchmarks/mas_cost.py (results of record in
+    benchmarks/results/mas_cost_hopper.json).
     """
 
     name = "mas"
