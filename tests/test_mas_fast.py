@@ -328,3 +328,25 @@ def test_numpy_exp_of_a_float_is_its_exp_of_an_array():
     want = np.exp(x)
     got = np.array([np.exp(v).item() for v in x.tolist()])
     assert _same(got, want)
+
+
+def test_ball_start_is_uniform_balls_point(victim_factory):
+    """The one-row descent's random start is a + r · uniform_ball's point (the same draws), δ = â − a, and a
+    direction of the wrong length is refused."""
+    victim = victim_factory()
+    rng = np.random.default_rng(12)
+    for d in range(1, GaussianGrad.ROW_MAX_DIM + 1):
+        for _ in range(30):
+            mean, std = rng.standard_normal((1, d)), np.exp(rng.uniform(-2, 0, (1, d)))
+            a, r = mean + 0.1 * rng.standard_normal((1, d)), rng.uniform(0.0, 2.0)
+            g1, g2 = np.random.default_rng(d), np.random.default_rng(d)
+            start = a + r * uniform_ball(1, d, 2, g1)
+            want = _old_descend_np(_old_grad_fn(victim, None, (mean, std)), start, steps=25, step_size=3.0,
+                                   project=None, tol=1e-4)
+            z, u = g2.standard_normal((1, d)).tolist()[0], (g2.random((1, 1)) ** (1.0 / d)).item()
+            got = gaussian_descend_row(victim.grad_fn(None, (mean, std)).row_terms(), a[0].tolist(), steps=25,
+                                       step_size=3.0, tol=1e-4, ball=(z, r, u))
+            assert _same(np.array([got[0]]), want[0] - a) and got[1] == want[1]
+    with pytest.raises(ValueError, match="coordinates"):
+        gaussian_descend_row(victim.grad_fn(None, (mean, std)).row_terms(), a[0].tolist(), steps=1, step_size=1.0,
+                             tol=0.0, ball=([1.0] * (d + 1), 1.0, 1.0))

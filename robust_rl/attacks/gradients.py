@@ -146,21 +146,31 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
     return a, it
 
 
-def gaussian_descend_row(terms: tuple, x: list, *, steps: int, step_size: float, tol: float) -> tuple[list, int]:
+def gaussian_descend_row(terms: tuple, x: list, *, steps: int, step_size: float, tol: float,
+                         ball: tuple | None = None) -> tuple[list, int]:
     """``descend`` for one row (one episode's step, unprojected iterates) on a diagonal Gaussian policy's density
     or log-density, in Python floats. ``terms`` = (μ, 1/σ², const, density) as the victim's gradient gives them
     (``GaussianGrad.row_terms``): ∇ log p = −(a − μ)/σ², ∇ p = p ∇ log p, p = exp(const − ½ Σ (a − μ)²/σ²).
+    Returns (final iterate, iterations run), from ``x``; with ``ball`` = (z, r, u) it starts instead from
+    x + r · (z / ‖z‖₂ · u) (``uniform_ball``'s ℓ2 point for the normal draws z and the radius factor u, scaled by
+    r: MAS's random start) and returns (final iterate − x, iterations run).
 
-    Bit for bit the array loop (``GaussianGrad.__call__`` inside ``_descend_np``): per coordinate the same IEEE
-    operations in the same order (numpy's sum over d < 8 values is sequential; p is numpy's exp), the same ℓ∞
-    move and stop test. The loop is compiled once per (d, density) with the coordinates unrolled into locals, so
-    an iteration costs a few Python float operations and one numpy exp. Returns (final iterate, iterations);
-    raises ValueError, as the array loop does, if the final iterate is not finite."""
+    Bit for bit the array code (``uniform_ball``, ``GaussianGrad.__call__`` inside ``_descend_np``, â − a): per
+    coordinate the same IEEE operations in the same order (numpy's sum over d < 8 values is sequential; p is
+    numpy's exp), the same ℓ∞ move and stop test. The loop is compiled once per (d, density, ball) with the
+    coordinates unrolled into locals, so an iteration costs a few Python float operations and one numpy exp.
+    Raises ValueError, as the array loop does, if the final iterate is not finite."""
     mu, inv_var, const, density = terms
-    d = len(mu)
-    fn = _ROW_DESCENTS.get((d, density)) or _compile_row_descent(d, density)
-    out, it = fn(*mu, *inv_var, const, *x, steps, float(step_size), tol > 0, tol)
-    if not all(map(math.isfinite, out)):
+    d, key = len(mu), (len(mu), density, ball is not None)
+    fn = _ROW_DESCENTS.get(key) or _compile_row_descent(*key)
+    if ball is None:
+        out, it, finite = fn(*mu, *inv_var, const, *x, steps, float(step_size), tol > 0, tol)
+    else:
+        z, r, u = ball
+        if len(z) != d:
+            raise ValueError(f"ball direction has {len(z)} coordinates for a {d}-dimensional action")
+        out, it, finite = fn(*mu, *inv_var, const, *x, *z, r, u, steps, float(step_size), tol > 0, tol)
+    if not finite:
         raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
                          "surrogate='density' / project_each_step=True")
     return out, it
@@ -169,13 +179,20 @@ def gaussian_descend_row(terms: tuple, x: list, *, steps: int, step_size: float,
 _ROW_DESCENTS: dict = {}
 
 
-def _compile_row_descent(d: int, density: bool):
-    """The source of one (d, density) row descent: only d and density vary (no outside input)."""
+def _compile_row_descent(d: int, density: bool, ball: bool):
+    """The source of one (d, density, ball) row descent: only these three vary (no outside input)."""
     r = range(d)
     xs, ns = ", ".join(f"x{i}" for i in r), ", ".join(f"n{i}" for i in r)
-    args = ", ".join([*(f"m{i}" for i in r), *(f"v{i}" for i in r), "c", *(f"x{i}" for i in r)])
-    lines = [f"def descend({args}, steps, eta, stopping, tol):", "    it = 0",
-             "    for it in range(1, steps + 1):"]
+    args = [*(f"m{i}" for i in r), *(f"v{i}" for i in r), "c", *(f"a{i}" for i in r)]
+    args += [*(f"z{i}" for i in r), "r", "u"] if ball else []
+    lines = [f"def descend({', '.join(args)}, steps, eta, stopping, tol):"]
+    if ball:  # uniform_sphere's norm (sequential sum, sqrt, floor), then a + r · (z / ‖z‖ · u) as MAS adds it
+        total = " + ".join(["0.0", *(f"z{i} * z{i}" for i in r)])
+        lines.append(f"    norm = max(_sqrt({total}), 1e-300)")
+        lines += [f"    x{i} = a{i} + r * (z{i} / norm * u)" for i in r]
+    else:
+        lines += [f"    x{i} = a{i}" for i in r]
+    lines += ["    it = 0", "    for it in range(1, steps + 1):"]
     lines += [f"        d{i} = x{i} - m{i}" for i in r]
     if density:  # g_i = ((−d_i) · v_i) · p, as g = −diff · inv_var; g *= p
         total = " + ".join(["0.0", *(f"d{i} * d{i} * v{i}" for i in r)])
@@ -186,10 +203,13 @@ def _compile_row_descent(d: int, density: bool):
     moved = f"max({', '.join(f'abs(n{i} - x{i})' for i in r)})" if d > 1 else "abs(n0 - x0)"
     lines += ["        if stopping:", f"            moved = {moved}", f"            {xs}, = {ns},",
               "            if not moved >= tol:  # (a NaN move stops too, and ends in the finiteness check)",
-              "                break", "        else:", f"            {xs}, = {ns},", f"    return [{xs}], it"]
-    namespace = {"_exp": np.exp}
-    exec(compile("\n".join(lines), f"<gaussian_descend_row d={d} density={density}>", "exec"), namespace)
-    fn = _ROW_DESCENTS[(d, density)] = namespace["descend"]
+              "                break", "        else:", f"            {xs}, = {ns},"]
+    finite = " and ".join(f"_isfinite(x{i})" for i in r)
+    out = ", ".join(f"x{i} - a{i}" for i in r) if ball else xs
+    lines.append(f"    return [{out}], it, {finite}")
+    namespace = {"_exp": np.exp, "_sqrt": math.sqrt, "_isfinite": math.isfinite}
+    exec(compile("\n".join(lines), f"<gaussian_descend_row d={d} density={density} ball={ball}>", "exec"), namespace)
+    fn = _ROW_DESCENTS[(d, density, ball)] = namespace["descend"]
     return fn
 
 

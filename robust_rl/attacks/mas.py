@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from operator import sub as _sub
 
 import numpy as np
@@ -76,28 +75,24 @@ class MAS(Attack):
         return final - a
 
     def _perturb_row(self, terms, a, b):
-        """``_perturb`` for one row (ℓ2, unprojected iterates) in Python floats: the same random start
-        (``uniform_ball``'s draws and IEEE operations for one ℓ2 point in d <= 7, where numpy sums in sequence),
-        ``gaussian_descend_row`` and â − a, bit for bit."""
+        """``_perturb`` for one row (ℓ2, unprojected iterates) in Python floats: ``uniform_ball``'s draws for the
+        random start (the same normals and uniform, numpy's power for U^{1/d}), then ``gaussian_descend_row``
+        from a + r0 · (z/‖z‖ · U^{1/d}), which returns â − a; bit for bit the array path."""
         a0 = a.tolist()[0]
-        start = a0
-        if self.random_start:
-            r0 = b if self.init_radius is None else self.init_radius * self.scale
-            d, rng = len(a0), self.rng
-            x = rng.standard_normal((1, d)).tolist()[0]
-            sq = 0.0
-            for xi in x:
-                sq += xi * xi
-            norm = max(math.sqrt(sq), 1e-300)
-            u = self.__dict__.get("_u")  # U^{1/d} by numpy's power of a one-element array, as uniform_ball's
-            if u is None:
-                u = self._u = np.empty(1)
-            u[0] = rng.random()  # the draw rng.random((1, 1)) makes (one next double)
-            radius = (u ** (1.0 / d)).item()
-            start = [ai + r0 * (xi / norm * radius) for ai, xi in zip(a0, x)]
-        final, self.last_iterations = gaussian_descend_row(terms, start, steps=self.steps, step_size=self.step_size,
-                                                           tol=self.tol)
-        return np.array([list(map(_sub, final, a0))])
+        if not self.random_start:
+            final, self.last_iterations = gaussian_descend_row(terms, a0, steps=self.steps,
+                                                               step_size=self.step_size, tol=self.tol)
+            return np.array([list(map(_sub, final, a0))])
+        r0 = b if self.init_radius is None else self.init_radius * self.scale
+        d, rng = len(a0), self.rng
+        z = rng.standard_normal((1, d)).tolist()[0]
+        u = self.__dict__.get("_u")  # U^{1/d} by numpy's power of a one-element array, as uniform_ball's
+        if u is None:
+            u = self._u = np.empty(1)
+        u[0] = rng.random()  # the draw rng.random((1, 1)) makes (one next double)
+        delta, self.last_iterations = gaussian_descend_row(terms, a0, steps=self.steps, step_size=self.step_size,
+                                                           tol=self.tol, ball=(z, r0, (u ** (1.0 / d)).item()))
+        return np.array([delta])
 
     def config(self):
         return {**super().config(), "steps": self.steps, "step_size": self.step_size,
