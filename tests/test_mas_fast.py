@@ -12,7 +12,8 @@ import pytest
 from gymnasium.spaces import Box
 
 from robust_rl.agents import load_agent
-from robust_rl.agents.victims import GaussianGrad, GaussianPolicyVictim, Victim
+from robust_rl.agents.gaussian_grad import GaussianGrad
+from robust_rl.agents.victims import GaussianPolicyVictim, Victim
 from robust_rl.attacks import MAS
 from robust_rl.attacks.gradients import descend, gaussian_descend_row
 from robust_rl.attacks.projections import project_lp_ball_np
