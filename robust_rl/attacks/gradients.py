@@ -1,4 +1,5 @@
-"""Gradient descent on a victim's surrogate w.r.t. the action: autograd or zeroth-order estimators."""
+"""Gradient descent on a victim's surrogate w.r.t. the action: autograd or zeroth-order estimators, and a compiled
+one-row descent for Gaussian policies (one episode's step, bit for bit the array loop)."""
 
 from __future__ import annotations
 
