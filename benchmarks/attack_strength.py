@@ -219,6 +219,12 @@ def aggregate(env_id: str, out: Path, threat, load_avg: float | None = None, fro
                 for ref in ("las", "universal"):
                     if ref in present:
                         row[f"best_minus_{ref}"] = _paired(present[best], present[ref])
+            if "learned" in present:  # the learned adversary against the paper's attacks, same per-window budget
+                for ref in ("mas", "las"):
+                    if (agent, ref, B) in by:
+                        other = np.array([e["return"] for e in by[(agent, ref, B)]["episodes"]])
+                        row[f"learned_minus_{ref}"] = _paired(present["learned"], other)
+                        row.setdefault("paper_means", {})[ref] = float(other.mean())
             wc = WorstCaseResult(results={a: EvalResult(records=by[(agent, a, B)]["episodes"], config={})
                                           for a in present})
             row["worst"] = {"mean": wc.mean_return, "ci95": list(wc.ci95()), "wins": wc.wins()}
@@ -302,6 +308,18 @@ def markdown(summary: dict) -> str:
                          f"{cell['plan']} | {cell['learned']} | {row['worst']['mean']:.0f} | "
                          f"{row.get('best_state_dependent', '–')} | {_ci(row.get('best_minus_las'))} | "
                          f"{_ci(row.get('best_minus_universal'))} |")
+    learned = [(agent, row) for agent, e in summary["agents"].items() for row in e["budgets"]
+               if "learned_minus_mas" in row or "learned_minus_las" in row]
+    if learned:
+        lines += ["", "The learned adversary against MAS (per-step cap B/√H) and LAS at the same per-window budget, "
+                  "same seeds (paired 95% CI of learned − other; ✓ learned significantly lower):", "",
+                  "| agent | B | MAS | LAS | learned | learned − MAS | learned − LAS |",
+                  "|---|---:|---:|---:|---:|---:|---:|"]
+        for agent, row in learned:
+            means = row.get("paper_means", {})
+            lines.append(f"| {agent} | {row['budget']:g} | {means.get('mas', float('nan')):.0f} | "
+                         f"{means.get('las', float('nan')):.0f} | {row['attacks']['learned']['mean']:.0f} | "
+                         f"{_ci(row.get('learned_minus_mas'))} | {_ci(row.get('learned_minus_las'))} |")
     flags = [f"- {agent}: {line}" for agent, e in summary["agents"].items() for line in e["flag_lines"]]
     if flags:
         lines += ["", "Flags (robust_rl.eval.flags; the worst case of a budget is over the attacks run at that budget, "
