@@ -158,3 +158,24 @@ def test_verify_refuses_a_changed_track_or_another_model(tmp_path: Path) -> None
     other = ROOT / "robust_rl" / "agents" / "zoo" / "ppo-las-LunarLanderContinuous-v3" / "model.zip"
     with pytest.raises(ValueError, match="pass the submitted file"):
         verify(path, model=other)
+
+
+def test_submit_warns_when_stats_lack_the_reward_scale(tmp_path, capsys):
+    """Stats without reward_std make plan read the critic as trained on raw rewards: say so (one warning line),
+    and say nothing for convert-stats output, which records it."""
+    import numpy as np
+
+    from robust_rl.agents.safe_stats import convert_stats
+    from robust_rl.leaderboard.submit import _check_inputs
+
+    zoo = Path(__file__).resolve().parents[1] / "robust_rl" / "agents" / "zoo" / "ppo-Hopper-v5"
+    converted = convert_stats(zoo / "vecnormalize.pkl", tmp_path / "s.npz")
+    capsys.readouterr()
+    _check_inputs(zoo / "model.zip", "Hopper-v5", "x", converted)
+    assert capsys.readouterr().err == ""
+    plain = dict(np.load(converted))
+    plain.pop("reward_std")
+    np.savez(tmp_path / "plain.npz", **plain)
+    _check_inputs(zoo / "model.zip", "Hopper-v5", "x", tmp_path / "plain.npz")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no reward_std" in err[0] and "convert-stats" in err[0]

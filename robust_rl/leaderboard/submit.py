@@ -108,6 +108,15 @@ def _check_inputs(model: Path, env_id: str, name: str, obs_norm: Path | None) ->
     from robust_rl.leaderboard.normalise import constants
 
     constants(env_id)
+    if obs_norm is not None:
+        from robust_rl.agents.safe_stats import read_obs_stats
+
+        if read_obs_stats(obs_norm)["reward_std"] is None:
+            import sys
+
+            print(f"robust-rl: warning: {str(obs_norm)!r} has no reward_std, so the critic is read as trained on raw "
+                  "rewards (plan's bootstrap); if the agent trained with VecNormalize(norm_reward=True), make the "
+                  "file with `robust-rl leaderboard convert-stats`, which records it", file=sys.stderr)
 
 
 def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path | None, threat,
