@@ -162,11 +162,44 @@ def test_critic_bootstrap_uses_the_value_net_in_env_reward_units(hopper):
 
 @pytest.mark.parametrize("kwargs, word", [({"candidates": 0}, "candidates"), ({"iterations": 0}, "iterations"),
                                           ({"tail": -1}, "tail"), ({"elite_frac": 0.0}, "elite_frac"),
-                                          ({"universal": np.zeros((2, 2, 2))}, "universal")])
+                                          ({"universal": np.zeros((2, 2, 2))}, "universal"),
+                                          ({"tail_policy": "nominal"}, "tail_policy"),
+                                          ({"tail_policy": "universal"}, "universal=")])
 def test_bad_plan_options_raise_one_line(kwargs, word):
     with pytest.raises(ValueError, match=word) as info:
         make_attack("plan", budget=1.0, horizon=5, **kwargs)
     assert "\n" not in str(info.value)
+
+
+def test_universal_tail_policy_is_a_rollout_step_over_the_universal_pattern(hopper):
+    """tail_policy='universal': after the current window every candidate is the universal pattern (phase t mod P),
+    the universal candidate is the pattern throughout, each score is what an independent rollout of that
+    candidate gives, and the chosen J is never above the universal candidate's (a rollout step over it)."""
+    env = make_env("Hopper-v5")
+    sims = EnvListSims([env])
+    H, B = 3, 0.5
+    pattern = np.array([[0.0, 0.0, 0.2], [0.1, 0.0, 0.15]])
+    attack = PlanAttack(budget=B, horizon=H, seed=0, universal=pattern, tail_policy="universal", **SMALL)
+    assert attack.config()["tail_policy"] == "universal"
+    assert "tail_policy" not in PlanAttack(budget=B, horizon=H).config()  # default configs unchanged
+    attack.reset(1, env.action_space)
+    obs, _ = env.reset(seed=5)
+    rows = np.array([0])
+    for t in range(5):
+        batch = obs[None]
+        actions = hopper.act(batch)
+        delta = attack.perturb(hopper, batch, actions, rows=rows, sims=sims)
+        X, h = attack.last_candidates, int(attack.h[0]) + 1  # h was decremented by the charge
+        L = X.shape[2]
+        base = pattern[(t + np.arange(L)) % 2]
+        np.testing.assert_allclose(X[0, :, h:], np.broadcast_to(base[h:], X[0, :, h:].shape), rtol=0, atol=1e-12)
+        names = ("las", "shifted", "universal")
+        np.testing.assert_allclose(X[0, names.index("universal")], base, rtol=0, atol=1e-12)
+        again = attack.score(hopper, sims, rows, batch, X[:, :attack.last_first_round], lengths=attack.last_lengths)
+        assert again[0, 2] == attack.last_scores["universal"][0]
+        assert attack.last_scores["chosen"][0] <= attack.last_scores["universal"][0]
+        obs, *_ = env.step(np.clip(actions[0] + delta[0], -1, 1))
+    env.close()
 
 
 def test_universal_of_the_wrong_width_is_refused():

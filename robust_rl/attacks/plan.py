@@ -24,7 +24,11 @@ Options (defaults): candidates K = 4 random draws per round, iterations = 1 roun
 refit), tail = 30 steps after the window (``DEFAULT_TAIL``), elite_frac = 0.25, noise = 0.3 (spread of the
 noisy LAS candidates and floor of the CEM spread, a fraction of the per-step budget B / H^{1/p_t}),
 bootstrap = True (use the critic when there is one), value_scale / gamma (override the critic's reward scale
-and discount). The LAS options (steps, step_size, …) configure the LAS candidate. Across real steps the
+and discount), tail_policy = "candidate" (after the window each candidate continues its own pattern) or
+"universal" (it follows the universal pattern: a rollout step over the universal attack; with a tail long enough
+to reach the fall it beats the pattern where the default does not — zoo PPO Walker2d B = 0.25, tail 120,
+5 seeds: 298.5 against the pattern's 332.0 and the default plan's 373.0, at about 5× the default's cost;
+benchmarks/plan_rollout.py). The LAS options (steps, step_size, …) configure the LAS candidate. Across real steps the
 previous plan, shifted, carries the search on (a receding-horizon warm start), which is why one round
 suffices by default: on zoo PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5, tail 5), K = 8 with 2 rounds scored the
 same as K = 4 with 1 round at 2.4× the cost (benchmarks/results/plan_strength_hopper.json).
@@ -51,6 +55,11 @@ from robust_rl.attacks.projections import project_mixed_ball_np
 from robust_rl.attacks.sampling import uniform_sphere
 
 SEEDS = ("las", "shifted", "universal")
+TAIL_POLICIES = ("candidate", "universal")
+"""What a candidate does after the current window: ``candidate`` continues its own pattern (the default);
+``universal`` switches to the universal pattern, so that every candidate is "deviate in this window, then
+follow the universal perturbation" — a rollout (policy-improvement) step over the universal attack, whose own
+candidate is among them."""
 DEFAULT_TAIL = 30
 """Rollout steps after the window (the candidate's pattern continued, then the critic). Shorter tails do not
 see sustained pressure: on zoo PPO Hopper at B = 0.5 the plan seeded with the universal pattern scored 389
@@ -109,7 +118,8 @@ class PlanAttack(LAS):
     def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, candidates: int = 4,
                  iterations: int = 1, tail: int | None = None, elite_frac: float = 0.25, noise: float = 0.3,
                  bootstrap: bool = True, value_scale: float | None = None, gamma: float | None = None,
-                 universal=None, relative: bool = False, start_step: int = 0, seed: int | None = 0, **las_options):
+                 universal=None, tail_policy: str = "candidate", relative: bool = False, start_step: int = 0,
+                 seed: int | None = 0, **las_options):
         super().__init__(budget=budget, horizon=horizon, spatial_p=spatial_p, temporal_p=temporal_p,
                          relative=relative, start_step=start_step, seed=seed, **las_options)
         self.candidates = check_positive_int(candidates, "candidates")
@@ -127,6 +137,12 @@ class PlanAttack(LAS):
         self.value_scale = None if value_scale is None else check_budget(value_scale, "value_scale")
         self.gamma = None if gamma is None else check_budget(gamma, "gamma")
         self.universal = _pattern(universal)
+        if tail_policy not in TAIL_POLICIES:
+            raise ValueError(f"tail_policy must be one of {', '.join(TAIL_POLICIES)}, got {tail_policy!r}")
+        if tail_policy == "universal" and self.universal is None:
+            raise ValueError("tail_policy='universal' continues every candidate with the universal pattern: pass "
+                             "universal= (a fitted pattern), or use tail_policy='candidate'")
+        self.tail_policy = tail_policy
         self.last_scores: dict[str, np.ndarray] = {}
         self.last_candidates: np.ndarray | None = None
 
@@ -232,6 +248,18 @@ class PlanAttack(LAS):
         noisy = las_seed[:, None] + self.noise * per_step * self.rng.standard_normal((m, n_noise, L, d))
         return np.concatenate([uni, const, noisy], axis=1)
 
+    def _base_tail(self, X: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """With ``tail_policy='universal'``: every candidate's steps after the current window replaced by the
+        universal pattern at those episode steps (X unchanged otherwise)."""
+        if self.tail_policy != "universal":
+            return X
+        m, C, L, d = X.shape
+        P = self.universal.shape[0]
+        t = (self.t[rows] - self.start_step)[:, None] + np.arange(L)[None, :]
+        after = np.arange(L)[None, :] >= self.h[rows][:, None]  # (m, L)
+        base = self.universal[t % P]  # (m, L, d)
+        return np.where(after[:, None, :, None], base[:, None], X)
+
     # -- scoring ---------------------------------------------------------------------------------------------
     def score(self, victim, sims, rows, obs, X, lengths=None) -> np.ndarray:
         """J of candidates X (m, C, L, d) from the rows' current states (lower = worse for the victim). X must
@@ -270,7 +298,7 @@ class PlanAttack(LAS):
         names = list(seeds)
         X = np.stack([seeds[k] for k in names], axis=1)
         X = np.concatenate([X, self._random(rows, seeds["las"], L, self.candidates)], axis=1)
-        X = self.project(X, rows)
+        X = self.project(self._base_tail(X, rows), rows)
         J = self.score(victim, sims, rows, obs, X)
         self.last_first_round = X.shape[1]  # candidates scored together in the first round (seeds first)
         n_elite = max(1, int(math.ceil(self.elite_frac * X.shape[1])))
@@ -282,7 +310,7 @@ class PlanAttack(LAS):
             mean, std = E.mean(1, keepdims=True), E.std(1, keepdims=True)
             floor = 0.05 * self.noise * self.effective_budget / self.horizon ** (1.0 / self.temporal_p)
             new = mean + np.maximum(std, floor) * self.rng.standard_normal((m, self.candidates, *X.shape[2:]))
-            new = self.project(new, rows)
+            new = self.project(self._base_tail(new, rows), rows)
             X = np.concatenate([X, new], axis=1)
             J = np.concatenate([J, self.score(victim, sims, rows, obs, new)], axis=1)
         best = np.argmin(J, axis=1)
@@ -299,6 +327,7 @@ class PlanAttack(LAS):
     def config(self):
         return {**super().config(), "candidates": self.candidates, "iterations": self.iterations, "tail": self.tail,
                 "elite_frac": self.elite_frac, "noise": self.noise, "bootstrap": self.bootstrap,
+                **({"tail_policy": self.tail_policy} if self.tail_policy != "candidate" else {}),
                 "universal": None if self.universal is None else self.universal.tolist()}
 
 
