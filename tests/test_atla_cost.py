@@ -49,15 +49,18 @@ def test_tree_cpu_counts_auto_reaped_and_orphaned_forks(orphan):
     tree.start()
     try:
         r0, t0 = _children_rusage(), tree.total()
+        # descendants this process already has (under xdist: a multiprocessing forkserver, env servers of earlier
+        # tests) are not part of the experiment; only orphans that appear from here on are waited for
+        before = set(tree.orphans)
         # Not an orphan: the parent outlives the child (auto-reaped). Orphan: the parent exits after 0.3 s,
         # the child is reparented to us (subreaper) and reaped by the sampler.
         proc = subprocess.Popen([sys.executable, "-c", _TREE.format(burn=BURN, orphan=orphan)])
         proc.wait()
         if orphan:
             deadline = time.monotonic() + 10
-            while time.monotonic() < deadline and tree.orphans:
+            while time.monotonic() < deadline and set(tree.orphans) - before:
                 time.sleep(0.05)
-            assert not tree.orphans, "the orphan was neither reaped nor seen to go"
+            assert not set(tree.orphans) - before, "the orphan was neither reaped nor seen to go"
         tree_delta, rusage_delta = tree.total() - t0, _children_rusage() - r0
     finally:
         tree.stop.set()

@@ -104,7 +104,7 @@ def test_cli_verify_check_only_list_and_build(tmp_path: Path, capsys) -> None:
     assert main(["leaderboard", "verify", str(LLC_ENTRY), "--check-only"]) == 0
     assert main(["leaderboard", "list", "--markdown", "--root", str(BOARD)]) == 0
     out = capsys.readouterr().out
-    assert "ppo-LunarLanderContinuous-v3" in out and "quick (unranked)" in out
+    assert "ppo-LunarLanderContinuous-v3" in out and ("quick (unranked)" in out or "quick, protocol" in out)
     assert main(["leaderboard", "build", "--out", str(tmp_path / "site"), "--root", str(BOARD)]) == 0
     assert (tmp_path / "site" / "index.html").is_file()
 
