@@ -41,6 +41,7 @@ class PopulationAttack(Attack):
                  members: dict[str, tuple[Attack, float, float]] | None = None):
         self._members: dict[str, list[Any]] = {}  # name -> [attack, weight, factor]
         self._retired: list[Attack | None] = []  # replaced instances still serving running episodes
+        self._retired_factor: list[float] = []  # their budget factors, index for index
         super().__init__(budget=budget, spatial_p=spatial_p, seed=seed)
         self.horizon, self.temporal_p = int(horizon), norm_order(temporal_p)
         self.space = None
@@ -61,11 +62,9 @@ class PopulationAttack(Attack):
         self._budget = check_budget(value)
         for member in self._members.values():
             member[0].budget = member[2] * self._budget
-        for attack, factor in self._retired_factors():
-            attack.budget = factor * self._budget
-
-    def _retired_factors(self):
-        return [(a, a._population_factor) for a in self._retired if a is not None]
+        for attack, factor in zip(self._retired, self._retired_factor):
+            if attack is not None:
+                attack.budget = factor * self._budget
 
     @property
     def needs_simulators(self) -> bool:  # type: ignore[override]
@@ -84,8 +83,8 @@ class PopulationAttack(Attack):
             running = np.nonzero(self.assigned == idx)[0]
             if running.size:
                 old = self._members[key][0]
-                old._population_factor = self._members[key][2]
                 self._retired.append(old)
+                self._retired_factor.append(self._members[key][2])
                 self.retired_of[running] = len(self._retired) - 1
                 self.assigned[running] = RETIRED
         else:
@@ -116,7 +115,7 @@ class PopulationAttack(Attack):
         self.n_envs = int(n_envs)
         self.assigned = np.full(self.n_envs, IDLE, dtype=np.int64)
         self.retired_of = np.full(self.n_envs, -1, dtype=np.int64)
-        self._retired = []
+        self._retired, self._retired_factor = [], []
         for attack, _w, _f in self._members.values():
             attack.reset(self.n_envs, action_space)
         super().reset(n_envs, action_space)
@@ -129,6 +128,8 @@ class PopulationAttack(Attack):
             self.assigned[rows] = IDLE  # redrawn below
             still = set(self.retired_of[self.assigned == RETIRED].tolist())
             self._retired = [a if i in still else None for i, a in enumerate(self._retired)] if still else []
+            if not still:
+                self._retired_factor = []
         p = np.array([self._members[k][1] for k in self.names], dtype=np.float64)
         if p.sum() <= 0:
             self.assigned[rows] = IDLE
