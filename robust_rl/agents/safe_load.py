@@ -31,9 +31,9 @@ import torch
 from torch import nn
 
 from robust_rl.agents.registry import canonical_algo
-from robust_rl.agents.safe_stats import read_obs_stats
+from robust_rl.agents.safe_stats import normalizer_from, read_obs_stats
 from robust_rl.agents.safe_zip import DEFAULT_LIMITS, ZipLimits, plain_json, read_members
-from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, ObsNormalizer, Victim
+from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, Victim
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU, "silu": nn.SiLU,
@@ -350,8 +350,7 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
         policy = build_policy(algo, kwargs, obs_space, act_space)
     _load_into(policy, state, path)
     stats = read_obs_stats(obs_norm, obs_space.shape) if obs_norm is not None else None
-    normalizer = None if stats is None else ObsNormalizer(stats["mean"], stats["var"], stats["epsilon"],
-                                                          stats["clip_obs"])
+    normalizer = None if stats is None else normalizer_from(stats)
     victim_cls = {"ac": GaussianPolicyVictim, "ddqn": NAFVictim}.get(_FAMILY[algo], CriticVictim)
     model = UntrustedModel(policy, algo=algo, observation_space=obs_space, action_space=act_space,
                            gamma=_plain_float(data, "gamma", 0.99, path, low=0.0, high=1.0),

@@ -137,8 +137,12 @@ def _validate(path: Path, arrays: dict, obs_shape: tuple[int, ...] | None) -> di
 
 def load_obs_stats(path: str | Path, obs_shape: tuple[int, ...] | None = None) -> ObsNormalizer:
     """An :class:`ObsNormalizer` from the ``.npz`` ``path`` (see :func:`read_obs_stats`)."""
-    s = read_obs_stats(path, obs_shape)
-    return ObsNormalizer(s["mean"], s["var"], s["epsilon"], s["clip_obs"])
+    return normalizer_from(read_obs_stats(path, obs_shape))
+
+
+def normalizer_from(stats: dict) -> ObsNormalizer:
+    """The :class:`ObsNormalizer` of statistics :func:`read_obs_stats` returned."""
+    return ObsNormalizer(stats["mean"], stats["var"], stats["epsilon"], stats["clip_obs"])
 
 
 def convert_stats(vecnormalize_pkl: str | Path, out_npz: str | Path | None = None) -> Path:
