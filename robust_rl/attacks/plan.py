@@ -223,9 +223,7 @@ class PlanAttack(LAS):
                 shifted[i] = ext
         seeds["shifted"] = shifted
         if self.universal is not None:
-            P = self.universal.shape[0]
-            t = (self.t[rows] - self.start_step)[:, None] + np.arange(L)[None, :]
-            seeds["universal"] = self.universal[t % P].copy()
+            seeds["universal"] = self._universal_at(rows, L)
         return seeds
 
     def _random(self, rows, las_seed, L, n) -> np.ndarray:
@@ -253,12 +251,14 @@ class PlanAttack(LAS):
         universal pattern at those episode steps (X unchanged otherwise)."""
         if self.tail_policy != "universal":
             return X
-        m, C, L, d = X.shape
-        P = self.universal.shape[0]
-        t = (self.t[rows] - self.start_step)[:, None] + np.arange(L)[None, :]
+        L = X.shape[2]
         after = np.arange(L)[None, :] >= self.h[rows][:, None]  # (m, L)
-        base = self.universal[t % P]  # (m, L, d)
-        return np.where(after[:, None, :, None], base[:, None], X)
+        return np.where(after[:, None, :, None], self._universal_at(rows, L)[:, None], X)
+
+    def _universal_at(self, rows: np.ndarray, L: int) -> np.ndarray:
+        """(m, L, d): the universal pattern at the rows' next L episode steps (phase t mod P)."""
+        t = (self.t[rows] - self.start_step)[:, None] + np.arange(L)[None, :]
+        return self.universal[t % self.universal.shape[0]]
 
     # -- scoring ---------------------------------------------------------------------------------------------
     def score(self, victim, sims, rows, obs, X, lengths=None) -> np.ndarray:
