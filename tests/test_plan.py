@@ -252,3 +252,51 @@ def test_plan_on_the_fast_path_equals_the_reference_path(hopper, monkeypatch):
     monkeypatch.setattr(rollout, "FAST_MUJOCO", False)
     monkeypatch.setattr(plan_module, "_numpy_mean", lambda victim: None)
     assert run() == fast
+
+
+def test_universal_tail_value_is_the_mean_return_to_go_of_the_episodes_still_running():
+    from robust_rl.attacks.plan import universal_tail_value
+
+    V = universal_tail_value([[1.0, 2.0, 3.0], [10.0], [0.5, -0.5]])
+    # t = 0: (6 + 10 + 0) / 3; t = 1: (5 + (-0.5)) / 2; t = 2: 3 (only the first still runs)
+    np.testing.assert_allclose(V, [16.0 / 3, 4.5 / 2, 3.0], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="reward traces"):
+        universal_tail_value([[1.0, np.nan]])
+    with pytest.raises(ValueError, match="tail_policy='universal'"):
+        PlanAttack(budget=1.0, tail_value=V)
+    with pytest.raises(ValueError, match="1-D"):
+        PlanAttack(budget=1.0, universal=np.ones((1, 3)), tail_policy="universal", tail_value=np.ones((2, 2)))
+
+
+def test_tail_value_scores_live_candidates_by_the_return_to_go_at_their_last_step(hopper):
+    """With tail_value=V a candidate still running after s rollout steps from episode step t scores its
+    undiscounted rollout return plus V[t + s] (0 past the end of V); the critic is not used."""
+    env = make_env("Hopper-v5")
+    sims = EnvListSims([env])
+    H, B = 3, 0.3
+    pattern = np.array([[0.0, 0.0, 0.1]])
+    V = np.linspace(-50.0, 10.0, 9)  # shorter than some rollouts' ends: those get 0
+    kw = dict(budget=B, horizon=H, seed=0, universal=pattern, tail_policy="universal", candidates=2, tail=3,
+              steps=3)
+    with_v = PlanAttack(tail_value=V, **kw)
+    plain = PlanAttack(bootstrap=False, **kw)
+    for a in (with_v, plain):
+        a.reset(1, env.action_space)
+    obs, _ = env.reset(seed=3)
+    rows = np.array([0])
+    for t in range(4):
+        batch = obs[None]
+        actions = hopper.act(batch)
+        delta = with_v.perturb(hopper, batch, actions, rows=rows, sims=sims)
+        plain.perturb(hopper, batch, actions, rows=rows, sims=sims)
+        X, lengths = with_v.last_candidates, with_v.last_lengths
+        with_v.t[0] -= 1  # score from the step just taken (perturb advanced the counter)
+        J = with_v.score(hopper, sims, rows, batch, X, lengths=lengths)
+        with_v.t[0] += 1
+        ret = plain.score(hopper, sims, rows, batch, X, lengths=lengths)  # same rollouts, no bootstrap
+        end = t + np.minimum(lengths[0], X.shape[2])
+        expected = ret + np.where(end < V.size, V[min(end, V.size - 1)], 0.0)  # all alive at these budgets
+        np.testing.assert_allclose(J, expected, rtol=0, atol=1e-9)
+        assert with_v.config()["tail_value"] == V.tolist()
+        obs, *_ = env.step(np.clip(actions[0] + delta[0], -1, 1))
+    env.close()

@@ -118,8 +118,8 @@ class PlanAttack(LAS):
     def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, candidates: int = 4,
                  iterations: int = 1, tail: int | None = None, elite_frac: float = 0.25, noise: float = 0.3,
                  bootstrap: bool = True, value_scale: float | None = None, gamma: float | None = None,
-                 universal=None, tail_policy: str = "candidate", relative: bool = False, start_step: int = 0,
-                 seed: int | None = 0, **las_options):
+                 universal=None, tail_policy: str = "candidate", tail_value=None, relative: bool = False,
+                 start_step: int = 0, seed: int | None = 0, **las_options):
         super().__init__(budget=budget, horizon=horizon, spatial_p=spatial_p, temporal_p=temporal_p,
                          relative=relative, start_step=start_step, seed=seed, **las_options)
         self.candidates = check_positive_int(candidates, "candidates")
@@ -143,6 +143,10 @@ class PlanAttack(LAS):
             raise ValueError("tail_policy='universal' continues every candidate with the universal pattern: pass "
                              "universal= (a fitted pattern), or use tail_policy='candidate'")
         self.tail_policy = tail_policy
+        self.tail_value = _tail_value(tail_value)
+        if self.tail_value is not None and tail_policy != "universal":
+            raise ValueError("tail_value is the universal pattern's return-to-go: it needs tail_policy='universal' "
+                             "(candidates that follow the pattern after the window)")
         self.last_scores: dict[str, np.ndarray] = {}
         self.last_candidates: np.ndarray | None = None
 
@@ -272,7 +276,8 @@ class PlanAttack(LAS):
                              "evaluate() passes); SubprocVecEnv workers are not supported")
 
         if self._critic_cache is None or self._critic_cache[0] is not victim:
-            fn, g = _critic(victim, self.value_scale, self.gamma) if self.bootstrap else (None, 1.0)
+            use_critic = self.bootstrap and self.tail_value is None
+            fn, g = _critic(victim, self.value_scale, self.gamma) if use_critic else (None, 1.0)
             self._critic_cache = (victim, fn, g if fn is not None else 1.0)
         _v, value, gamma = self._critic_cache
         lengths = self.h[rows] + self.tail if lengths is None else np.asarray(lengths)
@@ -284,7 +289,12 @@ class PlanAttack(LAS):
         out = closed_loop(envs, rows, X, np.minimum(lengths, X.shape[2]), policy, gamma=gamma, obs=obs)
         self.virtual_steps += int(out.steps.sum())
         J = out.returns.copy()
-        if value is not None and out.alive.any():
+        if self.tail_value is not None and out.alive.any():
+            live = out.alive
+            t_end = np.repeat(self.t[rows], X.shape[1]).reshape(J.shape) + out.steps  # episode step
+            V = self.tail_value
+            J[live] += np.where(t_end[live] < V.shape[0], V[np.minimum(t_end[live], V.shape[0] - 1)], 0.0)
+        elif value is not None and out.alive.any():
             live = out.alive
             J[live] += gamma ** out.steps[live] * value(out.final_obs[live])
         return J
@@ -328,6 +338,7 @@ class PlanAttack(LAS):
         return {**super().config(), "candidates": self.candidates, "iterations": self.iterations, "tail": self.tail,
                 "elite_frac": self.elite_frac, "noise": self.noise, "bootstrap": self.bootstrap,
                 **({"tail_policy": self.tail_policy} if self.tail_policy != "candidate" else {}),
+                **({"tail_value": self.tail_value.tolist()} if self.tail_value is not None else {}),
                 "universal": None if self.universal is None else self.universal.tolist()}
 
 
@@ -354,6 +365,37 @@ def _numpy_mean(victim):
     same = all(getattr(getattr(cls, name, None), "__qualname__", "") == f"GaussianPolicyVictim.{name}"
                for name in ("act_and_params", "_params_raw"))
     return getattr(victim, "_fast", None) if same else None
+
+
+def universal_tail_value(rewards) -> np.ndarray:
+    """The universal pattern's return-to-go by episode step, from its reward traces on fit episodes.
+
+    ``rewards``: one 1-D array of per-step rewards per episode (the pattern applied from step 0). Returns V
+    (T,), T the longest episode: V[t] = the mean, over the episodes still running at step t, of their
+    undiscounted return from step t on. Give it to ``PlanAttack(tail_value=V, tail_policy="universal")``:
+    a candidate still running at the end of its rollout, at episode step t, is scored Σ r + V[t] (0 past T).
+    This is the value of the policy its tail follows (the universal pattern), where the victim's critic is
+    the value of the *unattacked* policy: it sees no further than the critic's training did."""
+    traces = [np.asarray(r, dtype=np.float64).reshape(-1) for r in rewards]
+    if not traces or any(r.size == 0 or not np.isfinite(r).all() for r in traces):
+        raise ValueError("rewards must be one or more non-empty finite per-step reward traces")
+    T = max(r.size for r in traces)
+    total, count = np.zeros(T), np.zeros(T)
+    for r in traces:
+        togo = np.cumsum(r[::-1])[::-1]
+        total[:r.size] += togo
+        count[:r.size] += 1
+    return total / count
+
+
+def _tail_value(value) -> np.ndarray | None:
+    if value is None:
+        return None
+    v = np.asarray(value, dtype=np.float64)
+    if v.ndim != 1 or v.size < 1 or not np.isfinite(v).all():
+        raise ValueError(f"tail_value must be a finite 1-D array (return-to-go by episode step), got shape "
+                         f"{v.shape}; build it with universal_tail_value(reward_traces)")
+    return v
 
 
 def _pattern(universal) -> np.ndarray | None:
