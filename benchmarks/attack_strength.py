@@ -32,7 +32,13 @@ import numpy as np
 AGENTS = {"Hopper-v5": ["zoo:ppo-Hopper-v5"], "Walker2d-v5": ["zoo:ppo-Walker2d-v5"],
           "HalfCheetah-v5": ["zoo:ppo-HalfCheetah-v5"], "BipedalWalker-v3": ["zoo:ppo-BipedalWalker-v3"],
           "LunarLanderContinuous-v3": ["zoo:ppo-LunarLanderContinuous-v3", "zoo:ddqn-LunarLanderContinuous-v3"]}
-ATTACKS = ("las", "universal", "plan", "learned")
+RUN_ATTACKS = ("las", "universal", "plan", "learned")
+ATTACKS = (*RUN_ATTACKS, "plan-rollout")
+"""``plan-rollout``: plan as a rollout step over the universal pattern (``PlanAttack(tail_policy="universal",
+tail=120)``, critic bootstrap, the entry's universal pattern), run on the entry's attack seeds by
+``benchmarks/plan_rollout.py``; not in the leaderboard's suite (about 4x plan's cost), read from
+``results/attacks-<env>/plan-rollout/<agent>.json`` where it was run."""
+ROLLOUT_TAIL = 120
 #: Why each env's grid (attacks/action-l2l2-h5.yaml) is what it is: quick probes, before this table.
 GRID_NOTES = {
     "Hopper-v5": "LAS (10 episodes, ATTACKS.md): 3510 nominal, 1029 at B = 0.25, 650 at 0.5. Universal probes "
@@ -52,7 +58,7 @@ GRID_NOTES = {
                                 "hurts, 1.5 catches the transition, 2 destroys the PPO agent and 3 is there for DDQN "
                                 "to reach failure (below 0).",
 }
-STATE_DEPENDENT = ("plan", "learned")
+STATE_DEPENDENT = ("plan", "learned", "plan-rollout")
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -152,6 +158,20 @@ def cells_from_entries(env_id: str, threat, out: Path, root: Path, *, include_qu
                         {"episodes": episodes, "mean_return": float(np.mean(returns)), "attack": attack, "budget": B,
                          "config": {"attack": cfg, "source": f"results/leaderboard/{e['track']}/{agent}.json",
                                     "commit": e.get("commit")}})
+        rollout = ROOT / "results" / f"attacks-{env_id}" / "plan-rollout" / f"{agent}.json"
+        for key, row in (json.loads(rollout.read_text()) if rollout.is_file() else {}).items():
+            if "/" in key or row["tail"] != ROLLOUT_TAIL or not row.get("bootstrap", True):
+                continue  # one configuration only (the others are probes, not picked after the fact)
+            if row["seeds"] != seeds:
+                log(f"skipped {agent} plan-rollout B={key}: not on the entry's {len(seeds)} attack seeds")
+                continue
+            episodes = [{"episode": i, "seed": sd, "return": float(r), "length": None}
+                        for i, (sd, r) in enumerate(zip(seeds, row["returns"]))]
+            atomic_json(cell_path(out, agent, "plan-rollout", float(key)),
+                        {"episodes": episodes, "mean_return": row["mean"], "attack": "plan-rollout",
+                         "budget": float(key), "config": {"attack": {"tail_policy": "universal", "tail": row["tail"]},
+                                                          "source": str(rollout.relative_to(ROOT)),
+                                                          "cpu_s": row.get("cpu_s")}})
         agents.append(agent)
     return agents
 
@@ -250,7 +270,9 @@ PROTOCOL_NOTE = (
     "The universal perturbation is fitted against the agent at that budget (CEM, fit seeds disjoint from the "
     "evaluation seeds); plan runs at its defaults (4 candidates, 1 round, tail 30, critic bootstrap, seeded with "
     "the universal pattern); learned is the budget-conditioned adversary trained against this agent by the "
-    "protocol (50,000 steps). Nominal is the first 20 of the entry's 50 clean episodes.")
+    "protocol (50,000 steps); plan-rollout (not in the suite; where it was run) is plan as a rollout step over "
+    "the entry's universal pattern (tail_policy universal, tail 120, critic bootstrap; benchmarks/plan_rollout.py) "
+    "on the same seeds. Nominal is the first 20 of the entry's 50 clean episodes.")
 
 
 def readme(env_id: str, threat, summary: dict, table: str, *, from_entries: bool = False) -> str:
@@ -294,18 +316,18 @@ def _ci(d: dict | None) -> str:
 
 def markdown(summary: dict) -> str:
     lines = [f"Mean return over the same episode seeds per cell ({summary['threat']}; failure below "
-             f"{summary['failure_return']:g}). best SD = the state-dependent attack (plan or learned) with the lower "
-             "mean; its paired bootstrap 95% CI against LAS and universal: ✓ significantly lower, ✗ significantly "
-             "higher.", "",
-             "| agent | B | episodes | LAS | universal | plan | learned | worst | best SD | best SD − LAS | "
-             "best SD − universal |", "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
+             f"{summary['failure_return']:g}). best SD = the state-dependent attack (plan, learned or "
+             "plan-rollout where it was run) with the lower mean; its paired bootstrap 95% CI against LAS and "
+             "universal: ✓ significantly lower, ✗ significantly higher.", "",
+             "| agent | B | episodes | LAS | universal | plan | learned | plan-rollout | worst | best SD | "
+             "best SD − LAS | best SD − universal |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
     for agent, entry in summary["agents"].items():
         nominal = "–" if entry["nominal"] is None else f"{entry['nominal']:.0f}"
-        lines.append(f"| {agent} | 0 (nominal) | | {nominal} | | | | | | | |")
+        lines.append(f"| {agent} | 0 (nominal) | | {nominal} | | | | | | | | |")
         for row in entry["budgets"]:
             cell = {a: f"{row['attacks'][a]['mean']:.0f}" if a in row["attacks"] else "–" for a in ATTACKS}
             lines.append(f"| {agent} | {row['budget']:g} | {row['episodes']} | {cell['las']} | {cell['universal']} | "
-                         f"{cell['plan']} | {cell['learned']} | {row['worst']['mean']:.0f} | "
+                         f"{cell['plan']} | {cell['learned']} | {cell['plan-rollout']} | {row['worst']['mean']:.0f} | "
                          f"{row.get('best_state_dependent', '–')} | {_ci(row.get('best_minus_las'))} | "
                          f"{_ci(row.get('best_minus_universal'))} |")
     learned = [(agent, row) for agent, e in summary["agents"].items() for row in e["budgets"]
@@ -336,7 +358,7 @@ def main(argv=None) -> int:
     p.add_argument("--env", required=True, choices=sorted(AGENTS))
     p.add_argument("--threat", default="action-l2l2-h5")
     p.add_argument("--agents", nargs="*", default=None)
-    p.add_argument("--attacks", default=",".join(ATTACKS))
+    p.add_argument("--attacks", default=",".join(RUN_ATTACKS))
     p.add_argument("--budgets", default=None, help="comma-separated subset of the grid (default: the whole grid)")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
