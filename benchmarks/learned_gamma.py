@@ -1,0 +1,91 @@
+"""The learned adversary's discount, on the cells of a full leaderboard entry.
+
+    E=results/leaderboard/LunarLanderContinuous-v3__action-l2l2-h5/ppo-LunarLanderContinuous-v3.json
+    python benchmarks/learned_gamma.py --entry $E --agent zoo:ppo-LunarLanderContinuous-v3 --gamma 0.999
+
+The protocol trains its adversary with PPO's γ = 0.99 (``train.adversary.PPO_DEFAULTS``): an effective horizon
+of about 100 steps. The attacker's objective is the victim's undiscounted episode return, and where the worst
+attack is slow (LunarLander at B = 3: the universal pattern holds the main engine on and the lander climbs away
+for the rest of the episode, −1334 against the learned adversary's −487) a 100-step horizon prefers a quick
+crash (−100) to a slow one. This trains the same adversary as the protocol (``train_adversary``: the entry's
+budget grid, threat model, ``timesteps`` and seed) with another γ, and evaluates it at every budget on the
+entry's attack seeds (``episode_seeds(0, 20)``), against the entry's own learned, universal and plan returns on
+the same seeds (paired 95% bootstrap CIs). Writes ``results/attacks-<env>/learned-gamma/<agent>.json``
+(atomic, one key per γ: reruns resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--entry", required=True)
+    p.add_argument("--agent", required=True, help="the same agent, loaded as a victim (e.g. zoo:ppo-Hopper-v5)")
+    p.add_argument("--gamma", type=float, required=True)
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    from robust_rl.agents import load_agent
+    from robust_rl.attacks.learned import LearnedAttack
+    from robust_rl.eval.evaluate import evaluate
+    from robust_rl.eval.stats import bootstrap_ci
+    from robust_rl.train.adversary import train_adversary
+
+    entry = json.loads(Path(args.entry).read_text())
+    env_id, tm = entry["env"], entry["threat_model"]
+    out = (Path(args.out) if args.out else
+           ROOT / "results" / f"attacks-{env_id}" / "learned-gamma" / f"{entry['name']}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    done = json.loads(out.read_text()) if out.is_file() else {}
+    key = f"{args.gamma:g}"
+    if key in done and all(len(r["returns"]) == args.episodes for r in done[key]["budgets"].values()):
+        print(f"gamma {key}: done")
+        return 0
+    victim = load_agent(args.agent)
+    adv = entry["adversary"]
+    budgets = [b["budget"] for b in entry["budgets"]]
+    work = ROOT / "runs" / "learned-gamma" / f"{entry['name']}-g{key}"
+    t0, c0 = time.perf_counter(), time.process_time()
+    train_adversary(victim, env_id, budgets=tuple(budgets), horizon=tm["horizon"], spatial=tm["spatial"],
+                    temporal=tm["temporal"], timesteps=int(adv["timesteps"]), seed=int(adv.get("seed", 0)),
+                    out=work, ppo_kwargs={"gamma": args.gamma}, victim_name=entry["name"])
+    train = {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
+    row = {"gamma": args.gamma, "timesteps": int(adv["timesteps"]), "train": train, "budgets": {}}
+    for cell in entry["budgets"]:
+        B = cell["budget"]
+        attack = LearnedAttack(adversary=str(work), budget=B, horizon=tm["horizon"], spatial_p=tm["spatial"],
+                               temporal_p=tm["temporal"], env_id=env_id)
+        res = evaluate(victim, env_id, attack, episodes=args.episodes, seed=0)
+        seeds = [r["seed"] for r in res.records]
+        assert seeds == entry["seeds"]["attack"][: args.episodes], "not the entry's attack seeds"
+        R = np.array([r["return"] for r in res.records])
+        b = {"returns": R.tolist(), "mean": float(R.mean()), "vs": {}}
+        for ref in ("learned", "universal", "plan", "las"):
+            other = np.array(cell["attacks"][ref]["returns"][: args.episodes])
+            lo, hi = bootstrap_ci(R - other, np.mean, n_boot=5000, seed=0)
+            b["vs"][ref] = {"mean": float(other.mean()), "diff": float((R - other).mean()), "ci95": [lo, hi]}
+        row["budgets"][f"{B:g}"] = b
+        print(f"gamma {key} B={B:g}: learned {R.mean():.1f}; " + "; ".join(
+            f"{k} {v['mean']:.1f} ({v['diff']:+.1f} [{v['ci95'][0]:+.1f}, {v['ci95'][1]:+.1f}])"
+            for k, v in b["vs"].items()), flush=True)
+    done[key] = row
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(done, indent=1, default=float))
+    os.replace(tmp, out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
