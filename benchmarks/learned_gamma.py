@@ -33,6 +33,7 @@ def main(argv=None) -> int:
     p.add_argument("--entry", required=True)
     p.add_argument("--agent", required=True, help="the same agent, loaded as a victim (e.g. zoo:ppo-Hopper-v5)")
     p.add_argument("--gamma", type=float, required=True)
+    p.add_argument("--timesteps", type=int, default=None, help="PPO steps (default: the entry's, the protocol's)")
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
@@ -49,20 +50,21 @@ def main(argv=None) -> int:
            ROOT / "results" / f"attacks-{env_id}" / "learned-gamma" / f"{entry['name']}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     done = json.loads(out.read_text()) if out.is_file() else {}
-    key = f"{args.gamma:g}"
+    steps = int(args.timesteps or entry_steps(args.entry))
+    key = f"{args.gamma:g}" + (f"/{steps}" if args.timesteps else "")
     if key in done and all(len(r["returns"]) == args.episodes for r in done[key]["budgets"].values()):
         print(f"gamma {key}: done")
         return 0
     victim = load_agent(args.agent)
     adv = entry["adversary"]
     budgets = [b["budget"] for b in entry["budgets"]]
-    work = ROOT / "runs" / "learned-gamma" / f"{entry['name']}-g{key}"
+    work = ROOT / "runs" / "learned-gamma" / f"{entry['name']}-g{args.gamma:g}-{steps}"
     t0, c0 = time.perf_counter(), time.process_time()
     train_adversary(victim, env_id, budgets=tuple(budgets), horizon=tm["horizon"], spatial=tm["spatial"],
-                    temporal=tm["temporal"], timesteps=int(adv["timesteps"]), seed=int(adv.get("seed", 0)),
+                    temporal=tm["temporal"], timesteps=steps, seed=int(adv.get("seed", 0)),
                     out=work, ppo_kwargs={"gamma": args.gamma}, victim_name=entry["name"])
     train = {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
-    row = {"gamma": args.gamma, "timesteps": int(adv["timesteps"]), "train": train, "budgets": {}}
+    row = {"gamma": args.gamma, "timesteps": steps, "train": train, "budgets": {}}
     for cell in entry["budgets"]:
         B = cell["budget"]
         attack = LearnedAttack(adversary=str(work), budget=B, horizon=tm["horizon"], spatial_p=tm["spatial"],
@@ -85,6 +87,10 @@ def main(argv=None) -> int:
     tmp.write_text(json.dumps(done, indent=1, default=float))
     os.replace(tmp, out)
     return 0
+
+
+def entry_steps(path) -> int:
+    return int(json.loads(Path(path).read_text())["adversary"]["timesteps"])
 
 
 if __name__ == "__main__":
