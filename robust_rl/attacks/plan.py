@@ -28,7 +28,10 @@ and discount), tail_policy = "candidate" (after the window each candidate contin
 "universal" (it follows the universal pattern: a rollout step over the universal attack; with a tail long enough
 to reach the fall it beats the pattern where the default does not — zoo PPO Walker2d B = 0.25, tail 120,
 5 seeds: 298.5 against the pattern's 332.0 and the default plan's 373.0, at about 5× the default's cost;
-benchmarks/plan_rollout.py). The LAS options (steps, step_size, …) configure the LAS candidate. Across real steps the
+benchmarks/plan_rollout.py), tail_value = None (with tail_policy "universal": the pattern's return-to-go by
+episode step, ``universal_tail_value`` of its reward traces on fit episodes, in place of the critic at the end of
+the tail; the victim's critic values the unattacked policy, not the attacked one). The LAS options (steps,
+step_size, …) configure the LAS candidate. Across real steps the
 previous plan, shifted, carries the search on (a receding-horizon warm start), which is why one round
 suffices by default: on zoo PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5, tail 5), K = 8 with 2 rounds scored the
 same as K = 4 with 1 round at 2.4× the cost (benchmarks/results/plan_strength_hopper.json).
