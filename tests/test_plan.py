@@ -300,3 +300,43 @@ def test_tail_value_scores_live_candidates_by_the_return_to_go_at_their_last_ste
         assert with_v.config()["tail_value"] == V.tolist()
         obs, *_ = env.step(np.clip(actions[0] + delta[0], -1, 1))
     env.close()
+
+
+def test_rollout_over_universal_with_a_full_tail_never_does_worse_than_universal(hopper):
+    """The rollout algorithm's cost improvement (Bertsekas), exactly: with a tail that reaches the end of the
+    episode, no bootstrap (γ = 1) and a deterministic env and victim, the shifted previous plan is a candidate
+    whose score is the previous chosen score minus the reward just received. So the chosen score never rises
+    along the episode, the realised return is at most the first chosen score, and that is at most the universal
+    candidate's score at step 0: the universal attack's own return on that seed."""
+    from robust_rl.attacks.universal import UniversalAttack
+
+    T, B, H = 30, 0.5, 5
+    uni = UniversalAttack(budget=B, pattern=np.array([[0.0, 0.0, 1.0]]), horizon=H)
+    base = evaluate(hopper, "Hopper-v5", uni, episodes=2, seed=0, env_kwargs={"max_episode_steps": T})
+    for record in base.records:
+        env = make_env("Hopper-v5", max_episode_steps=T)
+        sims = EnvListSims([env])
+        plan = PlanAttack(budget=B, horizon=H, universal=uni, tail_policy="universal", tail=T, bootstrap=False,
+                          candidates=2, steps=3, seed=0)
+        plan.reset(1, env.action_space)
+        obs, _ = env.reset(seed=record["seed"])
+        rows, ret, prev, first = np.array([0]), 0.0, None, None
+        for _t in range(T):
+            batch = obs[None]
+            actions = hopper.act(batch)
+            delta = plan.perturb(hopper, batch, actions, rows=rows, sims=sims)
+            chosen = plan.last_scores["chosen"][0]
+            if first is None:
+                first = chosen
+                assert plan.last_scores["universal"][0] == pytest.approx(record["return"], abs=1e-9)
+                assert chosen <= plan.last_scores["universal"][0]
+            else:
+                assert chosen <= prev + 1e-6  # the shifted plan scores prev (up to rounding)
+            obs, r, term, trunc, _ = env.step(np.clip(actions[0] + delta[0], -1, 1))
+            ret += r
+            prev = chosen - r
+            if term or trunc:
+                break
+        env.close()
+        assert ret <= first + 1e-6 and ret <= record["return"] + 1e-6
+        assert ret < record["return"] - 1.0  # and here the improvement is real
