@@ -33,12 +33,17 @@ AGENTS = {"Hopper-v5": ["zoo:ppo-Hopper-v5"], "Walker2d-v5": ["zoo:ppo-Walker2d-
           "HalfCheetah-v5": ["zoo:ppo-HalfCheetah-v5"], "BipedalWalker-v3": ["zoo:ppo-BipedalWalker-v3"],
           "LunarLanderContinuous-v3": ["zoo:ppo-LunarLanderContinuous-v3", "zoo:ddqn-LunarLanderContinuous-v3"]}
 RUN_ATTACKS = ("las", "universal", "plan", "learned")
-ATTACKS = (*RUN_ATTACKS, "plan-rollout")
+ATTACKS = (*RUN_ATTACKS, "plan-rollout", "full-tail")
 """``plan-rollout``: plan as a rollout step over the universal pattern (``PlanAttack(tail_policy="universal",
 tail=120)``, critic bootstrap, the entry's universal pattern), run on the entry's attack seeds by
 ``benchmarks/plan_rollout.py``; not in the leaderboard's suite (about 4x plan's cost), read from
 ``results/attacks-<env>/plan-rollout/<agent>.json`` where it was run."""
 ROLLOUT_TAIL = 120
+FULL_TAIL = 1000
+"""``full-tail``: the same rollout step with a tail that reaches the end of the episode (tail >= the env's
+1000-step limit), no critic (γ = 1) and 1 random candidate: its return on a seed is never above the universal
+pattern's on that seed (the rollout algorithm's cost improvement; tests/test_plan.py). Costly (O(T) virtual steps
+per real step), so it runs only where named."""
 #: Why each env's grid (attacks/action-l2l2-h5.yaml) is what it is: quick probes, before this table.
 GRID_NOTES = {
     "Hopper-v5": "LAS (10 episodes, ATTACKS.md): 3510 nominal, 1029 at B = 0.25, 650 at 0.5. Universal probes "
@@ -58,7 +63,7 @@ GRID_NOTES = {
                                 "hurts, 1.5 catches the transition, 2 destroys the PPO agent and 3 is there for DDQN "
                                 "to reach failure (below 0).",
 }
-STATE_DEPENDENT = ("plan", "learned", "plan-rollout")
+STATE_DEPENDENT = ("plan", "learned", "plan-rollout", "full-tail")
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -160,16 +165,22 @@ def cells_from_entries(env_id: str, threat, out: Path, root: Path, *, include_qu
                                     "commit": e.get("commit")}})
         rollout = ROOT / "results" / f"attacks-{env_id}" / "plan-rollout" / f"{agent}.json"
         for key, row in (json.loads(rollout.read_text()) if rollout.is_file() else {}).items():
-            if "/" in key or row["tail"] != ROLLOUT_TAIL or not row.get("bootstrap", True):
-                continue  # one configuration only (the others are probes, not picked after the fact)
+            if "/" not in key and row["tail"] == ROLLOUT_TAIL and row.get("bootstrap", True):
+                name = "plan-rollout"
+            elif (row["tail"] >= FULL_TAIL and row.get("bootstrap") is False and row.get("candidates") == 1
+                  and not row.get("tail_value_episodes")):
+                name = "full-tail"
+            else:
+                continue  # two configurations only (the others are probes, not picked after the fact)
             if row["seeds"] != seeds:
-                log(f"skipped {agent} plan-rollout B={key}: not on the entry's {len(seeds)} attack seeds")
+                log(f"skipped {agent} {name} B={key}: not on the entry's {len(seeds)} attack seeds")
                 continue
             episodes = [{"episode": i, "seed": sd, "return": float(r), "length": None}
                         for i, (sd, r) in enumerate(zip(seeds, row["returns"]))]
-            atomic_json(cell_path(out, agent, "plan-rollout", float(key)),
-                        {"episodes": episodes, "mean_return": row["mean"], "attack": "plan-rollout",
-                         "budget": float(key), "config": {"attack": {"tail_policy": "universal", "tail": row["tail"]},
+            B = float(key.split("/")[0])
+            atomic_json(cell_path(out, agent, name, B),
+                        {"episodes": episodes, "mean_return": row["mean"], "attack": name,
+                         "budget": B, "config": {"attack": {"tail_policy": "universal", "tail": row["tail"]},
                                                           "source": str(rollout.relative_to(ROOT)),
                                                           "cpu_s": row.get("cpu_s")}})
         agents.append(agent)
@@ -272,7 +283,9 @@ PROTOCOL_NOTE = (
     "the universal pattern); learned is the budget-conditioned adversary trained against this agent by the "
     "protocol (50,000 steps); plan-rollout (not in the suite; where it was run) is plan as a rollout step over "
     "the entry's universal pattern (tail_policy universal, tail 120, critic bootstrap; benchmarks/plan_rollout.py) "
-    "on the same seeds. Nominal is the first 20 of the entry's 50 clean episodes.")
+    "on the same seeds; full-tail (where it was run) is the same with a tail to the end of the episode, no critic and "
+    "1 random candidate, never above universal on any seed by construction. Nominal is the first 20 of the entry's "
+    "50 clean episodes.")
 
 
 def readme(env_id: str, threat, summary: dict, table: str, *, from_entries: bool = False) -> str:
@@ -319,15 +332,17 @@ def markdown(summary: dict) -> str:
              f"{summary['failure_return']:g}). best SD = the state-dependent attack (plan, learned or "
              "plan-rollout where it was run) with the lower mean; its paired bootstrap 95% CI against LAS and "
              "universal: ✓ significantly lower, ✗ significantly higher.", "",
-             "| agent | B | episodes | LAS | universal | plan | learned | plan-rollout | worst | best SD | "
-             "best SD − LAS | best SD − universal |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
+             "| agent | B | episodes | LAS | universal | plan | learned | plan-rollout | full-tail | worst | best SD | "
+             "best SD − LAS | best SD − universal |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
     for agent, entry in summary["agents"].items():
         nominal = "–" if entry["nominal"] is None else f"{entry['nominal']:.0f}"
-        lines.append(f"| {agent} | 0 (nominal) | | {nominal} | | | | | | | | |")
+        lines.append(f"| {agent} | 0 (nominal) | | {nominal} | | | | | | | | | |")
         for row in entry["budgets"]:
             cell = {a: f"{row['attacks'][a]['mean']:.0f}" if a in row["attacks"] else "–" for a in ATTACKS}
             lines.append(f"| {agent} | {row['budget']:g} | {row['episodes']} | {cell['las']} | {cell['universal']} | "
-                         f"{cell['plan']} | {cell['learned']} | {cell['plan-rollout']} | {row['worst']['mean']:.0f} | "
+                         f"{cell['plan']} | {cell['learned']} | {cell['plan-rollout']} | {cell['full-tail']} | "
+                         f"{row['worst']['mean']:.0f} | "
                          f"{row.get('best_state_dependent', '–')} | {_ci(row.get('best_minus_las'))} | "
                          f"{_ci(row.get('best_minus_universal'))} |")
     learned = [(agent, row) for agent, e in summary["agents"].items() for row in e["budgets"]

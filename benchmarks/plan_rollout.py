@@ -38,6 +38,7 @@ def main(argv=None) -> int:
                    help="score a candidate alive at the end of its rollout by the universal pattern's return-to-go "
                         "(plan.universal_tail_value), measured on N fit episodes disjoint from the attack seeds, "
                         "instead of the victim's critic")
+    p.add_argument("--candidates", type=int, default=None, help="random candidates per step (default: plan's)")
     p.add_argument("--out", default=None, help="results file (default results/attacks-<env>/plan-rollout/<name>.json)")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -55,7 +56,8 @@ def main(argv=None) -> int:
     victim = load_agent(args.agent)
     for B in (float(b) for b in args.budgets.split(",")):
         key = f"{B:g}" + ("/no-bootstrap" if args.no_bootstrap else "") + (
-            f"/tail-value{args.tail_value}" if args.tail_value else "")
+            f"/tail-value{args.tail_value}" if args.tail_value else "") + (
+            f"/tail{args.tail}-K{args.candidates}" if args.candidates else "")
         if key in done and done[key]["tail"] == args.tail and len(done[key]["returns"]) == args.episodes:
             continue
         cell = next(b for b in entry["budgets"] if b["budget"] == B)
@@ -66,12 +68,13 @@ def main(argv=None) -> int:
             tail_value, fit_seeds = _tail_value(victim, entry, B, args.tail_value)
         attack = PlanAttack(budget=B, horizon=entry["threat_model"]["horizon"], universal=pattern,
                             tail_policy="universal", tail=args.tail,
-                            bootstrap=not args.no_bootstrap, tail_value=tail_value)
+                            bootstrap=not args.no_bootstrap, tail_value=tail_value,
+                            **({"candidates": args.candidates} if args.candidates else {}))
         res = evaluate(victim, env_id, attack, episodes=args.episodes, seed=0)
         seeds = [r["seed"] for r in res.records]
         assert seeds == entry["seeds"]["attack"][: args.episodes], "not the entry's attack seeds"
         R = np.array([r["return"] for r in res.records])
-        row = {"tail": args.tail, "bootstrap": not args.no_bootstrap, "tail_value_episodes": args.tail_value,
+        row = {"tail": args.tail, "candidates": args.candidates, "bootstrap": not args.no_bootstrap, "tail_value_episodes": args.tail_value,
                **({"tail_value_fit_seeds": fit_seeds} if args.tail_value else {}), "seeds": seeds,
                "returns": R.tolist(), "mean": float(R.mean()),
                "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0, "vs": {}}
