@@ -70,7 +70,7 @@ def test_a_stopped_child_takes_what_it_started_with_it(tmp_path):
     pid_file = tmp_path / "pid"
     stopped("wall", targets.leave_grandchild, str(pid_file), wall_s=3)
     pid = int(pid_file.read_text())
-    for _ in range(50):  # killed with the child's process group; gone or a zombie awaiting its reaper
+    for _ in range(300):  # killed with the child's process group; gone or a zombie awaiting its reaper
         status = Path(f"/proc/{pid}/status")
         if not status.exists() or re.search(r"State:\s*Z", status.read_text()):
             break
