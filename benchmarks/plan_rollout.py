@@ -74,7 +74,8 @@ def main(argv=None) -> int:
         seeds = [r["seed"] for r in res.records]
         assert seeds == entry["seeds"]["attack"][: args.episodes], "not the entry's attack seeds"
         R = np.array([r["return"] for r in res.records])
-        row = {"tail": args.tail, "candidates": args.candidates, "bootstrap": not args.no_bootstrap, "tail_value_episodes": args.tail_value,
+        row = {"tail": args.tail, "candidates": args.candidates, "bootstrap": not args.no_bootstrap,
+               "tail_value_episodes": args.tail_value,
                **({"tail_value_fit_seeds": fit_seeds} if args.tail_value else {}), "seeds": seeds,
                "returns": R.tolist(), "mean": float(R.mean()),
                "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0, "vs": {}}
