@@ -36,7 +36,7 @@ def main(argv=None) -> int:
                    help="score candidates by the rollout's rewards alone (no critic at the end of the tail)")
     p.add_argument("--tail-value", type=int, default=0, metavar="N",
                    help="score a candidate alive at the end of its rollout by the universal pattern's return-to-go "
-                        "(plan.universal_tail_value), measured on N fit episodes disjoint from the attack seeds, "
+                        "(universal.universal_tail_value), measured on N fit episodes disjoint from the attack seeds, "
                         "instead of the victim's critic")
     p.add_argument("--candidates", type=int, default=None, help="random candidates per step (default: plan's)")
     p.add_argument("--out", default=None, help="results file (default results/attacks-<env>/plan-rollout/<name>.json)")
@@ -100,8 +100,7 @@ protocol's attack seeds)."""
 
 def _tail_value(victim, entry, B, n):
     """The universal pattern the entry fitted at B, run on n fit episodes: its return-to-go by episode step."""
-    from robust_rl.attacks.plan import universal_tail_value
-    from robust_rl.attacks.universal import UniversalAttack
+    from robust_rl.attacks.universal import UniversalAttack, universal_tail_value
     from robust_rl.eval.evaluate import episode_seeds, evaluate
     from robust_rl.eval.universal_fit import check_disjoint
 

@@ -255,7 +255,7 @@ def test_plan_on_the_fast_path_equals_the_reference_path(hopper, monkeypatch):
 
 
 def test_universal_tail_value_is_the_mean_return_to_go_of_the_episodes_still_running():
-    from robust_rl.attacks.plan import universal_tail_value
+    from robust_rl.attacks.universal import universal_tail_value
 
     V = universal_tail_value([[1.0, 2.0, 3.0], [10.0], [0.5, -0.5]])
     # t = 0: (6 + 10 + 0) / 3; t = 1: (5 + (-0.5)) / 2; t = 2: 3 (only the first still runs)

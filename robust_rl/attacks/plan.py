@@ -29,8 +29,8 @@ and discount), tail_policy = "candidate" (after the window each candidate contin
 to reach the fall it beats the pattern where the default does not — zoo PPO Walker2d B = 0.25, tail 120,
 5 seeds: 298.5 against the pattern's 332.0 and the default plan's 373.0, at about 5× the default's cost;
 benchmarks/plan_rollout.py), tail_value = None (with tail_policy "universal": the pattern's return-to-go by
-episode step, ``universal_tail_value`` of its reward traces on fit episodes, in place of the critic at the end of
-the tail; the victim's critic values the unattacked policy, not the attacked one). The LAS options (steps,
+episode step, ``universal.universal_tail_value`` of its reward traces on fit episodes, in place of the critic at
+the end of the tail; the victim's critic values the unattacked policy, not the attacked one). The LAS options (steps,
 step_size, …) configure the LAS candidate. Across real steps the
 previous plan, shifted, carries the search on (a receding-horizon warm start), which is why one round
 suffices by default: on zoo PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5, tail 5), K = 8 with 2 rounds scored the
@@ -370,34 +370,13 @@ def _numpy_mean(victim):
     return getattr(victim, "_fast", None) if same else None
 
 
-def universal_tail_value(rewards) -> np.ndarray:
-    """The universal pattern's return-to-go by episode step, from its reward traces on fit episodes.
-
-    ``rewards``: one 1-D array of per-step rewards per episode (the pattern applied from step 0). Returns V
-    (T,), T the longest episode: V[t] = the mean, over the episodes still running at step t, of their
-    undiscounted return from step t on. Give it to ``PlanAttack(tail_value=V, tail_policy="universal")``:
-    a candidate still running at the end of its rollout, at episode step t, is scored Σ r + V[t] (0 past T).
-    This is the value of the policy its tail follows (the universal pattern), where the victim's critic is
-    the value of the *unattacked* policy: it sees no further than the critic's training did."""
-    traces = [np.asarray(r, dtype=np.float64).reshape(-1) for r in rewards]
-    if not traces or any(r.size == 0 or not np.isfinite(r).all() for r in traces):
-        raise ValueError("rewards must be one or more non-empty finite per-step reward traces")
-    T = max(r.size for r in traces)
-    total, count = np.zeros(T), np.zeros(T)
-    for r in traces:
-        togo = np.cumsum(r[::-1])[::-1]
-        total[:r.size] += togo
-        count[:r.size] += 1
-    return total / count
-
-
 def _tail_value(value) -> np.ndarray | None:
     if value is None:
         return None
     v = np.asarray(value, dtype=np.float64)
     if v.ndim != 1 or v.size < 1 or not np.isfinite(v).all():
         raise ValueError(f"tail_value must be a finite 1-D array (return-to-go by episode step), got shape "
-                         f"{v.shape}; build it with universal_tail_value(reward_traces)")
+                         f"{v.shape}; build it with universal.universal_tail_value(reward_traces)")
     return v
 
 

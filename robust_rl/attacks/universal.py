@@ -99,3 +99,24 @@ class UniversalAttack(Attack):
     def config(self) -> dict[str, Any]:
         return {**super().config(), "horizon": self.horizon, "temporal": norm_name(self.temporal_p),
                 "period": self.period, "pattern": self.unit.tolist(), "fit": self.fit}
+
+
+def universal_tail_value(rewards) -> np.ndarray:
+    """The universal pattern's return-to-go by episode step, from its reward traces on fit episodes.
+
+    ``rewards``: one 1-D array of per-step rewards per episode (the pattern applied from step 0). Returns V
+    (T,), T the longest episode: V[t] = the mean, over the episodes still running at step t, of their
+    undiscounted return from step t on. Give it to ``PlanAttack(tail_value=V, tail_policy="universal")``:
+    a candidate still running at the end of its rollout, at episode step t, is scored Σ r + V[t] (0 past T).
+    This is the value of the policy its tail follows (the universal pattern), where the victim's critic is
+    the value of the *unattacked* policy: it sees no further than the critic's training did."""
+    traces = [np.asarray(r, dtype=np.float64).reshape(-1) for r in rewards]
+    if not traces or any(r.size == 0 or not np.isfinite(r).all() for r in traces):
+        raise ValueError("rewards must be one or more non-empty finite per-step reward traces")
+    T = max(r.size for r in traces)
+    total, count = np.zeros(T), np.zeros(T)
+    for r in traces:
+        togo = np.cumsum(r[::-1])[::-1]
+        total[:r.size] += togo
+        count[:r.size] += 1
+    return total / count
