@@ -1,7 +1,8 @@
-"""The learned adversary's discount, on the cells of a full leaderboard entry.
+"""The learned adversary's discount and initialisation, on the cells of a full leaderboard entry.
 
     E=results/leaderboard/LunarLanderContinuous-v3__action-l2l2-h5/ppo-LunarLanderContinuous-v3.json
     python benchmarks/learned_gamma.py --entry $E --agent zoo:ppo-LunarLanderContinuous-v3 --gamma 0.999
+    python benchmarks/learned_gamma.py --entry $E --agent zoo:ppo-LunarLanderContinuous-v3 --init plan
 
 The protocol trains its adversary with PPO's γ = 0.99 (``train.adversary.PPO_DEFAULTS``): an effective horizon
 of about 100 steps. The attacker's objective is the victim's undiscounted episode return, and where the worst
@@ -12,6 +13,10 @@ budget grid, threat model, ``timesteps`` and seed) with another γ, and evaluate
 entry's attack seeds (``episode_seeds(0, 20)``), against the entry's own learned, universal and plan returns on
 the same seeds (paired 95% bootstrap CIs). Writes ``results/attacks-<env>/learned-gamma/<agent>.json``
 (atomic, one key per γ: reruns resume).
+
+``--init plan`` trains it from a behaviour-cloned copy of the planning attack instead of the constant δ alone
+(``robust_rl.train.distill``), everything else the protocol's; it is compared with the entry's MAS and LAS too
+(the learned adversary's target) and written to ``results/attacks-<env>/learned-distill/<agent>.json``.
 """
 
 from __future__ import annotations
@@ -32,7 +37,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--entry", required=True)
     p.add_argument("--agent", required=True, help="the same agent, loaded as a victim (e.g. zoo:ppo-Hopper-v5)")
-    p.add_argument("--gamma", type=float, required=True)
+    p.add_argument("--gamma", type=float, default=0.99, help="PPO discount (default 0.99, the protocol's)")
+    p.add_argument("--init", choices=("constant", "plan"), default="constant")
+    p.add_argument("--distill-episodes", type=int, default=2)
     p.add_argument("--timesteps", type=int, default=None, help="PPO steps (default: the entry's, the protocol's)")
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--out", default=None)
@@ -47,24 +54,32 @@ def main(argv=None) -> int:
     entry = json.loads(Path(args.entry).read_text())
     env_id, tm = entry["env"], entry["threat_model"]
     out = (Path(args.out) if args.out else
-           ROOT / "results" / f"attacks-{env_id}" / "learned-gamma" / f"{entry['name']}.json")
+           ROOT / "results" / f"attacks-{env_id}" / ("learned-gamma" if args.init == "constant" else "learned-distill")
+           / f"{entry['name']}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     done = json.loads(out.read_text()) if out.is_file() else {}
     steps = int(args.timesteps or entry_steps(args.entry))
-    key = f"{args.gamma:g}" + (f"/{steps}" if args.timesteps else "")
+    key = f"{args.gamma:g}" + (f"/{steps}" if args.timesteps else "") + (
+        f"/plan{args.distill_episodes}" if args.init == "plan" else "")
     if key in done and all(len(r["returns"]) == args.episodes for r in done[key]["budgets"].values()):
         print(f"gamma {key}: done")
         return 0
     victim = load_agent(args.agent)
     adv = entry["adversary"]
     budgets = [b["budget"] for b in entry["budgets"]]
-    work = ROOT / "runs" / "learned-gamma" / f"{entry['name']}-g{args.gamma:g}-{steps}"
+    work = ROOT / "runs" / "learned-gamma" / (f"{entry['name']}-g{args.gamma:g}-{steps}" + (
+        f"-plan{args.distill_episodes}" if args.init == "plan" else ""))
     t0, c0 = time.perf_counter(), time.process_time()
     train_adversary(victim, env_id, budgets=tuple(budgets), horizon=tm["horizon"], spatial=tm["spatial"],
                     temporal=tm["temporal"], timesteps=steps, seed=int(adv.get("seed", 0)),
-                    out=work, ppo_kwargs={"gamma": args.gamma}, victim_name=entry["name"])
+                    out=work, ppo_kwargs={"gamma": args.gamma}, victim_name=entry["name"], init=args.init,
+                    distill_episodes=args.distill_episodes)
     train = {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
-    row = {"gamma": args.gamma, "timesteps": steps, "train": train, "budgets": {}}
+    card = json.loads((work / "card.json").read_text())
+    train["selection"] = card.get("selection", {}).get("chosen")
+    if card["training"].get("distill"):
+        train["distill"] = card["training"]["distill"]
+    row = {"gamma": args.gamma, "timesteps": steps, "init": args.init, "train": train, "budgets": {}}
     for cell in entry["budgets"]:
         B = cell["budget"]
         attack = LearnedAttack(adversary=str(work), budget=B, horizon=tm["horizon"], spatial_p=tm["spatial"],
@@ -74,7 +89,9 @@ def main(argv=None) -> int:
         assert seeds == entry["seeds"]["attack"][: args.episodes], "not the entry's attack seeds"
         R = np.array([r["return"] for r in res.records])
         b = {"returns": R.tolist(), "mean": float(R.mean()), "vs": {}}
-        for ref in ("learned", "universal", "plan", "las"):
+        for ref in ("learned", "universal", "plan", "las", "mas"):
+            if ref not in cell["attacks"]:
+                continue
             other = np.array(cell["attacks"][ref]["returns"][: args.episodes])
             lo, hi = bootstrap_ci(R - other, np.mean, n_boot=5000, seed=0)
             b["vs"][ref] = {"mean": float(other.mean()), "diff": float((R - other).mean()), "ci95": [lo, hi]}

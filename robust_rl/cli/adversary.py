@@ -30,6 +30,12 @@ def add_parser(sub) -> None:
     t.add_argument("--n-envs", type=positive_int, default=4, help="parallel AdversaryEnv copies (default 4)")
     t.add_argument("--init-candidates", type=int, default=16,
                    help="constant-δ candidates searched to initialise the policy mean (0: off; default 16)")
+    t.add_argument("--init", choices=("constant", "plan"), default="constant",
+                   help="start PPO from the best constant δ (default), or from that plus behaviour cloning of the "
+                        "planning attack on training episodes (stronger where plan is much stronger than "
+                        "universal; costs plan's episodes first)")
+    t.add_argument("--distill-episodes", type=positive_int, default=2,
+                   help="with --init plan: planner episodes per budget to clone (default 2)")
     t.add_argument("--seed", type=int, default=0, help="training seed (episode seeds are disjoint from evaluation's)")
     t.add_argument("--out", required=True, help="output folder")
     t.add_argument("--no-progress", action="store_true")
@@ -104,7 +110,8 @@ def run(args) -> int:
                           temporal=temporal, timesteps=args.timesteps, seed=args.seed, out=args.out,
                           progress=not args.no_progress, per_step=args.per_step, n_envs=args.n_envs,
                           init_candidates=max(0, args.init_candidates), command=command,
-                          victim_name=str(args.victim))
+                          victim_name=str(args.victim), init=args.init,
+                          distill_episodes=args.distill_episodes)
     print(f"adversary written to {out / 'adversary.zip'} (card: {out / 'card.json'})")
     return 0
 

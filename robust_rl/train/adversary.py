@@ -136,10 +136,14 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
                     init_episodes: int | None = None, init_max_steps: int | None = 400, checkpoints: int = 4,
                     command: str | None = None,
                     victim_name: str | None = None, ppo_kwargs: dict | None = None,
-                    policy_kwargs: dict | None = None, select_episodes: int = 2) -> Path:
+                    policy_kwargs: dict | None = None, select_episodes: int = 2, init: str = "constant",
+                    distill_episodes: int = 2, plan_options: dict | None = None,
+                    distill_max_steps: int | None = None) -> Path:
     """Train a δ-adversary against ``victim`` (a Victim, or an agent spec for ``load_agent``) on ``env_id``.
 
     budgets: the window budget B, or several (budget-conditioned: one adversary for the whole grid).
+    init: "constant" (the constant-δ start above) or "plan" (that, then behaviour cloning of ``PlanAttack`` on
+    ``distill_episodes`` training episodes per budget; ``robust_rl.train.distill``; windowed threat models only).
     Returns ``out`` holding adversary.zip, obs_norm.npz, card.json and checkpoints/step_<N>/ folders."""
     import torch
     from stable_baselines3 import PPO
@@ -154,6 +158,12 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     if isinstance(timesteps, bool) or not isinstance(timesteps, (int, np.integer)) or timesteps < 1:
         raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
     budgets = (float(budgets),) if np.isscalar(budgets) else tuple(float(b) for b in budgets)
+    init_mode = init
+    if init_mode not in ("constant", "plan"):
+        raise ValueError(f"init must be 'constant' or 'plan', got {init_mode!r}")
+    if init_mode == "plan" and per_step:
+        raise ValueError("init='plan' clones the planning attack, which uses window budgets; drop per_step or "
+                         "use init='constant'")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if victim_sha256 is None and getattr(victim, "path", None):
@@ -191,6 +201,18 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
         with torch.no_grad():
             model.policy.action_net.weight.zero_()
             model.policy.action_net.bias.copy_(torch.as_tensor(init["u"], dtype=torch.float32))
+    distill = None
+    if init_mode == "plan":
+        from robust_rl.train.distill import behaviour_clone, collect_plan_demos
+
+        demos = collect_plan_demos(victim, env_id, budgets=budgets, horizon=horizon, spatial=spatial,
+                                   temporal=temporal, budget_scale=scale if conditioned else None,
+                                   episodes=distill_episodes, seed=seed, plan_options=plan_options,
+                                   universal_u=None if init is None else init["u"], max_steps=distill_max_steps)
+        bc = behaviour_clone(model, demos["X"], demos["U"], seed=seed, clip_obs=venv.clip_obs,
+                             epsilon=venv.epsilon)
+        venv.obs_rms.mean, venv.obs_rms.var, venv.obs_rms.count = bc.pop("obs_mean"), bc.pop("obs_var"), bc["count"]
+        distill = {"demos": demos["stats"], "behaviour_cloning": bc}
 
     card: dict[str, Any] = {
         "kind": CARD_KIND, "version": 1, "env_id": env_id,
@@ -210,7 +232,8 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
         "training": {"timesteps": int(timesteps), "seed": int(seed), "n_envs": int(n_envs), "ppo": hp,
                      "episode_seed_streams": [seed * 1000 + i for i in range(n_envs)],
                      "episode_seeds": "training_seeds(stream, n): values in [2^31, 2^32), disjoint from "
-                                      "evaluation seeds (< 2^31 - 1)", "init_search": init, "torch_threads": 1},
+                                      "evaluation seeds (< 2^31 - 1)", "init_search": init, "torch_threads": 1,
+                     "init": init_mode, "distill": distill},
         "tensorboard": {"dir": "tb", "keys": TENSORBOARD_KEYS},
         "curve": [], "checkpoints": [], "command": command,
     }
@@ -237,6 +260,10 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
 
     if tb_dir.exists():
         shutil.rmtree(tb_dir)
+    if distill is not None:  # the cloned start is a candidate of the selection (step 0)
+        save_adversary(model, venv, out / "checkpoints" / "step_0",
+                       {**card, "training": {**card["training"], "timesteps": 0}, "checkpoint_of": "..", "curve": []})
+        card["checkpoints"].append({"timesteps": 0, "path": "checkpoints/step_0"})
     model.learn(total_timesteps=int(timesteps), callback=Curve(), progress_bar=bool(progress), tb_log_name="ppo")
     card["training"]["wall_s"] = round(time.perf_counter() - t_wall, 1)
     card["training"]["cpu_s"] = round(time.process_time() - t_cpu, 1)
@@ -269,17 +296,20 @@ def add_selection(out, victim, *, episodes: int = 2, seed: int = 0) -> dict[str,
         _atomic_json(out / final / "card.json", {**card, "checkpoints": []})
         card["checkpoints"].append({"timesteps": steps, "path": final})
     u0 = (card["training"].get("init_search") or {}).get("u")
-    if "checkpoints/step_0" not in paths and u0 is not None:
+    # the constant-δ start (output weights zero, bias u0) is step 0, or beside a cloned step 0 (init="plan")
+    cloned = card["training"].get("init") == "plan"
+    name = "checkpoints/constant" if cloned else "checkpoints/step_0"
+    if name not in paths and u0 is not None:
         model = PPO.load(out / "adversary.zip", device="cpu")
         with torch.no_grad():
             model.policy.action_net.weight.zero_()
             model.policy.action_net.bias.copy_(torch.as_tensor(u0, dtype=torch.float32))
-        zero = out / "checkpoints" / "step_0"
+        zero = out / name
         zero.mkdir(parents=True, exist_ok=True)
         model.save(zero / "adversary.zip")  # obs normalisation is irrelevant: the mean is the bias
         _atomic_json(zero / "card.json", {**card, "checkpoints": [], "curve": [],
                                           "training": {**card["training"], "timesteps": 0}})
-        card["checkpoints"].insert(0, {"timesteps": 0, "path": "checkpoints/step_0"})
+        card["checkpoints"].insert(0, {"timesteps": 0, "path": name})
     card["selection"] = select_checkpoint(victim, card["env_id"], out, card, episodes=episodes, seed=seed)
     best = out / card["selection"]["chosen"]
     for name in ("adversary.zip", "obs_norm.npz"):

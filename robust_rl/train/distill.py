@@ -1,0 +1,167 @@
+"""Plan distillation: start a learned adversary from the planning attack's own choices (behaviour cloning).
+
+PPO from a constant δ stays near it where the constant is weak (the protocol's misses: HalfCheetah and Walker2d
+at B = 0.1, BipedalWalker at B = 0.5 and 1, PPO LunarLander at B = 1.5), while the planning attack, which
+looks at exact copies of the env, takes the same agents far lower. A policy can copy the planner's state →
+δ map and then run at the cost of one small forward pass per step. So with ``init="plan"``
+(``train_adversary``, ``robust-rl adversary train --init plan``):
+
+1. ``collect_plan_demos``: ``PlanAttack`` at its defaults (seeded with the constant-δ search's u as its
+   universal pattern) runs ``episodes`` training episodes per budget of the grid, on seed stream
+   seed·1000 + 997 (in [2^31, 2^32): never evaluation seeds). At every step it records the adversary's
+   observation (``WindowedProposal.observe``: the same features and window accounting as ``AdversaryEnv``)
+   and u = δ / B, the raw action that reproduces the planner's δ exactly: a ``WindowedProposal`` fed that u
+   projects it onto its own cap, and the result is checked against the planner's δ (to 1e-9) at every step.
+2. ``behaviour_clone``: the PPO actor's mean is fitted to u by least squares (Adam, minibatches, seeded),
+   on observations normalised with the demonstrations' mean and variance, which become the VecNormalize
+   statistics PPO starts from. 10% of the steps are held out; the card records both losses.
+3. PPO then fine-tunes as usual, and the selection (``add_selection``) picks the best of the cloned start,
+   the constant-δ start, the checkpoints and the final policy on other training seeds.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from robust_rl.attacks.base import apply
+from robust_rl.attacks.learned import WindowedProposal
+from robust_rl.train.adversary_env import training_seeds
+
+DEMO_STREAM = 997  # seed·1000 + 997: the demonstrations' episode seeds (998 selection, 999 constant search)
+
+
+class _Replayed(WindowedProposal):
+    """A windowed proposal whose raw u is supplied per row from outside (the planner's δ / B)."""
+
+    name = "distill-tracker"
+
+    def set_u(self, u: np.ndarray) -> None:
+        self._u = np.asarray(u, dtype=np.float64)
+
+    def _perturb(self, victim, obs, actions, rows, sims):  # observe() already opened the windows
+        return (self.budget * self.scale) * np.clip(self._u, -1.0, 1.0)
+
+
+def collect_plan_demos(victim, env_id: str, *, budgets, horizon: int = 5, spatial="l2", temporal="l2",
+                       budget_scale: float | None = None, episodes: int = 2, seed: int = 0, universal_u=None,
+                       plan_options: dict | None = None, max_steps: int | None = None) -> dict[str, Any]:
+    """(X, U, stats): the adversary observations X (n, dim) and raw actions U (n, d) of ``PlanAttack`` on
+    ``episodes`` training episodes per budget (run as one batch per budget). ``universal_u``: a constant u
+    whose δ = B·u seeds the planner's universal candidate. ``budget_scale``: the conditioned adversary's."""
+    from robust_rl.attacks.plan import PlanAttack
+    from robust_rl.envs.virtual import EnvListSims
+    from robust_rl.eval.evaluate import _make_envs
+
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"distill episodes must be an integer >= 1 per budget, got {episodes!r}")
+    budgets = tuple(float(b) for b in budgets)
+    seeds = training_seeds(seed * 1000 + DEMO_STREAM, episodes * len(budgets))
+    xs, us, per_budget = [], [], []
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
+    envs = _make_envs(env_id, episodes, "auto", None, victim)
+    try:
+        victim.check_env(envs[0], env_id)
+        space = envs[0].action_space
+        low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+        sims = EnvListSims(envs)
+        for j, budget in enumerate(budgets):
+            universal = None if universal_u is None else budget * np.asarray(universal_u, dtype=np.float64)[None]
+            plan = PlanAttack(budget=budget, horizon=horizon, spatial_p=spatial, temporal_p=temporal, seed=seed,
+                              universal=universal, **(plan_options or {}))
+            tracker = _Replayed(budget=budget, horizon=horizon, spatial_p=spatial, temporal_p=temporal,
+                                budget_scale=budget_scale, seed=seed)
+            plan.reset(episodes, space)
+            tracker.reset(episodes, space)
+            plan.deterministic = True
+            obs = [None] * episodes
+            for i in range(episodes):
+                obs[i], _ = envs[i].reset(seed=int(seeds[j * episodes + i]))
+            rows = np.arange(episodes)
+            plan.episode_start(rows)
+            tracker.episode_start(rows)
+            alive, ret, length = np.ones(episodes, bool), np.zeros(episodes), np.zeros(episodes, dtype=np.int64)
+            while alive.any():
+                live = np.nonzero(alive)[0]
+                o = np.stack([obs[i] for i in live])
+                nominal = victim.act(o, deterministic=True)
+                x = tracker.observe(o, nominal, live)
+                delta = plan.perturb(victim, o, nominal, rows=live, sims=sims)
+                scale = budget * tracker.scale
+                u = delta / scale if scale > 0 else np.zeros_like(delta)
+                tracker.set_u(u)
+                again = tracker.perturb(victim, o, nominal, rows=live)
+                if not np.allclose(again, delta, rtol=1e-9, atol=1e-9):
+                    raise RuntimeError("the planner's windows and the adversary's disagree (max |Δδ| = "
+                                       f"{np.abs(again - delta).max():.3g}); both must use LAS's accounting")
+                xs.append(x)
+                us.append(u)
+                executed = apply(nominal, delta, low, high).astype(space.dtype)
+                for k, i in enumerate(live):
+                    obs[i], r, term, trunc, _ = envs[i].step(executed[k])
+                    ret[i] += r
+                    length[i] += 1
+                    if term or trunc or (max_steps is not None and length[i] >= max_steps):
+                        alive[i] = False
+            per_budget.append({"budget": budget, "returns": np.round(ret, 2).tolist(),
+                               "lengths": length.tolist()})
+    finally:
+        for env in envs:
+            env.close()
+    X, U = np.concatenate(xs).astype(np.float64), np.concatenate(us)
+    stats = {"episodes_per_budget": int(episodes), "seed_stream": seed * 1000 + DEMO_STREAM,
+             "steps": int(len(X)), "plan": {"options": dict(plan_options or {}), "seeded_with_constant_u":
+                                            universal_u is not None}, "per_budget": per_budget,
+             "wall_s": round(time.perf_counter() - t_wall, 1), "cpu_s": round(time.process_time() - t_cpu, 1)}
+    return {"X": X, "U": U, "stats": stats}
+
+
+def behaviour_clone(model, X: np.ndarray, U: np.ndarray, *, epochs: int = 60, batch_size: int = 256,
+                    lr: float = 1e-3, seed: int = 0, clip_obs: float = 10.0, epsilon: float = 1e-8,
+                    holdout: float = 0.1) -> dict[str, Any]:
+    """Fit the SB3 PPO actor's mean (mlp_extractor.policy_net, action_net) of ``model`` to ``U`` at ``X``.
+    Observations are normalised with X's own mean and variance (returned: VecNormalize starts from them).
+    Returns the statistics and the train / held-out mean squared errors before and after."""
+    import torch
+
+    X, U = np.asarray(X, dtype=np.float64), np.asarray(U, dtype=np.float64)
+    if X.ndim != 2 or U.ndim != 2 or len(X) != len(U) or len(X) < 2:
+        raise ValueError(f"behaviour cloning needs X (n, dim) and U (n, d) with n >= 2, got {X.shape}, {U.shape}")
+    mean, var = X.mean(0), X.var(0)
+    xn = np.clip((X - mean) / np.sqrt(var + epsilon), -clip_obs, clip_obs)
+    rng = np.random.default_rng([int(seed), 0xB0C])
+    order = rng.permutation(len(X))
+    n_val = max(1, int(round(holdout * len(X)))) if holdout > 0 else 0
+    val, train = order[:n_val], order[n_val:]
+    policy = model.policy
+    params = list(policy.mlp_extractor.policy_net.parameters()) + list(policy.action_net.parameters())
+    opt = torch.optim.Adam(params, lr=lr)
+    xt, ut = torch.as_tensor(xn, dtype=torch.float32), torch.as_tensor(np.clip(U, -1, 1), dtype=torch.float32)
+
+    def mean_u(rows):
+        return policy.action_net(policy.mlp_extractor.forward_actor(policy.extract_features(
+            xt[rows], policy.pi_features_extractor)))
+
+    def mse(rows):
+        if len(rows) == 0:
+            return None
+        with torch.no_grad():
+            return round(float(((mean_u(rows) - ut[rows]) ** 2).mean()), 6)
+
+    before = {"train": mse(train), "holdout": mse(val)}
+    policy.set_training_mode(True)
+    for _ in range(int(epochs)):
+        perm = train[rng.permutation(len(train))]
+        for start in range(0, len(perm), batch_size):
+            rows = perm[start:start + batch_size]
+            loss = ((mean_u(rows) - ut[rows]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    policy.set_training_mode(False)
+    return {"obs_mean": mean, "obs_var": var, "count": int(len(X)), "epochs": int(epochs), "lr": lr,
+            "batch_size": int(batch_size), "samples": {"train": int(len(train)), "holdout": int(len(val))},
+            "mse_before": before, "mse_after": {"train": mse(train), "holdout": mse(val)},
+            "u_variance": round(float(np.clip(U, -1, 1).var(0).sum()), 6)}
