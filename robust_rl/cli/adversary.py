@@ -32,8 +32,8 @@ def add_parser(sub) -> None:
                    help="constant-δ candidates searched to initialise the policy mean (0: off; default 16)")
     t.add_argument("--init", choices=("constant", "plan"), default="constant",
                    help="start PPO from the best constant δ (default), or from that plus behaviour cloning of the "
-                        "planning attack on training episodes (stronger where plan is much stronger than "
-                        "universal; costs plan's episodes first)")
+                        "planning attack on training episodes (costs plan's episodes first; measured no stronger "
+                        "on HalfCheetah and Walker2d: results/attacks-<env>/learned-distill/)")
     t.add_argument("--distill-episodes", type=positive_int, default=2,
                    help="with --init plan: planner episodes per budget to clone (default 2)")
     t.add_argument("--seed", type=int, default=0, help="training seed (episode seeds are disjoint from evaluation's)")

@@ -17,6 +17,13 @@ looks at exact copies of the env, takes the same agents far lower. A policy can 
    statistics PPO starts from. 10% of the steps are held out; the card records both losses.
 3. PPO then fine-tunes as usual, and the selection (``add_selection``) picks the best of the cloned start,
    the constant-δ start, the checkpoints and the final policy on other training seeds.
+
+**Measured: it does not carry plan's strength over** (zoo PPO HalfCheetah and Walker2d, the protocol's 50k
+steps, 20 seeds; ``results/attacks-<env>/learned-distill/``). The cloned mean explains about 10% of the
+variance of the planner's u on held-out steps: plan picks among a few random candidates by exact look-ahead,
+and that choice is nearly unpredictable from the observation. The cloned start was no better than the
+constant-δ start on the selection's seeds, and the cells where only plan hurts (B = 0.1) stay missed. So it is
+an option, off by default.
 """
 
 from __future__ import annotations
