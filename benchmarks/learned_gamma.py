@@ -40,6 +40,11 @@ def main(argv=None) -> int:
     p.add_argument("--gamma", type=float, default=0.99, help="PPO discount (default 0.99, the protocol's)")
     p.add_argument("--init", choices=("constant", "plan"), default="constant")
     p.add_argument("--distill-episodes", type=int, default=2)
+    p.add_argument("--log-std-init", type=float, default=None,
+                   help="the adversary policy's initial log σ (default: train.adversary.POLICY_DEFAULTS, -1.9)")
+    p.add_argument("--budgets", type=float, nargs="+", default=None,
+                   help="train (one adversary for these budgets: unconditioned if one) and evaluate only these "
+                        "budgets of the entry's grid (default: the whole grid, as the protocol)")
     p.add_argument("--timesteps", type=int, default=None, help="PPO steps (default: the entry's, the protocol's)")
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--out", default=None)
@@ -60,27 +65,35 @@ def main(argv=None) -> int:
     done = json.loads(out.read_text()) if out.is_file() else {}
     steps = int(args.timesteps or entry_steps(args.entry))
     key = f"{args.gamma:g}" + (f"/{steps}" if args.timesteps else "") + (
-        f"/plan{args.distill_episodes}" if args.init == "plan" else "")
+        f"/plan{args.distill_episodes}" if args.init == "plan" else "") + (
+        "/B=" + ",".join(f"{b:g}" for b in args.budgets) if args.budgets else "") + (
+        f"/logstd{args.log_std_init:g}" if args.log_std_init is not None else "")
     if key in done and all(len(r["returns"]) == args.episodes for r in done[key]["budgets"].values()):
         print(f"gamma {key}: done")
         return 0
     victim = load_agent(args.agent)
     adv = entry["adversary"]
-    budgets = [b["budget"] for b in entry["budgets"]]
+    cells = [c for c in entry["budgets"] if not args.budgets or any(abs(c["budget"] - b) < 1e-12 for b in args.budgets)]
+    if args.budgets and len(cells) != len(args.budgets):
+        p.error(f"--budgets {args.budgets} are not all in the entry's grid {[c['budget'] for c in entry['budgets']]}")
+    budgets = [c["budget"] for c in cells]
     work = ROOT / "runs" / "learned-gamma" / (f"{entry['name']}-g{args.gamma:g}-{steps}" + (
-        f"-plan{args.distill_episodes}" if args.init == "plan" else ""))
+        f"-plan{args.distill_episodes}" if args.init == "plan" else "") + (
+        "-B" + "_".join(f"{b:g}" for b in budgets) if args.budgets else "") + (
+        f"-logstd{args.log_std_init:g}" if args.log_std_init is not None else ""))
     t0, c0 = time.perf_counter(), time.process_time()
     train_adversary(victim, env_id, budgets=tuple(budgets), horizon=tm["horizon"], spatial=tm["spatial"],
                     temporal=tm["temporal"], timesteps=steps, seed=int(adv.get("seed", 0)),
                     out=work, ppo_kwargs={"gamma": args.gamma}, victim_name=entry["name"], init=args.init,
-                    distill_episodes=args.distill_episodes)
+                    distill_episodes=args.distill_episodes,
+                    policy_kwargs=None if args.log_std_init is None else {"log_std_init": args.log_std_init})
     train = {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
     card = json.loads((work / "card.json").read_text())
     train["selection"] = card.get("selection", {}).get("chosen")
     if card["training"].get("distill"):
         train["distill"] = card["training"]["distill"]
     row = {"gamma": args.gamma, "timesteps": steps, "init": args.init, "train": train, "budgets": {}}
-    for cell in entry["budgets"]:
+    for cell in cells:
         B = cell["budget"]
         attack = LearnedAttack(adversary=str(work), budget=B, horizon=tm["horizon"], spatial_p=tm["spatial"],
                                temporal_p=tm["temporal"], env_id=env_id)
