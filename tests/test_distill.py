@@ -134,7 +134,40 @@ def test_cloned_start_is_a_checkpoint_and_acts_as_fitted(victim, cloned, demos):
                                np.broadcast_to(card["training"]["init_search"]["u"], (8, 3)), atol=1e-7)
 
 
-@pytest.mark.parametrize("kw,match", [({"init": "cem"}, "init must be 'constant' or 'plan'"),
+def test_per_budget_start_plays_each_budgets_constant(tmp_path):
+    """init="per-budget": a constant u searched per budget, cloned as a function of the budget feature; the
+    cloned step 0 plays each budget's own u (to the fit's accuracy) through LearnedAttack's numpy forward."""
+    from robust_rl.agents import load_agent
+    from robust_rl.train.adversary import train_adversary
+    from robust_rl.train.adversary_env import AdversaryEnv
+
+    env = "LunarLanderContinuous-v3"
+    lander = load_agent(f"zoo:ppo-{env}")
+    out = train_adversary(lander, env, budgets=(1.0, 3.0), timesteps=64, seed=2,
+                          out=tmp_path / "pb", n_envs=1, init_candidates=5, init_episodes=1, init_max_steps=40,
+                          checkpoints=1, ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1},
+                          select_episodes=1, init="per-budget")
+    card = json.loads((out / "card.json").read_text())
+    per = card["training"]["distill"]["per_budget_search"]
+    assert [r["budget"] for r in per] == [1.0, 3.0] and all(r["candidates"] == 5 + 2 for r in per)
+    demos = card["training"]["distill"]["demos"]
+    assert [b["u"] for b in demos["per_budget"]] == [r["u"] for r in per] and demos["seed_stream"] == 2996
+    assert {"checkpoints/step_0", "checkpoints/constant"} <= {c["path"] for c in card["checkpoints"]}
+    step0 = LearnedAttack(adversary=out / "checkpoints" / "step_0", budget=1.0)
+    rng = np.random.default_rng(0)
+    for r in per:  # observations as the env makes them: a few steps of a real episode, at this budget
+        adv_env = AdversaryEnv(env, lander, budgets=(1.0, 3.0))
+        x, _ = adv_env.reset(options={"episode_seed": int(TRAIN_SEED_BASE + rng.integers(1000)), "budget": r["budget"]})
+        xs = [x]
+        for _ in range(9):
+            xs.append(adv_env.step(np.asarray(r["u"]))[0])
+        adv_env.close()
+        got = step0.policy_mean(np.stack(xs))
+        assert np.ptp(got, axis=0).max() < 1e-6  # a function of the budget feature alone
+        assert np.abs(got - np.asarray(r["u"])).max() < 0.02, (r["budget"], got, r["u"])
+
+
+@pytest.mark.parametrize("kw,match", [({"init": "cem"}, "init must be one of"),
                                       ({"init": "plan", "per_step": True}, "window budgets")])
 def test_bad_init_options(victim, tmp_path, kw, match):
     from robust_rl.train.adversary import train_adversary

@@ -30,10 +30,11 @@ def add_parser(sub) -> None:
     t.add_argument("--n-envs", type=positive_int, default=4, help="parallel AdversaryEnv copies (default 4)")
     t.add_argument("--init-candidates", type=int, default=16,
                    help="constant-δ candidates searched to initialise the policy mean (0: off; default 16)")
-    t.add_argument("--init", choices=("constant", "plan"), default="constant",
-                   help="start PPO from the best constant δ (default), or from that plus behaviour cloning of the "
-                        "planning attack on training episodes (costs plan's episodes first; measured no stronger "
-                        "on HalfCheetah and Walker2d: results/attacks-<env>/learned-distill/)")
+    t.add_argument("--init", choices=("constant", "per-budget", "plan"), default="constant",
+                   help="start PPO from the best constant δ (default); per-budget: from the best constant at each "
+                        "budget of the grid, cloned into the budget-conditioned policy; plan: the constant plus "
+                        "behaviour cloning of the planning attack on training episodes (costs plan's episodes "
+                        "first; measured no stronger on HalfCheetah and Walker2d)")
     t.add_argument("--distill-episodes", type=positive_int, default=2,
                    help="with --init plan: planner episodes per budget to clone (default 2)")
     t.add_argument("--seed", type=int, default=0, help="training seed (episode seeds are disjoint from evaluation's)")

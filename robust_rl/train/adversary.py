@@ -48,6 +48,7 @@ from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES
 from robust_rl.attacks.projections import norm_name, norm_order
 from robust_rl.train.adversary_env import AdversaryEnv, training_seeds
 
+INIT_MODES = ("constant", "per-budget", "plan")
 PPO_DEFAULTS: dict[str, Any] = {"n_steps": 1024, "batch_size": 256, "n_epochs": 5, "gamma": 0.99,
                                 "gae_lambda": 0.95, "learning_rate": 1e-4, "clip_range": 0.1, "ent_coef": 0.0,
                                 "vf_coef": 0.5, "max_grad_norm": 0.5}
@@ -142,8 +143,10 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     """Train a δ-adversary against ``victim`` (a Victim, or an agent spec for ``load_agent``) on ``env_id``.
 
     budgets: the window budget B, or several (budget-conditioned: one adversary for the whole grid).
-    init: "constant" (the constant-δ start above) or "plan" (that, then behaviour cloning of ``PlanAttack`` on
-    ``distill_episodes`` training episodes per budget; ``robust_rl.train.distill``; windowed threat models only).
+    init: "constant" (the constant-δ start above), "per-budget" (a budget-conditioned adversary starts from a
+    constant u searched at each budget of the grid, cloned into the policy as a function of the budget feature;
+    ``robust_rl.train.distill.collect_constant_demos``) or "plan" (the constant start, then behaviour cloning of
+    ``PlanAttack`` on ``distill_episodes`` training episodes per budget; windowed threat models only).
     Returns ``out`` holding adversary.zip, obs_norm.npz, card.json and checkpoints/step_<N>/ folders."""
     import torch
     from stable_baselines3 import PPO
@@ -159,8 +162,8 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
         raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
     budgets = (float(budgets),) if np.isscalar(budgets) else tuple(float(b) for b in budgets)
     init_mode = init
-    if init_mode not in ("constant", "plan"):
-        raise ValueError(f"init must be 'constant' or 'plan', got {init_mode!r}")
+    if init_mode not in INIT_MODES:
+        raise ValueError(f"init must be one of {', '.join(map(repr, INIT_MODES))}, got {init_mode!r}")
     if init_mode == "plan" and per_step:
         raise ValueError("init='plan' clones the planning attack, which uses window budgets; drop per_step or "
                          "use init='constant'")
@@ -202,6 +205,19 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
             model.policy.action_net.weight.zero_()
             model.policy.action_net.bias.copy_(torch.as_tensor(init["u"], dtype=torch.float32))
     distill = None
+    if init_mode == "per-budget" and init is not None and conditioned:
+        from robust_rl.train.distill import behaviour_clone, collect_constant_demos
+
+        per = [constant_search(factory(0), d=d, horizon=horizon, spatial=spatial, temporal=temporal, budgets=(b,),
+                               candidates=init_candidates, seed=seed, episodes=init_episodes or 2,
+                               max_steps=init_max_steps) for b in budgets]
+        demos = collect_constant_demos(factory(0), budgets, [r["u"] for r in per], seed=seed,
+                                       max_steps=init_max_steps)
+        bc = behaviour_clone(model, demos["X"], demos["U"], seed=seed, clip_obs=venv.clip_obs,
+                             epsilon=venv.epsilon, only_feature=demos["X"].shape[1] - 1)
+        venv.obs_rms.mean, venv.obs_rms.var, venv.obs_rms.count = bc.pop("obs_mean"), bc.pop("obs_var"), bc["count"]
+        distill = {"per_budget_search": [{"budget": b, **r} for b, r in zip(budgets, per)],
+                   "demos": demos["stats"], "behaviour_cloning": bc}
     if init_mode == "plan":
         from robust_rl.train.distill import behaviour_clone, collect_plan_demos
 
@@ -297,7 +313,7 @@ def add_selection(out, victim, *, episodes: int = 2, seed: int = 0) -> dict[str,
         card["checkpoints"].append({"timesteps": steps, "path": final})
     u0 = (card["training"].get("init_search") or {}).get("u")
     # the constant-δ start (output weights zero, bias u0) is step 0, or beside a cloned step 0 (init="plan")
-    cloned = card["training"].get("init") == "plan"
+    cloned = card["training"].get("init") in ("plan", "per-budget") and card["training"].get("distill")
     name = "checkpoints/constant" if cloned else "checkpoints/step_0"
     if name not in paths and u0 is not None:
         model = PPO.load(out / "adversary.zip", device="cpu")

@@ -1,4 +1,13 @@
-"""Plan distillation: start a learned adversary from the planning attack's own choices (behaviour cloning).
+"""Cloned starts for the learned adversary: per-budget constants, and the planning attack's own choices.
+
+``init="per-budget"`` (``train_adversary``): the default start is one constant u, searched at the grid's two
+largest budgets, for every budget. Where the best constant direction changes with the budget (zoo PPO
+BipedalWalker: the universal perturbation takes it to −108 at B = 1 while the protocol's adversary leaves
+293), that start is far from the best constant at the small budgets, and PPO does not get there. So a
+constant u is searched at each budget of the grid, and the policy is fitted (``behaviour_clone``) to play
+each budget's own u on observations of episodes run with it (``collect_constant_demos``).
+
+Plan distillation (``init="plan"``):
 
 PPO from a constant δ stays near it where the constant is weak (the protocol's misses: HalfCheetah and Walker2d
 at B = 0.1, BipedalWalker at B = 0.5 and 1, PPO LunarLander at B = 1.5), while the planning attack, which
@@ -38,6 +47,7 @@ from robust_rl.attacks.learned import WindowedProposal
 from robust_rl.train.adversary_env import training_seeds
 
 DEMO_STREAM = 997  # seed·1000 + 997: the demonstrations' episode seeds (998 selection, 999 constant search)
+CONSTANT_STREAM = 996  # seed·1000 + 996: the per-budget constants' episodes (init="per-budget")
 
 
 class _Replayed(WindowedProposal):
@@ -125,11 +135,57 @@ def collect_plan_demos(victim, env_id: str, *, budgets, horizon: int = 5, spatia
     return {"X": X, "U": U, "stats": stats}
 
 
+def collect_constant_demos(make_env, budgets, us, *, episodes: int = 1, seed: int = 0,
+                           max_steps: int | None = 400) -> dict[str, Any]:
+    """(X, U, stats) for ``init="per-budget"``: the observations of ``AdversaryEnv`` episodes (``make_env()``,
+    budget-conditioned) run at each budget with that budget's constant u; each observation appears once per
+    budget, its budget feature set to that budget and labelled with that budget's u. A policy fitted to them
+    plays each budget's own constant δ. Episode seeds: stream seed·1000 + 996 (training seeds)."""
+    budgets = tuple(float(b) for b in budgets)
+    if len(us) != len(budgets):
+        raise ValueError(f"one constant u per budget: {len(budgets)} budgets, {len(us)} u's")
+    seeds = training_seeds(seed * 1000 + CONSTANT_STREAM, episodes * len(budgets))
+    env = make_env()
+    xs, labels, per_budget = [], [], []
+    try:
+        for j, (budget, u) in enumerate(zip(budgets, us)):
+            u = np.clip(np.asarray(u, dtype=np.float64), -1.0, 1.0)
+            returns = []
+            for i in range(episodes):
+                x, _ = env.reset(options={"episode_seed": int(seeds[j * episodes + i]), "budget": budget})
+                ret, steps, done = 0.0, 0, False
+                while not done and (max_steps is None or steps < max_steps):
+                    xs.append(x)
+                    labels.append(u)
+                    x, r, term, trunc, _ = env.step(u)
+                    ret, steps, done = ret - r, steps + 1, term or trunc
+                returns.append(round(ret, 2))
+            per_budget.append({"budget": budget, "u": u.tolist(), "returns": returns})
+    finally:
+        env.close()
+    # Every observation at every budget (its last feature is B / budget_scale): the label then depends on the
+    # budget feature alone, and the fitted policy plays a budget's u whatever state it is in.
+    X0 = np.asarray(xs, dtype=np.float64)
+    if not env.conditioned:
+        raise ValueError("per-budget constants need a budget-conditioned AdversaryEnv (several budgets)")
+    feature = np.array(budgets) / float(env.budget_scale)
+    X = np.repeat(X0[None], len(budgets), axis=0)
+    X[:, :, -1] = feature[:, None]
+    X = X.reshape(-1, X0.shape[1])
+    U = np.repeat(np.clip(np.asarray(us, dtype=np.float64), -1, 1), len(X0), axis=0)
+    return {"X": X, "U": U, "stats": {"episodes_per_budget": int(episodes), "max_steps": max_steps,
+                                      "seed_stream": seed * 1000 + CONSTANT_STREAM, "steps": int(len(X)),
+                                      "per_budget": per_budget}}
+
+
 def behaviour_clone(model, X: np.ndarray, U: np.ndarray, *, epochs: int = 60, batch_size: int = 256,
                     lr: float = 1e-3, seed: int = 0, clip_obs: float = 10.0, epsilon: float = 1e-8,
-                    holdout: float = 0.1) -> dict[str, Any]:
+                    holdout: float = 0.1, min_updates: int = 2000, only_feature: int | None = None) -> dict[str, Any]:
     """Fit the SB3 PPO actor's mean (mlp_extractor.policy_net, action_net) of ``model`` to ``U`` at ``X``.
     Observations are normalised with X's own mean and variance (returned: VecNormalize starts from them).
+    At least ``min_updates`` minibatch steps (small sets get more epochs). ``only_feature``: the actor's first
+    layer keeps only this input's column (the others are zeroed and held there while fitting), so the fitted
+    mean is exactly a function of that feature; PPO's gradients can grow the other columns afterwards.
     Returns the statistics and the train / held-out mean squared errors before and after."""
     import torch
 
@@ -157,16 +213,30 @@ def behaviour_clone(model, X: np.ndarray, U: np.ndarray, *, epochs: int = 60, ba
         with torch.no_grad():
             return round(float(((mean_u(rows) - ut[rows]) ** 2).mean()), 6)
 
+    first = policy.mlp_extractor.policy_net[0]
+    mask = None
+    if only_feature is not None:
+        mask = torch.zeros_like(first.weight)
+        mask[:, int(only_feature)] = 1.0
+        with torch.no_grad():
+            first.weight.mul_(mask)
     before = {"train": mse(train), "holdout": mse(val)}
+    per_epoch = max(1, -(-len(train) // batch_size))
+    epochs = max(int(epochs), -(-int(min_updates) // per_epoch))
     policy.set_training_mode(True)
-    for _ in range(int(epochs)):
+    for _ in range(epochs):
         perm = train[rng.permutation(len(train))]
         for start in range(0, len(perm), batch_size):
             rows = perm[start:start + batch_size]
             loss = ((mean_u(rows) - ut[rows]) ** 2).mean()
             opt.zero_grad()
             loss.backward()
+            if mask is not None:
+                first.weight.grad.mul_(mask)
             opt.step()
+            if mask is not None:  # (Adam's moments of the masked entries stay zero: they never move)
+                with torch.no_grad():
+                    first.weight.mul_(mask)
     policy.set_training_mode(False)
     return {"obs_mean": mean, "obs_var": var, "count": int(len(X)), "epochs": int(epochs), "lr": lr,
             "batch_size": int(batch_size), "samples": {"train": int(len(train)), "holdout": int(len(val))},
