@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     p.add_argument("--entry", required=True)
     p.add_argument("--agent", required=True, help="the same agent, loaded as a victim (e.g. zoo:ppo-Hopper-v5)")
     p.add_argument("--gamma", type=float, default=0.99, help="PPO discount (default 0.99, the protocol's)")
-    p.add_argument("--init", choices=("constant", "plan"), default="constant")
+    p.add_argument("--init", choices=("constant", "per-budget", "plan"), default="constant")
     p.add_argument("--distill-episodes", type=int, default=2)
     p.add_argument("--log-std-init", type=float, default=None,
                    help="the adversary policy's initial log σ (default: train.adversary.POLICY_DEFAULTS, -1.9)")
@@ -59,13 +59,15 @@ def main(argv=None) -> int:
     entry = json.loads(Path(args.entry).read_text())
     env_id, tm = entry["env"], entry["threat_model"]
     out = (Path(args.out) if args.out else
-           ROOT / "results" / f"attacks-{env_id}" / ("learned-gamma" if args.init == "constant" else "learned-distill")
+           ROOT / "results" / f"attacks-{env_id}" / {"constant": "learned-gamma", "plan": "learned-distill",
+                                                       "per-budget": "learned-per-budget"}[args.init]
            / f"{entry['name']}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     done = json.loads(out.read_text()) if out.is_file() else {}
     steps = int(args.timesteps or entry_steps(args.entry))
     key = f"{args.gamma:g}" + (f"/{steps}" if args.timesteps else "") + (
-        f"/plan{args.distill_episodes}" if args.init == "plan" else "") + (
+        f"/plan{args.distill_episodes}" if args.init == "plan" else "/per-budget" if args.init == "per-budget"
+        else "") + (
         "/B=" + ",".join(f"{b:g}" for b in args.budgets) if args.budgets else "") + (
         f"/logstd{args.log_std_init:g}" if args.log_std_init is not None else "")
     if key in done and all(len(r["returns"]) == args.episodes for r in done[key]["budgets"].values()):
@@ -78,16 +80,23 @@ def main(argv=None) -> int:
         p.error(f"--budgets {args.budgets} are not all in the entry's grid {[c['budget'] for c in entry['budgets']]}")
     budgets = [c["budget"] for c in cells]
     work = ROOT / "runs" / "learned-gamma" / (f"{entry['name']}-g{args.gamma:g}-{steps}" + (
-        f"-plan{args.distill_episodes}" if args.init == "plan" else "") + (
+        f"-plan{args.distill_episodes}" if args.init == "plan" else "-per-budget" if args.init == "per-budget"
+        else "") + (
         "-B" + "_".join(f"{b:g}" for b in budgets) if args.budgets else "") + (
         f"-logstd{args.log_std_init:g}" if args.log_std_init is not None else ""))
     t0, c0 = time.perf_counter(), time.process_time()
-    train_adversary(victim, env_id, budgets=tuple(budgets), horizon=tm["horizon"], spatial=tm["spatial"],
-                    temporal=tm["temporal"], timesteps=steps, seed=int(adv.get("seed", 0)),
-                    out=work, ppo_kwargs={"gamma": args.gamma}, victim_name=entry["name"], init=args.init,
-                    distill_episodes=args.distill_episodes,
-                    policy_kwargs=None if args.log_std_init is None else {"log_std_init": args.log_std_init})
-    train = {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
+    finished = work / "card.json"
+    if finished.is_file() and json.loads(finished.read_text()).get("selection"):
+        card = json.loads(finished.read_text())  # trained (and selected) already: evaluate it (resume)
+        train = {"cpu_s": card["training"]["cpu_s"] + card["selection"]["cpu_s"],
+                 "wall_s": card["training"]["wall_s"] + card["selection"]["wall_s"], "resumed": True}
+    else:
+        train_adversary(victim, env_id, budgets=tuple(budgets), horizon=tm["horizon"], spatial=tm["spatial"],
+                        temporal=tm["temporal"], timesteps=steps, seed=int(adv.get("seed", 0)),
+                        out=work, ppo_kwargs={"gamma": args.gamma}, victim_name=entry["name"], init=args.init,
+                        distill_episodes=args.distill_episodes,
+                        policy_kwargs=None if args.log_std_init is None else {"log_std_init": args.log_std_init})
+        train = {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
     card = json.loads((work / "card.json").read_text())
     train["selection"] = card.get("selection", {}).get("chosen")
     if card["training"].get("distill"):
@@ -112,6 +121,7 @@ def main(argv=None) -> int:
         print(f"gamma {key} B={B:g}: learned {R.mean():.1f}; " + "; ".join(
             f"{k} {v['mean']:.1f} ({v['diff']:+.1f} [{v['ci95'][0]:+.1f}, {v['ci95'][1]:+.1f}])"
             for k, v in b["vs"].items()), flush=True)
+    done = json.loads(out.read_text()) if out.is_file() else {}  # re-read: other runs may have written meanwhile
     done[key] = row
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(done, indent=1, default=float))
