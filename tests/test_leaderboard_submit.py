@@ -132,6 +132,9 @@ def test_quick_submit_then_verify_reproduces(tmp_path: Path) -> None:
     path = tmp_path / "board" / "LunarLanderContinuous-v3__tiny" / "t.json"
     e = load_entry(path)
     assert e["quick"] and set(e["budgets"][0]["attacks"]) == {"random", "learned"}
+    # protocol 3's adversary starts from one constant δ, whatever train_adversary's default is now
+    cards = [c for c in (tmp_path / "w").rglob("card.json") if "checkpoints" not in c.parts]
+    assert cards and {json.loads(c.read_text())["training"]["init"] for c in cards} == {"constant"}
     assert main(["leaderboard", "verify", str(path), "--model", str(ZOO_LLC)]) == 0
 
 

@@ -32,7 +32,7 @@ def trained(victim, tmp_path_factory):
     return train_adversary(victim, ENV, budgets=(1.0, 2.0), timesteps=256, seed=3, out=out, n_envs=2,
                            init_candidates=3, init_episodes=1, init_max_steps=60, checkpoints=2,
                            ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, victim_name="zoo:test",
-                           select_episodes=1)
+                           select_episodes=1, init="constant")
 
 
 def _window_norms(deltas: np.ndarray, horizon: int, ps: float, pt: float) -> np.ndarray:
@@ -125,7 +125,7 @@ def test_seeded_training_reproduces(victim, trained, tmp_path):
     again = train_adversary(victim, ENV, budgets=(1.0, 2.0), timesteps=256, seed=3, out=tmp_path / "b", n_envs=2,
                             init_candidates=3, init_episodes=1, init_max_steps=60, checkpoints=2,
                             ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, victim_name="zoo:test",
-                            select_episodes=1)
+                            select_episodes=1, init="constant")
     a, b = (LearnedAttack(adversary=p, budget=1.0) for p in (trained, again))
     for (wa, ba), (wb, bb) in zip(a._layers, b._layers):
         assert np.array_equal(wa, wb) and np.array_equal(ba, bb)

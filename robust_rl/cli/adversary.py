@@ -30,9 +30,10 @@ def add_parser(sub) -> None:
     t.add_argument("--n-envs", type=positive_int, default=4, help="parallel AdversaryEnv copies (default 4)")
     t.add_argument("--init-candidates", type=int, default=16,
                    help="constant-δ candidates searched to initialise the policy mean (0: off; default 16)")
-    t.add_argument("--init", choices=("constant", "per-budget", "plan"), default="constant",
-                   help="start PPO from the best constant δ (default); per-budget: from the best constant at each "
-                        "budget of the grid, cloned into the budget-conditioned policy; plan: the constant plus "
+    t.add_argument("--init", choices=("constant", "per-budget", "plan"), default="per-budget",
+                   help="per-budget (default): start PPO from the best constant δ at each budget of the grid, "
+                        "cloned into the budget-conditioned policy; constant: from one best constant for every "
+                        "budget (the leaderboard's protocol 3); plan: the constant plus "
                         "behaviour cloning of the planning attack on training episodes (costs plan's episodes "
                         "first; measured no stronger on HalfCheetah and Walker2d)")
     t.add_argument("--distill-episodes", type=positive_int, default=2,

@@ -8,13 +8,18 @@ Defaults (chosen for ≤ 20 CPU-minutes per victim on one thread):
   starts at a strong constant δ (below), and exploration noise spends window budget (E‖u‖² = ‖u0‖² + dσ²),
   so with σ = 0.3, lr 3e-4, clip 0.2 the stochastic policy was measured getting weaker than its start
   (Hopper: victim return 582 -> 1484 over the first 20k steps, budget-conditioned over the grid);
-- **initialised at a constant δ**: before PPO, a seeded search over constant u (random directions with
-  ‖u‖_{p_s} = H^{-1/p_t}, i.e. constant δ = B·u that fits every window, plus ± each axis), scored by the
-  victim's return over the first ``init_max_steps`` (400) steps of ``init_episodes`` (2) training episodes
-  per candidate, at the grid's two largest budgets (two rounds: random, then perturbations of the best).
-  The actor's output bias is set to the best u and its output weights to zero, so PPO starts from the
-  universal-perturbation strategy and only has to improve on it (a learned adversary can represent a
-  constant δ; one that cannot beat it is undertrained).
+- **initialised at constant δ's** (``init``, default "per-budget"): before PPO, a seeded search over constant
+  u (random directions with ‖u‖_{p_s} = H^{-1/p_t}, i.e. constant δ = B·u that fits every window, plus ± each
+  axis), scored by the victim's return over the first ``init_max_steps`` (400) steps of ``init_episodes`` (2)
+  training episodes per candidate (two rounds: random, then perturbations of the best). It runs at the grid's
+  two largest budgets (``init="constant"``: the actor's output bias is set to the best u and its output
+  weights to zero), and with "per-budget" also at each budget of a conditioned grid, the policy then fitted to
+  play each budget's own u (``robust_rl.train.distill``: its first layer reads only the budget feature). So
+  PPO starts from the universal-perturbation strategy and only has to improve on it (a learned adversary can
+  represent a constant δ; one that cannot beat it is undertrained). Measured against the leaderboard entries
+  (20 seeds, 300k steps): "per-budget" beats MAS and LAS in every budget cell of the five zoo PPO agents,
+  "constant" misses BipedalWalker B = 0.5 and 1 and HalfCheetah B = 0.1 (results/adversaries/README.md).
+  The leaderboard's protocol 3 trains with "constant" (``protocol.ADVERSARY_INIT``).
 
 Selection (``select_episodes``, default 2): the saved adversary is the best of step 0, the checkpoints and
 the final policy, deterministic, on training episodes (``select_checkpoint``; the card's ``selection`` has
@@ -137,7 +142,7 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
                     init_episodes: int | None = None, init_max_steps: int | None = 400, checkpoints: int = 4,
                     command: str | None = None,
                     victim_name: str | None = None, ppo_kwargs: dict | None = None,
-                    policy_kwargs: dict | None = None, select_episodes: int = 2, init: str = "constant",
+                    policy_kwargs: dict | None = None, select_episodes: int = 2, init: str = "per-budget",
                     distill_episodes: int = 2, plan_options: dict | None = None,
                     distill_max_steps: int | None = None) -> Path:
     """Train a δ-adversary against ``victim`` (a Victim, or an agent spec for ``load_agent``) on ``env_id``.
@@ -208,7 +213,8 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     if init_mode == "per-budget" and init is not None and conditioned:
         from robust_rl.train.distill import behaviour_clone, collect_constant_demos
 
-        per = [constant_search(factory(0), d=d, horizon=horizon, spatial=spatial, temporal=temporal, budgets=(b,),
+        per = [constant_search(factory(0), d=d, horizon=1 if per_step else horizon, spatial=spatial,
+                               temporal=temporal, budgets=(b,),
                                candidates=init_candidates, seed=seed, episodes=init_episodes or 2,
                                max_steps=init_max_steps) for b in budgets]
         demos = collect_constant_demos(factory(0), budgets, [r["u"] for r in per], seed=seed,
