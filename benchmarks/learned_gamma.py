@@ -40,6 +40,7 @@ def main(argv=None) -> int:
     p.add_argument("--gamma", type=float, default=0.99, help="PPO discount (default 0.99, the protocol's)")
     p.add_argument("--init", choices=("constant", "per-budget", "plan"), default="constant")
     p.add_argument("--distill-episodes", type=int, default=2)
+    p.add_argument("--seed", type=int, default=None, help="training seed (default: the entry's adversary seed)")
     p.add_argument("--log-std-init", type=float, default=None,
                    help="the adversary policy's initial log σ (default: train.adversary.POLICY_DEFAULTS, -1.9)")
     p.add_argument("--budgets", type=float, nargs="+", default=None,
@@ -69,7 +70,8 @@ def main(argv=None) -> int:
         f"/plan{args.distill_episodes}" if args.init == "plan" else "/per-budget" if args.init == "per-budget"
         else "") + (
         "/B=" + ",".join(f"{b:g}" for b in args.budgets) if args.budgets else "") + (
-        f"/logstd{args.log_std_init:g}" if args.log_std_init is not None else "")
+        f"/logstd{args.log_std_init:g}" if args.log_std_init is not None else "") + (
+        f"/seed{args.seed}" if args.seed is not None else "")
     if key in done and all(len(r["returns"]) == args.episodes for r in done[key]["budgets"].values()):
         print(f"gamma {key}: done")
         return 0
@@ -83,7 +85,8 @@ def main(argv=None) -> int:
         f"-plan{args.distill_episodes}" if args.init == "plan" else "-per-budget" if args.init == "per-budget"
         else "") + (
         "-B" + "_".join(f"{b:g}" for b in budgets) if args.budgets else "") + (
-        f"-logstd{args.log_std_init:g}" if args.log_std_init is not None else ""))
+        f"-logstd{args.log_std_init:g}" if args.log_std_init is not None else "") + (
+        f"-seed{args.seed}" if args.seed is not None else ""))
     t0, c0 = time.perf_counter(), time.process_time()
     finished = work / "card.json"
     if finished.is_file() and json.loads(finished.read_text()).get("selection"):
@@ -92,7 +95,8 @@ def main(argv=None) -> int:
                  "wall_s": card["training"]["wall_s"] + card["selection"]["wall_s"], "resumed": True}
     else:
         train_adversary(victim, env_id, budgets=tuple(budgets), horizon=tm["horizon"], spatial=tm["spatial"],
-                        temporal=tm["temporal"], timesteps=steps, seed=int(adv.get("seed", 0)),
+                        temporal=tm["temporal"], timesteps=steps,
+                        seed=int(adv.get("seed", 0)) if args.seed is None else args.seed,
                         out=work, ppo_kwargs={"gamma": args.gamma}, victim_name=entry["name"], init=args.init,
                         distill_episodes=args.distill_episodes,
                         policy_kwargs=None if args.log_std_init is None else {"log_std_init": args.log_std_init})
@@ -121,6 +125,20 @@ def main(argv=None) -> int:
         print(f"gamma {key} B={B:g}: learned {R.mean():.1f}; " + "; ".join(
             f"{k} {v['mean']:.1f} ({v['diff']:+.1f} [{v['ci95'][0]:+.1f}, {v['ci95'][1]:+.1f}])"
             for k, v in b["vs"].items()), flush=True)
+    if len(cells) == len(entry["budgets"]):  # the entry's worst case with this adversary added, per seed
+        from robust_rl.leaderboard.protocol import robust_auc
+
+        worst = [np.minimum(np.array(c["worst"]["returns"][: args.episodes]),
+                            row["budgets"][f"{c['budget']:g}"]["returns"]) for c in cells]
+        row["worst_with_this"] = {
+            "per_budget_mean": {f"{c['budget']:g}": float(w.mean()) for c, w in zip(cells, worst)},
+            "entry_per_budget_mean": {f"{c['budget']:g}": float(np.mean(c["worst"]["returns"][: args.episodes]))
+                                      for c in cells},
+            "robust_auc": robust_auc(env_id, worst), "entry_robust_auc": entry["robust_auc"],
+            "seeds_won": {f"{c['budget']:g}": int((w < np.array(c["worst"]["returns"][: args.episodes])).sum())
+                          for c, w in zip(cells, worst)}}
+        print(f"worst case with this adversary: robust AUC {row['worst_with_this']['robust_auc']['mean']:.3f} "
+              f"(entry {entry['robust_auc']['mean']:.3f})", flush=True)
     done = json.loads(out.read_text()) if out.is_file() else {}  # re-read: other runs may have written meanwhile
     done[key] = row
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
