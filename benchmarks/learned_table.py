@@ -39,11 +39,31 @@ def table(path: str | Path, key: str) -> str:
     return "\n".join(lines)
 
 
+def steps_table(folders) -> str:
+    """Strength vs training steps from adversary folders' cards: the selection's score of every checkpoint
+    (the victim's mean return on its training seeds, 2 episodes per budget of the grid; lower = stronger)."""
+    cards = [(Path(f).name, json.loads((Path(f) / "card.json").read_text())) for f in folders]
+    marks = sorted({c["path"] for _, card in cards for c in card["checkpoints"]},
+                   key=lambda p: (not p.endswith("constant"), int(p.rsplit("_", 1)[1]) if "step_" in p else -1))
+    names = [m.split("/")[-1].replace("step_", "") for m in marks]
+    lines = ["| victim | " + " | ".join(names) + " | chosen |", "|---|" + "---:|" * len(names) + "---|"]
+    for name, card in cards:
+        scores = card["selection"]["victim_return_on_training_seeds"]
+        cells = [f"{scores[m]:.0f}" if m in scores else "" for m in marks]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {card['selection']['chosen'].split('/')[-1]} |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("files", nargs="+")
+    p.add_argument("files", nargs="*")
+    p.add_argument("--steps", nargs="+", default=None, metavar="FOLDER",
+                   help="instead: strength vs training steps from these adversary folders' cards")
     p.add_argument("--key", action="append", default=None, help="only these keys (default: every key with MAS)")
     args = p.parse_args(argv)
+    if args.steps:
+        print(steps_table(args.steps))
+        return 0
     for f in args.files:
         for key, row in json.loads(Path(f).read_text()).items():
             if (args.key and key not in args.key) or not all("mas" in c["vs"] for c in row["budgets"].values()):
