@@ -41,6 +41,7 @@ def main(argv=None) -> int:
     p.add_argument("--init", choices=("constant", "per-budget", "plan"), default="constant")
     p.add_argument("--distill-episodes", type=int, default=2)
     p.add_argument("--seed", type=int, default=None, help="training seed (default: the entry's adversary seed)")
+    p.add_argument("--critic-warmup", type=int, default=0, help="PPO updates that train the critic only")
     p.add_argument("--log-std-init", type=float, default=None,
                    help="the adversary policy's initial log σ (default: train.adversary.POLICY_DEFAULTS, -1.9)")
     p.add_argument("--budgets", type=float, nargs="+", default=None,
@@ -71,7 +72,8 @@ def main(argv=None) -> int:
         else "") + (
         "/B=" + ",".join(f"{b:g}" for b in args.budgets) if args.budgets else "") + (
         f"/logstd{args.log_std_init:g}" if args.log_std_init is not None else "") + (
-        f"/seed{args.seed}" if args.seed is not None else "")
+        f"/seed{args.seed}" if args.seed is not None else "") + (
+        f"/warmup{args.critic_warmup}" if args.critic_warmup else "")
     if key in done and all(len(r["returns"]) == args.episodes for r in done[key]["budgets"].values()):
         print(f"gamma {key}: done")
         return 0
@@ -86,7 +88,8 @@ def main(argv=None) -> int:
         else "") + (
         "-B" + "_".join(f"{b:g}" for b in budgets) if args.budgets else "") + (
         f"-logstd{args.log_std_init:g}" if args.log_std_init is not None else "") + (
-        f"-seed{args.seed}" if args.seed is not None else ""))
+        f"-seed{args.seed}" if args.seed is not None else "") + (
+        f"-warmup{args.critic_warmup}" if args.critic_warmup else ""))
     t0, c0 = time.perf_counter(), time.process_time()
     finished = work / "card.json"
     if finished.is_file() and json.loads(finished.read_text()).get("selection"):
@@ -98,7 +101,7 @@ def main(argv=None) -> int:
                         temporal=tm["temporal"], timesteps=steps,
                         seed=int(adv.get("seed", 0)) if args.seed is None else args.seed,
                         out=work, ppo_kwargs={"gamma": args.gamma}, victim_name=entry["name"], init=args.init,
-                        distill_episodes=args.distill_episodes,
+                        distill_episodes=args.distill_episodes, critic_warmup=args.critic_warmup,
                         policy_kwargs=None if args.log_std_init is None else {"log_std_init": args.log_std_init})
         train = {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
     card = json.loads((work / "card.json").read_text())

@@ -251,3 +251,23 @@ def test_adversary_train_cli_bad_options_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3 and "--budget" in err[0] and "--spatial" in err[1] and "--temporal" in err[2]
     assert not (tmp_path / "a").exists()
+
+
+def test_critic_warmup_freezes_the_actor_for_its_updates(victim, tmp_path):
+    """critic_warmup=k: the first k PPO updates leave the actor (and its σ) at the start; later ones move it."""
+    from stable_baselines3 import PPO
+
+    from robust_rl.train.adversary import train_adversary
+
+    kw = dict(budgets=(1.0, 2.0), timesteps=128, seed=3, n_envs=1, init_candidates=3, init_episodes=1,
+              init_max_steps=30, checkpoints=1, ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 2},
+              select_episodes=0, init="constant")
+    frozen = train_adversary(victim, ENV, out=tmp_path / "frozen", critic_warmup=2, **kw)  # both updates
+    moved = train_adversary(victim, ENV, out=tmp_path / "moved", critic_warmup=1, **kw)  # the second moves
+    u0 = json.loads((frozen / "card.json").read_text())["training"]["init_search"]["u"]
+    assert json.loads((frozen / "card.json").read_text())["training"]["critic_warmup"] == 2
+    a, b = (PPO.load(p / "adversary.zip", device="cpu").policy for p in (frozen, moved))
+    assert torch.count_nonzero(a.action_net.weight) == 0
+    np.testing.assert_array_equal(a.action_net.bias.detach().numpy(), np.float32(u0))
+    np.testing.assert_array_equal(a.log_std.detach().numpy(), np.float32(-1.9))
+    assert torch.count_nonzero(b.action_net.weight) > 0  # after the warm-up the actor learns

@@ -144,7 +144,7 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
                     victim_name: str | None = None, ppo_kwargs: dict | None = None,
                     policy_kwargs: dict | None = None, select_episodes: int = 2, init: str = "per-budget",
                     distill_episodes: int = 2, plan_options: dict | None = None,
-                    distill_max_steps: int | None = None) -> Path:
+                    distill_max_steps: int | None = None, critic_warmup: int = 0) -> Path:
     """Train a δ-adversary against ``victim`` (a Victim, or an agent spec for ``load_agent``) on ``env_id``.
 
     budgets: the window budget B, or several (budget-conditioned: one adversary for the whole grid).
@@ -152,6 +152,8 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     constant u searched at each budget of the grid, cloned into the policy as a function of the budget feature;
     ``robust_rl.train.distill.collect_constant_demos``) or "plan" (the constant start, then behaviour cloning of
     ``PlanAttack`` on ``distill_episodes`` training episodes per budget; windowed threat models only).
+    critic_warmup: the first this many PPO updates train the value function only (the actor is frozen at its
+    start), so that the policy's first steps follow advantages of a critic that knows the start's values.
     Returns ``out`` holding adversary.zip, obs_norm.npz, card.json and checkpoints/step_<N>/ folders."""
     import torch
     from stable_baselines3 import PPO
@@ -255,13 +257,21 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
                      "episode_seed_streams": [seed * 1000 + i for i in range(n_envs)],
                      "episode_seeds": "training_seeds(stream, n): values in [2^31, 2^32), disjoint from "
                                       "evaluation seeds (< 2^31 - 1)", "init_search": init, "torch_threads": 1,
-                     "init": init_mode, "distill": distill},
+                     "init": init_mode, "distill": distill, "critic_warmup": int(critic_warmup)},
         "tensorboard": {"dir": "tb", "keys": TENSORBOARD_KEYS},
         "curve": [], "checkpoints": [], "command": command,
     }
     marks = sorted({int(round(timesteps * k / checkpoints)) for k in range(1, checkpoints)}) if checkpoints > 1 else []
 
+    actor = [*model.policy.mlp_extractor.policy_net.parameters(), *model.policy.action_net.parameters(),
+             model.policy.log_std]
+    rollouts = [0]
+
     class Curve(BaseCallback):
+        def _on_training_start(self) -> None:
+            for param in actor:  # the critic learns the start's values first (critic_warmup updates)
+                param.requires_grad_(critic_warmup <= 0)
+
         def _on_step(self) -> bool:
             if marks and self.num_timesteps >= marks[0]:
                 step = marks.pop(0)
@@ -272,6 +282,9 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
             return True
 
         def _on_rollout_end(self) -> None:
+            rollouts[0] += 1  # the PPO update that follows is number rollouts[0]
+            for param in actor:
+                param.requires_grad_(rollouts[0] > critic_warmup)
             buf = self.model.ep_info_buffer
             if buf:
                 ret = -float(np.mean([e["r"] for e in buf]))
