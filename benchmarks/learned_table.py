@@ -36,6 +36,12 @@ def table(path: str | Path, key: str) -> str:
         v = cell["vs"]
         lines.append(f"| {b} | {cell['mean']:.0f} | {v['learned']['mean']:.0f} | {v['mas']['mean']:.0f} | "
                      f"{v['las']['mean']:.0f} | {v['plan']['mean']:.0f} | {_diff(v['mas'])} | {_diff(v['las'])} |")
+    w = row.get("worst_with_this")
+    if w:
+        cells = ", ".join(f"B = {b}: {w['entry_per_budget_mean'][b]:.0f} → {m:.0f} ({w['seeds_won'][b]} seeds)"
+                          for b, m in w["per_budget_mean"].items())
+        lines += ["", f"The entry's per-seed worst case with this adversary added: {cells}; robust AUC "
+                      f"{w['entry_robust_auc']['mean']:.3f} → {w['robust_auc']['mean']:.3f}."]
     return "\n".join(lines)
 
 
