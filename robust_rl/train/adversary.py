@@ -18,7 +18,7 @@ Defaults (chosen for ≤ 20 CPU-minutes per victim on one thread):
   PPO starts from the universal-perturbation strategy and only has to improve on it (a learned adversary can
   represent a constant δ; one that cannot beat it is undertrained). Measured against the leaderboard entries
   (20 seeds, 300k steps, training seed 1): "per-budget" beats MAS and LAS in every budget cell of the five zoo
-  PPO agents, "constant" misses BipedalWalker B = 0.5 and 1 and HalfCheetah B = 0.1; with training seed 2
+  PPO agents, "constant" misses BipedalWalker B = 0.5 and 1 and HalfCheetah and Walker2d B = 0.1; with seed 2
   "per-budget" misses HalfCheetah B = 0.1 and 0.25 and BipedalWalker B = 0.5, cells where only plan hurts
   the agent (results/adversaries/README.md).
   The leaderboard's protocol 3 trains with "constant" (``protocol.ADVERSARY_INIT``).
