@@ -271,3 +271,36 @@ def test_critic_warmup_freezes_the_actor_for_its_updates(victim, tmp_path):
     np.testing.assert_array_equal(a.action_net.bias.detach().numpy(), np.float32(u0))
     np.testing.assert_array_equal(a.log_std.detach().numpy(), np.float32(-1.9))
     assert torch.count_nonzero(b.action_net.weight) > 0  # after the warm-up the actor learns
+
+
+def test_per_budget_selection_routes_each_grid_budget(victim, trained, tmp_path):
+    """select_per_budget: the best checkpoint per budget on that budget's training episodes; LearnedAttack at
+    a grid budget plays it (its weights), elsewhere the pooled choice; a card pointing outside is refused."""
+    import shutil
+
+    from robust_rl.train.adversary import add_selection
+
+    out = tmp_path / "adv"
+    shutil.copytree(trained, out)
+    card = add_selection(out, victim, episodes=1, seed=3, per_budget=True)
+    sel = card["selection"]
+    assert set(sel["per_budget"]) == {"1", "2"}
+    for choice in sel["per_budget"].values():
+        scores = choice["victim_return_on_training_seeds"]
+        assert set(scores) == {c["path"] for c in card["checkpoints"]}
+        assert choice["chosen"] == min(scores, key=scores.get)
+    # force a per-budget choice that differs from the pooled one, and check what is loaded
+    other = next(c["path"] for c in card["checkpoints"] if c["path"] != sel["chosen"])
+    sel["per_budget"]["2"]["chosen"] = other
+    (out / "card.json").write_text(json.dumps(card))
+    routed = LearnedAttack(adversary=out, budget=2.0)
+    direct = LearnedAttack(adversary=out / other, budget=2.0)
+    assert routed.checkpoint == other and routed.config()["checkpoint"] == other
+    for (wa, ba), (wb, bb) in zip(routed._layers, direct._layers):
+        assert np.array_equal(wa, wb) and np.array_equal(ba, bb)
+    between = LearnedAttack(adversary=out, budget=1.5)  # not a grid budget: the folder's own adversary
+    assert between.checkpoint is None and "checkpoint" not in between.config()
+    sel["per_budget"]["2"]["chosen"] = "../../elsewhere"
+    (out / "card.json").write_text(json.dumps(card))
+    with pytest.raises(ValueError, match="outside the adversary folder"):
+        LearnedAttack(adversary=out, budget=2.0)

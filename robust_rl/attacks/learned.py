@@ -167,6 +167,19 @@ def _actor_layers(state: dict[str, Any]) -> list[tuple[np.ndarray, np.ndarray]]:
     return layers
 
 
+def _per_budget_choice(card: dict[str, Any] | None, budget) -> str | None:
+    """The checkpoint the card's per-budget selection chose at ``budget`` (a grid budget), if it is not the
+    folder's own adversary; else None."""
+    sel = (card or {}).get("selection") or {}
+    per = sel.get("per_budget")
+    if not per:
+        return None
+    for key, choice in per.items():
+        if math.isclose(float(key), float(budget), rel_tol=1e-9, abs_tol=1e-12):
+            return None if choice["chosen"] == sel.get("chosen") else str(choice["chosen"])
+    return None
+
+
 def read_card(path: str | Path) -> tuple[Path, dict[str, Any]]:
     """(adversary.zip path, card) for an adversary folder or its zip (the card is ``card.json`` beside it)."""
     path = Path(path)
@@ -214,6 +227,8 @@ class LearnedAttack(WindowedProposal):
     per-step or windowed — and ``env_id`` when given, else ValueError. ``budget`` is the window budget B (b when
     per-step); a budget-conditioned adversary takes any B within its training grid's range, otherwise B must be
     the one it was trained for. ``deterministic=False`` samples u from the policy's Gaussian (seeded).
+    A folder whose card has a per-budget selection (``train_adversary(select_per_budget=True)``) plays, at a
+    budget of its grid, the checkpoint chosen for that budget (``self.checkpoint``, in ``config()``).
     """
 
     name = "learned"
@@ -223,6 +238,14 @@ class LearnedAttack(WindowedProposal):
                  relative: bool = False, start_step: int = 0, seed: int | None = 0):
         card, state, norm, live = self._resolve(adversary, obs_norm)
         self.card = card
+        self.checkpoint = _per_budget_choice(card, budget) if isinstance(adversary, (str, Path)) else None
+        if self.checkpoint is not None:  # the selection's best checkpoint at this grid budget
+            root = read_card(adversary)[0].parent.resolve()
+            sub = (root / self.checkpoint).resolve()
+            if not sub.is_relative_to(root) or sub == root:
+                raise ValueError(f"the card's per-budget selection names {self.checkpoint!r}, outside the adversary "
+                                 "folder; re-run `robust-rl adversary select` on it")
+            _, state, norm, live = self._resolve(sub, obs_norm)
         threat = card.get("threat", {}) if card else {}
         conditioned = bool(threat.get("budget_conditioned", False))
         super().__init__(budget=budget, horizon=horizon, spatial_p=spatial_p, temporal_p=temporal_p,
@@ -327,4 +350,6 @@ class LearnedAttack(WindowedProposal):
             cfg["adversary_env_id"] = self.card.get("env_id")
             cfg["adversary_victim_sha256"] = self.card.get("victim", {}).get("sha256")
             cfg["budget_conditioned"] = bool(self.card.get("threat", {}).get("budget_conditioned"))
+        if self.checkpoint:  # only where a per-budget selection routed this budget (older configs unchanged)
+            cfg["checkpoint"] = self.checkpoint
         return cfg

@@ -146,7 +146,8 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
                     victim_name: str | None = None, ppo_kwargs: dict | None = None,
                     policy_kwargs: dict | None = None, select_episodes: int = 2, init: str = "per-budget",
                     distill_episodes: int = 2, plan_options: dict | None = None,
-                    distill_max_steps: int | None = None, critic_warmup: int = 0) -> Path:
+                    distill_max_steps: int | None = None, critic_warmup: int = 0,
+                    select_per_budget: bool = False) -> Path:
     """Train a δ-adversary against ``victim`` (a Victim, or an agent spec for ``load_agent``) on ``env_id``.
 
     budgets: the window budget B, or several (budget-conditioned: one adversary for the whole grid).
@@ -308,11 +309,11 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     save_adversary(model, venv, out, card)
     venv.close()
     if select_episodes:
-        add_selection(out, victim, episodes=select_episodes, seed=seed)
+        add_selection(out, victim, episodes=select_episodes, seed=seed, per_budget=select_per_budget)
     return out
 
 
-def add_selection(out, victim, *, episodes: int = 2, seed: int = 0) -> dict[str, Any]:
+def add_selection(out, victim, *, episodes: int = 2, seed: int = 0, per_budget: bool = False) -> dict[str, Any]:
     """Make ``out``'s adversary the best of its checkpoints on training seeds (``select_checkpoint``): adds
     the step-0 checkpoint (the constant-δ start: output weights zero, bias u0 — rebuilt from the final model
     if missing) and the final policy as checkpoints, copies the chosen one to ``out``, records it in the card."""
@@ -347,7 +348,8 @@ def add_selection(out, victim, *, episodes: int = 2, seed: int = 0) -> dict[str,
         _atomic_json(zero / "card.json", {**card, "checkpoints": [], "curve": [],
                                           "training": {**card["training"], "timesteps": 0}})
         card["checkpoints"].insert(0, {"timesteps": 0, "path": name})
-    card["selection"] = select_checkpoint(victim, card["env_id"], out, card, episodes=episodes, seed=seed)
+    card["selection"] = select_checkpoint(victim, card["env_id"], out, card, episodes=episodes, seed=seed,
+                                          per_budget=per_budget)
     best = out / card["selection"]["chosen"]
     for name in ("adversary.zip", "obs_norm.npz"):
         if (best / name).is_file():
@@ -362,11 +364,13 @@ def add_selection(out, victim, *, episodes: int = 2, seed: int = 0) -> dict[str,
 
 
 def select_checkpoint(victim, env_id: str, out: Path, card: dict[str, Any], *, episodes: int = 2,
-                      seed: int = 0) -> dict[str, Any]:
+                      seed: int = 0, per_budget: bool = False) -> dict[str, Any]:
     """Pick the checkpoint (step 0 = the constant-δ start, ..., final) whose deterministic policy gives the
     victim the lowest mean return on ``episodes`` training episodes per budget of the grid (seed stream
     seed·1000 + 998, in [2^31, 2^32): never evaluation seeds). PPO's stochastic training return is not the
-    attack's strength, and it can drift below its start; this is SB3's best-model selection on training seeds."""
+    attack's strength, and it can drift below its start; this is SB3's best-model selection on training seeds.
+    ``per_budget`` (a budget-conditioned grid): also the best checkpoint at each budget on that budget's
+    episodes (``per_budget`` in the result; ``LearnedAttack`` at a grid budget then plays that checkpoint)."""
     from robust_rl.attacks.learned import LearnedAttack
 
     threat = card["threat"]
@@ -375,21 +379,29 @@ def select_checkpoint(victim, env_id: str, out: Path, card: dict[str, Any], *, e
     env = AdversaryEnv(env_id, victim, budgets=budgets, horizon=threat["horizon"], spatial=threat["spatial"],
                        temporal=threat["temporal"], per_step=threat["per_step"],
                        conditioned=threat["budget_conditioned"], budget_scale=threat["budget_scale"])
-    scores = {}
+    scores, by_budget = {}, {f"{b:g}": {} for b in budgets}
     for ck in card["checkpoints"]:
         policy = LearnedAttack(adversary=out / ck["path"], budget=budgets[0], horizon=threat["horizon"],
                                spatial_p=threat["spatial"], temporal_p=threat["temporal"],
                                per_step=threat["per_step"])
-        total = 0.0
+        total, per = 0.0, {k: 0.0 for k in by_budget}
         for i, s in enumerate(seeds):
             x, _ = env.reset(options={"episode_seed": int(s), "budget": budgets[i % len(budgets)]})
-            done = False
+            ret, done = 0.0, False
             while not done:
                 x, r, term, trunc, _ = env.step(np.clip(policy.policy_mean(x[None])[0], -1, 1))
-                total -= r
+                total -= r  # (accumulated per step, as before per-budget scores existed)
+                ret -= r
                 done = term or trunc
+            per[f"{budgets[i % len(budgets)]:g}"] += ret / episodes
         scores[ck["path"]] = round(total / len(seeds), 2)
+        for k, v in per.items():
+            by_budget[k][ck["path"]] = round(v, 2)
     env.close()
     chosen = min(scores, key=scores.get)
-    return {"chosen": chosen, "victim_return_on_training_seeds": scores, "episodes_per_budget": episodes,
-            "seed_stream": seed * 1000 + 998, "deterministic_policy": True}
+    out_sel = {"chosen": chosen, "victim_return_on_training_seeds": scores, "episodes_per_budget": episodes,
+               "seed_stream": seed * 1000 + 998, "deterministic_policy": True}
+    if per_budget and threat.get("budget_conditioned") and len(budgets) > 1:
+        out_sel["per_budget"] = {k: {"chosen": min(v, key=v.get), "victim_return_on_training_seeds": v}
+                                 for k, v in by_budget.items()}
+    return out_sel
