@@ -42,6 +42,9 @@ def main(argv=None) -> int:
     p.add_argument("--distill-episodes", type=int, default=2)
     p.add_argument("--seed", type=int, default=None, help="training seed (default: the entry's adversary seed)")
     p.add_argument("--critic-warmup", type=int, default=0, help="PPO updates that train the critic only")
+    p.add_argument("--select-per-budget", type=int, default=0, metavar="EPISODES",
+                   help="then re-select the checkpoints per budget on this many training episodes per budget "
+                        "(a copy of the run folder; train.adversary.add_selection(per_budget=True))")
     p.add_argument("--log-std-init", type=float, default=None,
                    help="the adversary policy's initial log σ (default: train.adversary.POLICY_DEFAULTS, -1.9)")
     p.add_argument("--budgets", type=float, nargs="+", default=None,
@@ -73,7 +76,8 @@ def main(argv=None) -> int:
         "/B=" + ",".join(f"{b:g}" for b in args.budgets) if args.budgets else "") + (
         f"/logstd{args.log_std_init:g}" if args.log_std_init is not None else "") + (
         f"/seed{args.seed}" if args.seed is not None else "") + (
-        f"/warmup{args.critic_warmup}" if args.critic_warmup else "")
+        f"/warmup{args.critic_warmup}" if args.critic_warmup else "") + (
+        f"/spb{args.select_per_budget}" if args.select_per_budget else "")
     if key in done and all(len(r["returns"]) == args.episodes for r in done[key]["budgets"].values()):
         print(f"gamma {key}: done")
         return 0
@@ -104,8 +108,25 @@ def main(argv=None) -> int:
                         distill_episodes=args.distill_episodes, critic_warmup=args.critic_warmup,
                         policy_kwargs=None if args.log_std_init is None else {"log_std_init": args.log_std_init})
         train = {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
+    if args.select_per_budget:  # a copy of the trained folder, re-selected per budget
+        import shutil
+
+        from robust_rl.train.adversary import add_selection
+
+        spb = work.with_name(f"{work.name}-spb{args.select_per_budget}")
+        if not (spb / "card.json").is_file() or "per_budget" not in json.loads(
+                (spb / "card.json").read_text()).get("selection", {}):
+            shutil.rmtree(spb, ignore_errors=True)
+            shutil.copytree(work, spb)
+            c1 = time.process_time()
+            add_selection(spb, victim, episodes=args.select_per_budget, per_budget=True,
+                          seed=int(adv.get("seed", 0)) if args.seed is None else args.seed)
+            train["reselect_cpu_s"] = time.process_time() - c1
+        work = spb
     card = json.loads((work / "card.json").read_text())
     train["selection"] = card.get("selection", {}).get("chosen")
+    if "per_budget" in card.get("selection", {}):
+        train["per_budget_selection"] = {k: v["chosen"] for k, v in card["selection"]["per_budget"].items()}
     if card["training"].get("distill"):
         train["distill"] = card["training"]["distill"]
     row = {"gamma": args.gamma, "timesteps": steps, "init": args.init, "train": train, "budgets": {}}
