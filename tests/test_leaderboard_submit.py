@@ -135,6 +135,8 @@ def test_quick_submit_then_verify_reproduces(tmp_path: Path) -> None:
     # protocol 3's adversary starts from one constant δ, whatever train_adversary's default is now
     cards = [c for c in (tmp_path / "w").rglob("card.json") if "checkpoints" not in c.parts]
     assert cards and {json.loads(c.read_text())["training"]["init"] for c in cards} == {"constant"}
+    sel = json.loads(cards[0].read_text())["selection"]  # and its pooled selection on 2 episodes per budget
+    assert "per_budget" not in sel and sel["episodes_per_budget"] == 2
     assert main(["leaderboard", "verify", str(path), "--model", str(ZOO_LLC)]) == 0
 
 

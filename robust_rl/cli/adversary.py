@@ -47,7 +47,9 @@ def add_parser(sub) -> None:
     s.add_argument("--victim", required=True, help="the frozen agent the adversary was trained against")
     s.add_argument("--algo", default=None)
     s.add_argument("--out", required=True, help="the adversary folder")
-    s.add_argument("--episodes", type=positive_int, default=2, help="training episodes per budget (default 2)")
+    s.add_argument("--episodes", type=positive_int, default=4, help="training episodes per budget (default 4)")
+    s.add_argument("--pooled", action="store_true",
+                   help="one checkpoint for the whole grid (the protocol's selection) instead of the best per budget")
     s.add_argument("--seed", type=int, default=0, help="the training seed")
     s.set_defaults(func=run_select)
 
@@ -58,7 +60,8 @@ def run_select(args) -> int:
     from robust_rl.train.adversary import add_selection
 
     read_card(args.out)
-    card = add_selection(args.out, load_agent(args.victim, args.algo), episodes=args.episodes, seed=args.seed)
+    card = add_selection(args.out, load_agent(args.victim, args.algo), episodes=args.episodes, seed=args.seed,
+                         per_budget=not args.pooled)
     sel = card["selection"]
     print(f"chose {sel['chosen']} (victim return on training seeds: {sel['victim_return_on_training_seeds']})")
     return 0

@@ -37,7 +37,8 @@ from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.leaderboard.normalise import normalise
 
 __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISODES", "SEED", "N_BOOT",
-           "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "ADVERSARY_INIT", "QUICK_ADVERSARY_TIMESTEPS", "EFFORT_EPISODES",
+           "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "ADVERSARY_INIT", "ADVERSARY_SELECT_EPISODES",
+           "QUICK_ADVERSARY_TIMESTEPS", "EFFORT_EPISODES",
            "EFFORT_FACTOR",
            "effort_budget", "track_name", "protocol_seeds",
            "summary", "robust_auc", "assemble_entry"]
@@ -57,6 +58,7 @@ N_BOOT = 2000
 DEFAULT_THREAT = "action-l2l2-h5"
 ADVERSARY_TIMESTEPS = 50_000
 ADVERSARY_INIT = "constant"  # train_adversary's start in protocol 3 (its default is "per-budget" since then)
+ADVERSARY_SELECT_EPISODES = 2  # its pooled selection's episodes per budget (the default is 4, per budget, since)
 QUICK_ADVERSARY_TIMESTEPS = 2_000
 EFFORT_EPISODES = 5
 EFFORT_FACTOR = 2

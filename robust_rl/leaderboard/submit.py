@@ -60,7 +60,8 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
         out = train_adversary(victim, cell["env_id"], budgets=cell["budgets"], horizon=cell["horizon"],
                               spatial=cell["spatial"], temporal=cell["temporal"], timesteps=cell["timesteps"],
                               seed=cell["seed"], out=cell["adversary"], victim_sha256=victim.model_sha256,
-                              victim_name=cell["name"], init=P.ADVERSARY_INIT)
+                              victim_name=cell["name"], init=P.ADVERSARY_INIT,
+                              select_episodes=P.ADVERSARY_SELECT_EPISODES, select_per_budget=False)
         return {"adversary": str(out), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
     if cell["kind"] == "clean":
         from robust_rl.eval.evaluate import evaluate

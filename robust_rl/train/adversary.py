@@ -23,9 +23,13 @@ Defaults (chosen for ≤ 20 CPU-minutes per victim on one thread):
   the agent (results/adversaries/README.md).
   The leaderboard's protocol 3 trains with "constant" (``protocol.ADVERSARY_INIT``).
 
-Selection (``select_episodes``, default 2): the saved adversary is the best of step 0, the checkpoints and
-the final policy, deterministic, on training episodes (``select_checkpoint``; the card's ``selection`` has
-every candidate's score). The card's curve is PPO's *stochastic* training return over the budget mixture
+Selection (``select_episodes`` per budget, default 4): the saved adversary is the best of step 0, the
+checkpoints and the final policy, deterministic, on training episodes (``select_checkpoint``; the card's
+``selection`` has every candidate's score), and with ``select_per_budget`` (default) also the best at each
+budget of the grid, which ``LearnedAttack`` plays at that budget. Per-budget selection, measured: HalfCheetah
+seed 2 from 2 to 3 of 4 cells beating MAS and LAS (B = 0.1 no longer significantly weaker than MAS), the
+hardened Walker2d at B = 0.5 from 4598 to 2659 (results/adversaries/README.md).
+The card's curve is PPO's *stochastic* training return over the budget mixture
 (early rows are biased toward short episodes, the only ones finished by then): not the attack's strength.
 
 Seeds: PPO ``seed``; training episodes from ``training_seeds`` streams seed·1000 + i (env i) and the init
@@ -144,10 +148,10 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
                     init_episodes: int | None = None, init_max_steps: int | None = 400, checkpoints: int = 4,
                     command: str | None = None,
                     victim_name: str | None = None, ppo_kwargs: dict | None = None,
-                    policy_kwargs: dict | None = None, select_episodes: int = 2, init: str = "per-budget",
+                    policy_kwargs: dict | None = None, select_episodes: int = 4, init: str = "per-budget",
                     distill_episodes: int = 2, plan_options: dict | None = None,
                     distill_max_steps: int | None = None, critic_warmup: int = 0,
-                    select_per_budget: bool = False) -> Path:
+                    select_per_budget: bool = True) -> Path:
     """Train a δ-adversary against ``victim`` (a Victim, or an agent spec for ``load_agent``) on ``env_id``.
 
     budgets: the window budget B, or several (budget-conditioned: one adversary for the whole grid).
@@ -155,6 +159,8 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     constant u searched at each budget of the grid, cloned into the policy as a function of the budget feature;
     ``robust_rl.train.distill.collect_constant_demos``) or "plan" (the constant start, then behaviour cloning of
     ``PlanAttack`` on ``distill_episodes`` training episodes per budget; windowed threat models only).
+    select_episodes / select_per_budget: the selection's training episodes per budget, and whether it picks
+    the best checkpoint at each budget of a conditioned grid (``LearnedAttack`` then plays that one there).
     critic_warmup: the first this many PPO updates train the value function only (the actor is frozen at its
     start), so that the policy's first steps follow advantages of a critic that knows the start's values.
     Returns ``out`` holding adversary.zip, obs_norm.npz, card.json and checkpoints/step_<N>/ folders."""
