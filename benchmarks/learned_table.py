@@ -52,11 +52,15 @@ def steps_table(folders) -> str:
     marks = sorted({c["path"] for _, card in cards for c in card["checkpoints"]},
                    key=lambda p: (not p.endswith("constant"), int(p.rsplit("_", 1)[1]) if "step_" in p else -1))
     names = [m.split("/")[-1].replace("step_", "") for m in marks]
-    lines = ["| victim | " + " | ".join(names) + " | chosen |", "|---|" + "---:|" * len(names) + "---|"]
+    lines = ["| victim | " + " | ".join(names) + " | chosen | chosen per budget |",
+             "|---|" + "---:|" * len(names) + "---|---|"]
     for name, card in cards:
         scores = card["selection"]["victim_return_on_training_seeds"]
         cells = [f"{scores[m]:.0f}" if m in scores else "" for m in marks]
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {card['selection']['chosen'].split('/')[-1]} |")
+        per = card["selection"].get("per_budget") or {}
+        routed = ", ".join(f"{b}: {v['chosen'].split('/')[-1]}" for b, v in per.items())
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {card['selection']['chosen'].split('/')[-1]} | "
+                     f"{routed} |")
     return "\n".join(lines)
 
 
