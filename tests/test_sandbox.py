@@ -68,7 +68,8 @@ def test_a_stopped_child_takes_what_it_started_with_it(tmp_path):
     import time
 
     pid_file = tmp_path / "pid"
-    stopped("wall", targets.leave_grandchild, str(pid_file), wall_s=3)
+    # 8 s: under load the child (an interpreter importing torch) may need more than 3 s to record the pid
+    stopped("wall", targets.leave_grandchild, str(pid_file), wall_s=8)
     pid = int(pid_file.read_text())
     for _ in range(300):  # killed with the child's process group; gone or a zombie awaiting its reaper
         status = Path(f"/proc/{pid}/status")
