@@ -64,6 +64,9 @@ def run_select(args) -> int:
                          per_budget=not args.pooled)
     sel = card["selection"]
     print(f"chose {sel['chosen']} (victim return on training seeds: {sel['victim_return_on_training_seeds']})")
+    if sel.get("per_budget"):
+        print("per budget: " + ", ".join(f"B={b}: {v['chosen']} ({v['victim_return_on_training_seeds'][v['chosen']]:g})"
+                                        for b, v in sel["per_budget"].items()))
     return 0
 
 
