@@ -1,4 +1,5 @@
-"""Cloned starts for the learned adversary: per-budget constants, and the planning attack's own choices.
+"""Starts for the learned adversary: the constant-δ search, per-budget constants, and the planning attack's
+own choices (``constant_search`` is also importable from ``robust_rl.train.adversary``, where it was).
 
 ``init="per-budget"`` (``train_adversary``): the default start is one constant u, searched at the grid's two
 largest budgets, for every budget. Where the best constant direction changes with the budget (zoo PPO
@@ -44,6 +45,7 @@ import numpy as np
 
 from robust_rl.attacks.base import apply
 from robust_rl.attacks.learned import WindowedProposal
+from robust_rl.attacks.projections import norm_order
 from robust_rl.train.adversary_env import training_seeds
 
 DEMO_STREAM = 997  # seed·1000 + 997: the demonstrations' episode seeds (998 selection, 999 constant search)
@@ -60,6 +62,45 @@ class _Replayed(WindowedProposal):
 
     def _perturb(self, victim, obs, actions, rows, sims):  # observe() already opened the windows
         return (self.budget * self.scale) * np.clip(self._u, -1.0, 1.0)
+
+
+def constant_search(make_env, *, d: int, horizon: int, spatial, temporal, budgets, episodes: int, candidates: int,
+                    seed: int, max_steps: int | None = None) -> dict[str, Any]:
+    """Best constant u (lowest mean victim return) over seeded candidates; every candidate runs the same
+    training episodes (common random numbers), one per budget in turn."""
+    from robust_rl.attacks.sampling import uniform_sphere
+
+    rng = np.random.default_rng([int(seed), 0xC057])
+    radius = horizon ** (-1.0 / norm_order(temporal))
+    seeds = training_seeds(seed * 1000 + 999, episodes)
+    env = make_env()
+
+    def score(u):
+        total = 0.0
+        for i, s in enumerate(seeds):
+            env.reset(options={"episode_seed": int(s), "budget": budgets[i % len(budgets)]})
+            ret, steps, done = 0.0, 0, False
+            while not done and (max_steps is None or steps < max_steps):
+                _o, r, term, trunc, _ = env.step(u)
+                ret, steps, done = ret - r, steps + 1, term or trunc
+            total += ret
+        return total / len(seeds)
+
+    axes = np.concatenate([np.eye(d), -np.eye(d)]) * radius
+    first = np.concatenate([axes, radius * uniform_sphere(max(candidates - 2 * d, 0), d, spatial, rng)])
+    first = np.clip(first, -1, 1)
+    scores = [score(u) for u in first]
+    best = first[int(np.argmin(scores))]
+    second = best + 0.3 * radius * rng.standard_normal((max(candidates // 2, 1), d))
+    norms = np.linalg.norm(second, ord=norm_order(spatial), axis=-1, keepdims=True)
+    second = np.clip(second / np.maximum(norms, 1e-12) * radius, -1, 1)
+    scores2 = [score(u) for u in second]
+    allu, alls = np.concatenate([first, second]), np.array(scores + scores2)
+    env.close()
+    k = int(np.argmin(alls))
+    return {"u": allu[k].tolist(), "victim_return": float(alls[k]), "candidates": int(len(alls)),
+            "episodes": int(episodes), "seed_stream": seed * 1000 + 999, "worst_candidate_return": float(alls.max()),
+            "nominal_direction_radius": float(radius)}
 
 
 def collect_plan_demos(victim, env_id: str, *, budgets, horizon: int = 5, spatial="l2", temporal="l2",
