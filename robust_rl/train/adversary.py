@@ -82,6 +82,17 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def _clone_into(model, venv, demos: dict[str, Any], seed: int, **kw) -> dict[str, Any]:
+    """Fit ``model``'s actor to the demonstrations (``distill.behaviour_clone``) and start ``venv``'s observation
+    statistics from theirs; returns the card's record of it."""
+    from robust_rl.train.distill import behaviour_clone
+
+    bc = behaviour_clone(model, demos["X"], demos["U"], seed=seed, clip_obs=venv.clip_obs, epsilon=venv.epsilon,
+                         **kw)
+    venv.obs_rms.mean, venv.obs_rms.var, venv.obs_rms.count = bc.pop("obs_mean"), bc.pop("obs_var"), bc["count"]
+    return {"demos": demos["stats"], "behaviour_cloning": bc}
+
+
 def _atomic_json(path: Path, data: dict) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(data, indent=1))
@@ -184,7 +195,7 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
             model.policy.action_net.bias.copy_(torch.as_tensor(init["u"], dtype=torch.float32))
     distill = None
     if init_mode == "per-budget" and init is not None and conditioned:
-        from robust_rl.train.distill import behaviour_clone, collect_constant_demos
+        from robust_rl.train.distill import collect_constant_demos
 
         per = [constant_search(factory(0), d=d, horizon=1 if per_step else horizon, spatial=spatial,
                                temporal=temporal, budgets=(b,),
@@ -192,22 +203,16 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
                                max_steps=init_max_steps) for b in budgets]
         demos = collect_constant_demos(factory(0), budgets, [r["u"] for r in per], seed=seed,
                                        max_steps=init_max_steps)
-        bc = behaviour_clone(model, demos["X"], demos["U"], seed=seed, clip_obs=venv.clip_obs,
-                             epsilon=venv.epsilon, only_feature=demos["X"].shape[1] - 1)
-        venv.obs_rms.mean, venv.obs_rms.var, venv.obs_rms.count = bc.pop("obs_mean"), bc.pop("obs_var"), bc["count"]
         distill = {"per_budget_search": [{"budget": b, **r} for b, r in zip(budgets, per)],
-                   "demos": demos["stats"], "behaviour_cloning": bc}
+                   **_clone_into(model, venv, demos, seed, only_feature=demos["X"].shape[1] - 1)}
     if init_mode == "plan":
-        from robust_rl.train.distill import behaviour_clone, collect_plan_demos
+        from robust_rl.train.distill import collect_plan_demos
 
         demos = collect_plan_demos(victim, env_id, budgets=budgets, horizon=horizon, spatial=spatial,
                                    temporal=temporal, budget_scale=scale if conditioned else None,
                                    episodes=distill_episodes, seed=seed, plan_options=plan_options,
                                    universal_u=None if init is None else init["u"], max_steps=distill_max_steps)
-        bc = behaviour_clone(model, demos["X"], demos["U"], seed=seed, clip_obs=venv.clip_obs,
-                             epsilon=venv.epsilon)
-        venv.obs_rms.mean, venv.obs_rms.var, venv.obs_rms.count = bc.pop("obs_mean"), bc.pop("obs_var"), bc["count"]
-        distill = {"demos": demos["stats"], "behaviour_cloning": bc}
+        distill = _clone_into(model, venv, demos, seed)
 
     card: dict[str, Any] = {
         "kind": CARD_KIND, "version": 1, "env_id": env_id,
