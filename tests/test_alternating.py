@@ -120,7 +120,9 @@ def test_every_member_keeps_every_window_within_the_ramping_budget():
 
     victim = _tiny_victim()
     pop = population_for({"attack": "learned", "budget": B, "horizon": H,
-                          "atla": {"weights": {"las": 1.0, "random": 1.0}, "las": {"steps": 3}}}, seed=0)
+                          "atla": {"weights": {"las": 1.0, "random": 1.0, "bias": 1.0}, "las": {"steps": 3}}},
+                         seed=0)
+    assert "bias" in pop.names and pop.member("bias").hold
     pop.set_member("learned", _learned_member(victim), weight=1.0)
     pop.set_member("universal", UniversalAttack(budget=B, pattern=[[1.0], [-0.5]], horizon=H), weight=1.0)
     pop.set_member("snapshot-x", make_attack("las", budget=B, horizon=H, steps=2, seed=5), weight=1.0)
@@ -159,7 +161,8 @@ def test_ramp_schedule_is_exactly_as_configured():
         assert cb.prob_at(t) == pytest.approx(0.2 + 0.6 * r, abs=1e-15)
         assert cb.budget_scale(t) == pytest.approx(0.3 + 0.7 * r, abs=1e-15)
     assert cb.adv_budgets == pytest.approx((0.6, 1.3, 2.0))
-    for bad in ({"ramp_frac": 0}, {"ramp_frac": 1.5}, {"weights": {"plan": 1}}, {"agent_rollouts": 0}, {"nope": 1}):
+    for bad in ({"ramp_frac": 0}, {"ramp_frac": 1.5}, {"weights": {"plan": 1}}, {"agent_rollouts": 0}, {"nope": 1},
+                {"bias": {"radius": "big"}}, {"bias": {"scale": 2}}):
         with pytest.raises(ValueError, match="atla"):
             atla_options({"atla": bad})
 

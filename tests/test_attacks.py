@@ -275,3 +275,50 @@ def test_las_needs_simulators(pendulum_victim):
     attack.reset(1, pendulum_victim.action_space)
     with pytest.raises(ValueError, match="needs the envs"):
         attack.perturb(pendulum_victim, np.zeros((1, 3)), np.zeros((1, 1)))
+
+
+@pytest.mark.parametrize("radius", ["full", "uniform"])
+def test_held_random_is_one_constant_delta_per_episode_within_b(radius):
+    """hold=True: each row keeps one δ from its episode start to its end (norm exactly b for 'full', spread
+    over (0, b] for 'uniform'), a restarted row draws a new one, the others keep theirs; seeded."""
+    import gymnasium as gym
+
+    space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    b, n = 0.4, 64
+
+    def run(seed):
+        atk = RandomAttack(budget=b, hold=True, radius=radius, seed=seed)
+        atk.reset(n, space)
+        a = np.zeros((n, 3))
+        first = [atk.perturb(None, a, a) for _ in range(4)]
+        atk.episode_start(np.array([0, 5]))
+        return first, atk.perturb(None, a, a)
+
+    first, after = run(3)
+    for d in first[1:]:
+        np.testing.assert_array_equal(d, first[0])  # constant within the episode
+    norms = np.linalg.norm(first[0], axis=1)
+    assert (norms <= b * (1 + 1e-12)).all()
+    if radius == "full":
+        np.testing.assert_allclose(norms, b, rtol=1e-12)
+    else:
+        assert norms.min() < 0.25 * b and norms.max() > 0.75 * b  # 64 draws of U(0, 1) cover both ends
+    assert len({tuple(np.round(r, 9)) for r in first[0]}) == n  # a direction per row
+    keep = np.setdiff1d(np.arange(n), [0, 5])
+    np.testing.assert_array_equal(after[keep], first[0][keep])
+    assert not np.allclose(after[[0, 5]], first[0][[0, 5]])
+    again, _ = run(3)
+    np.testing.assert_array_equal(again[0], first[0])
+    assert not np.allclose(run(4)[0][0], first[0])
+    cfg = RandomAttack(budget=b, hold=True, radius=radius).config()
+    assert cfg["hold"] is True and cfg["radius"] == radius
+    assert "hold" not in RandomAttack(budget=b).config()  # the per-step baseline's record is unchanged
+
+
+def test_held_random_bad_options_are_one_line_errors():
+    with pytest.raises(ValueError, match="radius"):
+        RandomAttack(budget=0.1, hold=True, radius="big")
+    with pytest.raises(ValueError, match="hold=True"):
+        RandomAttack(budget=0.1, radius="uniform")
+    with pytest.raises(ValueError, match="paper_code"):
+        RandomAttack(budget=0.1, hold=True, paper_code=True)

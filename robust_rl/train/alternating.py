@@ -6,7 +6,9 @@ The agent trains through ``AdversarialActionVecEnv`` holding a ``PopulationAttac
 - ``snapshots``: the last ``snapshots`` adversaries of earlier phases (files, ``LearnedAttack``), sharing one
   weight equally;
 - ``universal``: a universal perturbation refitted against the current agent every phase (short CEM fit);
-- ``las`` and ``random`` (per-step cap b = B / H^{1/p_t}).
+- ``las`` and ``random`` (per-step cap b = B / H^{1/p_t});
+- ``bias``: a random constant δ per episode (``RandomAttack(hold=True)``, norm ≤ b, radius ``"uniform"`` by
+  default: every window budget up to B). Off (weight 0) unless a recipe asks for it.
 
 Alternation: every ``agent_rollouts`` (N) rollouts of the agent, the agent pauses (at the rollout's end, before
 its gradient update) and the adversary runs ``adversary_iterations`` (M) PPO iterations on ``AdversaryEnv``
@@ -51,11 +53,12 @@ from robust_rl.train.population import PopulationAttack
 ATLA_DEFAULTS: dict[str, Any] = {
     "agent_rollouts": 2, "adversary_iterations": 2, "adversary_n_envs": 2, "adversary_n_steps": 512,
     "adversary_budgets": 3, "init_candidates": 8, "snapshots": 3, "ramp_frac": 0.5, "prob_start": 0.1,
-    "budget_start": 0.25, "weights": {"learned": 0.4, "snapshots": 0.2, "universal": 0.2, "las": 0.1, "random": 0.1},
+    "budget_start": 0.25,
+    "weights": {"learned": 0.4, "snapshots": 0.2, "universal": 0.2, "las": 0.1, "random": 0.1, "bias": 0.0},
     "universal": {"population": 8, "iterations": 2, "fit_episodes": 1, "fit_max_steps": 300},
-    "las": {},
+    "las": {}, "bias": {"radius": "uniform"},
 }
-MEMBERS = ("learned", "snapshots", "universal", "las", "random")
+MEMBERS = ("learned", "snapshots", "universal", "las", "random", "bias")
 
 
 def is_alternating(cfg: dict[str, Any]) -> bool:
@@ -76,6 +79,9 @@ def atla_options(cfg: dict[str, Any]) -> dict[str, Any]:
     if bad:
         raise ValueError(f"adversary.atla.weights: unknown members {sorted(bad)}; use {', '.join(MEMBERS)}")
     opts["universal"] = {**ATLA_DEFAULTS["universal"], **(raw.get("universal") or {})}
+    opts["bias"] = {**ATLA_DEFAULTS["bias"], **(raw.get("bias") or {})}
+    if set(opts["bias"]) != {"radius"} or opts["bias"]["radius"] not in ("full", "uniform"):
+        raise ValueError(f"adversary.atla.bias takes only radius: full or uniform, got {opts['bias']!r}")
     if not 0.0 < float(opts["ramp_frac"]) <= 1.0:
         raise ValueError(f"adversary.atla.ramp_frac must be in (0, 1], got {opts['ramp_frac']!r} (e.g. 0.5)")
     if not 0.0 < float(opts["budget_start"]) <= 1.0:
@@ -103,10 +109,14 @@ def population_for(cfg: dict[str, Any], *, seed: int = 0) -> PopulationAttack:
     if w["las"] > 0:
         pop.set_member("las", make_attack("las", budget=budget, horizon=horizon, spatial=spatial, temporal=temporal,
                                           seed=seed, **opts["las"]), weight=w["las"])
+    factor = 1.0 / horizon ** (1.0 / norm_order(temporal))  # the per-step cap b = B / H^{1/p_t}
     if w["random"] > 0:
-        factor = 1.0 / horizon ** (1.0 / norm_order(temporal))
         pop.set_member("random", make_attack("random", budget=budget * factor, spatial=spatial, seed=seed),
                        weight=w["random"], factor=factor)
+    if w["bias"] > 0:
+        pop.set_member("bias", make_attack("random", budget=budget * factor, spatial=spatial, seed=seed + 1,
+                                           hold=True, radius=opts["bias"]["radius"]),
+                       weight=w["bias"], factor=factor)
     return pop
 
 
