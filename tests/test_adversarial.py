@@ -222,3 +222,24 @@ def test_robust_eval_callback_validates_specs():
         RobustEvalCallback("Pendulum-v1", [{"attack": "pgd", "budget": 1}])
     with pytest.raises(ValueError, match="best_metric"):
         RobustEvalCallback("Pendulum-v1", [{"attack": "mas", "budget": 1}], best_metric="las")
+
+
+def test_held_random_in_the_loop_is_one_constant_offset_per_episode():
+    """adversary {attack: random, hold: true, radius: uniform}: within an episode the env receives the agent's
+    action plus the same δ at every step (where the box does not clip), its norm in (0, b]; rows differ."""
+    b = 0.5
+    venv = wrap_adversary(_venv(recorder=True), {"attack": "random", "budget": b, "hold": True,
+                                                 "radius": "uniform"}, seed=0)
+    model = _ppo(venv)
+    cap = Capture()
+    model.learn(64, callback=[AdversarialTrainingCallback(prob=1.0), cap])  # Pendulum: 200-step episodes
+    received = np.stack([np.stack(e.env.received[-64:]) for e in venv.venv.envs], axis=1)[..., 0]  # (64, 2)
+    clipped = np.stack(cap.clipped)[..., 0]
+    delta = received - clipped
+    inside = np.abs(received) < 2.0 - 1e-9  # Pendulum's box is [-2, 2]: the offset shows where nothing clips
+    for row in range(2):
+        d = delta[inside[:, row], row]
+        assert d.size > 10 and np.ptp(d) < 1e-5 and 0 < abs(d[0]) <= b + 1e-6
+    assert abs(delta[inside[:, 0], 0][0] - delta[inside[:, 1], 1][0]) > 1e-3
+    with pytest.raises(ValueError, match="option of attack 'random'"):
+        build_attack({"attack": "las", "budget": 1, "hold": True})

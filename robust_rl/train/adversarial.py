@@ -34,6 +34,8 @@ ADVERSARY_KEYS = {
     "curriculum_start": "initial budget fraction of the curriculum (default 0.25)",
     "per_step_from_window": "random/MAS: budget is B and b = B / horizon (default true when horizon is given)",
     "steps": "gradient steps K", "step_size": "gradient step size",
+    "hold": "random: one constant δ per episode instead of a fresh one per step (default false)",
+    "radius": "random with hold: full (||δ|| = b) or uniform (||δ|| = U(0, 1) b per episode; default full)",
     "eval_attacks": "attacks for RobustEvalCallback (list of {attack, budget, horizon, ...}; default: this one)",
     "eval_freq": "RobustEvalCallback period in steps (default 50000)",
     "eval_episodes": "episodes per robust evaluation (default 5)",
@@ -53,6 +55,11 @@ def build_attack(cfg: dict[str, Any], *, seed: int = 0) -> Attack:
     if "budget" not in cfg:
         raise ValueError(f"adversary: '{name}' needs a budget (--adv-budget B)")
     opts = {k: cfg[k] for k in ("steps", "step_size", "adversary") if k in cfg}
+    for key in ("hold", "radius"):
+        if key in cfg:
+            if name != "random":
+                raise ValueError(f"adversary: {key!r} is an option of attack 'random', not {name!r}; remove it")
+            opts[key] = cfg[key]
     horizon = cfg.get("horizon")
     if name not in ("las", "learned") and not cfg.get("per_step_from_window", horizon is not None):
         horizon = None
