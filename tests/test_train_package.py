@@ -3,6 +3,9 @@
 import ast
 from pathlib import Path
 
+import pytest
+import yaml
+
 import robust_rl.train as train_pkg
 
 TRAIN = Path(train_pkg.__file__).parent
@@ -52,3 +55,39 @@ def test_no_import_circle():
 
     for node in sorted(graph):
         visit(node, [])
+
+
+def _shipped_recipes():
+    root = Path(__file__).resolve().parents[1]
+    files = sorted((root / "train").glob("*.yaml")) + sorted((root / "results").glob("*/*.yaml"))
+    out = []
+    for path in files:
+        data = yaml.safe_load(path.read_text())
+        if not isinstance(data, dict) or not any(k for k in data if k != "default" and isinstance(data[k], dict)):
+            continue  # not a recipe (a run's config.yaml or another record)
+        if "default" not in data and not any("algo" in v for v in data.values() if isinstance(v, dict)):
+            continue
+        out += [(path, env) for env in data if env != "default"]
+    return out
+
+
+@pytest.mark.parametrize("path,env_id", _shipped_recipes(), ids=lambda x: getattr(x, "name", x))
+def test_every_shipped_recipe_entry_resolves_and_validates(path, env_id):
+    """Each env entry of every recipe in train/ (and the recipes kept beside results) resolves, splits into
+    runner options and algorithm arguments without an unknown key, and its adversary block builds (ATLA
+    options validated; other attacks constructed), so a recipe the docs point to cannot rot unnoticed."""
+    from robust_rl.agents.registry import algo_class
+    from robust_rl.train.adversarial import build_attack
+    from robust_rl.train.alternating import atla_options, is_alternating
+    from robust_rl.train.recipes import resolve_recipe, split_recipe
+
+    recipe = resolve_recipe(path, env_id)
+    runner, _kwargs = split_recipe(recipe, algo_class(recipe["algo"]))
+    adv = runner.get("adversary")
+    if adv:
+        if is_alternating(adv):
+            atla_options(adv)
+        elif str(adv.get("attack", "las")).lower() != "learned":
+            build_attack({k: v for k, v in adv.items() if k not in (
+                "prob", "warmup_steps", "curriculum_steps", "curriculum_start", "eval_attacks", "eval_freq",
+                "eval_episodes", "best_metric")})

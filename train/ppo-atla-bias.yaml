@@ -45,3 +45,33 @@ LunarLanderContinuous-v3:
       weights: {learned: 0.3, snapshots: 0.1, universal: 0.2, las: 0.0, random: 0.05, bias: 0.35}
       universal: {population: 8, iterations: 2, fit_episodes: 1, fit_max_steps: null}
       bias: {radius: uniform}
+
+# B = 0.5: the Walker2d grid's third budget (0.1 ... 1.0), where the default learned adversary brought the first
+# ATLA walker (train/ppo-atla.yaml, B = 0.25) down to 378 (results/hardened-atla-walker2d/ATLA.md).
+Walker2d-v5:
+  init_from: zoo:ppo-Walker2d-v5
+  normalize: {norm_obs: true, norm_reward: true, gamma: 0.99}
+  n_timesteps: 150000
+  n_envs: 8
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 1.0e-4
+  clip_range: 0.2
+  ent_coef: 0.001
+  adversary:
+    attack: learned
+    threat: action-l2l2-h5
+    budget: 0.5
+    prob: 0.6
+    eval_freq: 1000000000
+    atla:
+      agent_rollouts: 2
+      adversary_iterations: 2
+      adversary_n_envs: 2
+      adversary_n_steps: 512
+      ramp_frac: 0.5
+      weights: {learned: 0.3, snapshots: 0.1, universal: 0.2, las: 0.05, random: 0.05, bias: 0.3}
+      bias: {radius: uniform}
