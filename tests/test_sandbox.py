@@ -68,8 +68,13 @@ def test_a_stopped_child_takes_what_it_started_with_it(tmp_path):
     import time
 
     pid_file = tmp_path / "pid"
-    # 8 s: under load the child (an interpreter importing torch) may need more than 3 s to record the pid
-    stopped("wall", targets.leave_grandchild, str(pid_file), wall_s=8)
+    # Under load the child (an interpreter importing torch) may need more than the wall limit just to start and
+    # record the pid (seen at load average 60 with 8 s): then it was stopped before starting anything, which
+    # tests nothing, so retry with a longer limit. Every try must still end in the wall-clock stop.
+    for wall_s in (8, 30, 90):
+        stopped("wall", targets.leave_grandchild, str(pid_file), wall_s=wall_s)
+        if pid_file.exists() and pid_file.read_text():
+            break
     pid = int(pid_file.read_text())
     for _ in range(300):  # killed with the child's process group; gone or a zombie awaiting its reaper
         status = Path(f"/proc/{pid}/status")
