@@ -6,9 +6,8 @@ The agent trains through ``AdversarialActionVecEnv`` holding a ``PopulationAttac
 - ``snapshots``: the last ``snapshots`` adversaries of earlier phases (files, ``LearnedAttack``), sharing one
   weight equally;
 - ``universal``: a universal perturbation refitted against the current agent every phase (short CEM fit);
-- ``las`` and ``random`` (per-step cap b = B / H^{1/p_t});
-- ``bias``: a random constant δ per episode (``RandomAttack(hold=True)``, norm ≤ b, radius ``"uniform"`` by
-  default: every window budget up to B). Off (weight 0) unless a recipe asks for it.
+- ``las``, ``random`` (per-step cap b = B / H^{1/p_t}) and ``bias`` (one constant δ per episode, norm ≤ b:
+  ``RandomAttack(hold=True)``; weight 0 unless a recipe asks for it).
 
 Alternation: every ``agent_rollouts`` (N) rollouts of the agent, the agent pauses (at the rollout's end, before
 its gradient update) and the adversary runs ``adversary_iterations`` (M) PPO iterations on ``AdversaryEnv``
@@ -47,16 +46,16 @@ import numpy as np
 from robust_rl.attacks import make_attack
 from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES, LearnedAttack
 from robust_rl.attacks.projections import norm_name, norm_order
+from robust_rl.attacks.random_attack import RADII
 from robust_rl.train.callbacks import AdversarialTrainingCallback, RobustEvalCallback
 from robust_rl.train.population import PopulationAttack
 
 ATLA_DEFAULTS: dict[str, Any] = {
     "agent_rollouts": 2, "adversary_iterations": 2, "adversary_n_envs": 2, "adversary_n_steps": 512,
     "adversary_budgets": 3, "init_candidates": 8, "snapshots": 3, "ramp_frac": 0.5, "prob_start": 0.1,
-    "budget_start": 0.25,
+    "budget_start": 0.25, "las": {}, "bias": {"radius": "uniform"},
     "weights": {"learned": 0.4, "snapshots": 0.2, "universal": 0.2, "las": 0.1, "random": 0.1, "bias": 0.0},
     "universal": {"population": 8, "iterations": 2, "fit_episodes": 1, "fit_max_steps": 300},
-    "las": {}, "bias": {"radius": "uniform"},
 }
 MEMBERS = ("learned", "snapshots", "universal", "las", "random", "bias")
 
@@ -80,8 +79,8 @@ def atla_options(cfg: dict[str, Any]) -> dict[str, Any]:
         raise ValueError(f"adversary.atla.weights: unknown members {sorted(bad)}; use {', '.join(MEMBERS)}")
     opts["universal"] = {**ATLA_DEFAULTS["universal"], **(raw.get("universal") or {})}
     opts["bias"] = {**ATLA_DEFAULTS["bias"], **(raw.get("bias") or {})}
-    if set(opts["bias"]) != {"radius"} or opts["bias"]["radius"] not in ("full", "uniform"):
-        raise ValueError(f"adversary.atla.bias takes only radius: full or uniform, got {opts['bias']!r}")
+    if set(opts["bias"]) != {"radius"} or opts["bias"]["radius"] not in RADII:
+        raise ValueError(f"adversary.atla.bias takes only radius: {' or '.join(RADII)}, got {opts['bias']!r}")
     if not 0.0 < float(opts["ramp_frac"]) <= 1.0:
         raise ValueError(f"adversary.atla.ramp_frac must be in (0, 1], got {opts['ramp_frac']!r} (e.g. 0.5)")
     if not 0.0 < float(opts["budget_start"]) <= 1.0:
