@@ -7,11 +7,17 @@ import pytest
 
 from robust_rl.agents import load_agent
 from robust_rl.agents.zoo import ZOO_DIR, list_zoo, zoo_names
-from robust_rl.agents.zoo_card import sha256
+from robust_rl.agents.zoo_card import replay_agreement, sha256
 from robust_rl.cli import main
 from robust_rl.eval import evaluate
+from robust_rl.leaderboard.normalise import constants
+from robust_rl.platform_info import describe_differences, platform_differences
 
 NAMES = zoo_names()
+REPLAY_EPISODES = 16  # the card's first batch: evaluate() ran its 100 episodes 16 at a time
+# Default run: the LunarLander agents (short episodes) and one MuJoCo agent; the rest are `expensive`.
+CHEAP = {"ppo-LunarLanderContinuous-v3", "ppo-las-LunarLanderContinuous-v3", "ddqn-LunarLanderContinuous-v3",
+         "ddqn-las-LunarLanderContinuous-v3", "ppo-Hopper-v5"}
 
 
 def test_zoo_is_not_empty_and_lists(capsys):
@@ -33,50 +39,99 @@ def test_card_matches_files_and_target(name):
     assert card["command"] and card["recipe_file"]
 
 
-REPLAY_EPISODES = 16  # the card's first batch: evaluate() ran its 100 episodes 16 at a time
-# Default run: the LunarLander agents (short episodes) and one MuJoCo agent; the rest are `expensive`.
-CHEAP = {"ppo-LunarLanderContinuous-v3", "ppo-las-LunarLanderContinuous-v3", "ddqn-LunarLanderContinuous-v3",
-         "ddqn-las-LunarLanderContinuous-v3", "ppo-Hopper-v5"}
-
-
-def _replay(victim, card, *, torch_forward: bool, n_envs: int = 16):
+def _replay(victim, card, *, torch_forward: bool = False, n_envs: int = 16, seed_offset: int = 0):
     if torch_forward:
         victim._fast = None  # SB3's torch forward pass instead of the numpy twin
-    result = evaluate(victim, card["env_id"], None, episodes=REPLAY_EPISODES, seed=card["eval_seed"],
+    result = evaluate(victim, card["env_id"], None, episodes=REPLAY_EPISODES, seed=card["eval_seed"] + seed_offset,
                       n_envs=n_envs)
     return result.returns, np.array([r["length"] for r in result.records])
 
 
+def _unit(env_id: str) -> float:
+    c = constants(env_id)
+    return c["r_ref"] - c["r_low"]
+
+
 @pytest.mark.parametrize("name", [pytest.param(n, marks=() if n in CHEAP else pytest.mark.expensive)
                                   for n in NAMES])
-def test_agent_loads_by_name_and_replays_its_card(name):
+def test_agent_loads_by_name_and_agrees_with_its_card(name):
     """The card's first 16 episodes, replayed with the card's batch layout (16 envs stepped together).
 
-    float32 matrix products round differently for other batch sizes (HalfCheetah's first episode moves by 70
-    with one env instead of 16), so a replay is exact only while its batch is the card's. All 16 episodes
-    run in the card's batch until the first one ends; after that the card's run refills the slot and this
-    one does not. So: episodes that end first (all of them where episodes have a fixed length) reproduce the
-    card to its last stored digit (3 decimals), with the forward pass the card was evaluated with (torch, or
-    the numpy twin for cards written after it). The rest agree within the spread that a change of batch
-    layout alone causes, measured here by replaying the same episodes 8 at a time."""
+    On the platform that wrote the card (same processor, BLAS kernel and library versions: the card's
+    ``platform``), the episodes that end first (all of them where episodes have a fixed length) reproduce the
+    card to its last stored digit. Anywhere else float rounding differs, so the check is statistical
+    (``replay_agreement``: most seeds within a tolerance far below what a real bug moves them by)."""
     card = json.loads((ZOO_DIR / name / "card.json").read_text())
     victim = load_agent(f"zoo:{name}")
     assert victim.algo == card["algo"]
     expected = np.array(card["returns"][:REPLAY_EPISODES])
-    has_numpy = getattr(victim, "_fast", None) is not None
+    got, lengths = _replay(victim, card)
+    if not platform_differences(card.get("platform")):
+        same_batch = lengths == lengths.min()
+        assert (np.round(got, 3) == expected)[same_batch].all(), (name, (got - expected)[same_batch])
+    verdict = replay_agreement(got, expected, _unit(card["env_id"]))
+    assert verdict["ok"], (name, verdict, describe_differences(card.get("platform")))
 
-    def exact(returns):
-        return np.round(returns, 3) == expected
 
-    got, lengths = _replay(victim, card, torch_forward=not has_numpy)
-    if has_numpy and not exact(got).all():
-        got, lengths = _replay(victim, card, torch_forward=True)
-    same_batch = lengths == lengths.min()
-    assert exact(got)[same_batch].all(), (name, (got - expected)[same_batch])
-    if not same_batch.all():
-        other_layout, _ = _replay(victim, card, torch_forward=victim._fast is None, n_envs=8)
-        tol = np.abs(other_layout - got).max() + 1e-3
-        assert np.abs(got - expected).max() <= tol, (name, got - expected, tol)
+_DETERMINISM_SCRIPT = """
+import json, sys
+from robust_rl.agents import load_agent
+from robust_rl.agents.zoo import ZOO_DIR
+from robust_rl.eval import evaluate
+episodes, out = int(sys.argv[1]), {}
+for name in sys.argv[2:]:
+    card = json.loads((ZOO_DIR / name / "card.json").read_text())
+    res = evaluate(load_agent(f"zoo:{name}"), card["env_id"], None, episodes=episodes, seed=card["eval_seed"],
+                   n_envs=16)
+    out[name] = [float(r).hex() for r in res.returns]
+print(json.dumps(out))
+"""
+
+
+def test_zoo_replays_are_identical_in_two_fresh_processes():
+    """Determinism, exact and on any machine: two fresh interpreters replay the cheap agents to the same bits."""
+    import subprocess
+    import sys
+
+    names = sorted(CHEAP)
+    cmd = [sys.executable, "-c", _DETERMINISM_SCRIPT, str(REPLAY_EPISODES), *names]
+    runs = [subprocess.run(cmd, capture_output=True, text=True,
+                           check=True) for _ in range(2)]
+    first, second = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
+    assert set(first) == set(names)
+    assert first == second
+
+
+def test_the_card_check_catches_dropped_normalisation_and_wrong_seeds():
+    """The statistical check still fails the bugs it exists for: observation statistics left out (Hopper
+    scores ~320 instead of ~3510) and the right agent replayed on other episode seeds (LunarLander)."""
+    card = json.loads((ZOO_DIR / "ppo-Hopper-v5" / "card.json").read_text())
+    victim = load_agent("zoo:ppo-Hopper-v5")
+    assert victim.normalizer is not None
+    victim.normalizer = None
+    got, _ = _replay(victim, card)
+    verdict = replay_agreement(got, card["returns"][:REPLAY_EPISODES], _unit(card["env_id"]))
+    assert not verdict["ok"] and verdict["within"] == 0.0 and verdict["mean_shift"] < -0.5
+    for name in ("ppo-LunarLanderContinuous-v3", "ddqn-LunarLanderContinuous-v3"):
+        card = json.loads((ZOO_DIR / name / "card.json").read_text())
+        got, _ = _replay(load_agent(f"zoo:{name}"), card, seed_offset=1000)
+        verdict = replay_agreement(got, card["returns"][:REPLAY_EPISODES], _unit(card["env_id"]))
+        assert not verdict["ok"], (name, verdict)
+
+
+def test_replay_agreement_known_answers():
+    unit = 100.0  # tolerance 0.5 return units per seed at the default 0.005
+    ref = np.arange(8, dtype=float)
+    assert replay_agreement(ref + 0.4, ref, unit)["ok"]
+    two_diverged = ref.copy()
+    two_diverged[:2] += 50.0  # 6 of 8 seeds agree: 0.75, the default minimum
+    v = replay_agreement(two_diverged, ref, unit)
+    assert v["ok"] and v["within"] == 0.75 and v["max_abs_diff"] == 50.0
+    three_diverged = ref.copy()
+    three_diverged[:3] += 0.6
+    assert not replay_agreement(three_diverged, ref, unit)["ok"]
+    with pytest.raises(ValueError, match="cannot be compared"):
+        replay_agreement(ref[:3], ref, unit)
 
 
 def test_list_zoo_cards_have_the_table_fields():

@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from robust_rl._portable import portable_command
+from robust_rl.platform_info import platform_record
 
 
 def sha256(path: Path) -> str:
@@ -74,7 +75,8 @@ def make_card(run_dir: str | Path, name: str, *, episodes: int = 100, seed: int 
         "eval_wall_s": round(time.time() - t0, 1), "notes": notes,
         "returns": [round(float(r), 3) for r in result.returns],
         "sha256": {"model.zip": sha256(model)},
-        "versions": _versions(), "code": __import__("robust_rl").code_version(), "created": time.strftime("%Y-%m-%d"),
+        "versions": _versions(), "platform": platform_record(), "code": __import__("robust_rl").code_version(),
+        "created": time.strftime("%Y-%m-%d"),
     }
     if (run / "vecnormalize.pkl").is_file():
         card["sha256"]["vecnormalize.pkl"] = sha256(run / "vecnormalize.pkl")
@@ -181,3 +183,31 @@ def check_run(run_dir: str | Path, name: str, *, episodes: int | None = None, zo
         "mean_difference": float(diff.mean()), "difference_ci95": [float(low), float(high)],
         "returns_identical": bool(np.array_equal(np.round(returns, 3), ref_returns[:n])), "verdict": verdict,
     }
+
+
+#: Agreement of a replay with a stored result from another platform (``replay_agreement``): a seed agrees when
+#: its return is within ``seed_tol`` of the stored one (in units of the env's normalisation range
+#: R_ref - R_low), and the replay agrees when at least ``min_fraction`` of its seeds do. The tolerance lies between
+#: the spread that a change of platform causes and the shift that a real bug causes, both measured by
+#: ``benchmarks/platform_spread.py`` (its results and the reasoning: docs/reproducibility.md).
+AGREEMENT = {"seed_tol": 0.005, "min_fraction": 0.75}
+
+
+def replay_agreement(replayed, stored, unit: float, *, seed_tol: float = AGREEMENT["seed_tol"],
+                     min_fraction: float = AGREEMENT["min_fraction"]) -> dict[str, Any]:
+    """Does a replay on another platform agree with a stored result, episode by episode (same seeds)?
+
+    Float rounding that differs between platforms moves most episodes by far less than ``seed_tol · unit``,
+    while a chaotic episode may diverge outright; so the check asks *most* seeds to agree closely. Returns
+    ``{"ok", "within" (fraction of seeds within tolerance), "tolerance" (in return units), "max_abs_diff",
+    "mean_shift" (mean difference / unit)}``."""
+    import numpy as np
+
+    got, ref = np.asarray(replayed, dtype=float), np.asarray(stored, dtype=float)
+    if got.shape != ref.shape or got.ndim != 1 or not len(got):
+        raise ValueError(f"a replay of {got.shape} returns cannot be compared with {ref.shape} stored ones")
+    d = got - ref
+    tol = float(seed_tol) * float(unit)
+    within = float(np.mean(np.abs(d) <= tol))
+    return {"ok": bool(within >= min_fraction), "within": within, "tolerance": tol,
+            "max_abs_diff": float(np.abs(d).max()), "mean_shift": float(d.mean() / unit)}
