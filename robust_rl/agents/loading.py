@@ -25,6 +25,7 @@ from robust_rl.agents.victims import (
     ObsNormalizer,
     Victim,
 )
+from robust_rl.errors import UserError, short
 
 VECNORM_NAMES = ("vecnormalize.pkl", "{stem}_vecnormalize.pkl", "{stem}.vecnormalize.pkl", "{stem}.pkl")
 
@@ -36,6 +37,10 @@ def _read_data(path: Path) -> dict:
             if "data" not in names or "policy.pth" not in names:
                 raise ValueError(f"{str(path)!r} is a zip but not an SB3 model (no 'data'/'policy.pth'); "
                                  "save models with model.save(path)")
+            twice = next((name for name in names if names.count(name) > 1), None)
+            if twice is not None:  # SB3's load would take the last one; the safe loader refuses it too
+                raise UserError(f"{str(path)!r} has the member {short(twice)} twice, so which one loads is up to "
+                                "the zip reader; re-save it with model.save(path)")
             data = json.loads(archive.read("data"))
     except (zipfile.BadZipFile, EOFError, OSError, zipfile.LargeZipFile, NotImplementedError, RuntimeError,
             zlib.error):

@@ -11,8 +11,11 @@ either runs whatever code the file's author put there. The safe path trusts only
    only): PPO/A2C ``ActorCriticPolicy``, SAC ``SACPolicy``, TD3/DDPG ``TD3Policy``, DDQN ``NAFPolicy``;
    ``net_arch`` from the plain ``policy_kwargs`` or the algorithm's default, the activation from an
    allow-list; any other architecture keyword is refused by name;
-4. ``policy.pth`` is read with ``torch.load(..., weights_only=True)`` (tensors only) and loaded with
-   ``load_state_dict(strict=True)`` after a key/shape comparison;
+4. ``policy.pth`` (itself a zip: torch.save's archive) is read record by record under the same kind of
+   caps (:data:`WEIGHT_LIMITS`), because torch's own zip reader inflates a deflated record with none: a 2 MB
+   file made it allocate 2.3 GB. The records are written again, stored, into a fresh archive that only then
+   goes to ``torch.load(..., weights_only=True)`` (tensors only), so torch never reads a byte of the
+   submitted archive's structure; loaded with ``load_state_dict(strict=True)`` after a key/shape comparison;
 5. observation statistics only as ``.npz`` (:mod:`robust_rl.agents.safe_stats`).
 
 Anything that cannot be loaded this way is refused with a one-line ValueError; there is no fallback to
@@ -22,7 +25,6 @@ unpickling. The victim is the same class ``load_agent`` gives, over a small mode
 from __future__ import annotations
 
 import hashlib
-import io
 import math
 from pathlib import Path
 
@@ -32,8 +34,9 @@ from torch import nn
 
 from robust_rl.agents.registry import canonical_algo
 from robust_rl.agents.safe_stats import normalizer_from, read_obs_stats
-from robust_rl.agents.safe_zip import DEFAULT_LIMITS, ZipLimits, plain_json, read_members
+from robust_rl.agents.safe_zip import DEFAULT_LIMITS, ZipLimits, plain_json, read_members, stored_copy
 from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, Victim
+from robust_rl.errors import UserError, short
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU, "silu": nn.SiLU,
@@ -44,6 +47,10 @@ _ACTIVATION_REPRS = {f"<class '{cls.__module__}.{cls.__qualname__}'>": cls for c
 _FLATTEN_REPR = "<class 'stable_baselines3.common.torch_layers.FlattenExtractor'>"
 MAX_WIDTH, MAX_DEPTH, MAX_CRITICS = 8192, 16, 10
 MAX_DATA_BYTES = 16 << 20  # SB3's data member is ~20 KB; parsing a huge JSON would cost GBs of Python objects
+# policy.pth's own records: torch.save writes one per tensor plus ~7 small ones, all stored (never compressed)
+WEIGHT_LIMITS = ZipLimits(max_file_bytes=256 << 20, max_members=1024, max_member_bytes=256 << 20,
+                          max_total_bytes=256 << 20, max_ratio=100.0, ratio_floor=1 << 20,
+                          max_directory_bytes=1 << 20)
 
 # net_arch when policy_kwargs has none: the policy classes' own defaults (for the parameter-count check)
 _DEFAULT_ARCH = {"ppo": [64, 64], "a2c": [64, 64], "sac": [256, 256], "td3": [400, 300], "ddpg": [400, 300],
@@ -105,12 +112,23 @@ def _plain_float(data: dict, key: str, default: float, path: Path, *, low: float
     value = data.get(key)
     if value is None:
         return float(default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-            or not value > low or (high is not None and value > high):
+    number = _finite(value)
+    if number is None or not number > low or (high is not None and number > high):
         bound = f"({low:g}, {high:g}]" if high is not None else f"> {low:g}"
-        raise ValueError(f"{str(path)!r}: data field {key!r} is {value!r}, not a number {bound}; submit the file "
-                         "model.save wrote")
-    return float(value)
+        raise UserError(f"{str(path)!r}: data field {key!r} is {short(value, 40)}, not a number {bound}; submit the "
+                        "file model.save wrote")
+    return number
+
+
+def _finite(value) -> float | None:
+    """``value`` as a finite float, or None for anything else (a bool, a string, inf, a 400-digit integer)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:  # an int too large for a float
+        return None
+    return number if math.isfinite(number) else None
 
 
 def _plain(value):
@@ -141,8 +159,8 @@ def _check_stored_shapes(data: dict, obs_space, act_space, env_id: str, path: Pa
     for key, space in (("observation_space", obs_space), ("action_space", act_space)):
         shape = _plain(data.get(key)).get("_shape") if isinstance(data.get(key), dict) else None
         if isinstance(shape, list) and all(isinstance(n, int) for n in shape) and tuple(shape) != space.shape:
-            raise ValueError(f"{str(path)!r} was saved with {key.replace('_', ' ')} of shape {tuple(shape)} but "
-                             f"{env_id} has {space.shape}; submit it to the env it was trained on")
+            raise UserError(f"{str(path)!r} was saved with {key.replace('_', ' ')} of shape {short(tuple(shape))} but "
+                            f"{env_id} has {space.shape}; submit it to the env it was trained on")
 
 
 def _check_algo(data: dict, algo: str, path: Path) -> None:
@@ -169,7 +187,7 @@ def _net_arch(value, family: str, path: Path):
         allowed = {"pi", "vf"} if family == "ac" else {"pi", "qf"}
         unknown = sorted(set(value) - allowed)
         if unknown:
-            raise ValueError(f"{str(path)!r}: net_arch has unknown keys {unknown}; use {sorted(allowed)}")
+            raise UserError(f"{str(path)!r}: net_arch has unknown keys {short(unknown)}; use {sorted(allowed)}")
         return {k: _layers(v, f"net_arch[{k!r}]", path) for k, v in value.items()}
     return _layers(value, "net_arch", path)
 
@@ -178,8 +196,8 @@ def policy_kwargs_from(data: dict, algo: str, path: Path) -> dict:
     """Keyword arguments for our policy class from the plain parts of the stored ``policy_kwargs``."""
     stored = data.get("policy_kwargs") or {}
     if isinstance(stored, dict) and stored.get(":type:", "<class 'dict'>") != "<class 'dict'>":
-        raise ValueError(f"{str(path)!r}: policy_kwargs is a {stored.get(':type:')!r}, not a dict; "
-                         "save the model with model.save(path)")
+        raise UserError(f"{str(path)!r}: policy_kwargs is a {short(stored.get(':type:'), 60)}, not a dict; "
+                        "save the model with model.save(path)")
     if not isinstance(stored, dict):
         raise ValueError(f"{str(path)!r}: policy_kwargs is not a JSON object; save the model with model.save(path)")
     stored = _plain(stored)
@@ -187,8 +205,8 @@ def policy_kwargs_from(data: dict, algo: str, path: Path) -> dict:
     family = _FAMILY[algo]
     unknown = sorted(set(stored) - _ALGO_KEYS[family] - _IGNORED_KEYS)
     if unknown:
-        raise ValueError(f"{str(path)!r}: policy_kwargs key {unknown[0]!r} is not supported for untrusted {algo} "
-                         f"models (supported: {', '.join(sorted(_ALGO_KEYS[family]))})")
+        raise UserError(f"{str(path)!r}: policy_kwargs key {short(unknown[0], 60)} is not supported for untrusted "
+                        f"{algo} models (supported: {', '.join(sorted(_ALGO_KEYS[family]))})")
     kwargs: dict = {}
     for key, value in stored.items():
         if key in _IGNORED_KEYS:
@@ -207,13 +225,13 @@ def policy_kwargs_from(data: dict, algo: str, path: Path) -> dict:
             kwargs[key] = value
         elif key == "n_critics":
             if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_CRITICS:
-                raise ValueError(f"{str(path)!r}: n_critics must be an int in 1..{MAX_CRITICS}, got {value!r}")
+                raise UserError(f"{str(path)!r}: n_critics must be an int in 1..{MAX_CRITICS}, got {short(value, 40)}")
             kwargs[key] = value
         elif key in ("clip_mean", "log_diag_clip"):
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not (math.isfinite(value)
-                                                                                     and value > 0):
-                raise ValueError(f"{str(path)!r}: {key} must be a finite number > 0, got {str(value)[:40]!r}")
-            kwargs[key] = float(value)
+            number = _finite(value)
+            if number is None or not number > 0:
+                raise UserError(f"{str(path)!r}: {key} must be a finite number > 0, got {short(value, 40)}")
+            kwargs[key] = number
         elif key == "diag_activation":
             if value not in ("exp", "softplus"):
                 raise ValueError(f"{str(path)!r}: diag_activation must be 'exp' or 'softplus', got {str(value)[:40]!r}")
@@ -235,9 +253,16 @@ def policy_kwargs_from(data: dict, algo: str, path: Path) -> dict:
     return kwargs
 
 
-def _weights(raw: bytes, path: Path) -> dict[str, torch.Tensor]:
+def _weights(raw: bytes, path: Path, limits: ZipLimits = WEIGHT_LIMITS) -> dict[str, torch.Tensor]:
+    where = f"{str(path)!r}: 'policy.pth'"
+    if raw[:4] != b"PK\x03\x04":
+        raise UserError(f"{where} is not the zip archive torch.save writes (a bare pickle or torch's legacy format "
+                        "is not read, not even with weights_only=True); untrusted weights are never unpickled: "
+                        "save the model with model.save(path)")
+    archive = stored_copy(raw, where=where, limits=limits)  # torch reads only the archive we wrote
+    del raw  # the caller popped it: the submitted bytes are no longer held
     try:
-        state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+        state = torch.load(archive, map_location="cpu", weights_only=True)
     except Exception as exc:  # UnpicklingError for anything but tensors, RuntimeError for a corrupt file
         raise ValueError(f"{str(path)!r}: 'policy.pth' is not a plain file of tensors (torch.load with "
                          f"weights_only=True refuses it: {type(exc).__name__}); untrusted weights are never "
@@ -248,12 +273,13 @@ def _weights(raw: bytes, path: Path) -> dict[str, torch.Tensor]:
                          "model.save(path)")
     for key, tensor in state.items():
         if tensor.layout != torch.strided or tensor.device.type != "cpu":
-            raise ValueError(f"{str(path)!r}: weight {key!r} is a {tensor.layout} tensor on {tensor.device}; "
+            raise ValueError(f"{str(path)!r}: weight {short(key, 60)} is a {tensor.layout} tensor on {tensor.device}; "
                              "submit dense weights (model.save writes them)")
         if not tensor.is_floating_point():
-            raise ValueError(f"{str(path)!r}: weight {key!r} has dtype {tensor.dtype}, not floating point")
+            raise ValueError(f"{str(path)!r}: weight {short(key, 60)} has dtype {tensor.dtype}, not floating point")
         if not bool(torch.isfinite(tensor).all()):
-            raise ValueError(f"{str(path)!r}: weight {key!r} holds NaN or inf; submit a model with finite weights")
+            raise ValueError(f"{str(path)!r}: weight {short(key, 60)} holds NaN or inf; submit a model with finite "
+                             "weights")
     return state
 
 
@@ -304,7 +330,7 @@ def _load_into(policy: nn.Module, state: dict[str, torch.Tensor], path: Path) ->
              if k in state and state[k].shape != v.shape]
     if missing or unexpected or wrong:
         parts = ([f"missing {', '.join(missing[:3])}"] if missing else []) + \
-                ([f"unexpected {', '.join(unexpected[:3])}"] if unexpected else []) + \
+                ([f"unexpected {', '.join(short(k, 60) for k in unexpected[:3])}"] if unexpected else []) + \
                 ([f"shape {'; '.join(wrong[:3])}"] if wrong else [])
         raise ValueError(f"{str(path)!r}: the weights do not fit the architecture of its plain policy_kwargs "
                          f"({' | '.join(parts)}); check --algo and --env")
@@ -321,13 +347,14 @@ def sha256_file(path: str | Path) -> str:
 
 def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: str | Path | None = None,
                    surrogate: str | None = None, limits: ZipLimits = DEFAULT_LIMITS,
-                   name: str | None = None) -> Victim:
+                   weight_limits: ZipLimits = WEIGHT_LIMITS, name: str | None = None) -> Victim:
     """Load a submitted SB3 ``.zip`` as a Victim without unpickling anything (see the module docstring).
 
     model_path: the ``.zip`` model.save wrote. env_id: the track's env (its spaces build the policy).
     algo: ppo, a2c, sac, td3, ddpg or ddqn. obs_norm: an ``.npz`` of observation statistics (arrays ``mean``,
-    ``var``, scalars ``clip_obs``, ``epsilon``), e.g. from ``convert_stats``. Raises ValueError (one line) for
-    anything it cannot load this way.
+    ``var``, scalars ``clip_obs``, ``epsilon``), e.g. from ``convert_stats``. limits: the caps on the zip;
+    weight_limits: those on policy.pth's own records. Raises ValueError (one line; a UserError for the caps)
+    for anything it cannot load this way.
     """
     path = Path(model_path)
     algo = canonical_algo(algo)
@@ -340,7 +367,7 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
     obs_space, act_space = env_spaces(env_id)
     _check_stored_shapes(data, obs_space, act_space, env_id, path)
     kwargs = policy_kwargs_from(data, algo, path)
-    state = _weights(members.pop("policy.pth"), path)
+    state = _weights(members.pop("policy.pth"), path, weight_limits)
     held = sum(t.numel() for t in state.values())
     need = _min_params(algo, kwargs, gym.spaces.flatdim(obs_space), gym.spaces.flatdim(act_space))
     if need > held:
@@ -366,5 +393,5 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
     return victim
 
 
-__all__ = ["ACTIVATIONS", "FrozenOptimizer", "UntrustedModel", "build_policy", "env_spaces", "load_untrusted",
-           "policy_kwargs_from", "sha256_file"]
+__all__ = ["ACTIVATIONS", "WEIGHT_LIMITS", "FrozenOptimizer", "UntrustedModel", "build_policy", "env_spaces",
+           "load_untrusted", "policy_kwargs_from", "sha256_file"]
