@@ -131,19 +131,18 @@ def test_policy_pth_bomb_peak_memory_stays_small(bomb):
     code = textwrap.dedent(f"""
         import resource, sys
         from robust_rl.agents.safe_load import load_untrusted
-        from robust_rl.errors import UserError
         try:
             load_untrusted({str(bomb)!r}, env_id={LUNAR_ENV!r}, algo="ppo")
-        except UserError as exc:
-            print("refused:", exc)
+        except ValueError as exc:
+            print(type(exc).__name__, exc)
         print("maxrss_mib", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)
     """)
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert run.returncode == 0, run.stderr[-2000:]
-    assert "refused:" in run.stdout and "over the 256.0 MiB cap" in run.stdout, run.stdout
     peak = int(run.stdout.split("maxrss_mib")[1])
     assert peak < 1024, f"peak RSS {peak} MiB"
+    assert run.stdout.startswith("UserError") and "over the 256.0 MiB cap" in run.stdout, run.stdout
 
 
 def test_policy_pth_bomb_is_one_line_in_the_sandbox(bomb):
@@ -262,13 +261,12 @@ def test_the_358_byte_alias_bomb_is_refused_at_once(tmp_path):
         import resource, time
         resource.setrlimit(resource.RLIMIT_AS, (1536 << 20, 1536 << 20))
         from robust_rl.agents.folders import inspect_agent
-        from robust_rl.errors import UserError
         for folder in {folders!r}:
             start = time.monotonic()
             try:
                 inspect_agent(folder)
                 print("LOADED")
-            except UserError as exc:
+            except ValueError as exc:
                 print(f"{{time.monotonic() - start:.2f}} {{exc}}")
     """)
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT,
