@@ -24,7 +24,8 @@ episode start), the ℓ_{p_t} norm of the per-step ℓ_{p_s} norms of δ is at m
 per-step cap only; with ``step_budget: window`` it is b = B / H^{1/p_t} (B/H for ℓ1, B/√H for ℓ2), the
 largest constant per-step norm that fits every window. ``B/H`` is the paper's choice (smaller for ℓ2).
 
-``load_threat("action-l2l2-h5")`` resolves a bare name to ``attacks/<name>.yaml``; a path is read as is.
+``load_threat("action-l2l2-h5")`` resolves a bare name to ``attacks/<name>.yaml`` (the working directory's, else
+the shipped one: ``robust_rl.specs.find_spec``); a path is read as is.
 Validation names the unknown key or the bad value (ValueError, one line).
 """
 
@@ -39,6 +40,7 @@ import yaml
 
 from robust_rl.attacks.base import check_budget
 from robust_rl.attacks.projections import norm_name, norm_order
+from robust_rl.specs import find_spec, shipped_names, spec_folder
 
 THREAT_KEYS = {"name", "description", "spatial", "temporal", "horizon", "relative", "step_budget", "budgets",
                "suite"}
@@ -56,8 +58,8 @@ _OWNED = {"self", "budget", "horizon", "spatial_p", "temporal_p", "relative", "s
 
 
 def default_folder() -> Path:
-    """The repository's ``attacks/`` folder (next to the ``robust_rl`` package)."""
-    return Path(__file__).resolve().parents[2] / "attacks"
+    """The shipped ``attacks/`` folder: package data in a wheel, the top-level folder in a checkout."""
+    return spec_folder("attacks")
 
 
 @dataclass(frozen=True)
@@ -228,16 +230,9 @@ def _suite(raw: Any, w: str) -> dict[str, dict[str, Any]]:
 def load_threat(path_or_name: str | Path) -> ThreatModel:
     """A ThreatModel from a YAML path, or from ``attacks/<name>.yaml`` for a bare name."""
     text = str(path_or_name)
-    path = Path(text)
-    if not path.is_file() and "/" not in text and not text.endswith((".yaml", ".yml")):
-        for folder in (Path.cwd() / "attacks", default_folder()):
-            if (folder / f"{text}.yaml").is_file():
-                path = folder / f"{text}.yaml"
-                break
-    elif not path.is_file() and path.parent == Path("attacks"):  # "attacks/<file>" from any working directory
-        path = default_folder() / path.name
+    path = find_spec("attacks", text)  # a path, a bare name, or "attacks/<file>" from any working directory
     if not path.is_file():
-        known = ", ".join(sorted(p.stem for p in default_folder().glob("*.yaml"))) or "none"
+        known = ", ".join(shipped_names("attacks")) or "none"
         raise FileNotFoundError(f"threat model {text!r} not found; give a YAML path or one of: {known}")
     try:
         raw = yaml.safe_load(path.read_text())

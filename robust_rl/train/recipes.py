@@ -56,9 +56,13 @@ class RecipeError(ValueError):
 
 
 def load_recipe_file(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
+    """A recipe file's mapping: a path, a shipped recipe's name (``ppo``) or ``train/<file>`` from anywhere."""
+    from robust_rl.specs import find_spec, shipped_names
+
+    given, path = str(path), find_spec("train", path)
     if not path.is_file():
-        raise RecipeError(f"recipe file {str(path)!r} does not exist; recipes live in train/<algo>.yaml")
+        raise RecipeError(f"recipe file {given!r} does not exist; give a path or one of the shipped recipes: "
+                          f"{', '.join(shipped_names('train'))} (train/<name>.yaml)")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
