@@ -21,7 +21,10 @@ __all__ = ["EXIT_BAD_INPUT", "SUBCOMMANDS", "UsageError", "build_parser", "main"
 
 
 def build_parser() -> Parser:
+    import robust_rl
+
     p = Parser(prog="robust-rl", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"robust-rl {robust_rl.__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
     for name in SUBCOMMANDS:
         importlib.import_module(f"robust_rl.cli.{name}").add_parser(sub)
@@ -53,11 +56,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0)
     previous = _sigterm_as_interrupt()
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        sys.stdout.flush()  # inside the try: a closed pipe shows up here, not at interpreter exit
+        return code
     except (ValueError, FileNotFoundError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"robust-rl: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # `robust-rl zoo list | head`: the reader went away; nothing more to say
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("robust-rl: interrupted (finished work is saved; rerun the same command to resume)",
               file=sys.stderr)
