@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-robust-rl
 PYTEST_WORKERS ?= 2
 
-.PHONY: install demo test test-all bench lint clean
+.PHONY: install demo test test-all bench lint docs clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,6 +27,9 @@ test-all: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/las_cost.py
+
+docs: $(STAMP)
+	$(VENV)/bin/mkdocs build --strict   # the site, into runs/site/ (tests/test_docs.py builds it too)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check robust_rl tests benchmarks
