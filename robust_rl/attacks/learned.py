@@ -1,6 +1,6 @@
 """The learned δ-adversary (NR-MDP / SA-MDP): a trained PPO policy proposes δ, the ``Attack`` base projects it.
 
-The attacker's MDP (ATTACKS.md, "Learned adversary"; trained by ``robust_rl.train.adversary``):
+The attacker's MDP (docs/attacks.md, "Learned"; trained by ``robust_rl.train.adversary``):
 
 - **Observation** (``adversary_observation``, shared with ``robust_rl.train.adversary_env.AdversaryEnv`` so
   training and attack build it the same way): the raw env observation, the victim's nominal action (env

@@ -6,7 +6,7 @@ returned unchanged (bit for bit); radius 0 gives zeros; NaN or inf inputs raise 
 
 - p = 2: rescale to the sphere when outside.  p = inf: clamp.
 - p = 1: soft-thresholding with the threshold found by sorting (Duchi et al. 2008), O(n log n), exact.
-- Mixed ball over ``X = [δ_1 … δ_H]`` of shape ``(..., H, d)`` (ATTACKS.md, the LAS "double projection"):
+- Mixed ball over ``X = [δ_1 … δ_H]`` of shape ``(..., H, d)`` (docs/attacks.md, the LAS "double projection"):
   n_k = ‖δ_k‖_{p_s}; v = P_{ℓ_{p_t}(B)}(n); δ'_k = P_{ℓ_{p_s}(v_k)}(δ_k). For p_s = 2 this is the exact
   projection onto {X : ‖(‖δ_k‖₂)_k‖_{p_t} ≤ B} (Frobenius ball for p_t = 2, group-lasso ball for p_t = 1);
   for p_s = 1 it is the paper's heuristic: always feasible, not in general the nearest point.

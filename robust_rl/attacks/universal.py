@@ -6,7 +6,7 @@ window of H consecutive steps — at every offset into the cycle, hence wherever
     ‖(‖U_{j}‖_{p_s})_{j in window}‖_{p_t} = max over offsets = 1.
 
 So every window of the executed δ's stays inside the ℓ_{p_t} ball of radius B **by construction** (the
-windowed threat model of LAS, ATTACKS.md), whatever the alignment of windows and cycle. A constant δ
+windowed threat model of LAS, docs/threat-model.md), whatever the alignment of windows and cycle. A constant δ
 (P = 1) gets ‖δ‖_{p_s} = B / H^{1/p_t}. The pattern gives only the shape; the budget sets the size, so the
 same pattern serves several budgets. Zero cost per step: no look-ahead, no victim gradients.
 
