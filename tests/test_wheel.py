@@ -31,9 +31,8 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str] | None = None, timeout: 
     return out
 
 
-@pytest.fixture(scope="module")
-def installed(tmp_path_factory) -> dict[str, Path]:
-    tmp = tmp_path_factory.mktemp("wheel")
+def _build_and_install(tmp: Path) -> dict:
+    """Build the wheel from a copy of the tree, install it in a fresh venv; return the paths and the env to run in."""
     src = tmp / "src"
     src.mkdir()
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
@@ -62,7 +61,16 @@ def installed(tmp_path_factory) -> dict[str, Path]:
     return {"wheel": wheel, "venv": venv, "python": python, "empty": empty, "env": env}
 
 
-def test_wheel_ships_the_specs(installed) -> None:
+def test_wheel_works_from_anywhere(tmp_path: Path) -> None:
+    """One build and install (about 10 s), then three checks: the wheel holds the specs and the zoo, the installed
+    package finds threat models and recipes by name, and the CLI attacks a zoo agent under the main track."""
+    installed = _build_and_install(tmp_path)
+    _ships_the_specs(installed)
+    _finds_specs_by_name(installed)
+    _attacks_a_zoo_agent_under_the_main_track(installed)
+
+
+def _ships_the_specs(installed) -> None:
     names = set(zipfile.ZipFile(installed["wheel"]).namelist())
     for kind in ("attacks", "train", "eval"):
         shipped = {f"robust_rl/specs/{kind}/{p.name}" for p in (ROOT / kind).glob("*.yaml")}
@@ -70,7 +78,7 @@ def test_wheel_ships_the_specs(installed) -> None:
     assert any(n.startswith("robust_rl/agents/zoo/ppo-LunarLanderContinuous-v3/") for n in names)
 
 
-def test_installed_package_finds_specs_by_name(installed) -> None:
+def _finds_specs_by_name(installed) -> None:
     code = ("import robust_rl, robust_rl.specs as s\n"
             "from robust_rl.attacks.threat import load_threat\n"
             "from robust_rl.train.recipes import load_recipe_file\n"
@@ -86,7 +94,7 @@ def test_installed_package_finds_specs_by_name(installed) -> None:
     assert out[2:] == ["action-l2l2-h5", "attacks/action-l2l2-h5.yaml"]
 
 
-def test_cli_attacks_a_zoo_agent_under_the_main_track(installed) -> None:
+def _attacks_a_zoo_agent_under_the_main_track(installed) -> None:
     cli = installed["venv"] / "bin" / "robust-rl"
     out = _run([str(cli), "attack", "--agent", "zoo:ppo-LunarLanderContinuous-v3", "--env",
                 "LunarLanderContinuous-v3", "--threat", "action-l2l2-h5", "--attack", "random", "--budget", "1",
