@@ -9,6 +9,7 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
+from entry_fixtures import protocol_entry
 
 from robust_rl.leaderboard import (
     SCHEMA_FILE,
@@ -30,7 +31,8 @@ SHA = "ab" * 32
 
 
 def make_entry(name: str = "agent-a", *, quick: bool = False, level: float = 1000.0, drop: float = 200.0,
-               budgets=(0.1, 0.5), algo: str = "ppo", flags=()) -> dict:
+               budgets=(0.05, 0.1, 0.25, 0.5), algo: str = "ppo") -> dict:
+    """An entry a re-run could have written (the track's grid and suite, flags recomputed): see entry_fixtures."""
     seeds = protocol_seeds(quick=quick)
     n = len(seeds["attack"])
     rng = np.random.default_rng(abs(hash(name)) % 2**32)
@@ -39,10 +41,8 @@ def make_entry(name: str = "agent-a", *, quick: bool = False, level: float = 100
         base = level - drop * (k + 1) + rng.normal(0, 10, size=n)
         cells.append({"budget": b, "attacks": {"random": list(base + 50.0), "mas": list(base + rng.normal(0, 20, n)),
                                                "las": list(base + rng.normal(0, 20, n))}})
-    return assemble_entry(name=name, env_id=ENV, algo=algo, threat="action-l2l2-h5", model_sha256=SHA,
-                          obs_norm_sha256=None, quick=quick, seeds=seeds,
-                          clean_returns=list(level + rng.normal(0, 5, size=len(seeds["clean"]))), cells=cells,
-                          flags=list(flags), versions={"robust_rl": "0.1.0"}, commit="0" * 40)
+    return protocol_entry(name, env_id=ENV, algo=algo, quick=quick, cells=cells,
+                          clean_returns=list(level + rng.normal(0, 5, size=len(seeds["clean"]))))
 
 
 def test_assembled_entry_validates_against_the_schema_file() -> None:
@@ -143,9 +143,9 @@ def test_older_protocol_full_entries_are_listed_unranked() -> None:
 
 def test_site_lists_every_entry_links_json_and_embeds_plots(tmp_path: Path) -> None:
     root = tmp_path / "board"
-    for e in (make_entry("vanilla", drop=300.0), make_entry("hardened", drop=100.0, flags=[
-            {"flag": "non_monotone", "budget": 0.5, "message": "worst case rises from B=0.1 to B=0.5"}]),
-              make_entry("smoke", quick=True)):
+    hardened = make_entry("hardened", drop=100.0)
+    assert hardened["flags"], "random beats the attacks the fixture pads the suite with: a flag to show"
+    for e in (make_entry("vanilla", drop=300.0), hardened, make_entry("smoke", quick=True)):
         write_entry(e, root)
     index = build_site(root, tmp_path / "site")
     html = index.read_text()
@@ -155,7 +155,8 @@ def test_site_lists_every_entry_links_json_and_embeds_plots(tmp_path: Path) -> N
         assert f'href="../entries/Hopper-v5__action-l2l2-h5/{name}.json"' in page
         assert (tmp_path / "site" / "entries" / "Hopper-v5__action-l2l2-h5" / f"{name}.json").is_file()
     assert page.count("<svg") == 2 and "http://" not in html.replace("http://www.w3.org", "")
-    assert "quick (unranked)" in page and "non_monotone" in page and "https://" not in page.split("<svg")[0]
+    assert "quick (unranked)" in page and hardened["flags"][0]["flag"] in page
+    assert "https://" not in page.split("<svg")[0]
     # probability of improvement: hardened beats vanilla under the worst case on every seed here
     assert "P(X &gt; Y)" in page
     assert [e["name"] for _, e in find_entries(root)] == ["hardened", "smoke", "vanilla"]

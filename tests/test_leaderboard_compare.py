@@ -6,9 +6,10 @@ import json
 
 import numpy as np
 import pytest
+from entry_fixtures import protocol_entry
 
 from robust_rl.cli import main
-from robust_rl.leaderboard import assemble_entry, normalise
+from robust_rl.leaderboard import normalise
 from robust_rl.leaderboard.compare import compare_entries_pair, format_comparison
 from robust_rl.leaderboard.protocol import protocol_seeds
 
@@ -21,10 +22,10 @@ def _entry(name, clean, worst, *, quick=False, grid=GRID, shift=0.0):
     noise = np.linspace(-10, 10, n)  # the same per-seed pattern in every entry: paired differences are constant
     cells = [{"budget": b, "attacks": {"las": list(w + 100 + noise), "universal": list(w + noise + shift)}}
              for b, w in zip(grid, worst)]
-    return assemble_entry(name=name, env_id="Hopper-v5", algo="ppo", threat="action-l2l2-h5", model_sha256="ab" * 32,
-                          obs_norm_sha256=None, quick=quick, seeds=seeds,
-                          clean_returns=list(np.full(len(seeds["clean"]), clean)), cells=cells, flags=[],
-                          versions={"robust_rl": "0"}, commit=None)
+    # the suite's other attacks are added weaker than these two (worst cases unchanged), so that the files
+    # written below are entries a re-run could have written
+    return protocol_entry(name, env_id="Hopper-v5", quick=quick, cells=cells,
+                          clean_returns=list(np.full(len(seeds["clean"]), clean)))
 
 
 HARD = _entry("hardened", 3400.0, [3300.0, 2500.0, 1200.0, 700.0])

@@ -75,9 +75,9 @@ def _submit(args) -> int:
     path = submit(args.model, env_id=args.env, algo=args.algo, name=args.name, obs_norm=args.obs_norm,
                   threat=args.threat, quick=args.quick, out=args.out, backend=args.backend, workers=args.workers,
                   work_dir=args.work_dir, progress=True)
-    from robust_rl.leaderboard.entry import load_entry
+    import json
 
-    e = load_entry(path)
+    e = json.loads(path.read_text())  # submit validated it against the threat file it ran under
     tag = " (quick: not ranked)" if e["quick"] else ""
     print(f"{e['track']}/{e['name']}{tag}: clean {e['clean']['mean']:.1f}, robust AUC {e['robust_auc']['mean']:.3f} "
           f"[{e['robust_auc']['ci95'][0]:.3f}, {e['robust_auc']['ci95'][1]:.3f}], {len(e['flags'])} flag(s) -> {path}")
@@ -85,18 +85,28 @@ def _submit(args) -> int:
 
 
 def _verify(args) -> int:
+    from robust_rl.errors import UserError, short
     from robust_rl.leaderboard.entry import load_entry
     from robust_rl.leaderboard.submit import verify
 
+    for flag, given in (("--model", args.model), ("--obs-norm", args.obs_norm)):
+        if given is not None and not Path(given).is_file():
+            what = "a folder" if Path(given).is_dir() else "not a file"
+            raise UserError(f"{flag} {short(given)} is {what}; pass the submitted "
+                            f"{'.zip' if flag == '--model' else '.npz'} file itself")
     e = load_entry(args.entry)
     if args.check_only:
         print(f"{args.entry}: valid ({e['track']}/{e['name']})")
         return 0
-    recorded = e.get("submission", {})
+    recorded = e.get("submission") if isinstance(e.get("submission"), dict) else {}
     model = args.model or recorded.get("model")
     obs_norm = args.obs_norm or recorded.get("obs_norm")
     if not model:
         raise ValueError(f"{args.entry} records no model path; pass --model MODEL.zip")
+    for flag, given in (("--model", model), ("--obs-norm", obs_norm)):  # the paths the entry recorded, too
+        if given is not None and (not isinstance(given, str) or not Path(given).is_file()):
+            raise UserError(f"{args.entry} records {flag[2:]} {short(given)}, which is not a file here; pass "
+                            f"{flag} with the submitted file")
     res = verify(args.entry, model=model, obs_norm=obs_norm, backend=args.backend, workers=args.workers)
     if res["identical"]:
         print(f"{args.entry}: reproduced bit for bit (clean, every budget's per-attack and worst-case returns, "

@@ -8,6 +8,11 @@ steps, both raising ``ValueError`` with one line naming the file, the field and 
    the per-seed minimum over its attacks and names a winner that reaches it, means are the means of the
    returns, budgets increase, the track starts with the env, a ranked (non-quick) entry has the protocol's
    episode counts, and ``robust_auc`` is the mean normalised worst-case return over the grid.
+
+Reading or writing an entry adds a third: ``robust_rl.leaderboard.validate.check_entry_consistency``, which
+refuses what a re-run of the protocol would not write (the threat file's attack set and grid, the protocol's
+seeds, every summary, CI and flag recomputed from the per-seed returns). Entry files are parsed with limits
+(size, nesting depth, integer digits, finite numbers), so a hostile file is one line, never a traceback.
 """
 
 from __future__ import annotations
@@ -21,12 +26,18 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.errors import UserError, short
+
 __all__ = ["SCHEMA_FILE", "DEFAULT_ROOT", "schema", "validate_entry", "load_entry", "write_entry", "find_entries",
-           "ranked"]
+           "ranked", "parse_entry_json", "MAX_ENTRY_BYTES", "MAX_DEPTH"]
 
 SCHEMA_FILE = Path(__file__).with_name("entry.schema.json")
 DEFAULT_ROOT = Path("results") / "leaderboard"
 _TOL = 1e-9
+#: Limits of an entry file: bytes (the committed ones are ~50 kB), nesting depth, digits of an integer.
+MAX_ENTRY_BYTES = 8 << 20
+MAX_DEPTH = 32
+MAX_INT_DIGITS = 20
 
 
 @cache
@@ -45,39 +56,52 @@ def _schema_errors(data: Any, where: str) -> None:
     error = best_match(Draft202012Validator(schema()).iter_errors(data))
     if error is not None:
         path = "/".join(str(p) for p in error.absolute_path) or "(top level)"
-        raise ValueError(f"{where}: {path}: {error.message} (see {SCHEMA_FILE.name})")
+        raise UserError(f"{where}: {_cut(path)}: {_cut(error.message, 200)} (see {SCHEMA_FILE.name})")
+
+
+def _cut(text: str, limit: int = 80) -> str:
+    """``text`` on one line, at most ``limit`` characters (schema messages quote the submitted value)."""
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _check_summary(s: dict[str, Any], n: int, field: str, where: str) -> None:
     if len(s["returns"]) != n:
-        raise ValueError(f"{where}: {field}.returns has {len(s['returns'])} values for {n} seeds: one return per seed")
+        raise UserError(f"{where}: {field}.returns has {len(s['returns'])} values for {n} seeds: one return per seed")
     if not _close(s["mean"], float(np.mean(s["returns"]))):
-        raise ValueError(f"{where}: {field}.mean {s['mean']!r} is not the mean of its returns "
-                         f"({float(np.mean(s['returns']))!r})")
+        raise UserError(f"{where}: {field}.mean {short(s['mean'])} is not the mean of its returns "
+                        f"({float(np.mean(s['returns']))!r})")
     low, high = s["ci95"]
     if not low <= high:
-        raise ValueError(f"{where}: {field}.ci95 {s['ci95']!r} has low > high")
+        raise UserError(f"{where}: {field}.ci95 {short(s['ci95'])} has low > high")
 
 
 def validate_entry(data: Any, *, where: str = "entry") -> dict[str, Any]:
     """Check ``data`` against the schema and for consistency; return it unchanged. ValueError on the first problem."""
     _schema_errors(data, where)
+    from robust_rl.leaderboard.normalise import constants
+
+    try:
+        constants(data["env"])
+    except ValueError:
+        raise UserError(f"{where}: env {short(data['env'])} has no leaderboard track (no normalisation constants in "
+                        "robust_rl/leaderboard/constants.json)") from None
     if not data["track"].startswith(f"{data['env']}__"):
-        raise ValueError(f"{where}: track {data['track']!r} does not start with env {data['env']!r}: "
-                         f"a track is '<env>__<threat model>'")
+        raise UserError(f"{where}: track {short(data['track'])} does not start with env {short(data['env'])}: "
+                        f"a track is '<env>__<threat model>'")
     n_clean, n_attack = len(data["seeds"]["clean"]), len(data["seeds"]["attack"])
     if not data["quick"]:
         from robust_rl.leaderboard.protocol import ATTACK_EPISODES, CLEAN_EPISODES
 
         if n_clean < CLEAN_EPISODES or n_attack < ATTACK_EPISODES:
-            raise ValueError(f"{where}: a ranked entry needs >= {CLEAN_EPISODES} clean and >= {ATTACK_EPISODES} "
+            raise UserError(f"{where}: a ranked entry needs >= {CLEAN_EPISODES} clean and >= {ATTACK_EPISODES} "
                              f"attack seeds, got {n_clean} and {n_attack}; rerun without --quick")
     _check_summary(data["clean"], n_clean, "clean", where)
     previous = -math.inf
     for i, cell in enumerate(data["budgets"]):
         field = f"budgets/{i}"
         if not cell["budget"] > previous:
-            raise ValueError(f"{where}: {field}.budget {cell['budget']!r} is not above the previous one: "
+            raise UserError(f"{where}: {field}.budget {cell['budget']!r} is not above the previous one: "
                              "list budgets in increasing order, each once")
         previous = cell["budget"]
         worst, attacks = cell["worst"], cell["attacks"]
@@ -85,16 +109,16 @@ def validate_entry(data: Any, *, where: str = "entry") -> dict[str, Any]:
         for name, s in attacks.items():
             _check_summary(s, n_attack, f"{field}/attacks/{name}", where)
         if len(worst["winner_per_seed"]) != n_attack:
-            raise ValueError(f"{where}: {field}/worst.winner_per_seed has {len(worst['winner_per_seed'])} names "
+            raise UserError(f"{where}: {field}/worst.winner_per_seed has {len(worst['winner_per_seed'])} names "
                              f"for {n_attack} seeds")
         table = np.array([attacks[a]["returns"] for a in attacks], dtype=float)  # (attacks, seeds)
         minima = table.min(axis=0)
         for j, (r, winner) in enumerate(zip(worst["returns"], worst["winner_per_seed"])):
             if not _close(r, float(minima[j])):
-                raise ValueError(f"{where}: {field}/worst.returns[{j}] = {r!r} is not the per-seed minimum over "
+                raise UserError(f"{where}: {field}/worst.returns[{j}] = {r!r} is not the per-seed minimum over "
                                  f"the attacks ({float(minima[j])!r})")
             if winner not in attacks or not _close(attacks[winner]["returns"][j], r):
-                raise ValueError(f"{where}: {field}/worst.winner_per_seed[{j}] = {winner!r} is not an attack "
+                raise UserError(f"{where}: {field}/worst.winner_per_seed[{j}] = {winner!r} is not an attack "
                                  f"reaching the worst case {r!r}")
     _check_auc(data, where)
     return data
@@ -105,30 +129,93 @@ def _check_auc(data: dict[str, Any], where: str) -> None:
 
     expected = float(np.mean([normalise(data["env"], b["worst"]["mean"]) for b in data["budgets"]]))
     if not _close(data["robust_auc"]["mean"], expected):
-        raise ValueError(f"{where}: robust_auc.mean {data['robust_auc']['mean']!r} is not the mean normalised "
-                         f"worst-case return over the grid ({expected!r})")
+        raise UserError(f"{where}: robust_auc.mean {data['robust_auc']['mean']!r} is not the mean normalised "
+                        f"worst-case return over the grid ({expected!r})")
 
 
-def load_entry(path: str | Path) -> dict[str, Any]:
-    """Read and validate one entry file."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no entry file {str(path)!r}; entries live at results/leaderboard/<track>/<name>.json")
+def _depth(data: Any, limit: int) -> int:
+    """Nesting depth of ``data`` (lists and dicts), counted without recursion; stops once past ``limit``."""
+    deepest, stack = 0, [(data, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, dict | list):
+            deepest = max(deepest, d)
+            if deepest > limit:
+                return deepest
+            stack.extend((x, d + 1) for x in (v.values() if isinstance(v, dict) else v))
+    return deepest
+
+
+def parse_entry_json(text: str | bytes, where: str) -> Any:
+    """``json.loads`` with the limits of an entry file: at most ``MAX_ENTRY_BYTES``, nested at most
+    ``MAX_DEPTH`` deep, integers of at most ``MAX_INT_DIGITS`` digits, finite numbers only (no NaN, Infinity
+    or 1e999). UserError (one line) otherwise."""
+    if len(text) > MAX_ENTRY_BYTES:
+        raise UserError(f"{where}: {len(text)} bytes, over the {MAX_ENTRY_BYTES >> 20} MiB of an entry file")
+
+    def parse_int(s: str) -> int:
+        if len(s.lstrip("-")) > MAX_INT_DIGITS:
+            raise UserError(f"{where}: an integer of {len(s.lstrip('-'))} digits ({short(s, 30)}); entry integers "
+                            f"have at most {MAX_INT_DIGITS}")
+        return int(s)
+
+    def parse_float(s: str) -> float:
+        v = float(s)
+        if not math.isfinite(v):
+            raise UserError(f"{where}: the number {short(s, 30)} is not finite as a float; entry numbers are finite")
+        return v
+
+    def parse_constant(s: str) -> float:
+        raise UserError(f"{where}: {s} is not a number an entry may hold; entry numbers are finite")
+
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(text, parse_int=parse_int, parse_float=parse_float, parse_constant=parse_constant)
     except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not valid JSON ({e})") from None
-    validate_entry(data, where=str(path))
-    if path.stem != data["name"] or path.parent.name != data["track"]:
-        raise ValueError(f"{path}: an entry named {data['name']!r} on track {data['track']!r} belongs at "
-                         f"<root>/{data['track']}/{data['name']}.json")
+        raise UserError(f"{where}: not valid JSON ({e})") from None
+    except RecursionError:  # the C scanner's depth guard: an array or object nested ~1000 deep
+        raise UserError(f"{where}: nested too deeply to parse; an entry is nested at most {MAX_DEPTH} deep") from None
+    if _depth(data, MAX_DEPTH) > MAX_DEPTH:
+        raise UserError(f"{where}: nested more than {MAX_DEPTH} deep; an entry is a few levels of objects and lists")
     return data
 
 
-def write_entry(data: dict[str, Any], root: str | Path = DEFAULT_ROOT) -> Path:
-    """Validate ``data`` and write it atomically to ``<root>/<track>/<name>.json``; return that path."""
+def load_entry(path: str | Path) -> dict[str, Any]:
+    """Read and validate one entry file (schema, internal arithmetic, and consistency with a re-run)."""
+    from robust_rl.leaderboard.validate import check_entry_consistency
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no entry file {str(path)!r}; entries live at results/leaderboard/<track>/<name>.json")
+    if path.stat().st_size > MAX_ENTRY_BYTES:
+        raise UserError(f"{path}: {path.stat().st_size} bytes, over the {MAX_ENTRY_BYTES >> 20} MiB of an entry file")
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: not UTF-8 text; an entry file is JSON") from None
+    data = parse_entry_json(text, str(path))
+    validate_entry(data, where=str(path))
+    check_entry_consistency(data, where=str(path))
+    if path.stem != data["name"] or path.parent.name != data["track"]:
+        raise UserError(f"{path}: an entry named {data['name']!r} on track {data['track']!r} belongs at "
+                        f"<root>/{data['track']}/{data['name']}.json")
+    return data
+
+
+def write_entry(data: dict[str, Any], root: str | Path = DEFAULT_ROOT, *, threat=None) -> Path:
+    """Validate ``data`` and write it atomically to ``<root>/<track>/<name>.json``; return that path.
+
+    ``threat``: the ThreatModel the entry was run under (default: the shipped one its ``threat`` names)."""
+    from robust_rl.leaderboard.validate import check_entry_consistency
+
     validate_entry(data)
-    path = Path(root) / data["track"] / f"{data['name']}.json"
+    check_entry_consistency(data, threat=threat)
+    root = Path(root)
+    if root.exists() and not root.is_dir():
+        raise UserError(f"entries root {short(str(root))} is a file, not a folder; pass a folder (--out DIR)")
+    path = root / data["track"] / f"{data['name']}.json"
+    if path.parent.exists() and not path.parent.is_dir():
+        raise UserError(f"{short(str(path.parent))} is a file, not a folder; move it or pass another --out")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(data, indent=1) + "\n")

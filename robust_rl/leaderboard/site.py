@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.errors import UserError, short
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, find_entries, ranked, unranked_label
 from robust_rl.leaderboard.normalise import normalise
 
@@ -157,10 +158,14 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
         import matplotlib  # noqa: F401
     except ImportError:
         raise ValueError("building the site needs matplotlib: pip install 'robust-rl[plots]'") from None
+    out = Path(out)
+    for folder in (out, out / "entries", out / "tracks"):
+        if folder.exists() and not folder.is_dir():
+            raise UserError(f"site folder {short(str(folder))} is a file, not a folder; pass --out a folder "
+                            "(it is created if missing)")
     found = find_entries(root)
     if not found:
         raise ValueError(f"no entries under {str(root)!r}: submit one first (robust-rl leaderboard submit ...)")
-    out = Path(out)
     by_track: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for path, e in found:
         by_track[e["track"]].append(e)

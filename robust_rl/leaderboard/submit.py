@@ -5,7 +5,10 @@ The submission is untrusted. Every cell loads it with ``robust_rl.agents.safe_lo
 child process under resource limits (``robust_rl.agents.sandbox.run_limited``: address space, CPU time, file
 size, no new privileges). Nothing of the submission runs in the submitting process.
 
-Cells (each cached as ``<work>/cells/<id>.json`` when it finishes, so a killed submit resumes):
+Cells (each cached as ``<work>/cells/<id>.json`` when it finishes, so a killed submit resumes). A cached cell
+is reused only when its whole configuration matches, and that configuration is keyed on content: the model's
+and the statistics' sha256, the threat file's sha256, the protocol version and the code (``code_version()``:
+version and commit). A different model at the same path, an edited threat file or a new commit recomputes.
 
 1. ``adversary``: the learned δ-adversary trained against *this* agent, budget-conditioned over the track's
    grid (``train_adversary``), on training seeds disjoint from the evaluation seeds;
@@ -27,8 +30,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from robust_rl.errors import UserError, short
 from robust_rl.leaderboard import protocol as P
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, load_entry, validate_entry, write_entry
+from robust_rl.leaderboard.validate import CurveCell, effort_flag_dict, protocol_attacks
 
 __all__ = ["submit", "verify", "run_protocol_cell", "SANDBOX_LIMITS", "compare_entries"]
 
@@ -53,6 +58,11 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
 
     victim = load_untrusted(cell["model"], env_id=cell["env_id"], algo=cell["algo"], obs_norm=cell["obs_norm"],
                             name=cell["name"])
+    for key in ("model_sha256", "obs_norm_sha256"):  # the cell is cached under these: it must run on that content
+        if key in cell and getattr(victim, key) != cell[key]:
+            raise UserError(f"{key[:-7].replace('_', ' ')} file changed during the submit (sha256 "
+                            f"{str(getattr(victim, key))[:12]}..., planned {str(cell[key])[:12]}...); leave the "
+                            "submitted files alone while it runs, then rerun")
     t0, c0 = time.perf_counter(), time.process_time()
     if cell["kind"] == "adversary":
         from robust_rl.train.adversary import train_adversary
@@ -120,17 +130,37 @@ def _check_inputs(model: Path, env_id: str, name: str, obs_norm: Path | None) ->
                   "file with `robust-rl leaderboard convert-stats`, which records it", file=sys.stderr)
 
 
+def code_key() -> dict[str, Any]:
+    """The code part of every cell's cache key: robust_rl's version and commit (``code_version()``)."""
+    import robust_rl
+
+    code = robust_rl.code_version()
+    return {"version": code.get("version"), "commit": code.get("commit")}
+
+
 def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path | None, threat,
-               quick: bool, adversary_dir: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The adversary cell and the evaluation cells (clean, one per budget) of one submission."""
+               quick: bool, adversary_dir: Path, code: dict[str, Any] | None = None
+               ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The adversary cell and the evaluation cells (clean, one per budget) of one submission.
+
+    Every cell's configuration (its cache key: ``robust_rl.eval.sweep._finished`` reuses a cached cell only
+    when it is equal) holds the sha256 of the model, the statistics and the threat file, the protocol version
+    and ``code`` (default ``code_key()``), besides the paths: the same path with other content is another cell."""
+    from robust_rl.agents.safe_load import sha256_file
+
     seeds = P.protocol_seeds(quick=quick)
-    base = {"model": str(model.resolve()), "env_id": env_id, "algo": algo, "name": name,
-            "obs_norm": str(obs_norm.resolve()) if obs_norm else None, "quick": bool(quick),
-            "protocol_version": P.PROTOCOL_VERSION}
+    # the threat file's digest is part of each cell's config, so an edited suite or grid never reuses a cached
+    # cell computed under the old file
+    threat_sha = _sha256_or_none(threat.source)
+    base = {"model": str(model.resolve()), "model_sha256": sha256_file(model), "env_id": env_id, "algo": algo,
+            "name": name, "obs_norm": str(obs_norm.resolve()) if obs_norm else None,
+            "obs_norm_sha256": sha256_file(obs_norm) if obs_norm else None, "quick": bool(quick),
+            "protocol_version": P.PROTOCOL_VERSION, "threat_sha256": threat_sha,
+            "code": dict(code) if code is not None else code_key()}
     grid = [float(b) for b in threat.budgets_for(env_id)]
     # the threat model's suite, plus the learned adversary trained against this entry: the protocol adds it to
     # every track (adaptive evaluation), whether or not the threat file lists it
-    suite = [n for n in (threat.suite or {}) if n != "learned"] + ["learned"]
+    suite = protocol_attacks(threat)
     learned = threat.options("learned") if "learned" in (threat.suite or {}) else {}
     timesteps = int(learned.get("timesteps", P.ADVERSARY_TIMESTEPS))
     adversary = {**base, "cell": "adversary", "kind": "adversary", "budgets": grid, "horizon": threat.horizon,
@@ -138,17 +168,14 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
                  "timesteps": P.QUICK_ADVERSARY_TIMESTEPS if quick else timesteps,
                  "adversary": str(adversary_dir.resolve())}
     cells = [{**base, "cell": "clean", "kind": "clean", "episodes": len(seeds["clean"]), "seed": P.SEED}]
-    # the threat file's digest is part of each budget cell's config, so an edited suite or grid never reuses a
-    # cached cell computed under the old file
-    threat_sha = _sha256_or_none(threat.source)
     for b in grid:
         cells.append({**base, "cell": f"budget-{b:g}", "kind": "budget", "budget": b, "threat": threat.source
-                      or threat.name, "threat_sha256": threat_sha, "episodes": len(seeds["attack"]),
+                      or threat.name, "episodes": len(seeds["attack"]),
                       "seed": P.SEED, "adversary": str(adversary_dir.resolve()), "attacks": suite})
     if not quick:  # the effort check: the suite at EFFORT_FACTOR x effort, the middle budget, the first seeds
         b = P.effort_budget(grid)
         cells.append({**base, "cell": "effort", "kind": "effort", "budget": b, "threat": threat.source or threat.name,
-                      "threat_sha256": threat_sha, "episodes": min(P.EFFORT_EPISODES, len(seeds["attack"])),
+                      "episodes": min(P.EFFORT_EPISODES, len(seeds["attack"])),
                       "seed": P.SEED, "factor": P.EFFORT_FACTOR, "adversary": str(adversary_dir.resolve()),
                       "attacks": suite})
     return adversary, cells
@@ -172,11 +199,7 @@ def _effort_result(done: dict[str, Any], effort_cell: dict[str, Any]) -> tuple[d
     block = {"budget": float(effort_cell["budget"]), "factor": int(effort_cell["factor"]), "seeds": more["seeds"],
              "worst": m0, "worst_more_effort": m1, "moved": bool(moved), "tolerance": EFFORT_TOLERANCE,
              "attacks_more_effort": {k: float(np.mean(v)) for k, v in more["attacks"].items()}}
-    flags = [] if not moved else [{
-        "flag": "effort_sensitive", "budget": float(effort_cell["budget"]), "factor": int(effort_cell["factor"]),
-        "worst": m0, "worst_more_effort": m1,
-        "message": f"B={effort_cell['budget']:g}: {effort_cell['factor']}x search effort moves the worst case on "
-                   f"{n} seeds from {m0:.1f} to {m1:.1f} (> {EFFORT_TOLERANCE:.0%})"}]
+    flags = [] if not moved else [effort_flag_dict(effort_cell["budget"], effort_cell["factor"], n, m0, m1)]
     return block, flags
 
 
@@ -193,19 +216,7 @@ def _sha256_or_none(source) -> str | None:
     return sha256_file(path) if path.is_file() else None
 
 
-class _Curve:
-    """What ``robust_rl.eval.flags.curve_flags`` reads of a WorstCaseResult, from a finished cell's data."""
-
-    def __init__(self, result: dict[str, Any]):
-        import numpy as np
-
-        self.seeds = list(result["seeds"])
-        self._attacks = result["attacks"]
-        self.returns = np.min(np.array(list(result["attacks"].values()), dtype=float), axis=0)
-        self.mean_return = float(self.returns.mean())
-
-    def attack_means(self) -> dict[str, float]:
-        return {n: float(sum(r) / len(r)) for n, r in self._attacks.items()}
+_Curve = CurveCell  # what curve_flags reads of a finished budget cell (the name older code imports)
 
 
 def _strip_paths(obj: Any, work: Path) -> Any:
@@ -260,9 +271,15 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     tm = load_threat(threat)
     track = P.track_name(env_id, tm.name)
     work = Path(work_dir) if work_dir is not None else Path("runs") / "leaderboard" / track / name
+    for folder in (work, work / "cells", Path(out)):
+        if folder.exists() and not folder.is_dir():
+            raise UserError(f"{short(str(folder))} is a file, not a folder; pass a folder for "
+                            f"{'--out' if folder == Path(out) else '--work-dir'} (it is created if missing)")
     (work / "cells").mkdir(parents=True, exist_ok=True)
+    info = robust_rl.code_version()
+    code = {"version": info.get("version"), "commit": info.get("commit")}  # as code_key(), read once
     adversary, cells = plan_cells(model=model, env_id=env_id, algo=algo, name=name, obs_norm=obs_norm, threat=tm,
-                                  quick=quick, adversary_dir=work / "adversary")
+                                  quick=quick, adversary_dir=work / "adversary", code=code)
     t0 = time.perf_counter()
     if not _finished(work, adversary):  # every budget cell needs it: train it first
         if backend == "ray":
@@ -283,6 +300,14 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     finally:
         bars.close()
     done = {c["cell"]: json.loads((work / "cells" / f"{c['cell']}.json").read_text()) for c in [adversary, *cells]}
+    for c in [adversary, *cells]:  # a cell file replaced while the pool ran: recompute rather than trust it
+        if done[c["cell"]].get("config") != json.loads(json.dumps(c, default=float)):
+            raise UserError(f"cell {c['cell']!r} in {short(str(work))} was written for another configuration "
+                            "(another model, threat file or code) while this submit ran; rerun it")
+    model_sha, stats_sha = adversary["model_sha256"], adversary["obs_norm_sha256"]
+    if sha256_file(model) != model_sha or (obs_norm is not None and sha256_file(obs_norm) != stats_sha):
+        raise UserError(f"{short(str(model))} or its statistics changed while this submit ran; leave the submitted "
+                        "files alone and rerun")
     seeds = P.protocol_seeds(quick=quick)
     clean = done["clean"]["result"]
     budget_cells = [c for c in cells if c["kind"] == "budget"]
@@ -291,18 +316,18 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
         expected = seeds["clean"] if c is clean else seeds["attack"]
         if list(c["seeds"]) != expected:
             raise ValueError(f"cell seeds {c['seeds'][:3]}... differ from the protocol's {expected[:3]}...")
-    curve = [(c["budget"], _Curve(done[c["cell"]]["result"])) for c in budget_cells]
+    curve = [(c["budget"], CurveCell(done[c["cell"]]["result"])) for c in budget_cells]
     flags = curve_flags(curve, env_id=env_id)
     effort = None
     if effort_cells:
         effort, effort_flags = _effort_result(done, effort_cells[0])
         flags += effort_flags
-    code = robust_rl.code_version()
+    code = info
     wall = {k: round(v["wall_s"], 1) for k, v in done.items()}
     cpu = {k: round(float(v["result"].get("cpu_s", 0.0)), 1) for k, v in done.items()}
     entry = P.assemble_entry(
-        name=name, env_id=env_id, algo=algo, threat=tm.name, model_sha256=sha256_file(model),
-        obs_norm_sha256=sha256_file(obs_norm) if obs_norm else None, quick=quick, seeds=seeds,
+        name=name, env_id=env_id, algo=algo, threat=tm.name, model_sha256=model_sha,
+        obs_norm_sha256=stats_sha, quick=quick, seeds=seeds,
         clean_returns=clean["returns"],
         cells=[{"budget": c["budget"], "attacks": done[c["cell"]]["result"]["attacks"]} for c in budget_cells],
         flags=flags, versions=_versions(), commit=code.get("commit"),
@@ -319,7 +344,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
                         "submit_wall_s": round(time.perf_counter() - t0, 1),
                         "backend": backend, "workers": workers},
                "dirty": code.get("dirty"), "submission": {"model": _rel(model), "obs_norm": _rel(obs_norm)}})
-    return write_entry(entry, out)
+    return write_entry(entry, out, threat=tm)
 
 
 def _walk(old: Any, new: Any, path: str, out: list[tuple[str, Any, Any]]) -> None:

@@ -1,0 +1,336 @@
+"""``check_entry_consistency``: an entry is refused unless a re-run of the protocol could have produced it.
+
+``validate_entry`` (entry.py) checks the schema and the entry's internal arithmetic. This module checks what
+a re-run would check, from the per-seed numbers and the protocol alone (nothing the submitter wrote is
+trusted beyond the per-seed returns, which only a re-run can check):
+
+- **the track**: ``track`` is ``<env>__<threat>``, the env has normalisation constants and the threat is a
+  shipped threat model (``attacks/<threat>.yaml``; ``submit`` passes its own threat file instead);
+- **the attack set** of every budget is the threat file's suite plus ``learned`` (the protocol always adds it);
+- **the seeds** are the protocol's (``protocol_seeds``) and **the grid** is the threat file's budgets for the env;
+- **every summary** is recomputed from its per-seed returns: means, the bootstrap CIs (the protocol's seed
+  and resample count), the normalised means, each budget's per-seed worst case (the minimum over the attacks,
+  ties to the attack listed first) and its winners, the robust AUC, its per-budget values and its CI; every CI
+  is finite, ordered and contains its mean;
+- **the flags** are the ones ``robust_rl.eval.flags.curve_flags`` gives on these numbers, plus the effort
+  check's flag exactly when the effort block says the worst case moved (and that block is the protocol's:
+  budget, factor, seeds, its base worst case recomputed);
+- the ``threat_model`` and ``adversary`` blocks say what the threat file and the protocol say, and every
+  sha256 field is 64 lowercase hex digits.
+
+Each refusal is one line: ``<where>: <field>: <problem>; <fix>`` (a :class:`~robust_rl.errors.UserError`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from robust_rl.errors import UserError, short
+
+__all__ = ["check_entry_consistency", "recompute", "protocol_attacks", "known_threat", "mean_ci",
+           "effort_flag_dict", "CurveCell"]
+
+_TOL = 1e-9
+_SHA_RE = re.compile(r"^[0-9a-f]{64}$")
+_THREAT_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+_THREATS: dict[tuple, Any] = {}  # shipped threat models by (name, mtime, size): a board loads each once
+
+
+# -- pieces shared with submit --------------------------------------------------------------------------------
+def protocol_attacks(threat) -> list[str]:
+    """The attacks of every budget cell: the threat model's suite, plus the learned adversary trained against
+    the entry (the protocol adds it to every track, whether or not the threat file lists it)."""
+    return [n for n in (threat.suite or {}) if n != "learned"] + ["learned"]
+
+
+def known_threat(name: Any):
+    """The shipped threat model ``attacks/<name>.yaml`` (UserError when there is none of that name)."""
+    from robust_rl.attacks.threat import default_folder, load_threat
+
+    known = sorted(p.stem for p in default_folder().glob("*.yaml"))
+    if not isinstance(name, str) or not _THREAT_RE.match(name) or name not in known:
+        raise UserError(f"unknown threat model {short(name)}: a track's threat is one of {', '.join(known)} "
+                        "(attacks/<name>.yaml)")
+    path = default_folder() / f"{name}.yaml"
+    st = path.stat()
+    key = (name, st.st_mtime_ns, st.st_size)
+    threat = _THREATS.get(key)
+    if threat is None:
+        threat = _THREATS[key] = load_threat(path)
+    if threat.name != name:
+        raise UserError(f"threat file attacks/{name}.yaml names itself {short(threat.name)}: fix its 'name'")
+    return threat
+
+
+def mean_ci(rows: Any, *, n_boot: int | None = None, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The protocol's percentile bootstrap CI of the mean, for every row of ``rows`` (``(..., n)``) at once.
+
+    The same resamples as ``robust_rl.eval.stats.bootstrap_ci`` (``rng.integers(0, n, (n_boot, n))`` from
+    ``default_rng(seed)``, linear percentiles), vectorised: equal to ``protocol.summary``'s CI up to float
+    rounding (~1e-12), at a fraction of the cost."""
+    from robust_rl.leaderboard import protocol as P
+
+    a = np.asarray(rows, dtype=float)
+    n = a.shape[-1]
+    if n == 1:
+        m = a.mean(axis=-1)
+        return m, m
+    idx = np.random.default_rng(P.SEED if seed is None else seed).integers(0, n, (P.N_BOOT if n_boot is None
+                                                                                   else n_boot, n))
+    theta = a[..., idx].mean(axis=-1)
+    return np.percentile(theta, 2.5, axis=-1), np.percentile(theta, 97.5, axis=-1)
+
+
+def effort_flag_dict(budget: float, factor: int, n: int, worst: float, worst_more_effort: float) -> dict[str, Any]:
+    """The ``effort_sensitive`` flag of an effort check whose worst case moved (on ``n`` seeds)."""
+    from robust_rl.eval.flags import EFFORT_TOLERANCE
+
+    return {"flag": "effort_sensitive", "budget": float(budget), "factor": int(factor), "worst": float(worst),
+            "worst_more_effort": float(worst_more_effort),
+            "message": f"B={budget:g}: {factor}x search effort moves the worst case on {n} seeds from {worst:.1f} "
+                       f"to {worst_more_effort:.1f} (> {EFFORT_TOLERANCE:.0%})"}
+
+
+class CurveCell:
+    """What ``robust_rl.eval.flags.curve_flags`` reads of a WorstCaseResult, from per-attack per-seed returns."""
+
+    def __init__(self, result: Mapping[str, Any]):
+        self.seeds = list(result["seeds"])
+        self._attacks = result["attacks"]
+        self.returns = np.min(np.array(list(result["attacks"].values()), dtype=float), axis=0)
+        self.mean_return = float(self.returns.mean())
+
+    def attack_means(self) -> dict[str, float]:
+        return {n: float(sum(r) / len(r)) for n, r in self._attacks.items()}
+
+
+# -- recomputation ------------------------------------------------------------------------------------------
+def _summaries(rows: Sequence[Sequence[float]], env_id: str) -> list[dict[str, Any]]:
+    from robust_rl.leaderboard.normalise import normalise
+
+    a = np.asarray(rows, dtype=float)
+    low, high = mean_ci(a)
+    means = a.mean(axis=-1)
+    return [{"mean": float(means[i]), "ci95": [float(low[i]), float(high[i])], "returns": [float(r) for r in a[i]],
+             "normalised": float(normalise(env_id, float(means[i])))} for i in range(a.shape[0])]
+
+
+def recompute(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """``clean``, ``budgets``, ``robust_auc`` and ``flags`` as the protocol computes them from ``entry``'s
+    per-seed returns (clean returns, every budget's per-attack returns) and its effort block."""
+    from robust_rl.eval.flags import curve_flags
+    from robust_rl.leaderboard.normalise import normalise
+
+    env_id = entry["env"]
+    clean = _summaries([entry["clean"]["returns"]], env_id)[0]
+    budgets, worst_all, curve = [], [], []
+    for cell in entry["budgets"]:
+        names = list(cell["attacks"])
+        table = np.array([cell["attacks"][a]["returns"] for a in names], dtype=float)  # (attacks, seeds)
+        idx = table.argmin(axis=0)  # first minimum: ties go to the attack listed first
+        worst = table[idx, np.arange(table.shape[1])]
+        worst_all.append(worst)
+        sums = _summaries(np.vstack([worst[None, :], table]), env_id)
+        budgets.append({"budget": float(cell["budget"]),
+                        "worst": {**sums[0], "winner_per_seed": [names[i] for i in idx]},
+                        "attacks": dict(zip(names, sums[1:]))})
+        curve.append((float(cell["budget"]), CurveCell({"seeds": entry["seeds"]["attack"],
+                                                        "attacks": {a: list(table[i]) for i, a in enumerate(names)}})))
+    w = normalise(env_id, np.asarray(worst_all, dtype=float))
+    low, high = mean_ci(w.mean(axis=0))
+    auc = {"mean": float(np.mean(w.mean(axis=1))), "ci95": [float(low), float(high)],
+           "per_budget": [float(v) for v in w.mean(axis=1)]}
+    flags = curve_flags(curve, env_id=env_id)
+    effort = entry.get("effort")
+    if isinstance(effort, Mapping) and effort.get("moved"):
+        flags.append(effort_flag_dict(effort["budget"], effort["factor"], len(effort["seeds"]), effort["worst"],
+                                      effort["worst_more_effort"]))
+    return {"clean": clean, "budgets": budgets, "robust_auc": auc, "flags": flags}
+
+
+# -- comparison ---------------------------------------------------------------------------------------------
+def _first_difference(have: Any, want: Any, path: str) -> tuple[str, Any, Any] | None:
+    """The first place where ``have`` differs from ``want`` (numbers to a relative/absolute 1e-9)."""
+    stack = [(have, want, path)]
+    while stack:
+        a, b, p = stack.pop()
+        if isinstance(b, Mapping):
+            if not isinstance(a, Mapping) or set(a) != set(b):
+                return (p, sorted(a) if isinstance(a, Mapping) else a, sorted(b))
+            stack.extend((a[k], b[k], f"{p}.{k}") for k in reversed(list(b)))
+        elif isinstance(b, list | tuple):
+            if not isinstance(a, list) or len(a) != len(b):
+                return (p, a, list(b))
+            stack.extend((x, y, f"{p}[{i}]") for i, (x, y) in reversed(list(enumerate(zip(a, b)))))
+        elif isinstance(b, bool) or b is None or isinstance(b, str):
+            if a != b or type(a) is not type(b):
+                return (p, a, b)
+        elif isinstance(b, int | float | np.floating | np.integer):
+            if isinstance(a, bool) or not isinstance(a, int | float) or not math.isclose(
+                    float(a), float(b), rel_tol=_TOL, abs_tol=_TOL):
+                return (p, a, b)
+        elif a != b:
+            return (p, a, b)
+    return None
+
+
+def _refuse(where: str, diff: tuple[str, Any, Any], what: str) -> UserError:
+    path, have, want = diff
+    return UserError(f"{where}: {path} is {short(have, 60)}, but {what} gives {short(want, 60)}; "
+                     "an entry must be what a re-run of the protocol writes: resubmit instead of editing it")
+
+
+def _finite(entry: Mapping[str, Any], where: str) -> None:
+    stack: list[tuple[Any, str]] = [(entry, "")]
+    while stack:
+        v, p = stack.pop()
+        if isinstance(v, float) and not math.isfinite(v):
+            raise UserError(f"{where}: {p.lstrip('.') or '(top level)'} is {v!r}: every number of an entry is finite")
+        if isinstance(v, Mapping):
+            stack.extend((x, f"{p}.{k}") for k, x in v.items())
+        elif isinstance(v, list):
+            stack.extend((x, f"{p}[{i}]") for i, x in enumerate(v))
+
+
+def _check_cis(entry: Mapping[str, Any], where: str) -> None:
+    named = [("clean", entry["clean"]), ("robust_auc", entry["robust_auc"])]
+    for i, cell in enumerate(entry["budgets"]):
+        named.append((f"budgets[{i}].worst", cell["worst"]))
+        named += [(f"budgets[{i}].attacks.{a}", s) for a, s in cell["attacks"].items()]
+    for field, s in named:
+        low, high = s["ci95"]
+        if not (math.isfinite(low) and math.isfinite(high) and low <= s["mean"] <= high):
+            raise UserError(f"{where}: {field}.ci95 {short(s['ci95'])} does not contain its mean {s['mean']!r} "
+                            "(a CI is finite, low <= mean <= high); resubmit instead of editing the entry")
+
+
+def _check_effort(entry: Mapping[str, Any], grid: list[float], where: str) -> None:
+    from robust_rl.eval.flags import EFFORT_TOLERANCE, effort_moved
+    from robust_rl.leaderboard import protocol as P
+
+    effort = entry.get("effort")
+    if entry["quick"] or entry["protocol_version"] == "1":
+        if effort is not None:
+            raise UserError(f"{where}: effort: a {'quick' if entry['quick'] else 'protocol 1'} entry has no effort "
+                            "check; remove the block or resubmit")
+        return
+    if not isinstance(effort, Mapping):
+        raise UserError(f"{where}: effort: a full entry of protocol {entry['protocol_version']} has an effort check "
+                        "(robust_rl.leaderboard.protocol); resubmit to get one")
+    budget = P.effort_budget(grid)
+    n = min(P.EFFORT_EPISODES, len(entry["seeds"]["attack"]))
+    at = next(c for c in entry["budgets"] if c["budget"] == budget)
+    want = {"budget": budget, "factor": P.EFFORT_FACTOR, "seeds": entry["seeds"]["attack"][:n],
+            "worst": float(np.mean(at["worst"]["returns"][:n])),
+            "moved": bool(effort_moved(float(np.mean(at["worst"]["returns"][:n])),
+                                       float(effort.get("worst_more_effort", math.nan)))),
+            "tolerance": EFFORT_TOLERANCE}
+    have = {k: effort.get(k) for k in want}
+    diff = _first_difference(have, want, "effort")
+    if diff is not None:
+        raise _refuse(where, diff, "the protocol's effort check on the entry's numbers")
+    more = effort.get("attacks_more_effort")
+    if not isinstance(more, Mapping) or set(more) != set(at["attacks"]):
+        listed = sorted(more) if isinstance(more, Mapping) else more
+        raise UserError(f"{where}: effort.attacks_more_effort lists {short(listed)}, not the attacks "
+                        f"{sorted(at['attacks'])}; resubmit instead of editing the entry")
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in more.values()) or \
+            effort["worst_more_effort"] > min(more.values()) + _TOL * max(1.0, abs(min(more.values()))):
+        raise UserError(f"{where}: effort.worst_more_effort {effort['worst_more_effort']!r} is above the smallest "
+                        "attack mean of attacks_more_effort (a mean of per-seed minima is at most every attack's "
+                        "mean); resubmit instead of editing the entry")
+
+
+def _check_blocks(entry: Mapping[str, Any], threat, grid: list[float], where: str) -> None:
+    """``threat_model`` and ``adversary``: what submit writes for this threat file and protocol."""
+    from robust_rl.leaderboard import protocol as P
+
+    tm = entry.get("threat_model")
+    if tm is not None:
+        if not isinstance(tm, Mapping):
+            raise UserError(f"{where}: threat_model is {short(tm)}, not a mapping; resubmit")
+        sha = tm.get("sha256")
+        if sha is not None and not (isinstance(sha, str) and _SHA_RE.match(sha)):
+            raise UserError(f"{where}: threat_model.sha256 {short(sha)} is not 64 lowercase hex digits")
+        want = {"name": threat.name, "spatial": threat.spatial, "temporal": threat.temporal, "horizon": threat.horizon,
+                "relative": threat.relative, "suite": {k: dict(v) for k, v in threat.suite.items()},
+                "budgets": [float(b) for b in threat.budgets_for(entry["env"])]}
+        diff = _first_difference({k: tm.get(k) for k in want}, want, "threat_model")
+        if diff is not None:
+            raise _refuse(where, diff, f"the threat file of {threat.name!r}")
+    adv = entry.get("adversary")
+    if adv is not None:
+        learned = threat.options("learned") if "learned" in (threat.suite or {}) else {}
+        want = {"timesteps": P.QUICK_ADVERSARY_TIMESTEPS if entry["quick"] else
+                int(learned.get("timesteps", P.ADVERSARY_TIMESTEPS)), "seed": P.ADVERSARY_SEED}
+        diff = _first_difference(adv, want, "adversary")
+        if diff is not None:
+            raise _refuse(where, diff, "the protocol")
+    for key in ("model_sha256", "obs_norm_sha256"):
+        sha = entry.get(key)
+        if not (sha is None and key == "obs_norm_sha256") and not (isinstance(sha, str) and _SHA_RE.match(sha)):
+            raise UserError(f"{where}: {key} {short(sha)} is not 64 lowercase hex digits")
+
+
+def check_entry_consistency(entry: Mapping[str, Any], *, threat=None, where: str = "entry") -> None:
+    """Refuse (UserError, one line) an entry that a re-run of the protocol would not write. ``entry`` has passed
+    ``validate_entry`` (the schema and its internal arithmetic). ``threat``: the ThreatModel it was run under
+    (``submit`` passes its own); default: the shipped ``attacks/<entry['threat']>.yaml``."""
+    from robust_rl.leaderboard import protocol as P
+    from robust_rl.leaderboard.normalise import constants
+
+    _finite(entry, where)
+    if "threat" not in entry:
+        raise UserError(f"{where}: no 'threat' field: an entry names its threat model (the track is "
+                        "<env>__<threat>); resubmit it")
+    try:
+        constants(entry["env"])
+    except ValueError:
+        raise UserError(f"{where}: env {short(entry['env'])} has no leaderboard track (no normalisation "
+                        "constants in robust_rl/leaderboard/constants.json)") from None
+    if threat is None:
+        try:
+            threat = known_threat(entry["threat"])
+        except UserError as exc:
+            raise UserError(f"{where}: threat: {exc}") from None
+    elif threat.name != entry["threat"]:
+        raise UserError(f"{where}: threat {short(entry['threat'])} is not the threat model it was run under "
+                        f"({threat.name!r})")
+    if entry["track"] != P.track_name(entry["env"], threat.name):
+        raise UserError(f"{where}: track {short(entry['track'])} is not env x threat "
+                        f"({P.track_name(entry['env'], threat.name)!r})")
+    seeds = P.protocol_seeds(quick=bool(entry["quick"]))
+    for kind in ("clean", "attack"):
+        if list(entry["seeds"][kind]) != seeds[kind]:
+            raise UserError(f"{where}: seeds.{kind} are not the protocol's {'quick ' if entry['quick'] else ''}seeds "
+                            f"({len(seeds[kind])} from protocol_seeds); resubmit instead of editing the entry")
+    try:
+        grid = sorted(float(b) for b in threat.budgets_for(entry["env"]))
+    except ValueError:
+        raise UserError(f"{where}: the threat model {threat.name!r} has no budget grid for {entry['env']!r}") from None
+    have = [float(c["budget"]) for c in entry["budgets"]]
+    if have != grid:
+        raise UserError(f"{where}: budgets {short(have)} are not the grid of {threat.name!r} for {entry['env']} "
+                        f"({grid}); resubmit instead of editing the entry")
+    attacks = set(protocol_attacks(threat))
+    for i, cell in enumerate(entry["budgets"]):
+        if set(cell["attacks"]) != attacks:
+            raise UserError(f"{where}: budgets[{i}] (B={cell['budget']:g}) has attacks {sorted(cell['attacks'])}, "
+                            f"not the suite of {threat.name!r} plus learned ({sorted(attacks)}); every attack "
+                            "runs at every budget")
+    _check_cis(entry, where)
+    _check_blocks(entry, threat, grid, where)
+    _check_effort(entry, grid, where)
+    want = recompute(entry)
+    for key in ("clean", "budgets", "robust_auc"):
+        diff = _first_difference(entry[key], want[key], key)
+        if diff is not None:
+            raise _refuse(where, diff, "recomputing it from the per-seed returns")
+    diff = _first_difference(entry["flags"], want["flags"], "flags")
+    if diff is not None:
+        raise _refuse(where, diff, "robust_rl.eval.flags on the entry's numbers")
