@@ -82,3 +82,17 @@ def leave_grandchild(pid_file: str) -> None:
         fh.write(str(proc.pid))
     while True:
         time.sleep(1)
+
+
+def record_family(pid_file: str) -> None:
+    """Start a long-lived process, record ``<own pid> <parent pid> <its pid>``, then hang (for kill -9 tests)."""
+    import subprocess
+    import time
+
+    proc = subprocess.Popen(["sleep", "600"])
+    tmp = pid_file + ".tmp"
+    with open(tmp, "w") as fh:
+        fh.write(f"{os.getpid()} {os.getppid()} {proc.pid}")
+    os.replace(tmp, pid_file)
+    while True:
+        time.sleep(1)

@@ -13,6 +13,14 @@ SB3 are loaded once, not per child) and, before calling the function, sets
   limits back (CAP_SYS_RESOURCE) nor read others' files; as uid 0 it still owns root's files, and with
   no-new-privs an exec does not give the capabilities back.
 
+The child is a small supervisor: it leads its own process group, forks the worker that calls the function,
+and waits. Nothing outlives the process that called ``run_limited``, even when that one is killed with
+SIGKILL: the supervisor has a parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGTERM)``; its parent is the
+forkserver, which exits when the calling process does) and, on it or when it sees the calling process gone,
+kills its whole process group (the worker and whatever the worker started); the worker has
+``PR_SET_PDEATHSIG, SIGKILL`` towards the supervisor. Each checks, right after arming the signal, that its
+parent is still the one it was forked from (the parent may have died before), and exits if not.
+
 The parent also enforces a wall-clock limit (``wall_s``; a sleeping child uses no CPU) and kills the child
 when it passes. The result comes back as JSON over a pipe (``recv_bytes`` with a size cap), ndarrays as
 ``.npy`` bytes read with ``allow_pickle=False``: the parent never unpickles anything the child sends.
@@ -42,6 +50,8 @@ from multiprocessing.connection import wait
 import numpy as np
 
 PR_SET_NO_NEW_PRIVS = 38
+PR_SET_PDEATHSIG = 1
+_OWNER_POLL_S = 0.5  # how often the supervisor checks that the process that called run_limited is alive
 _LINUX_CAPABILITY_VERSION_3 = 0x20080522
 
 
@@ -114,15 +124,90 @@ def _set_limits(limits: dict) -> None:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS) failed")
 
 
-def _child(conn, fn, args, kwargs, limits) -> None:
-    def send(msg: dict) -> None:
-        conn.send_bytes(json.dumps(msg).encode("utf-8"))
+def set_parent_death_signal(sig: int) -> bool:
+    """``prctl(PR_SET_PDEATHSIG, sig)``: the kernel sends ``sig`` to this process when the thread that forked
+    it exits. Linux only; False where it is not available (then only the supervisor's polling is left)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
 
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` is a live process (a zombie is dead)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _kill_own_group(*_args) -> None:
+    """SIGKILL this process's group: the supervisor, its worker and everything the worker started."""
+    try:
+        os.killpg(0, signal.SIGKILL)
+    finally:
+        os._exit(1)
+
+
+def _child(conn, fn, args, kwargs, limits) -> None:
+    """The supervisor: lead a process group, fork the worker, wait for it; kill the group if the owner dies."""
     os.setpgid(0, 0)  # its own process group: the parent can stop it with everything it started
+    owner = int(limits["owner_pid"])
+    signal.signal(signal.SIGTERM, _kill_own_group)
+    signal.signal(signal.SIGHUP, _kill_own_group)
+    set_parent_death_signal(signal.SIGTERM)  # the forkserver exits with the owner: then so does this group
+    if os.getppid() != limits.get("forkserver_pid", os.getppid()) or not _alive(owner):
+        _kill_own_group()  # the owner died before the signal was armed
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
     if limits["quiet"]:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
         os.dup2(devnull, 2)
+    supervisor = os.getpid()
+    pid = os.fork()
+    if pid == 0:  # the worker
+        try:
+            for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGALRM):
+                signal.signal(sig, signal.SIG_DFL)
+            if set_parent_death_signal(signal.SIGKILL) and os.getppid() != supervisor:
+                os._exit(1)
+            _work(conn, fn, args, kwargs, limits)
+        finally:
+            os._exit(0)
+    conn.close()  # the worker holds the only sending end: its death is the parent's EOF
+
+    def check_owner(*_args) -> None:
+        if not _alive(owner):
+            _kill_own_group()
+
+    signal.signal(signal.SIGALRM, check_owner)  # waitpid is interrupted, the check runs, waitpid resumes
+    signal.setitimer(signal.ITIMER_REAL, _OWNER_POLL_S, _OWNER_POLL_S)
+    _, status = os.waitpid(pid, 0)
+    signal.setitimer(signal.ITIMER_REAL, 0)
+    if os.WIFSIGNALED(status):  # die as the worker died, so the parent reports the limit that stopped it
+        sig = os.WTERMSIG(status)
+        if sig not in (signal.SIGKILL, signal.SIGSTOP):
+            signal.signal(sig, signal.SIG_DFL)
+        os.kill(os.getpid(), sig)
+        time.sleep(1)
+    os._exit(os.WEXITSTATUS(status) if os.WIFEXITED(status) else 1)
+
+
+def _work(conn, fn, args, kwargs, limits) -> None:
+    """The worker: set the limits, call the function, send its result (or what stopped it) as one message."""
+    def send(msg: dict) -> None:
+        conn.send_bytes(json.dumps(msg).encode("utf-8"))
+
     try:
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(int(limits["torch_threads"]))
@@ -214,9 +299,13 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
             raise ValueError(f"{label} must be > 0, got {value!r}")
     wall_s = 2 * cpu_s + 60 if wall_s is None else wall_s
     limits = {"memory_mb": int(memory_mb), "cpu_s": max(1, int(round(cpu_s))), "fsize_mb": int(fsize_mb),
-              "torch_threads": int(torch_threads), "quiet": bool(quiet), "drop_caps": bool(drop_caps)}
+              "torch_threads": int(torch_threads), "quiet": bool(quiet), "drop_caps": bool(drop_caps),
+              "owner_pid": os.getpid()}
     name = getattr(fn, "__qualname__", repr(fn))
     ctx = _context()
+    server = _forkserver_pid()
+    if server is not None:
+        limits["forkserver_pid"] = server
     receiver, sender = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_child, args=(sender, fn, args, kwargs or {}, limits))  # not daemonic: may fork
     try:
@@ -229,6 +318,8 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
     msg = None
     try:
         msg = _receive(proc, receiver, time.monotonic() + wall_s, int(max_result_mb * (1 << 20)), name, wall_s)
+        if msg is None:  # the worker died without a result: let the supervisor exit as it did (the limit)
+            proc.join(timeout=10)
     finally:  # on a limit, an error or Ctrl-C nothing is left to wait for; either way no straggler survives
         receiver.close()
         if msg is None or msg.get("status") != "ok":
@@ -239,6 +330,18 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
     if msg is None:
         raise _death(proc.exitcode, name, limits)
     return _outcome(msg, name, limits)
+
+
+def _forkserver_pid() -> int | None:
+    """The pid of this process's forkserver (started now if it is not running), or None if unknown."""
+    try:
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
+        pid = getattr(forkserver._forkserver, "_forkserver_pid", None)
+        return int(pid) if pid else None
+    except (AttributeError, OSError, ValueError):
+        return None
 
 
 def _kill_group(proc) -> None:

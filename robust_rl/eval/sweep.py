@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from robust_rl.errors import UserError, short
 from robust_rl.eval.grid import Grid, expand, load_grid
 
 _VICTIMS: dict[tuple, Any] = {}
@@ -79,20 +80,26 @@ def run_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
     return {"cell": cell["cell"], "wall_s": data["wall_s"], "mean_return": result.mean_return}
 
 
-def _init_worker(queue) -> None:
+def _init_worker(queue, parent: int | None = None) -> None:
     global _QUEUE
     _QUEUE = queue
-    _die_with_parent()
+    _die_with_parent(parent)
 
 
-def _die_with_parent() -> None:
-    """A worker whose sweep was killed (even with SIGKILL) exits instead of finishing cells nobody waits for:
-    PR_SET_PDEATHSIG on Linux, else a thread that notices the re-parenting."""
+def _die_with_parent(parent: int | None = None) -> None:
+    """A worker (or the progress Manager) whose sweep was killed (even with SIGKILL) exits instead of finishing
+    cells nobody waits for: PR_SET_PDEATHSIG on Linux, else a thread that notices the re-parenting.
+
+    ``parent``: the pid of the sweep that started this process (default: the current parent). When the
+    process already has another parent, the sweep died before the signal was armed: exit at once."""
     import os
     import signal
     import sys
 
-    parent = os.getppid()
+    if parent is None:
+        parent = os.getppid()
+    elif os.getppid() != parent:
+        os._exit(1)
     if sys.platform.startswith("linux"):
         try:
             import ctypes
@@ -135,8 +142,12 @@ def sweep(grid: str | Path | Grid, out: str | Path, *, workers: int = 1, backend
         raise ValueError(f"unknown backend {backend!r}; use 'local' or 'ray'")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    grid = grid if isinstance(grid, Grid) else load_grid(grid)
     out = Path(out)
+    for folder in (out, out / "cells"):
+        if folder.exists() and not folder.is_dir():
+            raise UserError(f"sweep output {short(str(folder))} is a file, not a folder; pass --out a folder "
+                            "(it is created if missing; rerun with the same one to resume)")
+    grid = grid if isinstance(grid, Grid) else load_grid(grid)
     (out / "cells").mkdir(parents=True, exist_ok=True)
     cells = expand(grid)
     _write_manifest(out, grid, cells)
@@ -171,9 +182,25 @@ def _run_pool(todo, out, workers, bars, fn=None) -> None:
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # torch is loaded here; spawn keeps workers clean
-    queue = ctx.Manager().Queue() if bars.enabled else None
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                                  initargs=(queue,))
+    manager = None
+    if bars.enabled:  # the progress queue's server process dies with this one too (a parent-death signal)
+        from multiprocessing.managers import SyncManager
+
+        manager = SyncManager(ctx=ctx)
+        manager.start(_die_with_parent, (os.getpid(),))
+    try:
+        queue = manager.Queue() if manager is not None else None
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                      initargs=(queue, os.getpid()))
+        _pool_run(pool, todo, out, bars, queue, fn)
+    finally:
+        if manager is not None:
+            manager.shutdown()
+
+
+def _pool_run(pool, todo, out, bars, queue, fn) -> None:
+    import concurrent.futures as cf
+
     try:
         pending = {pool.submit(fn or run_cell, c, str(out)) for c in todo}
         while pending:
