@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from robust_rl.errors import short
+
 EXIT_BAD_INPUT = 2
 
 
@@ -15,10 +17,31 @@ def positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {short(text)}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
     return value
+
+
+def _capped_int(text: str, cap: int, what: str) -> int:
+    value = positive_int(text)
+    if value > cap:
+        raise argparse.ArgumentTypeError(f"{value} {what} is over the cap of {cap:,}; ask for fewer")
+    return value
+
+
+def episodes_int(text: str) -> int:
+    """--episodes: a positive integer up to ``robust_rl.eval.grid.MAX_EPISODES``."""
+    from robust_rl.eval.grid import MAX_EPISODES
+
+    return _capped_int(text, MAX_EPISODES, "episodes")
+
+
+def horizon_int(text: str) -> int:
+    """--horizon: a positive integer up to ``robust_rl.eval.grid.MAX_HORIZON`` steps."""
+    from robust_rl.eval.grid import MAX_HORIZON
+
+    return _capped_int(text, MAX_HORIZON, "steps of window")
 
 
 def number(text: str) -> float:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from robust_rl.attacks.projections import norm_order
-from robust_rl.cli._common import console, number, positive_int
+from robust_rl.cli._common import console, episodes_int, horizon_int, number, positive_int
 
 
 def add_parser(sub) -> None:
@@ -24,7 +24,7 @@ def add_parser(sub) -> None:
                    "is then the window budget B of every attack (random/MAS: the threat's per-step cap)")
     a.add_argument("--budget", type=number, default=None,
                    help="LAS: window budget B; random/MAS: per-step budget b (default B/H when --horizon is set)")
-    a.add_argument("--horizon", type=positive_int, default=None, help="LAS look-ahead window H (default 5)")
+    a.add_argument("--horizon", type=horizon_int, default=None, help="LAS look-ahead window H (default 5)")
     a.add_argument("--spatial", default=None, help="norm across action dimensions: l1 | l2 | linf (default l2)")
     a.add_argument("--temporal", default=None, help="LAS norm across steps: l1 | l2 (default l2)")
     a.add_argument("--relative", action="store_true",
@@ -40,7 +40,7 @@ def add_parser(sub) -> None:
     a.add_argument("--adversary", default=None, metavar="PATH",
                    help="--attack learned: adversary folder (or its zip) from `robust-rl adversary train`")
     a.add_argument("--stochastic", action="store_true", help="sample nominal actions (default: deterministic)")
-    a.add_argument("--episodes", type=positive_int, default=10)
+    a.add_argument("--episodes", type=episodes_int, default=10)
     a.add_argument("--seed", type=int, default=0)
     a.add_argument("--json", default=None, metavar="FILE", help="write the result as JSON")
     a.add_argument("--no-progress", action="store_true")
@@ -96,6 +96,7 @@ def run(args) -> int:
             "none", "worst", "universal")):
         raise ValueError(f"--video films one attack beside the nominal run: use --attack random, mas, las, plan or "
                          f"learned without --threat (got --attack {args.attack})")
+    _check_json_path(getattr(args, "json", None))
     victim = load_agent(args.agent, args.algo, env_id=args.env, best=args.best)
     args.env = args.env or victim.env_id
     if args.env is None:
@@ -116,6 +117,24 @@ def run(args) -> int:
     if getattr(args, "video", None):
         film_from_args(args, victim, result)
     return 0
+
+
+def _check_json_path(path: str | None) -> None:
+    """--json FILE: refuse a folder (or a file under a non-folder) before anything runs."""
+    from pathlib import Path
+
+    from robust_rl.errors import UserError, short
+
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"--json {short(path)} is a folder; give a file path, e.g. {short(str(p / 'result.json'))}")
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UserError(f"--json {short(path)}: {short(str(parent))} is a file, not a folder")
+            break
 
 
 def film_from_args(args, victim, result) -> None:

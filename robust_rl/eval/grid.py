@@ -26,7 +26,9 @@ then overrides the threat's per-env grids for every agent. Its ``step_budget: wi
 maps to the grid rule ``B/sqrt(H)`` for l2 temporal norms and ``B/H`` for l1.
 
 Every cell of an agent uses the same episode seed list, so attacks are compared on the same initial states.
-Unknown keys and bad values are errors that name the key.
+Unknown keys and bad values are errors that name the key. Sizes are capped, so a typo cannot ask for a run
+that never ends or exhausts memory: ``episodes`` <= ``MAX_EPISODES``, each H <= ``MAX_HORIZON``,
+``n_envs`` <= ``MAX_N_ENVS`` and at most ``MAX_CELLS`` cells (counted before any is built).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ import yaml
 from robust_rl.attacks import ATTACK_NAMES, GRADIENT_OPTIONS
 from robust_rl.attacks.base import check_budget
 from robust_rl.attacks.projections import norm_name, norm_order
+from robust_rl.errors import UserError, short
 
 STEP_BUDGET_RULES = {"B/H": lambda B, H: B / H, "B/sqrt(H)": lambda B, H: B / math.sqrt(H), "B": lambda B, H: B}
 GRID_KEYS = {"name", "agents", "attacks", "spatial", "temporal", "budgets", "horizons", "step_budget", "episodes",
@@ -50,9 +53,15 @@ GRID_KEYS = {"name", "agents", "attacks", "spatial", "temporal", "budgets", "hor
              "threat"}
 THREAT_SETS = ("spatial", "temporal", "horizons", "relative", "step_budget")
 ATTACK_OPTION_KEYS = GRADIENT_OPTIONS | {"paper_code", "start_step"}
+#: Caps of a grid (also of ``robust-rl attack``'s --episodes and --horizon): far beyond any real benchmark
+#: (the shipped grids have at most 84 cells, 50 episodes and H = 10), far below what exhausts a machine.
+MAX_EPISODES = 100_000
+MAX_HORIZON = 10_000
+MAX_N_ENVS = 4096
+MAX_CELLS = 10_000
 
 
-class GridError(ValueError):
+class GridError(UserError):
     """A grid file is malformed; the message names the key and the fix."""
 
 
@@ -104,7 +113,7 @@ def _list(value, key, cast, check=None):
         try:
             v = cast(item)
         except (TypeError, ValueError):
-            raise GridError(f"grid key {key!r}: bad value {item!r}") from None
+            raise GridError(f"grid key {key!r}: bad value {short(item)}") from None
         if check is not None:
             try:
                 check(v, key)
@@ -122,10 +131,11 @@ def _agent(entry, index) -> AgentSpec:
     if isinstance(entry, str):
         entry = {"agent": entry}
     if not isinstance(entry, dict) or "agent" not in entry:
-        raise GridError(f"agents[{index}]: expected a zoo name/path or a mapping with 'agent', got {entry!r}")
+        raise GridError(f"agents[{index}]: expected a zoo name/path or a mapping with 'agent', got {short(entry)}")
     unknown = set(entry) - {"agent", "algo", "env", "name"}
     if unknown:
-        raise GridError(f"agents[{index}]: unknown keys {sorted(unknown)}; allowed: agent, algo, env, name")
+        raise GridError(f"agents[{index}]: unknown keys {short(sorted(map(str, unknown)))}; allowed: agent, algo, "
+                        "env, name")
     agent = str(entry["agent"])
     env_id = entry.get("env")
     if env_id is None and agent.startswith("zoo:"):
@@ -160,7 +170,8 @@ def load_grid(path: str | Path) -> Grid:
 def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
     unknown = set(raw) - GRID_KEYS
     if unknown:
-        raise GridError(f"unknown grid key(s) {sorted(unknown)}; allowed: {', '.join(sorted(GRID_KEYS))}")
+        raise GridError(f"unknown grid key(s) {short(sorted(map(str, unknown)))}; allowed: "
+                        f"{', '.join(sorted(GRID_KEYS))}")
     if raw.get("threat") is not None:
         return _with_threat(raw, default_name)
     if not raw.get("agents"):
@@ -169,7 +180,7 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
     attacks = _list(raw.get("attacks", ["none", "random", "mas", "las"]), "attacks", lambda s: str(s).lower())
     for a in attacks:
         if a not in ATTACK_NAMES:
-            raise GridError(f"grid key 'attacks': unknown attack {a!r}; use {', '.join(ATTACK_NAMES)}")
+            raise GridError(f"grid key 'attacks': unknown attack {short(a)}; use {', '.join(ATTACK_NAMES)}")
         if a == "universal":  # fitted per agent and budget: not a cell the sweep can build from options
             raise GridError("grid key 'attacks': 'universal' is fitted per agent and budget; run it with "
                             "`robust-rl attack --attack universal|worst` or benchmarks/attack_strength.py")
@@ -181,30 +192,81 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
     if "linf" in temporal:
         raise GridError("grid key 'temporal': LAS temporal norms are l1 or l2")
     budgets = _list(raw.get("budgets", [4.0]), "budgets", float, lambda v, k: check_budget(v, k))
-    horizons = _list(raw.get("horizons", [5]), "horizons", int)
+    horizons = _list(raw.get("horizons", [5]), "horizons", _whole)
     if any(h < 1 for h in horizons):
-        raise GridError(f"grid key 'horizons': every H must be >= 1, got {horizons}")
+        raise GridError(f"grid key 'horizons': every H must be >= 1, got {short(horizons)}")
+    if any(h > MAX_HORIZON for h in horizons):
+        raise GridError(f"grid key 'horizons': H = {max(horizons)} is over the cap of {MAX_HORIZON} steps (an "
+                        "episode is at most a few thousand steps); use a shorter window")
     rule = str(raw.get("step_budget", "B/H"))
     if rule not in STEP_BUDGET_RULES:
-        raise GridError(f"grid key 'step_budget': {rule!r}; use one of {', '.join(STEP_BUDGET_RULES)}")
-    episodes = int(raw.get("episodes", 10))
-    if episodes < 1:
-        raise GridError(f"grid key 'episodes' must be >= 1, got {episodes}")
+        raise GridError(f"grid key 'step_budget': {short(rule)}; use one of {', '.join(STEP_BUDGET_RULES)}")
+    episodes = _bounded(raw, "episodes", 10, 1, MAX_EPISODES)
     options = dict(raw.get("attack_options") or {})
     bad = set(options) - ATTACK_OPTION_KEYS
     if bad:
-        raise GridError(f"grid key 'attack_options': unknown {sorted(bad)}; allowed {sorted(ATTACK_OPTION_KEYS)}")
+        raise GridError(f"grid key 'attack_options': unknown {short(sorted(map(str, bad)))}; allowed "
+                        f"{sorted(ATTACK_OPTION_KEYS)}")
     trace = raw.get("trace", ["las"])
     trace = list(ATTACK_NAMES) if trace is True else [] if trace in (False, None, []) else \
         _list(trace, "trace", lambda s: str(s).lower())
-    max_steps = raw.get("max_steps")
-    return Grid(name=str(raw.get("name", default_name)), agents=agents, attacks=attacks, spatial=spatial,
+    max_steps = None if raw.get("max_steps") is None else _bounded(raw, "max_steps", None, 1, 10**9)
+    n_envs = None if raw.get("n_envs") is None else _bounded(raw, "n_envs", None, 1, MAX_N_ENVS)
+    grid = Grid(name=str(raw.get("name", default_name)), agents=agents, attacks=attacks, spatial=spatial,
                 temporal=temporal, budgets=budgets, horizons=horizons, step_budget=rule, episodes=episodes,
-                seed=int(raw.get("seed", 0)), deterministic=bool(raw.get("deterministic", True)),
+                seed=_bounded(raw, "seed", 0, 0, 2**63 - 1), deterministic=bool(raw.get("deterministic", True)),
                 relative=bool(raw.get("relative", False)), attack_options=options, trace=trace,
-                max_steps=None if max_steps is None else int(max_steps),
-                n_envs=None if raw.get("n_envs") is None else int(raw["n_envs"]),
-                description=str(raw.get("description", "")))
+                max_steps=max_steps, n_envs=n_envs, description=str(raw.get("description", "")))
+    check_size(grid)
+    return grid
+
+
+def _whole(value) -> int:
+    """An integer from YAML: ints, or floats with no fraction (1e3 reads as the string '1e3' in YAML 1.1)."""
+    if isinstance(value, bool):
+        raise ValueError(value)
+    if isinstance(value, str):
+        value = float(value) if any(c in value for c in ".eE") else int(value)
+    if isinstance(value, float):
+        if not math.isfinite(value) or value != int(value):
+            raise ValueError(value)
+        value = int(value)
+    if not isinstance(value, int):
+        raise TypeError(value)
+    return value
+
+
+def _bounded(raw: dict[str, Any], key: str, default, low: int, high: int) -> int:
+    value = raw.get(key, default)
+    try:
+        n = _whole(value)
+    except (TypeError, ValueError, OverflowError):
+        raise GridError(f"grid key {key!r}: expected a whole number, got {short(value)}") from None
+    if not low <= n <= high:
+        raise GridError(f"grid key {key!r} must be between {low} and {high}, got {short(n)}")
+    return n
+
+
+def count_cells(grid: Grid) -> int:
+    """How many cells ``expand(grid)`` gives, counted without building them."""
+    total = 0
+    for spec in grid.agents:
+        per_budget = len(grid.horizons) * len(grid.spatial)
+        for attack in grid.attacks:
+            if attack == "none":
+                total += 1
+            else:
+                temporals = len(grid.temporal) if attack in ("las", "plan") else 1
+                total += len(grid.budgets_for(spec.env_id)) * per_budget * temporals
+    return total
+
+
+def check_size(grid: Grid) -> None:
+    """GridError when the grid has more than ``MAX_CELLS`` cells (each is a file and a process-pool task)."""
+    n = count_cells(grid)
+    if n > MAX_CELLS:
+        raise GridError(f"grid {short(grid.name)} has {n:,} cells, over the cap of {MAX_CELLS:,}: split it into "
+                        "several grids (agents x attacks x budgets x horizons x norms multiply)")
 
 
 def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
@@ -231,11 +293,13 @@ def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
                 grid.env_budgets[env_id] = list(threat.budgets_for(env_id))
             except ValueError as exc:
                 raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]}") from None
+    check_size(grid)
     return grid
 
 
 def expand(grid: Grid) -> list[dict[str, Any]]:
     """One dict per cell: what to run and the tidy-table keys it reports under. Expensive cells first."""
+    check_size(grid)
     cells = []
     rule = STEP_BUDGET_RULES[grid.step_budget]
     for spec in grid.agents:
