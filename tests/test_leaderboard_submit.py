@@ -54,13 +54,39 @@ def test_every_committed_entry_validates() -> None:
         assert "/work/" not in path.read_text() and "/tmp/" not in path.read_text()
 
 
+def _trusted_clean_returns(n: int) -> list[float]:
+    """The zoo agent's first ``n`` clean protocol episodes, loaded the trusted way, in this process."""
+    from robust_rl.agents import load_agent
+    from robust_rl.eval.evaluate import evaluate
+
+    res = evaluate(load_agent(ZOO_LLC, "ppo"), "LunarLanderContinuous-v3", None, episodes=n, seed=0,
+                   deterministic=True)
+    return [float(r["return"]) for r in res.records]
+
+
+def _agrees_with_committed(returns: list[float]) -> None:
+    """Against the committed entry (written on another machine): bit for bit on its platform, else within
+    the statistical tolerance of robust_rl.agents.zoo_card.replay_agreement."""
+    from robust_rl.agents.zoo_card import replay_agreement
+    from robust_rl.leaderboard.normalise import constants
+    from robust_rl.platform_info import platform_differences
+
+    entry = load_entry(LLC_ENTRY)
+    stored = entry["clean"]["returns"][: len(returns)]
+    if not platform_differences(entry.get("platform")):
+        assert returns == stored
+    c = constants("LunarLanderContinuous-v3")
+    assert replay_agreement(returns, stored, c["r_ref"] - c["r_low"])["ok"], (returns, stored)
+
+
 def test_clean_cell_in_the_sandbox_reproduces_the_committed_entry(tmp_path: Path) -> None:
     entry = load_entry(LLC_ENTRY)
     n = 2
     run_protocol_cell(_clean_cell(ZOO_LLC, n), str(tmp_path))
     res = json.loads((tmp_path / "cells" / "clean.json").read_text())["result"]
     assert res["seeds"] == entry["seeds"]["clean"][:n]
-    assert res["returns"] == entry["clean"]["returns"][:n]  # bit for bit
+    assert res["returns"] == _trusted_clean_returns(n)  # the safe path in the sandbox = the trusted one, bit for bit
+    _agrees_with_committed(res["returns"])
 
 
 def test_payload_in_data_is_never_run(tmp_path: Path) -> None:
@@ -73,8 +99,7 @@ def test_payload_in_data_is_never_run(tmp_path: Path) -> None:
     hostile = _rewrite(ZOO_LLC, tmp_path / "hostile.zip", data=json.dumps(data).encode())
     run_protocol_cell(_clean_cell(hostile, 1), str(tmp_path))
     clean = json.loads((tmp_path / "cells" / "clean.json").read_text())["result"]
-    entry = load_entry(LLC_ENTRY)
-    assert clean["returns"] == entry["clean"]["returns"][:1]  # loaded from plain JSON + weights alone
+    assert clean["returns"] == _trusted_clean_returns(1)  # loaded from plain JSON + weights alone
     assert not marker.exists()
 
 
@@ -148,7 +173,7 @@ def test_ray_backend_runs_the_same_cell(tmp_path: Path) -> None:
     cell = _clean_cell(ZOO_LLC, 2)
     _run_ray([cell], tmp_path, 1, _Bars(False, 1, 0, 0), None, fn=run_protocol_cell)
     res = json.loads((tmp_path / "cells" / "clean.json").read_text())["result"]
-    assert res["returns"] == load_entry(LLC_ENTRY)["clean"]["returns"][:2]
+    assert res["returns"] == _trusted_clean_returns(2)
 
 
 def test_verify_refuses_a_changed_track_or_another_model(tmp_path: Path) -> None:

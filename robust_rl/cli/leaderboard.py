@@ -107,19 +107,12 @@ def _verify(args) -> int:
         if given is not None and (not isinstance(given, str) or not Path(given).is_file()):
             raise UserError(f"{args.entry} records {flag[2:]} {short(given)}, which is not a file here; pass "
                             f"{flag} with the submitted file")
-    res = verify(args.entry, model=model, obs_norm=obs_norm, backend=args.backend, workers=args.workers)
-    if res["identical"]:
-        print(f"{args.entry}: reproduced bit for bit (clean, every budget's per-attack and worst-case returns, "
-              "robust AUC, flags, seeds, hashes)")
-        return 0
-    first = res["differences"][0]
-    if res["within_1e-9"]:
-        print(f"{args.entry}: reproduced to a relative 1e-9 ({res['n_differences']} number(s) differ by float noise, "
-              f"max relative difference {res['max_rel_diff']:.1e}; first: {first[0]})")
-        return 0
-    print(f"{args.entry}: NOT reproduced: {res['n_differences']} difference(s); first: {first[0]}: "
-          f"{first[1]!r} -> {first[2]!r}")
-    return 1
+    from robust_rl.leaderboard.reproduce import format_reproduction
+
+    res = verify(args.entry, model=model, obs_norm=obs_norm, backend=args.backend, workers=args.workers,
+                 progress=True)
+    print(format_reproduction(res, str(args.entry)))
+    return 0 if res["ok"] else 1
 
 
 def _build(args) -> int:

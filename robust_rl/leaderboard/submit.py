@@ -33,16 +33,15 @@ from typing import Any
 from robust_rl.errors import UserError, short
 from robust_rl.leaderboard import protocol as P
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, load_entry, validate_entry, write_entry
+from robust_rl.leaderboard.reproduce import DETERMINISTIC_FIELDS, compare_entries, reproduction  # noqa: F401
 from robust_rl.leaderboard.validate import CurveCell, effort_flag_dict, protocol_attacks
+from robust_rl.platform_info import platform_record
 
 __all__ = ["submit", "verify", "run_protocol_cell", "SANDBOX_LIMITS", "compare_entries"]
 
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,99}$")
 #: Limits of each cell's child process (memory in MiB, CPU seconds, largest file in MiB).
 SANDBOX_LIMITS = {"memory_mb": 8192, "cpu_s": 3 * 3600, "fsize_mb": 64}
-DETERMINISTIC_FIELDS = ("clean", "budgets", "robust_auc", "flags", "seeds", "model_sha256", "obs_norm_sha256",
-                        "threat_model", "effort")
-
 
 def _atomic_json(path: Path, data: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -343,45 +342,16 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
                "cost": {"cell_wall_s": wall, "cell_cpu_s": cpu, "cpu_s": round(sum(cpu.values()), 1),
                         "submit_wall_s": round(time.perf_counter() - t0, 1),
                         "backend": backend, "workers": workers},
-               "dirty": code.get("dirty"), "submission": {"model": _rel(model), "obs_norm": _rel(obs_norm)}})
+               "dirty": code.get("dirty"), "submission": {"model": _rel(model), "obs_norm": _rel(obs_norm)},
+               "platform": platform_record()})
     return write_entry(entry, out, threat=tm)
 
 
-def _walk(old: Any, new: Any, path: str, out: list[tuple[str, Any, Any]]) -> None:
-    if isinstance(old, dict) and isinstance(new, dict) and old.keys() == new.keys():
-        for k in old:
-            _walk(old[k], new[k], f"{path}/{k}", out)
-    elif isinstance(old, list) and isinstance(new, list) and len(old) == len(new):
-        for i, (a, b) in enumerate(zip(old, new)):
-            _walk(a, b, f"{path}/{i}", out)
-    elif old != new:
-        out.append((path, old, new))
-
-
-def compare_entries(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
-    """Exact comparison of the deterministic fields (``DETERMINISTIC_FIELDS``).
-
-    Returns ``{"identical": bool, "within_1e-9": bool, "differences": [(path, old, new), ...] (first 20),
-    "n_differences", "max_rel_diff"}``: ``identical`` means bit for bit; ``within_1e-9`` that every differing
-    number agrees to a relative 1e-9 (floating-point noise of a non-bit-exact code path, reported as such).
-    """
-    diffs: list[tuple[str, Any, Any]] = []
-    for key in DETERMINISTIC_FIELDS:
-        _walk(old.get(key), new.get(key), key, diffs)
-    rel = 0.0
-    numeric = True
-    for _, a, b in diffs:
-        if isinstance(a, int | float) and isinstance(b, int | float) and not isinstance(a, bool):
-            rel = max(rel, abs(a - b) / max(abs(a), abs(b), 1e-300))
-        else:
-            numeric = False
-    return {"identical": not diffs, "within_1e-9": numeric and rel <= 1e-9, "differences": diffs[:20],
-            "n_differences": len(diffs), "max_rel_diff": rel if numeric else None}
-
-
 def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | None = None,
-           backend: str = "local", workers: int = 1, work_dir: str | Path | None = None) -> dict[str, Any]:
-    """Re-run the entry's protocol on ``model`` (whose sha256 must match) and compare exactly."""
+           backend: str = "local", workers: int = 1, work_dir: str | Path | None = None,
+           progress: bool = False) -> dict[str, Any]:
+    """Re-run the entry's protocol on ``model`` (whose sha256 must match) and compare: bit for bit where the
+    entry's platform is this one, statistically elsewhere (``robust_rl.leaderboard.reproduce.reproduction``)."""
     from robust_rl.agents.safe_load import sha256_file
 
     old = load_entry(entry_path)
@@ -401,6 +371,6 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
     with tempfile.TemporaryDirectory(prefix="robust-rl-verify-") as tmp:
         path = submit(model, env_id=old["env"], algo=old["algo"], name=old["name"], obs_norm=obs_norm,
                       threat=old["threat"], quick=old["quick"], out=Path(tmp) / "out", backend=backend,
-                      workers=workers, work_dir=work_dir or Path(tmp) / "work")
+                      workers=workers, work_dir=work_dir or Path(tmp) / "work", progress=progress)
         new = validate_entry(json.loads(path.read_text()))
-    return compare_entries(old, new)
+    return reproduction(old, new)
