@@ -96,3 +96,15 @@ def record_family(pid_file: str) -> None:
     os.replace(tmp, pid_file)
     while True:
         time.sleep(1)
+
+
+def raise_user_error(value: str) -> None:
+    """Bad input: the parent must show this one line as it is."""
+    from robust_rl.errors import UserError
+
+    raise UserError(f"bad value {value!r}; pass a good one")
+
+
+def raise_bug() -> None:
+    """A bug in our code: the parent must keep its traceback."""
+    return {}["missing"]

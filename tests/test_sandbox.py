@@ -172,3 +172,15 @@ def test_set_blas_threads_sets_every_loaded_openblas() -> None:
         assert set_blas_threads(1) >= 1 and set(_blas_threads()["openblas_threads"]) == {1}
     finally:
         set_blas_threads(before[0] if before else 1)
+
+
+def test_bad_input_is_one_line_and_a_bug_keeps_its_traceback():
+    from robust_rl.agents.sandbox import SandboxBug
+
+    with pytest.raises(SandboxError) as err:
+        run_limited(targets.raise_user_error, "x", memory_mb=4096, cpu_s=60)
+    assert str(err.value) == "bad value 'x'; pass a good one"  # no "sandboxed ... failed: UserError:" prefix
+    with pytest.raises(SandboxBug) as bug:
+        run_limited(targets.raise_bug, memory_mb=4096, cpu_s=60)
+    assert not isinstance(bug.value, ValueError)  # so the CLI does not print it as a user's mistake
+    assert "KeyError" in str(bug.value) and "raise_bug" in str(bug.value) and "Traceback" in str(bug.value)

@@ -74,6 +74,10 @@ class SandboxError(ValueError):
         self.child_type = child_type
 
 
+class SandboxBug(RuntimeError):
+    """The sandboxed child raised something other than a bad-input error: a bug, reported with its traceback."""
+
+
 # -- results: JSON values and ndarrays only ------------------------------------------------------------
 def encode_result(obj):
     """``obj`` as JSON-ready data; ndarrays (numeric) become ``{"__ndarray__": base64 .npy}``."""
@@ -225,10 +229,14 @@ def _work(conn, fn, args, kwargs, limits) -> None:
     except OSError as exc:
         msg = {"status": "fsize"} if exc.errno == errno.EFBIG else \
             {"status": "error", "type": type(exc).__name__, "message": str(exc)}
-    except BaseException as exc:  # the child's own error, reported to the parent as one line
+    except BaseException as exc:  # the child's own error: bad input is one line, a bug keeps its traceback
+        import traceback
+
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         status = "memory" if isinstance(exc, RuntimeError) and "alloc" in text.lower() else "error"
-        msg = {"status": status, "type": type(exc).__name__, "message": text}
+        msg = {"status": status, "type": type(exc).__name__, "message": text,
+               "bad_input": isinstance(exc, ValueError | FileNotFoundError),
+               "traceback": "".join(traceback.format_exception(exc))[-8000:]}
     try:
         send(msg)
     except MemoryError:
@@ -393,8 +401,12 @@ def _outcome(msg: dict, name: str, limits: dict):
     if status == "fsize":
         raise SandboxError(f"sandboxed {name} stopped: file size limit of {limits['fsize_mb']} MiB exceeded", "fsize")
     text = str(msg.get("message", "")).splitlines()[0] if msg.get("message") else ""
-    raise SandboxError(f"{text}" if msg.get("type") == "ValueError" and text else
-                       f"sandboxed {name} failed: {msg.get('type', 'error')}: {text}", "error", msg.get("type"))
+    if msg.get("bad_input") and text:  # a ValueError (UserError, SandboxError...) of the child: one line as it is
+        raise SandboxError(text, "error", msg.get("type"))
+    if msg.get("traceback"):  # anything else is a bug in our code: show where it happened
+        raise SandboxBug(f"sandboxed {name} failed with {msg.get('type')} (a bug, please report it); the child's "
+                         f"traceback:\n{msg['traceback']}")
+    raise SandboxError(f"sandboxed {name} failed: {msg.get('type', 'error')}: {text}", "error", msg.get("type"))
 
 
 def probe_untrusted(model_path: str, *, env_id: str, algo: str, obs_norm: str | None = None,
@@ -411,4 +423,4 @@ def probe_untrusted(model_path: str, *, env_id: str, algo: str, obs_norm: str | 
     return out
 
 
-__all__ = ["SandboxError", "decode_result", "encode_result", "probe_untrusted", "run_limited"]
+__all__ = ["SandboxBug", "SandboxError", "decode_result", "encode_result", "probe_untrusted", "run_limited"]
