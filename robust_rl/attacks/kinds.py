@@ -1,0 +1,286 @@
+"""Threat files of the other kinds (``kind:`` pr-mdp, nr-mdp, faults, coupled): parse them, build their attacks.
+
+A file of ``attacks/`` with a ``kind:`` key is read by ``parse_kind_threat`` (``robust_rl.attacks.threat``
+reads the additive windowed ones). Keys, besides ``name``, ``description``, ``budgets`` and ``suite``:
+
+- ``pr-mdp`` / ``nr-mdp``: ``budgets`` = the α grid per env (in [0, 1], increasing);
+- ``faults``: ``budgets`` = per env, a grid per fault (``stuck``/``drop``: numbers of faulty actuators,
+  ``delay``: k, ``gain``: the lost gain 1 − g; see ``robust_rl.attacks.faults``); ``onsets``: the onset grid of
+  the universal fault search; optional ``noop`` per env;
+- ``coupled``: ``budgets`` = the ε grid per env; ``step_bound``: b per env; ``spatial``: l2 | linf;
+  ``initial``: free | zero; ``relative``: bool.
+
+``build_attack(threat, attack, budget=..., env_id=...)`` is the attack factory for these files: the suite's
+attack at one grid budget, with the suite's options (fits run here: the universal ā / fault searches, the
+coupled universal δ). An attack that does not apply to a kind is a one-line ``UserError`` naming the ones that do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from robust_rl.attacks import make_attack
+from robust_rl.attacks.faults import FAULTS
+from robust_rl.errors import UserError
+
+KINDS = ("pr-mdp", "nr-mdp", "faults", "coupled")
+COMMON_KEYS = {"name", "kind", "description", "budgets", "suite"}
+EXTRA_KEYS = {"pr-mdp": set(), "nr-mdp": set(), "faults": {"onsets", "noop"},
+              "coupled": {"spatial", "step_bound", "initial", "relative"}}
+_FIT = {"candidates", "fit_episodes", "fit_seed", "fit_max_steps"}
+_GRADIENT = {"steps", "step_size", "tol", "random_start", "init_radius", "grad_mode", "fd_eps", "project_each_step"}
+#: Per kind: the suite's attacks and the options each may set.
+SUITES: dict[str, dict[str, set[str]]] = {
+    "pr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}},
+    "nr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}},
+    "faults": {"random": {"onsets"}, "universal": _FIT | {"onsets"}},
+    "coupled": {"random": set(), "mas": set(_GRADIENT),
+                "universal": {"population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps", "fit_seed"},
+                "learned": set()},
+}
+WHY_NOT = {"pr-mdp": "the adversary chooses ā, it does not step a δ along a surrogate gradient",
+           "nr-mdp": "the adversary chooses ā, it does not step a δ along a surrogate gradient",
+           "faults": "a fault is a choice of actuators and onset, not a δ to optimise",
+           "coupled": "its look-ahead plans windows, not a coupled δ sequence"}
+
+
+@dataclass(frozen=True)
+class KindThreat:
+    """A threat file of another kind: its grids and suite (module doc)."""
+
+    name: str
+    kind: str
+    budgets: dict[str, Any] = field(default_factory=dict)
+    suite: dict[str, dict[str, Any]] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)
+    description: str = ""
+    source: str = ""
+
+    def budgets_for(self, env_id: str, fault: str | None = None) -> tuple:
+        """The grid for ``env_id`` (faults: for ``fault``)."""
+        if env_id not in self.budgets:
+            raise UserError(f"threat {self.name!r} has no budget grid for {env_id!r}; it has "
+                            f"{', '.join(sorted(self.budgets)) or 'none'}")
+        grid = self.budgets[env_id]
+        if self.kind != "faults":
+            return grid
+        if fault not in grid:
+            raise UserError(f"threat {self.name!r} has no {fault!r} grid for {env_id}; it has {', '.join(grid)}")
+        return grid[fault]
+
+    def param(self, key: str, env_id: str | None = None, default: Any = None) -> Any:
+        value = self.params.get(key, default)
+        if isinstance(value, dict) and env_id is not None:
+            if env_id not in value:
+                raise UserError(f"threat {self.name!r}: {key} has no value for {env_id!r}")
+            return value[env_id]
+        return value
+
+
+def _numbers(items: Any, where: str, *, lo: float, hi: float | None, integer: bool = False) -> tuple:
+    items = items if isinstance(items, list) else [items]
+    if not items:
+        raise UserError(f"{where} is empty; give at least one value")
+    out = []
+    for x in items:
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or x < lo or (hi is not None and x > hi) \
+                or (integer and int(x) != x):
+            kind = "integers" if integer else "numbers"
+            raise UserError(f"{where}: bad value {x!r}; use {kind} in [{lo:g}, {'inf' if hi is None else f'{hi:g}'}]")
+        out.append(int(x) if integer else float(x))
+    if sorted(set(out)) != out:
+        raise UserError(f"{where} must increase strictly, got {out}")
+    return tuple(out)
+
+
+def _env(env_id: Any, where: str) -> str:
+    from robust_rl.envs import check_env_id
+
+    try:
+        return check_env_id(str(env_id))
+    except ValueError as exc:
+        raise UserError(f"{where}: {str(exc).splitlines()[0]}") from None
+
+
+def _budgets(kind: str, raw: Any, w: str) -> dict[str, Any]:
+    if not isinstance(raw, dict) or not raw:
+        raise UserError(f"threat{w}: budgets: expected a mapping env id -> grid, got {raw!r}")
+    out: dict[str, Any] = {}
+    for env_id, grid in raw.items():
+        where = f"threat{w}: budgets.{env_id}"
+        env = _env(env_id, where)
+        if kind in ("pr-mdp", "nr-mdp"):
+            out[env] = _numbers(grid, where, lo=0.0, hi=1.0)
+        elif kind == "coupled":
+            out[env] = _numbers(grid, where, lo=0.0, hi=None)
+        else:
+            if not isinstance(grid, dict) or not grid:
+                raise UserError(f"{where}: expected a mapping fault -> grid ({', '.join(FAULTS)})")
+            bad = sorted(set(grid) - set(FAULTS))
+            if bad:
+                raise UserError(f"{where}: unknown fault(s) {bad}; use {', '.join(FAULTS)}")
+            out[env] = {f: _numbers(g, f"{where}.{f}", lo=0.0 if f == "gain" else 1.0,
+                                    hi=1.0 if f == "gain" else None, integer=f != "gain") for f, g in grid.items()}
+    return out
+
+
+def _suite(kind: str, raw: Any, w: str) -> dict[str, dict[str, Any]]:
+    if isinstance(raw, list):
+        raw = {str(a): {} for a in raw}
+    if not isinstance(raw, dict) or not raw:
+        raise UserError(f"threat{w}: suite: expected a mapping attack -> options, got {raw!r}")
+    allowed, out = SUITES[kind], {}
+    for attack, opts in raw.items():
+        key = str(attack).lower()
+        if key not in allowed:
+            raise UserError(f"threat{w}: suite: {attack!r} does not apply to {kind} ({WHY_NOT[kind]}); use "
+                            f"{', '.join(allowed)}" if key in ("mas", "las", "plan", "random", "universal", "learned")
+                            else f"threat{w}: suite: unknown attack {attack!r}; use {', '.join(allowed)}")
+        opts = {} if opts is None else opts
+        if not isinstance(opts, dict):
+            raise UserError(f"threat{w}: suite.{key}: expected a mapping of options, got {opts!r}")
+        bad = sorted(set(opts) - allowed[key])
+        if bad:
+            raise UserError(f"threat{w}: suite.{key}: unknown option(s) {bad}; allowed: "
+                            f"{', '.join(sorted(allowed[key])) or 'none'}")
+        out[key] = dict(opts)
+    return out
+
+
+def parse_kind_threat(raw: Any, *, default_name: str = "threat", source: str = "") -> KindThreat:
+    """Validate a threat mapping with a ``kind:`` key (module doc); errors name the key or value and the fix."""
+    w = f" in {source}" if source else ""
+    if not isinstance(raw, dict):
+        raise UserError(f"threat{w} must be a mapping")
+    kind = raw.get("kind")
+    if kind not in KINDS:
+        raise UserError(f"threat{w}: kind: bad value {kind!r}; use {', '.join(KINDS)}")
+    allowed = COMMON_KEYS | EXTRA_KEYS[kind]
+    unknown = sorted(set(raw) - allowed)
+    if unknown:
+        raise UserError(f"threat{w}: unknown key(s) {unknown} for kind {kind}; allowed: {', '.join(sorted(allowed))}")
+    budgets = _budgets(kind, raw.get("budgets"), w)
+    params: dict[str, Any] = {}
+    if kind == "faults":
+        params["onsets"] = _numbers(raw.get("onsets", [0]), f"threat{w}: onsets", lo=0, hi=None, integer=True)
+        if "noop" in raw:
+            params["noop"] = {_env(e, f"threat{w}: noop"): v for e, v in dict(raw["noop"]).items()}
+    if kind == "coupled":
+        spatial = str(raw.get("spatial", "l2"))
+        if spatial not in ("l2", "linf"):
+            raise UserError(f"threat{w}: spatial: bad value {spatial!r}; use l2 or linf")
+        initial = raw.get("initial", "free")
+        if initial not in ("free", "zero"):
+            raise UserError(f"threat{w}: initial: bad value {initial!r}; use free or zero")
+        relative = raw.get("relative", False)
+        if not isinstance(relative, bool):
+            raise UserError(f"threat{w}: relative: expected true or false, got {relative!r}")
+        bounds = raw.get("step_bound")
+        if not isinstance(bounds, dict):
+            raise UserError(f"threat{w}: step_bound: expected a mapping env id -> b, got {bounds!r}")
+        step_bound = {_env(e, f"threat{w}: step_bound"): _numbers(b, f"threat{w}: step_bound.{e}", lo=0.0,
+                                                                  hi=None)[0] for e, b in bounds.items()}
+        missing = sorted(set(budgets) - set(step_bound))
+        if missing:
+            raise UserError(f"threat{w}: step_bound has no b for {', '.join(missing)}; give one per env of budgets")
+        params.update(spatial=spatial, initial=initial, relative=relative, step_bound=step_bound)
+    return KindThreat(name=str(raw.get("name", default_name)), kind=kind, budgets=budgets,
+                      suite=_suite(kind, raw.get("suite"), w), params=params,
+                      description=str(raw.get("description", "")), source=source)
+
+
+def load_kind_threat(path_or_name: str | Path) -> KindThreat:
+    """A ``KindThreat`` from a YAML path or a bare name in ``attacks/`` (``robust_rl.specs.find_spec``)."""
+    from robust_rl.specs import find_spec
+
+    path = find_spec("attacks", str(path_or_name))
+    if not path.is_file():
+        raise UserError(f"threat {str(path_or_name)!r} not found; give a YAML path or a name in attacks/")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise UserError(f"threat {str(path)!r} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    return parse_kind_threat(raw, default_name=path.stem, source=str(path))
+
+
+def build_attack(threat: KindThreat, attack: str, *, budget: float, env_id: str, victim=None, fault: str | None = None,
+                 adversary=None, seed: int = 0, eval_seed: int = 0, **overrides):
+    """The suite's ``attack`` of ``threat`` at grid value ``budget`` on ``env_id`` (module doc).
+
+    ``fault``: which fault (faults files); ``victim``: needed by the fits (universal) and by MAS;
+    ``adversary``: the trained ā policy (pr/nr ``learned``: a callable, see ``PolicyAdversary``) or the
+    adversary folder (coupled ``learned``); ``overrides`` replace the suite's options."""
+    key = str(attack).lower()
+    if key not in SUITES[threat.kind]:
+        raise UserError(f"{key!r} does not apply to {threat.kind} ({WHY_NOT[threat.kind]}); use "
+                        f"{', '.join(SUITES[threat.kind])}")
+    opts = {**threat.suite.get(key, {}), **overrides}
+    if threat.kind in ("pr-mdp", "nr-mdp"):
+        from robust_rl.attacks.takeover import NRMDPAttack, PolicyAdversary, PRMDPAttack, search_fixed_adversary
+
+        cls = PRMDPAttack if threat.kind == "pr-mdp" else NRMDPAttack
+        if key == "random":
+            return cls(alpha=budget, adversary="uniform", seed=seed)
+        if key == "universal":
+            _need(victim, key, threat.kind)
+            return search_fixed_adversary(victim, env_id, kind=threat.kind, alpha=budget, seed=seed,
+                                          eval_seed=eval_seed, **opts)
+        if adversary is None:
+            raise UserError(f"{threat.kind} learned needs an adversary policy (callable(obs, actions) -> ā)")
+        return cls(alpha=budget, adversary=PolicyAdversary(adversary, units=opts.get("units", "env")), seed=seed)
+    if threat.kind == "faults":
+        from robust_rl.attacks.faults import FaultAttack, fault_grid, search_faults
+
+        if fault is None:
+            raise UserError(f"a faults threat needs fault=... (one of {', '.join(FAULTS)})")
+        threat.budgets_for(env_id, fault)  # the file covers this fault on this env
+        onsets = opts.pop("onsets", threat.param("onsets", default=(0,)))
+        noop = (threat.params.get("noop") or {}).get(env_id)
+        if key == "universal":
+            _need(victim, key, threat.kind)
+            return search_faults(victim, env_id, fault=fault, budget=budget, onsets=list(onsets), noop=noop, seed=seed,
+                                 eval_seed=eval_seed, **opts)
+        grid = fault_grid(fault, budget, _action_dim(victim, env_id), list(onsets))
+        acts, onset = grid[int(np.random.default_rng(seed).integers(len(grid)))]  # a random fault, seeded
+        return FaultAttack.from_budget(fault=fault, budget=budget, actuators=list(acts), onset=onset, noop=noop,
+                                       seed=seed)
+    from robust_rl.attacks.coupled import CoupledAttack
+
+    spatial, relative = threat.param("spatial"), threat.param("relative")
+    b = threat.param("step_bound", env_id)
+    if key == "universal":
+        from robust_rl.eval.universal_fit import fit_universal
+
+        _need(victim, key, threat.kind)
+        inner = fit_universal(victim, env_id, budget=b, horizon=1, spatial=spatial, temporal="l2", relative=relative,
+                              seed=seed, eval_seed=eval_seed, **opts)
+    elif key == "learned":
+        if adversary is None:
+            raise UserError("coupled learned needs an adversary folder (trained per step, budget b)")
+        inner = make_attack("learned", budget=b, horizon=1, spatial=spatial, adversary=adversary, per_step=True,
+                            relative=relative, env_id=env_id, seed=seed, **opts)
+    else:
+        inner = make_attack(key, budget=b, spatial=spatial, relative=relative, seed=seed, **opts)
+    return CoupledAttack(attack=inner, budget=budget, step_bound=b, spatial_p=spatial, relative=relative,
+                         initial=threat.param("initial"), seed=seed)
+
+
+def _action_dim(victim, env_id: str) -> int:
+    space = getattr(victim, "action_space", None)
+    if space is None:
+        import gymnasium as gym
+
+        probe = gym.make(env_id)
+        space = probe.action_space
+        probe.close()
+    return int(np.prod(space.shape))
+
+
+def _need(victim, attack: str, kind: str) -> None:
+    if victim is None:
+        raise UserError(f"{kind} {attack} fits against the victim; pass victim=...")
