@@ -7,7 +7,7 @@ import pytest
 
 from robust_rl.agents import load_agent
 from robust_rl.agents.zoo import ZOO_DIR, list_zoo, zoo_names
-from robust_rl.agents.zoo_card import replay_agreement, sha256
+from robust_rl.agents.zoo_card import chaos_probe, jittered_victim, replay_agreement, sha256
 from robust_rl.cli import main
 from robust_rl.eval import evaluate
 from robust_rl.leaderboard.normalise import constants
@@ -60,7 +60,9 @@ def test_agent_loads_by_name_and_agrees_with_its_card(name):
     On the platform that wrote the card (same processor, BLAS kernel and library versions: the card's
     ``platform``), the episodes that end first (all of them where episodes have a fixed length) reproduce the
     card to its last stored digit. Anywhere else float rounding differs, so the check is statistical
-    (``replay_agreement``: most seeds within a tolerance far below what a real bug moves them by)."""
+    (``replay_agreement``): most of the seeds that a rounding-sized perturbation does not move here agree
+    closely, and the mean difference is within noise. Cards written before the numpy forward pass existed
+    were evaluated with SB3's torch forward, which the replay falls back to."""
     card = json.loads((ZOO_DIR / name / "card.json").read_text())
     victim = load_agent(f"zoo:{name}")
     assert victim.algo == card["algo"]
@@ -69,7 +71,16 @@ def test_agent_loads_by_name_and_agrees_with_its_card(name):
     if not platform_differences(card.get("platform")):
         same_batch = lengths == lengths.min()
         assert (np.round(got, 3) == expected)[same_batch].all(), (name, (got - expected)[same_batch])
-    verdict = replay_agreement(got, expected, _unit(card["env_id"]))
+        return
+    unit = _unit(card["env_id"])
+
+    def check(got):
+        probe = chaos_probe(got, _replay(jittered_victim(victim), card)[0], unit)
+        return replay_agreement(got, expected, unit, chaotic=probe["chaotic"], seed_tol=probe["tolerance"])
+
+    verdict = check(got)
+    if not verdict["ok"] and getattr(victim, "_fast", None) is not None:
+        verdict = check(_replay(victim, card, torch_forward=True)[0])
     assert verdict["ok"], (name, verdict, describe_differences(card.get("platform")))
 
 
@@ -130,6 +141,15 @@ def test_replay_agreement_known_answers():
     three_diverged = ref.copy()
     three_diverged[:3] += 0.6
     assert not replay_agreement(three_diverged, ref, unit)["ok"]
+    # chaotic seeds are left out of the per-seed check, not out of the mean check
+    chaotic = np.zeros(8, bool)
+    chaotic[:3] = True
+    assert replay_agreement(three_diverged, ref, unit, chaotic=chaotic)["ok"]
+    shifted = ref - 3.0  # every seed 3 units low: a systematic shift, caught in the mean even if all are chaotic
+    v = replay_agreement(shifted, ref, unit, chaotic=np.ones(8, bool))
+    assert v["within"] is None and not v["mean_ok"] and not v["ok"]
+    noisy = ref + np.array([3.0, -3.0, 2.0, -2.0, 1.0, -1.0, 0.5, -0.5])  # symmetric chaos: the mean holds
+    assert replay_agreement(noisy, ref, unit, chaotic=np.ones(8, bool))["ok"]
     with pytest.raises(ValueError, match="cannot be compared"):
         replay_agreement(ref[:3], ref, unit)
 
