@@ -5,6 +5,7 @@
 # b per env: the main track's per-step cap b = B / sqrt(5) at a middle window budget B of
 # attacks/action-l2l2-h5.yaml. Budget grid: eps per env, from 5% of b (strongly coupled) to 2b (never binds:
 # any two deltas of the b-ball are at most 2b apart, so the last grid point is the uncoupled per-step threat).
+# The eps grid is set relative to b, not yet calibrated on the zoo agents.
 name: coupled
 kind: coupled
 description: Per-step l2 cap b and a coupling ||delta_t - delta_{t-1}||_2 <= eps between consecutive steps.

@@ -318,7 +318,6 @@ def test_coupled_attack_never_exceeds_either_bound_in_evaluate(p):
     victim = Linear("LunarLanderContinuous-v3")
     attack = CoupledAttack(attack=RandomAttack(budget=b, spatial_p=p), budget=e, step_bound=b, spatial_p=p)
     res = evaluate(victim, "LunarLanderContinuous-v3", attack, episodes=3, n_envs=3, trace=True)
-    order = 2.0 if p == "l2" else np.inf
     norm = (lambda v: np.sqrt((v * v).sum(-1))) if p == "l2" else (lambda v: np.abs(v).max(-1))
     changes = []
     for ep in range(3):
@@ -328,7 +327,6 @@ def test_coupled_attack_never_exceeds_either_bound_in_evaluate(p):
         assert (step <= e).all()
         changes.append(step)
     assert np.concatenate(changes).max() >= 0.99 * e  # the coupling binds (random δ's jump by up to 2b)
-    assert order  # (both norms)
     # ε ≥ 2b never binds: the coupled attack is the inner attack, δ for δ
     loose = CoupledAttack(attack=RandomAttack(budget=b, spatial_p=p, seed=3), budget=2 * b + 1e-9, step_bound=b,
                           spatial_p=p)
@@ -466,6 +464,7 @@ def test_wrapper_zoo_agent_and_picklable_env_fns():
 def test_kind_threat_files_load_and_build(kind):
     t = load_kind_threat(ROOT / "attacks" / f"{kind}.yaml")
     assert t.kind == kind and t.name == kind and t.description
+    assert parse_kind_threat(t.to_dict(), source=t.source) == t  # a round trip (what a result file records)
     for env in ("Hopper-v5", "Walker2d-v5"):
         assert env in t.budgets
     env = "LunarLanderContinuous-v3"
@@ -481,6 +480,24 @@ def test_kind_threat_files_load_and_build(kind):
     assert "learned" in t.suite or kind == "faults"
     with pytest.raises(UserError, match="does not apply"):
         build_attack(t, "las", budget=0.1, env_id=env)
+
+
+def test_universal_searches_through_the_factory():
+    env = "LunarLanderContinuous-v3"
+    victim = Linear(env)
+    nr = load_kind_threat("nr-mdp")
+    worst = build_attack(nr, "universal", budget=0.5, env_id=env, victim=victim, candidates=4, fit_max_steps=40)
+    scores = [g["fit_return"] for g in worst.fit["grid"]]
+    assert len(scores) == 4 and worst.adversary.pattern[0].tolist() == worst.fit["grid"][int(np.argmin(scores))]["abar"]
+    again = evaluate(victim, env, worst, episodes=2, seed=1, max_steps=40)
+    assert float(again.returns.mean()) == min(scores)
+    coupled = load_kind_threat("coupled")
+    attack = build_attack(coupled, "universal", budget=0.06, env_id=env, victim=victim, population=4, iterations=1,
+                          fit_episodes=1, fit_max_steps=20)
+    assert isinstance(attack, CoupledAttack) and attack.inner.name == "universal"
+    assert np.linalg.norm(attack.inner.pattern[0]) == pytest.approx(0.6)  # a constant δ of norm b
+    with pytest.raises(UserError, match="victim"):
+        build_attack(nr, "universal", budget=0.5, env_id=env)
 
 
 def test_kind_threat_validation_names_the_problem():

@@ -73,6 +73,13 @@ class KindThreat:
             raise UserError(f"threat {self.name!r} has no {fault!r} grid for {env_id}; it has {', '.join(grid)}")
         return grid[fault]
 
+    def to_dict(self) -> dict[str, Any]:
+        grids = {e: ({f: list(g) for f, g in v.items()} if isinstance(v, dict) else list(v))
+                 for e, v in self.budgets.items()}
+        return {"name": self.name, "kind": self.kind, "description": self.description, "budgets": grids,
+                "suite": {k: dict(v) for k, v in self.suite.items()},
+                **{k: (list(v) if isinstance(v, tuple) else v) for k, v in self.params.items()}}
+
     def param(self, key: str, env_id: str | None = None, default: Any = None) -> Any:
         value = self.params.get(key, default)
         if isinstance(value, dict) and env_id is not None:

@@ -59,7 +59,7 @@ class ThreatWrapper(gym.Wrapper):
             if self.attack.needs_simulators:
                 raise UserError(f"{self.attack.name} needs look-ahead simulators, which a single wrapped env does "
                                 "not offer; use random, universal, learned or the executed-action threats")
-            self.attack.reset(check_positive_int(self.row + 1, "rows"), space)
+            self.attack.reset(self.row + 1, space)  # rows 0..row: this env plays row ``row``
         self._obs: np.ndarray | None = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
