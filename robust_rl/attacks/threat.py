@@ -39,6 +39,7 @@ from typing import Any
 import yaml
 
 from robust_rl.attacks.base import check_budget
+from robust_rl.attacks.kinds import parse_kind_threat
 from robust_rl.attacks.projections import norm_name, norm_order
 from robust_rl.specs import find_spec, shipped_names, spec_folder
 
@@ -143,6 +144,8 @@ def _where(source: str) -> str:
 def parse_threat(raw: Any, *, default_name: str = "threat", source: str = "") -> ThreatModel:
     """Validate a threat-model mapping; errors name the key or value and the fix."""
     w = _where(source)
+    if isinstance(raw, dict) and "kind" in raw:  # PR-MDP, NR-MDP, faults, coupled: robust_rl.attacks.kinds
+        return parse_kind_threat(raw, default_name=default_name, source=source)
     if not isinstance(raw, dict):
         raise ValueError(f"threat model{w} must be a mapping with keys {', '.join(sorted(THREAT_KEYS))}")
     unknown = sorted(set(raw) - THREAT_KEYS)
