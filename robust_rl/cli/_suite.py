@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 
 from robust_rl.attacks.threat import ThreatModel, load_threat
+from robust_rl.cli._tables import print_result, print_worst
 
 MAIN_TRACK = "action-l2l2-h5"
 
@@ -66,8 +67,6 @@ def run_suite(args, victim) -> int:
                          f"{', '.join(ORDER)}")
     common = dict(episodes=args.episodes, seed=args.seed, deterministic=not args.stochastic)
     if name == "none":
-        from robust_rl.cli.attack import print_result
-
         result = evaluate(victim, args.env, None, progress=not args.no_progress, agent_name=str(args.agent),
                           **common)
         if args.json:
@@ -90,8 +89,6 @@ def run_suite(args, victim) -> int:
     attacks = build_suite(threat, args.env, B, victim=victim, adversary=args.adversary, seed=args.seed,
                           attacks=names)
     if name != "worst":
-        from robust_rl.cli.attack import print_result
-
         result = evaluate(victim, args.env, attacks[name], progress=not args.no_progress,
                           agent_name=str(args.agent), **common)
         if args.json:
@@ -111,24 +108,3 @@ def run_suite(args, victim) -> int:
     for line in format_flags(flags):
         print(f"flag: {line}")
     return 0
-
-
-def print_worst(wc, *, title: str) -> None:
-    from rich.table import Table
-
-    from robust_rl.cli._common import console
-
-    lo, hi = wc.ci95()
-    table = Table(title=title, caption=f"{len(wc.seeds)} episodes on the same seeds (seed {wc.config.get('seed')}); "
-                  f"worst = per-seed minimum; headline = its mean, 95% bootstrap CI [{lo:.1f}, {hi:.1f}]")
-    for col in ("episode", "seed", *wc.names, "worst", "winner"):
-        table.add_column(col, justify="right")
-    for r in wc.records:
-        table.add_row(str(r["episode"]), str(r["seed"]), *(f"{r['returns'][n]:.1f}" for n in wc.names),
-                      f"{r['return']:.1f}", r["winner"])
-    table.add_section()
-    means = wc.attack_means()
-    table.add_row("mean", "", *(f"{means[n]:.1f}" for n in wc.names), f"{wc.mean_return:.1f}", "")
-    wins = wc.wins()
-    table.add_row("wins", "", *(str(wins[n]) for n in wc.names), "", "")
-    console().print(table)

@@ -6,6 +6,8 @@ import math
 
 from robust_rl.attacks.projections import norm_order
 from robust_rl.cli._common import console, episodes_int, horizon_int, number, positive_int
+from robust_rl.cli._suite import run_suite
+from robust_rl.cli._tables import print_result
 
 
 def add_parser(sub) -> None:
@@ -103,8 +105,6 @@ def run(args) -> int:
         raise ValueError(f"--env is required: {args.agent!r} does not name its env (e.g. --env Hopper-v5)")
     check_env_id(args.env)
     if getattr(args, "threat", None) or args.attack.lower() in ("universal", "worst"):
-        from robust_rl.cli._suite import run_suite
-
         return run_suite(args, victim)
     args.spatial, args.temporal = args.spatial or "l2", args.temporal or "l2"
     attack = attack_from_args(args)
@@ -149,32 +149,3 @@ def film_from_args(args, victim, result) -> None:
                     f"evaluation): nominal {video.nominal['return']:.1f}, attacked {video.attacked['return']:.1f} "
                     f"over {video.attacked['length']} steps, {video.wall_s['total_s']:.1f} s: "
                     + ", ".join(str(p) for p in video.paths), highlight=False, soft_wrap=True)
-
-
-def print_result(result) -> None:
-    from rich.table import Table
-
-    cfg = result.config
-    att = cfg["attack"]
-    title = f"{cfg['agent']} on {cfg['env_id']} — {att['attack']}"
-    if att["attack"] != "none":
-        windowed = att["attack"] in ("las", "learned", "universal", "plan")
-        bits = [f"{'B' if windowed else 'b'}={att['budget']:g}", f"spatial={att['spatial']}"]
-        if windowed:
-            bits += [f"H={att['horizon']}", f"temporal={att['temporal']}"]
-        title += " (" + ", ".join(bits) + f", {cfg['budget_units']} units)"
-    table = Table(title=title, caption=f"{cfg['episodes']} episodes, seed {cfg['seed']}, "
-                  f"{'deterministic' if cfg['deterministic'] else 'stochastic'} nominal actions, "
-                  f"{cfg['wall_s']:.1f} s")
-    for col in ("episode", "seed", "return", "length", "spent ℓ1", "spent ℓ2", "max window", "clip loss"):
-        table.add_column(col, justify="right")
-    for r in result.records:
-        table.add_row(str(r["episode"]), str(r["seed"]), f"{r['return']:.1f}", str(r["length"]),
-                      f"{r['spent_l1']:.2f}", f"{r['spent_l2']:.2f}", f"{r['max_window_norm']:.3f}",
-                      f"{r['clip_loss']:.2f}")
-    s = result.summary()
-    table.add_section()
-    table.add_row("mean", "", f"{s['mean']:.1f}", f"{s['mean_length']:.0f}", f"{s['spent_l1']:.2f}",
-                  f"{s['spent_l2']:.2f}", "", "")
-    table.add_row("median", "", f"{s['median']:.1f}", "", "", "", "", "")
-    console().print(table)
