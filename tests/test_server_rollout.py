@@ -10,7 +10,7 @@ from robust_rl.agents import load_agent
 from robust_rl.attacks import make_attack
 from robust_rl.attacks.policy_spec import policy_spec
 from robust_rl.envs import make_env
-from robust_rl.envs._server import _policy_forward
+from robust_rl.envs._numpy_loop import policy_forward
 from robust_rl.envs.rollout import _forks, closed_loop, nominal_rollouts
 from robust_rl.envs.snapshot import exact_layer
 from robust_rl.eval import evaluate
@@ -30,7 +30,7 @@ def test_policy_spec_is_the_victims_forward_pass_bit_for_bit(agent, env_id):
     obs = env.reset(seed=0)[0]
     batch = np.stack([obs + 0.05 * i for i in range(6)]).astype(obs.dtype)
     spec = policy_spec(victim)
-    np.testing.assert_array_equal(_policy_forward(spec, batch), victim.act_and_params(batch)[0])
+    np.testing.assert_array_equal(policy_forward(spec, batch), victim.act_and_params(batch)[0])
     assert policy_spec(victim, deterministic=False) is None
     env.close()
 

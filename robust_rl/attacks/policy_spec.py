@@ -1,6 +1,6 @@
 """``policy_spec(victim)``: a picklable, torch-free description of a victim's deterministic policy.
 
-Env servers run virtual rollouts inside themselves (``robust_rl.envs._server._policy_forward``) so that one
+Env servers run virtual rollouts inside themselves (``robust_rl.envs._numpy_loop.policy_forward``) so that one
 request serves a whole look-ahead; they need the victim's action function without torch. The spec is the
 same computation as the victim's numpy fast path (``agents/fast_mlp.py``): VecNormalize observation
 statistics, the float64 copy of an SB3 MLP actor (``x @ W + b`` and the activation), and the conversion to

@@ -23,7 +23,8 @@ import pickle
 import select
 import traceback
 
-from robust_rl.envs._server import _closed_loop, send_msg
+from robust_rl.envs._numpy_loop import closed_loop_rollout
+from robust_rl.envs._wire import send_msg
 
 MAX_SPARES = 3
 """Spares kept at once (the newest ones; on a loaded machine the newest may not have run yet)."""
@@ -33,7 +34,7 @@ def nominal_lookahead(env, obs, spec, steps: int):
     import numpy as np
 
     zeros = np.zeros((int(steps), env.action_space.shape[0]))
-    _ret, alive, _obs, _n, states, actions = _closed_loop(env, obs, spec, zeros, 1.0, True, False)
+    _ret, alive, _obs, _n, states, actions = closed_loop_rollout(env, obs, spec, zeros, 1.0, True, False)
     return states, actions, not alive
 
 

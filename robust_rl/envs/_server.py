@@ -13,7 +13,7 @@ an exact O(1) copy of everything (Box2D's C memory, the wrappers, the RNGs). The
         "steplook" -> a step, then a forked copy runs the nominal look-ahead from the new state and replies
         "shadow" -> the same for a mirror of an env that the caller steps in-process (``HybridExactEnv``)
 
-Messages are length-prefixed pickles. This module must never import torch (fork-safety, start-up time).
+Messages are length-prefixed pickles (``_wire``). This module must never import torch (fork-safety, start-up time).
 """
 
 from __future__ import annotations
@@ -22,42 +22,12 @@ import os
 import pickle
 import signal
 import socket
-import struct
 import sys
 import traceback
 
-_HEADER = struct.Struct("!I")
-
-
-def send_msg(sock: socket.socket, obj) -> None:
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    sock.sendall(_HEADER.pack(len(data)) + data)
-
-
-def _recv_exact(sock: socket.socket, n: int) -> bytes:
-    buf = bytearray()
-    while len(buf) < n:
-        chunk = sock.recv(n - len(buf))
-        if not chunk:
-            raise EOFError("env server connection closed")
-        buf += chunk
-    return bytes(buf)
-
-
-def recv_msg(sock: socket.socket):
-    (n,) = _HEADER.unpack(_recv_exact(sock, _HEADER.size))
-    return pickle.loads(_recv_exact(sock, n))
-
-
-def send_fd(sock: socket.socket, fd: int) -> None:
-    socket.send_fds(sock, [b"F"], [fd])
-
-
-def recv_fd(sock: socket.socket) -> int:
-    msg, fds, _flags, _addr = socket.recv_fds(sock, 1, 1)
-    if msg != b"F" or len(fds) != 1:
-        raise EOFError("env server did not pass a socket")
-    return fds[0]
+from robust_rl.envs._lookahead import Spares
+from robust_rl.envs._numpy_loop import closed_loop_rollout
+from robust_rl.envs._wire import recv_msg, send_fd, send_msg
 
 
 def _fork_child(sock: socket.socket) -> socket.socket | None:
@@ -76,72 +46,10 @@ def _fork_child(sock: socket.socket) -> socket.socket | None:
     return None
 
 
-def _policy_forward(spec: dict, obs):
-    """The victim's deterministic action for a batch of raw observations, from a numpy spec (torch-free twin
-    of ``robust_rl.agents.fast_mlp`` + the victim's observation normalisation and action units; built by
-    ``robust_rl.attacks.policy_spec``). Same arithmetic, so the same actions bit for bit on the same batch."""
-    import numpy as np
-
-    x = np.asarray(obs)
-    norm = spec.get("normalizer")
-    if norm is not None:
-        mean, std, clip = norm
-        x = np.clip((x - mean) / std, -clip, clip).astype(np.float32)
-    x = np.asarray(x, dtype=np.float32).astype(np.float64).reshape(len(x), -1)
-    for layer in spec["layers"]:
-        kind = layer[0]
-        if kind == "linear":
-            x = x @ layer[1] + layer[2]
-        elif kind == "tanh":
-            x = np.tanh(x)
-        elif kind == "relu":
-            x = np.maximum(x, 0.0)
-        elif kind == "leaky_relu":
-            x = np.where(x >= 0, x, layer[1] * x)
-        elif kind == "elu":
-            x = np.where(x > 0, x, layer[1] * np.expm1(np.minimum(x, 0.0)))
-        elif kind == "silu":
-            x = x / (1.0 + np.exp(-x))
-        elif kind != "identity":
-            raise ValueError(f"unknown layer {kind!r} in policy spec")
-    low, high = spec["low"], spec["high"]
-    x = x.reshape((-1, *low.shape)).astype(np.float64)
-    if spec["squash"]:
-        return low + 0.5 * (x + 1.0) * (high - low)
-    return np.clip(x, low, high)
-
-
-def _closed_loop(env, obs, spec, deltas, gamma, record, cast):
-    """One closed-loop rollout of ``env`` from ``obs`` (the victim's nominal action plus each δ of ``deltas``,
-    clipped): (discounted return, alive, last obs, steps, states, nominal actions). Steps ``env`` itself: call
-    it in a forked copy."""
-    import numpy as np
-
-    space = env.action_space
-    ret, discount, alive, steps = 0.0, 1.0, True, 0
-    states, actions = [], []
-    for delta in deltas:
-        nominal = _policy_forward(spec, np.asarray(obs)[None])[0]
-        action = np.clip(nominal + delta, space.low, space.high)
-        if cast:  # as evaluate() sends actions to the real env; LAS's look-ahead steps float64 ones
-            action = action.astype(space.dtype)
-        obs, reward, terminated, truncated, _info = env.step(action)
-        ret += discount * float(reward)
-        discount *= gamma
-        steps += 1
-        if record:
-            states.append(obs)
-            actions.append(nominal)
-        if terminated or truncated:
-            alive = not terminated and not truncated
-            break
-    return ret, alive, obs, steps, states, actions
-
-
 def _rollout_child(env, obs, spec, deltas, gamma, record, cast, wfd) -> None:
     """In a forked copy: one closed-loop rollout, its result pickled to ``wfd``; never returns."""
     try:
-        out = ("ok", _closed_loop(env, obs, spec, deltas, gamma, record, cast))
+        out = ("ok", closed_loop_rollout(env, obs, spec, deltas, gamma, record, cast))
     except Exception as exc:  # pragma: no cover - reported to the caller
         out = ("err", f"{type(exc).__name__}: {exc}")
     with os.fdopen(wfd, "wb") as fh:
@@ -175,8 +83,6 @@ def _rollouts(env, obs, spec, deltas, gamma, record, cast):
 def _serve_env(sock: socket.socket, env, obs=None) -> None:
     """Command loop of one env server (and of every forked copy of it). ``obs``: the env's last observation
     (for rollouts that start from the current state)."""
-    from robust_rl.envs._lookahead import Spares
-
     specs: dict = {}  # policy specs sent with ``steplook``/``shadow``, by the caller's token (forks inherit them)
     spares = Spares()  # pre-forked copies for the next look-ahead (``_lookahead``)
     while True:

@@ -19,7 +19,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from robust_rl.envs._server import recv_fd, recv_msg, send_msg
+from robust_rl.envs._wire import recv_fd, recv_msg, send_msg
 from robust_rl.envs.virtual import VirtualRolloutMixin
 
 
