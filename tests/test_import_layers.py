@@ -42,8 +42,6 @@ FLOORS: tuple[tuple[str, ...], ...] = (
 #: order; "floor" -> "importer -> imported module"; "private" -> "importer -> module.name".
 KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = (
     ("cycle", "package agents <-> package eval", "agents.zoo_card evaluates runs to make cards"),
-    ("cycle", "robust_rl.envs.inprocess <-> robust_rl.envs.mujoco_state <-> robust_rl.envs.rollout <-> "
-              "robust_rl.envs.virtual", "the exact-env base class inherits its mixin from virtual"),
     ("floor", "robust_rl.attacks.faults -> robust_rl.eval.evaluate", "the fault search evaluates candidates"),
     ("floor", "robust_rl.attacks.faults -> robust_rl.eval.universal_fit", "the fault search checks fit seeds"),
     ("floor", "robust_rl.attacks.kinds -> robust_rl.eval.universal_fit", "a kind threat fits a universal attack"),

@@ -18,8 +18,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from robust_rl.envs.snapshot import capture, exact_layer, fork, restore
-from robust_rl.envs.virtual import VirtualRolloutMixin
+from robust_rl.envs.snapshot import VirtualRolloutMixin, capture, exact_layer, fork, restore
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import gymnasium as gym
 
 from robust_rl.envs.remote import RemoteEnv, RemoteSnapshot
 from robust_rl.envs.replay import ReplayExactEnv, ReplaySnapshot
-from robust_rl.envs.virtual import VirtualRolloutMixin
+from robust_rl.envs.snapshot import VirtualRolloutMixin
 
 HYBRID_SWITCH_AT = 100
 """Step count from which snapshots are forks. Replay to t = 100 costs about as much as two forks here."""

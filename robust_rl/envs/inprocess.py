@@ -10,7 +10,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from robust_rl.envs.virtual import VirtualRolloutMixin
+from robust_rl.envs.snapshot import VirtualRolloutMixin
 
 
 class InProcessExactEnv(VirtualRolloutMixin, gym.Wrapper):

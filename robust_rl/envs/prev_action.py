@@ -24,8 +24,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from robust_rl.envs.snapshot import capture, exact_layer, fork, restore
-from robust_rl.envs.virtual import VirtualRolloutMixin
+from robust_rl.envs.snapshot import VirtualRolloutMixin, capture, exact_layer, fork, restore
 
 
 def _spaces(obs_space, act_space) -> gym.spaces.Box:

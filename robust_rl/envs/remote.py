@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from robust_rl.envs._wire import recv_fd, recv_msg, send_msg
-from robust_rl.envs.virtual import VirtualRolloutMixin
+from robust_rl.envs.snapshot import VirtualRolloutMixin
 
 
 class EnvServerError(RuntimeError):

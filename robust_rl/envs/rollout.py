@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robust_rl.envs.mujoco_batch import batch_stepper, views_for
+from robust_rl.envs.mujoco_state import restore_mujoco
 from robust_rl.envs.snapshot import exact_layer
 
 FAST_MUJOCO = True
@@ -72,7 +74,8 @@ def closed_loop(envs, rows, deltas, lengths, policy: Callable[[np.ndarray], np.n
     return _forks(layers, deltas, lengths, policy, gamma, obs)
 
 
-def _served(layer) -> bool:
+def runs_in_server(layer) -> bool:
+    """Whether ``layer`` lives in an env server that can run rollouts itself (``RemoteEnv.rr_rollout_async``)."""
     return hasattr(layer, "rr_rollout_async") and layer.rr_can_rollout()
 
 
@@ -104,9 +107,6 @@ def _loop(m, K, deltas, lengths, policy, gamma, obs0, step_all, low, high) -> Ro
 
 def _mujoco(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
     import mujoco
-
-    from robust_rl.envs.mujoco_batch import batch_stepper, views_for
-    from robust_rl.envs.mujoco_state import restore_mujoco
 
     m, K = deltas.shape[:2]
     spare = layers[0].rr_fork()  # a pooled simulator of this env id; its MjData is swapped out below
@@ -198,7 +198,7 @@ def nominal_rollouts(envs, rows, steps, spec) -> list | None:
     (s, d) — the action taken *before* each state —, terminated at the last state). None when the envs do not
     run in servers (then forks are the cheap way) or ``spec`` is None."""
     layers = [exact_layer(envs[int(r)]) for r in rows]
-    if spec is None or not all(_served(layer) for layer in layers):
+    if spec is None or not all(runs_in_server(layer) for layer in layers):
         return None
     for layer, s in zip(layers, steps):
         # float64 actions, as LAS steps its forked copies (``EnvListSims.virtual_step``): the same numbers

@@ -1,9 +1,12 @@
-"""Public snapshot API: ``capture(env)``, ``restore(env, snapshot)``, ``fork(env)``.
+"""Public snapshot API: ``capture(env)``, ``restore(env, snapshot)``, ``fork(env)``; the exact layers' mixin.
 
 All three are exact: after ``restore``, the same actions give bit-identical observations, rewards and
 termination flags. They work on any env built by ``make_env`` (also under SB3's Monitor or other
 wrappers: the exact layer is found by walking ``.env``). Envs without an exact method raise, naming
 the fix, rather than returning an approximate copy.
+
+Every exact layer also inherits ``VirtualRolloutMixin``: its ``rr_virtual_*`` methods step one forked copy
+while a look-ahead runs (``virtual.VecEnvSims`` calls them where the env lives).
 """
 
 from __future__ import annotations
@@ -45,3 +48,24 @@ def fork(env: gym.Env) -> gym.Env:
 def snapshot_method(env: gym.Env) -> str:
     """'mujoco', 'fork' or 'replay': how this env's snapshots are made (and what they cost)."""
     return exact_layer(env).exact_method
+
+
+class VirtualRolloutMixin:
+    """``rr_virtual_*`` on an exact layer: keep one forked copy while a look-ahead runs."""
+
+    _virtual = None
+
+    def rr_virtual_begin(self) -> None:
+        if self._virtual is not None:
+            self._virtual.close()
+        self._virtual = self.rr_fork()
+
+    def rr_virtual_step(self, action):
+        if self._virtual is None:
+            raise ValueError("rr_virtual_step before rr_virtual_begin")
+        return self._virtual.step(action)
+
+    def rr_virtual_end(self) -> None:
+        if self._virtual is not None:
+            self._virtual.close()
+            self._virtual = None

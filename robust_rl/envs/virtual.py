@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from robust_rl.envs.rollout import nominal_rollouts, runs_in_server
 from robust_rl.envs.snapshot import exact_layer, fork
 
 
@@ -136,12 +137,11 @@ class EnvListSims:
         does. With
         ``token`` (LAS's name for ``spec``), a row armed by ``arm_lookahead`` takes the look-ahead its last step
         brought; the others send one request each."""
-        from robust_rl.envs.rollout import _served, nominal_rollouts
-
         layers = [exact_layer(self.envs[int(r)]) for r in rows]
         fast = SERVED_LOOKAHEAD and token is not None and all(hasattr(layer, "rr_take_lookahead") for layer in layers)
         single = len(self.envs) == 1
-        if not fast or not ((single and self._serve_single(layers[0])) or all(_served(layer) for layer in layers)):
+        served = fast and ((single and self._serve_single(layers[0])) or all(map(runs_in_server, layers)))
+        if not served:
             if single and fast:
                 self._costs.tick(layers[0].elapsed_steps, "replay")
                 return None
@@ -213,24 +213,3 @@ def sims_for(envs_or_venv) -> EnvListSims | VecEnvSims:
     if hasattr(inner, "envs"):
         return EnvListSims(inner.envs)
     return VecEnvSims(inner)
-
-
-class VirtualRolloutMixin:
-    """``rr_virtual_*`` on an exact layer: keep one forked copy while a look-ahead runs."""
-
-    _virtual = None
-
-    def rr_virtual_begin(self) -> None:
-        if self._virtual is not None:
-            self._virtual.close()
-        self._virtual = self.rr_fork()
-
-    def rr_virtual_step(self, action):
-        if self._virtual is None:
-            raise ValueError("rr_virtual_step before rr_virtual_begin")
-        return self._virtual.step(action)
-
-    def rr_virtual_end(self) -> None:
-        if self._virtual is not None:
-            self._virtual.close()
-            self._virtual = None
