@@ -147,16 +147,16 @@ def test_compare_entries_exact_and_float_noise() -> None:
 
 @pytest.mark.expensive
 def test_quick_submit_then_verify_reproduces(tmp_path: Path) -> None:
-    threat = tmp_path / "tiny.yaml"
-    threat.write_text("name: tiny\nspatial: l2\ntemporal: l2\nhorizon: 5\nrelative: false\n"
-                      "budgets:\n  LunarLanderContinuous-v3: [1.0]\nsuite:\n  random: {}\n")
+    """A quick entry on the shipped LunarLander track (3 episodes per cell), then verify on the same machine:
+    bit for bit, and the platform it records is this one."""
+    from robust_rl.platform_info import platform_differences
+
     args = ["leaderboard", "submit", str(ZOO_LLC), "--env", "LunarLanderContinuous-v3", "--algo", "ppo",
-            "--name", "t", "--quick", "--threat", str(threat), "--out", str(tmp_path / "board"),
-            "--work-dir", str(tmp_path / "w")]
+            "--name", "t", "--quick", "--out", str(tmp_path / "board"), "--work-dir", str(tmp_path / "w")]
     assert main(args) == 0
-    path = tmp_path / "board" / "LunarLanderContinuous-v3__tiny" / "t.json"
+    path = tmp_path / "board" / "LunarLanderContinuous-v3__action-l2l2-h5" / "t.json"
     e = load_entry(path)
-    assert e["quick"] and set(e["budgets"][0]["attacks"]) == {"random", "learned"}
+    assert e["quick"] and "learned" in e["budgets"][0]["attacks"] and not platform_differences(e["platform"])
     # protocol 3's adversary starts from one constant δ, whatever train_adversary's default is now
     cards = [c for c in (tmp_path / "w").rglob("card.json") if "checkpoints" not in c.parts]
     assert cards and {json.loads(c.read_text())["training"]["init"] for c in cards} == {"constant"}
