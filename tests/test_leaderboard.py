@@ -49,7 +49,7 @@ def test_assembled_entry_validates_against_the_schema_file() -> None:
     e = make_entry()
     jsonschema.validate(e, json.loads(SCHEMA_FILE.read_text()), cls=jsonschema.Draft202012Validator)
     assert validate_entry(e) is e
-    assert e["track"] == "Hopper-v5__action-l2l2-h5" and e["protocol_version"] == P.PROTOCOL_VERSION == "3"
+    assert e["track"] == "Hopper-v5__action-l2l2-h5" and e["protocol_version"] == P.PROTOCOL_VERSION == "4"
     assert len(e["seeds"]["clean"]) == 50 and e["seeds"]["attack"] == e["seeds"]["clean"][:20]
 
 

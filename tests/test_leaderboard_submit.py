@@ -190,13 +190,24 @@ def test_verify_refuses_a_changed_track_or_another_model(tmp_path: Path) -> None
         verify(path, model=other)
 
 
-def test_submit_warns_when_stats_lack_the_reward_scale(tmp_path, capsys):
-    """Stats without reward_std make plan read the critic as trained on raw rewards: say so (one warning line),
-    and say nothing for convert-stats output, which records it."""
+def test_submit_warns_when_stats_lack_the_reward_scale(tmp_path, capsys, monkeypatch):
+    """Under protocol 3, stats without reward_std make plan read the critic as trained on raw rewards: say so (one
+    warning line), and say nothing for convert-stats output, which records it. Since protocol 4 no score reads
+    reward_std (plan's bootstrap is the protocol's), so there is nothing to warn about."""
     import numpy as np
 
     from robust_rl.agents.safe_stats import convert_stats
+    from robust_rl.leaderboard import protocol as P
     from robust_rl.leaderboard.submit import _check_inputs
+
+    zoo = Path(__file__).resolve().parents[1] / "robust_rl" / "agents" / "zoo" / "ppo-Hopper-v5"
+    plain = dict(np.load(convert_stats(zoo / "vecnormalize.pkl", tmp_path / "c.npz")))
+    plain.pop("reward_std")
+    np.savez(tmp_path / "plain4.npz", **plain)
+    capsys.readouterr()
+    _check_inputs(zoo / "model.zip", "Hopper-v5", "x", tmp_path / "plain4.npz")
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(P, "PROTOCOL_VERSION", "3")
 
     zoo = Path(__file__).resolve().parents[1] / "robust_rl" / "agents" / "zoo" / "ppo-Hopper-v5"
     converted = convert_stats(zoo / "vecnormalize.pkl", tmp_path / "s.npz")

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
 
 from robust_rl.attacks.projections import norm_name, norm_order, project_lp_ball_np
+from robust_rl.errors import UserError, short
 
 
 def check_budget(value: float, name: str = "budget") -> float:
@@ -45,6 +47,23 @@ def check_positive_int(value: Any, name: str) -> int:
 def apply(actions: np.ndarray, delta: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """The executed action: clip(a + δ, low, high)."""
     return np.clip(actions + delta, low, high)
+
+
+def check_actions(actions: np.ndarray, agent: str, where: Callable[[int], tuple[int, int]]) -> None:
+    """Raise ``UserError`` (one line) when a nominal action is NaN or infinite, before anything uses it.
+
+    ``where(i)`` -> (episode step, episode seed) of row i, asked only on failure (the check itself is one
+    ``isfinite`` per step). A NaN action is not an attack's fault: left alone, clipping passes it to the env,
+    which scores it (LunarLander: about −900 clean), and a gradient attack then reports its own iterate as
+    non-finite."""
+    finite = np.isfinite(actions)
+    if finite.all():
+        return
+    i = int(np.nonzero(~finite.reshape(len(finite), -1).all(axis=1))[0][0])
+    step, seed = where(i)
+    raise UserError(f"agent {agent!r} produced a non-finite action at step {int(step)} of episode seed {int(seed)}: "
+                    f"{short(np.asarray(actions[i]).tolist())}; its policy outputs NaN or inf there (NaN weights, "
+                    "or activations that overflow): fix the model, it cannot be evaluated")
 
 
 class Attack(ABC):

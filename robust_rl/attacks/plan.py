@@ -8,10 +8,17 @@ Each candidate is rolled out **closed loop** from an exact copy of the env (the 
 perturbed actions produce; ``robust_rl.envs.rollout.closed_loop``: in-process ``MjData`` copies for MuJoCo,
 forked env servers otherwise) and scored by what the victim gets:
 
-    J(X) = Σ_{k<L} γ^k r_{t+k} + γ^L V(s_{t+L})      (V: the victim's critic where it has one, 0 at a fall)
+    J(X) = Σ_{k<L} γ^k r_{t+k} + γ^L V(s_{t+L}, t+L)      (V: the ``value`` option, 0 at a fall)
 
-with V the PPO value net (in env reward units: VecNormalize's reward scale undone, observations normalised
-as the victim does) or NAF's V(s) / reward_scale; γ = the victim's discount with a critic, 1 without.
+with V (``value``): None, the default — no bootstrap, J is the rollout's own reward over the window and the
+tail, γ = 1 (or ``gamma``); a callable ``V(obs, episode_steps)`` in env reward units, such as the value
+``robust_rl.eval.value_fit.fit_value`` fits on the victim's own rollouts (what the leaderboard's suite uses since
+protocol 4: it reads only what the policy does), γ = its ``gamma``; or ``"critic"``, the victim's own critic, for
+trusted agents only: the PPO value net (in env reward units: VecNormalize's reward scale undone, observations
+normalised as the victim does) or NAF's V(s) / reward_scale, γ = the victim's discount (1 without a critic).
+A critic reads what the agent says about itself (its γ, value weights, reward scales), not only what it does:
+under protocol 3 the zoo PPO LunarLander zip with ``data.gamma`` = 1e-300 raised plan's worst case at B = 1
+from 104.9 to 217.5 without changing one action.
 Candidates start strong and continue their pattern into the tail (the tail is where sustained pressure
 shows): the paper-LAS plan (``LAS._perturb``, with the window's executed δ's as the pattern it repeats), the
 previous step's best plan shifted by one, the universal pattern (``universal=``: a (P, d) array or an object
@@ -23,18 +30,18 @@ its J is never above any seeded candidate's; its first δ is executed, and the p
 Options (defaults): candidates K = 4 random draws per round, iterations = 1 round (each further round is a CEM
 refit), tail = 30 steps after the window (``DEFAULT_TAIL``), elite_frac = 0.25, noise = 0.3 (spread of the
 noisy LAS candidates and floor of the CEM spread, a fraction of the per-step budget B / H^{1/p_t}),
-bootstrap = True (use the critic when there is one), value_scale / gamma (override the critic's reward scale
-and discount), tail_policy = "candidate" (after the window each candidate continues its own pattern) or
-"universal" (it follows the universal pattern: a rollout step over the universal attack; with a tail long enough
-to reach the fall it beats the pattern where the default does not — zoo PPO Walker2d B = 0.25, tail 120,
-5 seeds: 298.5 against the pattern's 332.0 and the default plan's 373.0, at about 5× the default's cost;
-benchmarks/plan_rollout.py), tail_value = None (with tail_policy "universal": the pattern's return-to-go by
-episode step, ``universal.universal_tail_value`` of its reward traces on fit episodes, in place of the critic at
-the end of the tail; the victim's critic values the unattacked policy, not the attacked one). The LAS options (steps,
-step_size, …) configure the LAS candidate. Across real steps the
-previous plan, shifted, carries the search on (a receding-horizon warm start), which is why one round
-suffices by default: on zoo PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5, tail 5), K = 8 with 2 rounds scored the
-same as K = 4 with 1 round at 2.4× the cost (benchmarks/results/plan_strength_hopper.json).
+bootstrap = True (False: no value whatever ``value`` says), value = None (see above), value_scale / gamma
+(override the critic's reward scale, and the rollouts' discount), tail_policy = "candidate" (after the window
+each candidate continues its own pattern) or "universal" (it follows the universal pattern: a rollout step over
+the universal attack; with a tail long enough to reach the fall it beats the pattern where the default does
+not — zoo PPO Walker2d B = 0.25, tail 120, 5 seeds: 298.5 against the pattern's 332.0 and the default plan's
+373.0 (with the critic), at about 5× the default's cost; benchmarks/plan_rollout.py), tail_value = None (with
+tail_policy "universal": the pattern's return-to-go by episode step, ``universal.universal_tail_value`` of its
+reward traces on fit episodes, in place of ``value`` at the end of the tail; the victim's critic values the
+unattacked policy, not the attacked one). The LAS options (steps, step_size, …) configure the LAS candidate.
+Across real steps the previous plan, shifted, carries the search on (a receding-horizon warm start), which is
+why one round suffices by default: on zoo PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5, tail 5), K = 8 with 2 rounds
+scored the same as K = 4 with 1 round at 2.4× the cost (benchmarks/results/plan_strength_hopper.json).
 Cost per real step: about (2 + K · iterations) · L virtual env steps (+ 1 with ``universal``) plus one LAS
 step. On zoo PPO Hopper (B = 0.5, one env; benchmarks/plan_cost.py, CPU time, 2 shared cores): the defaults
 run ≈ 200 virtual steps, 73–96× a nominal step over three runs (103–133× through gymnasium's ``step``, the
@@ -120,7 +127,7 @@ class PlanAttack(LAS):
 
     def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, candidates: int = 4,
                  iterations: int = 1, tail: int | None = None, elite_frac: float = 0.25, noise: float = 0.3,
-                 bootstrap: bool = True, value_scale: float | None = None, gamma: float | None = None,
+                 bootstrap: bool = True, value=None, value_scale: float | None = None, gamma: float | None = None,
                  universal=None, tail_policy: str = "candidate", tail_value=None, relative: bool = False,
                  start_step: int = 0, seed: int | None = 0, **las_options):
         super().__init__(budget=budget, horizon=horizon, spatial_p=spatial_p, temporal_p=temporal_p,
@@ -137,6 +144,10 @@ class PlanAttack(LAS):
         self.elite_frac = elite_frac
         self.noise = check_budget(noise, "noise")
         self.bootstrap = bool(bootstrap)
+        if value is not None and value != "critic" and not callable(value):
+            raise ValueError(f"value must be None (no bootstrap), 'critic' (the victim's own critic: trusted agents "
+                             f"only) or a callable V(obs, episode_steps) such as fit_value's, got {value!r}")
+        self.value = value
         self.value_scale = None if value_scale is None else check_budget(value_scale, "value_scale")
         self.gamma = None if gamma is None else check_budget(gamma, "gamma")
         self.universal = _pattern(universal)
@@ -279,9 +290,7 @@ class PlanAttack(LAS):
                              "evaluate() passes); SubprocVecEnv workers are not supported")
 
         if self._critic_cache is None or self._critic_cache[0] is not victim:
-            use_critic = self.bootstrap and self.tail_value is None
-            fn, g = _critic(victim, self.value_scale, self.gamma) if use_critic else (None, 1.0)
-            self._critic_cache = (victim, fn, g if fn is not None else 1.0)
+            self._critic_cache = (victim, *self._bootstrap_value(victim))
         _v, value, gamma = self._critic_cache
         lengths = self.h[rows] + self.tail if lengths is None else np.asarray(lengths)
 
@@ -299,8 +308,23 @@ class PlanAttack(LAS):
             J[live] += np.where(t_end[live] < V.shape[0], V[np.minimum(t_end[live], V.shape[0] - 1)], 0.0)
         elif value is not None and out.alive.any():
             live = out.alive
-            J[live] += gamma ** out.steps[live] * value(out.final_obs[live])
+            t_end = np.repeat(self.t[rows], X.shape[1]).reshape(J.shape) + out.steps  # episode step
+            J[live] += gamma ** out.steps[live] * value(out.final_obs[live], t_end[live])
         return J
+
+    def _bootstrap_value(self, victim):
+        """(V(obs, episode_steps) in env reward units or None, γ of the rollouts) — see ``value``."""
+        if not self.bootstrap or self.tail_value is not None:
+            return None, 1.0
+        if self.value is None:
+            return None, 1.0 if self.gamma is None else self.gamma
+        if self.value == "critic":  # the victim's own critic: it reads what the agent says about itself
+            fn, g = _critic(victim, self.value_scale, self.gamma)
+            if fn is None:
+                return None, 1.0
+            return (lambda obs, _steps: fn(obs)), g
+        g = self.gamma if self.gamma is not None else float(getattr(self.value, "gamma", 1.0))
+        return self.value, g
 
     def _perturb(self, victim, obs, actions, rows, sims):
         super()._perturb(victim, obs, actions, rows, sims)  # windows refreshed; the LAS plan in last_plan
@@ -340,6 +364,7 @@ class PlanAttack(LAS):
     def config(self):
         return {**super().config(), "candidates": self.candidates, "iterations": self.iterations, "tail": self.tail,
                 "elite_frac": self.elite_frac, "noise": self.noise, "bootstrap": self.bootstrap,
+                "value": _value_config(self.value),
                 **({"tail_policy": self.tail_policy} if self.tail_policy != "candidate" else {}),
                 **({"tail_value": self.tail_value.tolist()} if self.tail_value is not None else {}),
                 "universal": None if self.universal is None else self.universal.tolist()}
@@ -368,6 +393,13 @@ def _numpy_mean(victim):
     same = all(getattr(getattr(cls, name, None), "__qualname__", "") == f"GaussianPolicyVictim.{name}"
                for name in ("act_and_params", "_params_raw"))
     return getattr(victim, "_fast", None) if same else None
+
+
+def _value_config(value):
+    if value is None or isinstance(value, str):
+        return value
+    config = getattr(value, "config", None)
+    return config() if callable(config) else type(value).__name__
 
 
 def _tail_value(value) -> np.ndarray | None:

@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from robust_rl.attacks.base import Attack, apply
+from robust_rl.attacks.base import Attack, apply, check_actions
 from robust_rl.eval.result import EvalResult
 
 
@@ -125,6 +125,34 @@ def evaluate(
             env.close()
 
 
+def rollout_data(victim, env_id: str, seeds, attack: Attack | None = None, *, deterministic: bool = True,
+                 n_envs: int | None = None, max_steps: int | None = None, snapshot: str = "auto",
+                 agent_name: str | None = None) -> list[dict]:
+    """The episodes of ``seeds`` (any seed list, e.g. training seeds) run by ``evaluate``'s own loop, as data: per
+    episode ``{"seed", "obs" (T, *obs_shape): the observation each action was taken in, "rewards" (T,),
+    "terminated", "return"}``. For fits on the victim's own rollouts (``robust_rl.eval.value_fit``)."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("rollout_data needs at least one episode seed")
+    envs = _make_envs(env_id, int(min(len(seeds), n_envs or 16)), snapshot, None, victim)
+    try:
+        victim.check_env(envs[0], env_id)
+        res = _run(victim, env_id, attack, envs, seeds, seed=0, deterministic=deterministic, max_steps=max_steps,
+                   trace="obs", progress=False, agent_name=agent_name)
+    finally:
+        for env in envs:
+            env.close()
+    rows: list[list[dict]] = [[] for _ in seeds]
+    for row in res.traces:
+        rows[row["episode"]].append(row)
+    out = []
+    for record, ep in zip(res.records, rows):
+        out.append({"seed": record["seed"], "obs": np.stack([r["obs"] for r in ep]),
+                    "rewards": np.array([r["reward"] for r in ep], dtype=np.float64),
+                    "terminated": record["terminated"], "return": record["return"]})
+    return out
+
+
 def _run(victim, env_id, attack, envs, seeds, *, seed, deterministic, max_steps, trace, progress, agent_name):
     from robust_rl.envs.virtual import EnvListSims
 
@@ -137,6 +165,7 @@ def _run(victim, env_id, attack, envs, seeds, *, seed, deterministic, max_steps,
     ps = getattr(attack, "spatial_p", 2.0) if attack is not None else 2.0
     pt = getattr(attack, "temporal_p", 1.0) if attack is not None else 1.0
     acc = _Accumulators(n, d, horizon, ps, pt, getattr(attack, "start_step", 0) if attack is not None else 0)
+    name = agent_name or getattr(victim, "name", "agent")
     sims = EnvListSims(envs) if attack is not None and attack.needs_simulators else None
     if attack is not None:
         attack.reset(n, space)
@@ -169,6 +198,8 @@ def _run(victim, env_id, attack, envs, seeds, *, seed, deterministic, max_steps,
         slots = np.nonzero(slot_episode >= 0)[0]
         batch_obs = np.stack([obs[s] for s in slots])
         actions = victim.act(batch_obs, deterministic=deterministic)
+        # every episode loop of an evaluation (clean, every attack, the value fit's rollouts) passes here
+        check_actions(actions, name, lambda i, slots=slots: (acc.length[slots[i]], seeds[slot_episode[slots[i]]]))
         if attack is not None:
             delta = attack.perturb(victim, batch_obs, actions, rows=slots, sims=sims)
         else:
@@ -180,9 +211,11 @@ def _run(victim, env_id, attack, envs, seeds, *, seed, deterministic, max_steps,
         steps += len(slots)
         if trace:
             for i, s in enumerate(slots):
-                traces.append({"episode": int(slot_episode[s]), "t": int(acc.length[s] - 1),
-                               "reward": float(rewards[i]), "delta": delta[i].tolist(),
-                               "executed_delta": (executed[i] - actions[i]).tolist()})
+                row = {"episode": int(slot_episode[s]), "t": int(acc.length[s] - 1), "reward": float(rewards[i]),
+                       "delta": delta[i].tolist(), "executed_delta": (executed[i] - actions[i]).tolist()}
+                if trace == "obs":  # (internal: rollout_data) the observation the action was taken in
+                    row["obs"] = batch_obs[i]
+                traces.append(row)
         for i, s in enumerate(slots):
             o, _r, terminated, truncated, _info = results[i]
             obs[s] = o
@@ -199,7 +232,7 @@ def _run(victim, env_id, attack, envs, seeds, *, seed, deterministic, max_steps,
                 bar(done_count, episodes)
                 start(s)
     wall = time.perf_counter() - t0
-    config = {"env_id": env_id, "agent": agent_name or getattr(victim, "name", "agent"),
+    config = {"env_id": env_id, "agent": name,
               "algo": getattr(victim, "algo", None), "episodes": episodes, "seed": seed,
               "deterministic": deterministic, "n_envs": n, "max_steps": max_steps,
               "surrogate": getattr(victim, "surrogate_kind", None),

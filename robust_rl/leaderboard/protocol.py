@@ -24,6 +24,17 @@ A *track* is an env × a threat model (``attacks/<name>.yaml``), named ``<env>__
 
 Deterministic policies (``deterministic=True``) and seeded attacks make every number of an entry a function of
 (model, stats, protocol version, code): ``verify`` re-runs and compares them exactly.
+
+**Actions only** (protocol 4): an entry's numbers are a function of the policy's actions (what the model and its
+observation statistics make it do in each state), the protocol and the code — nothing else the submitter
+controls. A discount (``gamma``), value-net weights, reward scales (NAF's ``reward_scale``, the statistics'
+``reward_std``) or unused keys that leave every action unchanged may not change any attack's result. So plan's
+discount and bootstrap come from the protocol, per env: ``plan_gamma(env)`` (``PLAN_GAMMA``) and a value
+function the suite fits itself on the victim's own rollouts under the universal pattern (``PLAN_VALUE``;
+``robust_rl.eval.value_fit``, on fit seeds disjoint from the evaluation seeds), never the submission's critic.
+``tests/test_policy_only.py`` checks it: the same weights with another γ, value net and reward scale give
+bit-identical cells. Protocol 3 and earlier cells keep reading the critic (``plan_reads_critic``), so their
+entries still re-run exactly.
 """
 
 from __future__ import annotations
@@ -40,11 +51,16 @@ __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISO
            "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "ADVERSARY_INIT", "ADVERSARY_SELECT_EPISODES",
            "QUICK_ADVERSARY_TIMESTEPS", "EFFORT_EPISODES",
            "EFFORT_FACTOR",
+           "PLAN_GAMMA", "PLAN_VALUE", "plan_gamma", "plan_reads_critic",
            "effort_budget", "track_name", "protocol_seeds",
            "summary", "robust_auc", "assemble_entry"]
 
-PROTOCOL_VERSION = "3"
-"""3: the untrusted loader reads the critic's units (the zip's plain ``gamma``, NAF's ``reward_scale``, the
+PROTOCOL_VERSION = "4"
+"""4: scores depend on the policy's actions only (see **Actions only** above): plan's discount and bootstrap come
+from the protocol (``PLAN_GAMMA``, ``PLAN_VALUE``: a value fitted on the victim's rollouts under the universal
+pattern), never from the submission's γ, critic or reward scales. Under 3 the zoo PPO LunarLander zip with only
+``data.gamma`` set to 1e-300 raised the plan-only worst case at B = 1 (quick) from 104.9 to 217.5.
+3: the untrusted loader reads the critic's units (the zip's plain ``gamma``, NAF's ``reward_scale``, the
 stats' ``reward_std``), so plan's critic bootstrap is in env reward units. Under 2 it used γ = 0.99 and the
 value net's raw output for every submission: ~120-200× too small for agents trained with
 VecNormalize(norm_reward=True) (every zoo MuJoCo/BipedalWalker PPO), which left plan nearly blind to falls
@@ -63,6 +79,32 @@ QUICK_ADVERSARY_TIMESTEPS = 2_000
 EFFORT_EPISODES = 5
 EFFORT_FACTOR = 2
 ADVERSARY_SEED = 1  # its training episodes are seeded apart from the evaluation seeds
+PLAN_VALUE = {"scales": (0.5, 1.0, 1.5, 2.0), "episodes": 2, "method": "mlp"}
+"""Protocol 4's plan bootstrap: V fitted (``robust_rl.eval.value_fit.fit_value``, a 2 × 64 tanh MLP) on the return-to-go
+of ``episodes`` rollouts of the victim per scale s, under the budget cell's universal pattern at s × B. On the zoo
+PPO agents (3 seeds; benchmarks/results/plan_value.json) it matched the agent's own critic on Hopper (368 vs 364
+at B = 0.5, 504 vs 491 at 0.25; no bootstrap: 588 and 3491) and beat it on LunarLander (−5.5 vs 92.1 at B = 1; no
+bootstrap 103.0); fitted on clean rollouts instead it left plan blind on Hopper (3428 at B = 0.5)."""
+PLAN_GAMMA = {"Hopper-v5": 1.0, "Walker2d-v5": 1.0, "HalfCheetah-v5": 1.0, "BipedalWalker-v3": 1.0,
+              "LunarLanderContinuous-v3": 1.0}
+"""Protocol 4's discount of plan's rollouts and of its value's targets, per env (1: the return the entry is scored
+on; γ = 0.99 made the fitted bootstrap erratic on Hopper: 1184 against 384 at B = 0.5, ridge features)."""
+
+
+def plan_gamma(env_id: str) -> float:
+    """The protocol's discount for plan on ``env_id`` (``PLAN_GAMMA``; 1 for an env it does not list)."""
+    return float(PLAN_GAMMA.get(env_id, 1.0))
+
+
+def plan_reads_critic(version: str) -> bool:
+    """Whether cells of protocol ``version`` bootstrap plan with the victim's own critic (3 and earlier)."""
+    try:
+        v = int(str(version))
+    except ValueError:
+        raise ValueError(f"unknown protocol version {version!r}; this code runs 1 to {PROTOCOL_VERSION}") from None
+    if not 1 <= v <= int(PROTOCOL_VERSION):
+        raise ValueError(f"unknown protocol version {version!r}; this code runs 1 to {PROTOCOL_VERSION}")
+    return v <= 3
 
 
 def track_name(env_id: str, threat_name: str) -> str:
@@ -111,12 +153,12 @@ def assemble_entry(*, name: str, env_id: str, algo: str, threat: str, model_sha2
                    obs_norm_sha256: str | None, quick: bool, seeds: Mapping[str, list[int]],
                    clean_returns: Sequence[float], cells: Sequence[Mapping[str, Any]],
                    flags: Sequence[Mapping[str, str]], versions: Mapping[str, str], commit: str | None,
-                   extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                   extra: Mapping[str, Any] | None = None, protocol_version: str = PROTOCOL_VERSION) -> dict[str, Any]:
     """An entry dict from the cells' raw outputs.
 
     ``cells``: one per budget, ``{"budget": B, "attacks": {name: [return per attack seed]}}``. The worst case
     is recomputed here as the per-seed minimum (ties: the attack listed first wins, as in
-    ``evaluate_worst_case``).
+    ``evaluate_worst_case``). ``protocol_version``: the version the cells ran under (``verify`` of an older entry).
     """
     budgets = []
     worst_all = []
@@ -134,7 +176,7 @@ def assemble_entry(*, name: str, env_id: str, algo: str, threat: str, model_sha2
                         "attacks": {a: summary(table[i], env_id) for i, a in enumerate(names)}})
     entry: dict[str, Any] = {
         "name": name, "env": env_id, "algo": algo, "track": track_name(env_id, threat),
-        "protocol_version": PROTOCOL_VERSION, "model_sha256": model_sha256, "obs_norm_sha256": obs_norm_sha256,
+        "protocol_version": str(protocol_version), "model_sha256": model_sha256, "obs_norm_sha256": obs_norm_sha256,
         "quick": bool(quick), "clean": summary(clean_returns, env_id), "budgets": budgets,
         "robust_auc": robust_auc(env_id, worst_all), "flags": [dict(f) for f in flags],
         "seeds": {"clean": list(seeds["clean"]), "attack": list(seeds["attack"])},

@@ -83,7 +83,8 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
 
     attacks = build_suite(cell["threat"], cell["env_id"], cell["budget"], victim=victim,
                           adversary=cell["adversary"], seed=cell["seed"], quick=cell["quick"],
-                          attacks=tuple(cell["attacks"]), effort=int(cell.get("factor", 1)))
+                          attacks=tuple(cell["attacks"]), effort=int(cell.get("factor", 1)),
+                          protocol=cell.get("protocol_version", P.PROTOCOL_VERSION))
     t_suite, c_suite = time.perf_counter() - t0, time.process_time() - c0
     wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
                              deterministic=True)
@@ -118,7 +119,7 @@ def _check_inputs(model: Path, env_id: str, name: str, obs_norm: Path | None) ->
     from robust_rl.leaderboard.normalise import constants
 
     constants(env_id)
-    if obs_norm is not None:
+    if obs_norm is not None and P.plan_reads_critic(P.PROTOCOL_VERSION):  # since 4 no score reads reward_std
         from robust_rl.agents.safe_stats import read_obs_stats
 
         if read_obs_stats(obs_norm)["reward_std"] is None:
