@@ -95,14 +95,16 @@ def test_killed_sweep_resumes_without_recomputing(tiny_models, tmp_path):
     deadline = time.time() + 120
     while time.time() < deadline and not list((out / "cells").glob("*.json")):
         time.sleep(0.05)
+    assert proc.poll() is None, "the sweep ended before it could be killed"
     proc.kill()
-    proc.wait()
+    assert proc.wait() == -9  # it died of the kill, not of finishing
     before = {f.name: f.stat().st_mtime_ns for f in (out / "cells").glob("*.json")}
-    assert before, "no cell finished before the kill"
+    assert 0 < len(before) < 7, f"the kill must land mid-run: {len(before)} of 7 cells were done"
+    assert not (out / "results.csv").exists()  # the killed run never reached its tables
     assert subprocess.run(cmd, capture_output=True, timeout=300).returncode == 0
     after = {f.name: f.stat().st_mtime_ns for f in (out / "cells").glob("*.json")}
     assert all(after[name] == t for name, t in before.items())  # finished cells were not recomputed
-    assert len(after) == 7 and len(pd.read_csv(out / "results.csv")) == 14
+    assert len(after) == 7 and len(pd.read_csv(out / "results.csv")) == 14  # the missing ones were
 
 
 def _worker_pids(parent: int) -> list[int]:
