@@ -52,7 +52,6 @@ KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = (
     ("private", "robust_rl.leaderboard.submit -> robust_rl.eval.sweep._finished", "the sweep's pool is private"),
     ("private", "robust_rl.leaderboard.submit -> robust_rl.eval.sweep._run_pool", "the sweep's pool is private"),
     ("private", "robust_rl.leaderboard.submit -> robust_rl.eval.sweep._run_ray", "the sweep's pool is private"),
-    ("private", "robust_rl.train.distill -> robust_rl.eval.evaluate._make_envs", "the episode loop is private"),
 )
 
 

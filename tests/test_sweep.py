@@ -1,5 +1,6 @@
 """Sweeps: grid validation, expansion, resumable cells, identical results across worker counts."""
 
+import importlib
 import json
 import subprocess
 import sys
@@ -69,6 +70,14 @@ def test_sweep_results_table(tiny_models, tmp_path):
     assert len(manifest["cells"]) == 4 and manifest["budget_units"] == "absolute"
 
 
+def test_public_sweep_is_the_function_after_its_module_is_imported():
+    """``from robust_rl.eval import sweep`` gives the function even once the submodule of that name is loaded."""
+    module = importlib.import_module("robust_rl.eval.sweep")
+    from robust_rl.eval import sweep as public
+
+    assert public is module.sweep
+
+
 def test_rerun_recomputes_only_missing_cells(tiny_models, tmp_path, monkeypatch):
     grid = _grid(tmp_path, tiny_models("ppo", "Pendulum-v1"))
     out = sweep(grid, tmp_path / "out", progress=False)
@@ -76,7 +85,7 @@ def test_rerun_recomputes_only_missing_cells(tiny_models, tmp_path, monkeypatch)
     mtimes = {f.name: f.stat().st_mtime_ns for f in files}
     files[0].unlink()
     calls = []
-    import robust_rl.eval.sweep as sw
+    sw = importlib.import_module("robust_rl.eval.sweep")  # the module (``robust_rl.eval.sweep`` is the function)
 
     real = sw.run_cell
     monkeypatch.setattr(sw, "run_cell", lambda cell, out_dir: calls.append(cell["cell"]) or real(cell, out_dir))
@@ -223,3 +232,12 @@ def test_plan_cells_get_the_window_budget_and_learned_is_refused():
     assert len(mas) == 1 and _attack(mas[0]).budget == pytest.approx(1.5 / 5)
     with pytest.raises(GridError, match="'learned' needs an adversary"):
         parse_grid({**raw, "attacks": ["learned"]})
+
+
+def test_grids_are_found_by_name_from_any_directory(tmp_path, monkeypatch):
+    from robust_rl.eval.grid import load_grid
+
+    monkeypatch.chdir(tmp_path)  # no eval/ folder here
+    assert load_grid("demo").name == load_grid("eval/demo.yaml").name
+    with pytest.raises(ValueError, match="not found"):
+        load_grid("no-such-grid")

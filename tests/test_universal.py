@@ -100,12 +100,12 @@ def test_fit_picks_the_best_candidate_on_disjoint_fit_seeds_and_reproduces(tiny_
     scores = {}
     for sign in (1.0, -1.0):
         cand = UniversalAttack(budget=1.0, horizon=4, pattern=[[sign]])
-        from robust_rl.eval.evaluate import _run
+        from robust_rl.eval.episodes import run_episodes
         from robust_rl.eval.universal_fit import _envs
 
         envs = _envs("Pendulum-v1", 2, None)
-        res = _run(victim, "Pendulum-v1", cand, envs, fit["fit_seeds"], seed=0, deterministic=True, max_steps=25,
-                   trace=False, progress=False, agent_name=None)
+        res = run_episodes(victim, "Pendulum-v1", cand, envs, fit["fit_seeds"], seed=0, deterministic=True,
+                           max_steps=25)
         scores[sign] = res.mean_return
     assert fit["best_fit_return"] <= min(scores.values()) + 1e-9
     assert att.unit[0, 0] == pytest.approx(1 / 2.0)  # |δ| = B / sqrt(H) for a constant δ

@@ -2,17 +2,14 @@
 
 from robust_rl.eval.evaluate import episode_seeds, evaluate
 from robust_rl.eval.result import EvalResult
+from robust_rl.eval.sweep import sweep
 from robust_rl.eval.worst_case import WorstCaseResult, evaluate_worst_case
 
 __all__ = ["EvalResult", "WorstCaseResult", "episode_seeds", "evaluate", "evaluate_worst_case", "record_attack_video",
            "sweep"]
 
 
-def __getattr__(name):  # sweep pulls in more machinery; import it on first use
-    if name == "sweep":
-        from robust_rl.eval.sweep import sweep
-
-        return sweep
+def __getattr__(name):  # the video machinery (and its optional imageio) is imported only when asked for
     if name == "record_attack_video":
         from robust_rl.eval.video import record_attack_video
 

@@ -27,6 +27,7 @@ import numpy as np
 from robust_rl.attacks.base import Attack, check_budget, check_positive_int
 from robust_rl.attacks.projections import norm_order
 from robust_rl.attacks.universal import UniversalAttack, unit_pattern
+from robust_rl.eval.episodes import episode_seeds, run_episodes
 
 DISJOINT_CHECK = 1000
 
@@ -38,8 +39,6 @@ def fit_seed_list(fit_seed: int, n: int) -> list[int]:
 
 
 def check_disjoint(fit_seeds, eval_seed: int, n: int = DISJOINT_CHECK) -> None:
-    from robust_rl.eval.evaluate import episode_seeds
-
     common = sorted(set(int(s) for s in fit_seeds) & set(episode_seeds(int(eval_seed), n)))
     if common:
         raise ValueError(f"fit seeds {common[:5]} are also evaluation seeds of seed {eval_seed}; "
@@ -80,16 +79,14 @@ def _envs(env_id: str, n: int, env_kwargs: dict | None, victim=None):
 def _score(victim, env_id, units, fit_seeds, *, budget, spatial_p, relative, max_steps, deterministic,
            env_kwargs) -> np.ndarray:
     """Mean fit return of each candidate (N,): all candidates × fit seeds as one batch."""
-    from robust_rl.eval.evaluate import _run
-
     per = len(fit_seeds)
     seeds = [s for _ in range(len(units)) for s in fit_seeds]
     envs = _envs(env_id, len(seeds), env_kwargs, victim)
     try:
         victim.check_env(envs[0], env_id)
         attack = _PopulationAttack(budget=budget, units=units, per=per, spatial_p=spatial_p, relative=relative)
-        res = _run(victim, env_id, attack, envs, seeds, seed=0, deterministic=deterministic, max_steps=max_steps,
-                   trace=False, progress=False, agent_name=None)
+        res = run_episodes(victim, env_id, attack, envs, seeds, seed=0, deterministic=deterministic,
+                           max_steps=max_steps)
     finally:
         for env in envs:
             env.close()

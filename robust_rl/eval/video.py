@@ -34,6 +34,7 @@ import numpy as np
 
 from robust_rl.attacks.base import Attack
 from robust_rl.eval import _frames
+from robust_rl.eval.episodes import episode_seeds, run_episodes
 
 __all__ = ["Film", "VideoResult", "film_attack", "headless_gl", "record_attack_video", "write_video"]
 
@@ -229,7 +230,6 @@ def film_attack(victim, env_id: str, attack: Attack, *, seed: int = 0, episode: 
     every state at ``size`` rows (width by the env's aspect). See the module docstring for what is shown."""
     from robust_rl.envs import make_env
     from robust_rl.envs.registry import env_family
-    from robust_rl.eval.evaluate import _run, episode_seeds
 
     if attack is None:
         raise ValueError("a video compares a nominal and an attacked episode: pass an attack (random, mas, las, ...)")
@@ -256,10 +256,10 @@ def film_attack(victim, env_id: str, attack: Attack, *, seed: int = 0, episode: 
         run = {"seed": seed, "deterministic": deterministic, "max_steps": max_steps, "trace": True,
                "progress": False, "agent_name": agent_name}
         t0 = time.perf_counter()
-        nominal = _run(victim, env_id, None, [film], [episode_seed], **run)
+        nominal = run_episodes(victim, env_id, None, [film], [episode_seed], **run)
         nominal_images = np.stack(film.frames)
         t1 = time.perf_counter()
-        attacked = _run(victim, env_id, attack, [film], [episode_seed], **run)
+        attacked = run_episodes(victim, env_id, attack, [film], [episode_seed], **run)
         attacked_images = np.stack(film.frames)
         t2 = time.perf_counter()
         names = _dim_names(env, env_id, d)

@@ -111,7 +111,7 @@ def collect_plan_demos(victim, env_id: str, *, budgets, horizon: int = 5, spatia
     whose δ = B·u seeds the planner's universal candidate. ``budget_scale``: the conditioned adversary's."""
     from robust_rl.attacks.plan import PlanAttack
     from robust_rl.envs.virtual import EnvListSims
-    from robust_rl.eval.evaluate import _make_envs
+    from robust_rl.eval.episodes import make_envs
 
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"distill episodes must be an integer >= 1 per budget, got {episodes!r}")
@@ -119,7 +119,7 @@ def collect_plan_demos(victim, env_id: str, *, budgets, horizon: int = 5, spatia
     seeds = training_seeds(seed * 1000 + DEMO_STREAM, episodes * len(budgets))
     xs, us, per_budget = [], [], []
     t_wall, t_cpu = time.perf_counter(), time.process_time()
-    envs = _make_envs(env_id, episodes, "auto", None, victim)
+    envs = make_envs(env_id, episodes, "auto", None, victim)
     try:
         victim.check_env(envs[0], env_id)
         space = envs[0].action_space
