@@ -47,6 +47,8 @@ KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = (
     ("floor", "robust_rl.attacks.kinds -> robust_rl.eval.universal_fit", "a kind threat fits a universal attack"),
     ("floor", "robust_rl.attacks.takeover -> robust_rl.eval.evaluate", "the fixed-adversary search evaluates"),
     ("floor", "robust_rl.attacks.takeover -> robust_rl.eval.universal_fit", "the fixed-adversary search checks seeds"),
+    ("floor", "robust_rl.eval.suite -> robust_rl.leaderboard.protocol", "plan's value bootstrap reads the protocol "
+              "version (suite.py and protocol.py are being edited)"),
     ("private", "robust_rl.cli.zoo -> robust_rl.eval._document.atomic_write", "no shared atomic write yet"),
     ("private", "robust_rl.leaderboard.submit -> robust_rl.eval.sweep._Bars", "the sweep's pool is private"),
     ("private", "robust_rl.leaderboard.submit -> robust_rl.eval.sweep._finished", "the sweep's pool is private"),
