@@ -46,6 +46,7 @@ from robust_rl.attacks import ATTACK_NAMES, GRADIENT_OPTIONS
 from robust_rl.attacks.base import check_budget
 from robust_rl.attacks.projections import norm_name, norm_order
 from robust_rl.errors import UserError, short
+from robust_rl.specs import find_spec
 
 STEP_BUDGET_RULES = {"B/H": lambda B, H: B / H, "B/sqrt(H)": lambda B, H: B / math.sqrt(H), "B": lambda B, H: B}
 GRID_KEYS = {"name", "agents", "attacks", "spatial", "temporal", "budgets", "horizons", "step_budget", "episodes",
@@ -155,9 +156,10 @@ def _check_norm(value, key):
 
 
 def load_grid(path: str | Path) -> Grid:
-    path = Path(path)
+    """A grid by path, or by name (``demo``, ``eval/demo.yaml``): the shipped grids are found from any directory."""
+    path = find_spec("eval", path)
     if not path.is_file():
-        raise GridError(f"grid file {str(path)!r} not found; grids live in eval/*.yaml")
+        raise GridError(f"grid file {str(path)!r} not found; grids live in eval/*.yaml (or pass a name: demo)")
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
