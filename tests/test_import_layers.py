@@ -50,10 +50,6 @@ KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = (
     ("floor", "robust_rl.eval.suite -> robust_rl.leaderboard.protocol", "plan's value bootstrap reads the protocol "
               "version (suite.py and protocol.py are being edited)"),
     ("private", "robust_rl.cli.zoo -> robust_rl.eval._document.atomic_write", "no shared atomic write yet"),
-    ("private", "robust_rl.leaderboard.submit -> robust_rl.eval.sweep._Bars", "the sweep's pool is private"),
-    ("private", "robust_rl.leaderboard.submit -> robust_rl.eval.sweep._finished", "the sweep's pool is private"),
-    ("private", "robust_rl.leaderboard.submit -> robust_rl.eval.sweep._run_pool", "the sweep's pool is private"),
-    ("private", "robust_rl.leaderboard.submit -> robust_rl.eval.sweep._run_ray", "the sweep's pool is private"),
 )
 
 

@@ -168,10 +168,10 @@ def test_quick_submit_then_verify_reproduces(tmp_path: Path) -> None:
 @pytest.mark.expensive
 def test_ray_backend_runs_the_same_cell(tmp_path: Path) -> None:
     pytest.importorskip("ray")
-    from robust_rl.eval.sweep import _Bars, _run_ray
+    from robust_rl.eval.sweep import ProgressBars, run_ray
 
     cell = _clean_cell(ZOO_LLC, 2)
-    _run_ray([cell], tmp_path, 1, _Bars(False, 1, 0, 0), None, fn=run_protocol_cell)
+    run_ray([cell], tmp_path, 1, ProgressBars(False, 1, 0, 0), None, fn=run_protocol_cell)
     res = json.loads((tmp_path / "cells" / "clean.json").read_text())["result"]
     assert res["returns"] == _trusted_clean_returns(2)
 

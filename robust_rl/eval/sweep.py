@@ -24,6 +24,9 @@ from typing import Any
 from robust_rl.errors import UserError, short
 from robust_rl.eval.grid import Grid, expand, load_grid
 
+__all__ = ["WINDOWED_ATTACKS", "ProgressBars", "cell_finished", "run_cell", "run_pool", "run_ray", "sweep",
+           "write_results"]
+
 _VICTIMS: dict[tuple, Any] = {}
 _QUEUE = None
 
@@ -122,7 +125,9 @@ def _die_with_parent(parent: int | None = None) -> None:
     threading.Thread(target=watch, daemon=True, name="robust-rl-parent-watch").start()
 
 
-def _finished(out: Path, cell: dict[str, Any]) -> bool:
+def cell_finished(out: Path, cell: dict[str, Any]) -> bool:
+    """Whether ``out/cells/<id>.json`` holds a result of exactly ``cell`` (the same configuration); a torn file
+    or one of another configuration is not, and its cell is run again."""
     path = out / "cells" / f"{cell['cell']}.json"
     if not path.is_file():
         return False
@@ -151,14 +156,14 @@ def sweep(grid: str | Path | Grid, out: str | Path, *, workers: int = 1, backend
     (out / "cells").mkdir(parents=True, exist_ok=True)
     cells = expand(grid)
     _write_manifest(out, grid, cells)
-    todo = [c for c in cells if not _finished(out, c)]
+    todo = [c for c in cells if not cell_finished(out, c)]
     total_eps = sum(c["episodes"] for c in todo)
-    bars = _Bars(progress, len(cells), len(cells) - len(todo), total_eps)
+    bars = ProgressBars(progress, len(cells), len(cells) - len(todo), total_eps)
     try:
         if not todo:
             pass
         elif backend == "ray":
-            _run_ray(todo, out, workers, bars, ray_address)
+            run_ray(todo, out, workers, bars, ray_address)
         elif workers == 1:
             global _QUEUE
             _QUEUE = bars.live_queue()
@@ -169,14 +174,14 @@ def sweep(grid: str | Path | Grid, out: str | Path, *, workers: int = 1, backend
             finally:
                 _QUEUE = None
         else:
-            _run_pool(todo, out, workers, bars)
+            run_pool(todo, out, workers, bars)
     finally:
         bars.close()
     write_results(out, cells)
     return out
 
 
-def _run_pool(todo, out, workers, bars, fn=None) -> None:
+def run_pool(todo, out, workers, bars, fn=None) -> None:
     """``fn(cell, out_dir)`` (default ``run_cell``) for every cell in a spawn process pool."""
     import concurrent.futures as cf
     import multiprocessing as mp
@@ -221,7 +226,7 @@ def _pool_run(pool, todo, out, bars, queue, fn) -> None:
     pool.shutdown(wait=True)
 
 
-def _run_ray(todo, out, workers, bars, address, fn=None) -> None:
+def run_ray(todo, out, workers, bars, address, fn=None) -> None:
     """``fn(cell, out_dir)`` (default ``run_cell``) for every cell as Ray tasks (the leaderboard reuses this)."""
     try:
         import ray
@@ -246,7 +251,7 @@ def _run_ray(todo, out, workers, bars, address, fn=None) -> None:
             ray.shutdown()
 
 
-class _Bars:
+class ProgressBars:
     """Progress over cells and episodes (tqdm), fed by workers through a queue."""
 
     def __init__(self, enabled: bool, n_cells: int, already: int, episodes: int):

@@ -143,7 +143,7 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
                ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The adversary cell and the evaluation cells (clean, one per budget) of one submission.
 
-    Every cell's configuration (its cache key: ``robust_rl.eval.sweep._finished`` reuses a cached cell only
+    Every cell's configuration (its cache key: ``robust_rl.eval.sweep.cell_finished`` reuses a cached cell only
     when it is equal) holds the sha256 of the model, the statistics and the threat file, the protocol version
     and ``code`` (default ``code_key()``), besides the paths: the same path with other content is another cell."""
     from robust_rl.agents.safe_load import sha256_file
@@ -262,7 +262,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     from robust_rl.agents.safe_load import sha256_file
     from robust_rl.attacks.threat import load_threat
     from robust_rl.eval.flags import curve_flags
-    from robust_rl.eval.sweep import _Bars, _finished, _run_pool, _run_ray, run_cell  # noqa: F401
+    from robust_rl.eval.sweep import ProgressBars, cell_finished, run_pool, run_ray
 
     model, obs_norm = Path(model), Path(obs_norm) if obs_norm is not None else None
     _check_inputs(model, env_id, name, obs_norm)
@@ -281,18 +281,18 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     adversary, cells = plan_cells(model=model, env_id=env_id, algo=algo, name=name, obs_norm=obs_norm, threat=tm,
                                   quick=quick, adversary_dir=work / "adversary", code=code)
     t0 = time.perf_counter()
-    if not _finished(work, adversary):  # every budget cell needs it: train it first
+    if not cell_finished(work, adversary):  # every budget cell needs it: train it first
         if backend == "ray":
-            _run_ray([adversary], work, 1, _Bars(False, 1, 0, 0), ray_address, fn=run_protocol_cell)
+            run_ray([adversary], work, 1, ProgressBars(False, 1, 0, 0), ray_address, fn=run_protocol_cell)
         else:
             run_protocol_cell(adversary, str(work))
-    todo = [c for c in cells if not _finished(work, c)]
-    bars = _Bars(progress, len(cells), len(cells) - len(todo), 0)
+    todo = [c for c in cells if not cell_finished(work, c)]
+    bars = ProgressBars(progress, len(cells), len(cells) - len(todo), 0)
     try:
         if backend == "ray" and todo:
-            _run_ray(todo, work, workers, bars, ray_address, fn=run_protocol_cell)
+            run_ray(todo, work, workers, bars, ray_address, fn=run_protocol_cell)
         elif workers > 1 and todo:
-            _run_pool(todo, work, workers, bars, fn=run_protocol_cell)
+            run_pool(todo, work, workers, bars, fn=run_protocol_cell)
         else:
             for c in todo:
                 run_protocol_cell(c, str(work))
