@@ -340,3 +340,92 @@ def test_rollout_over_universal_with_a_full_tail_never_does_worse_than_universal
         env.close()
         assert ret <= first + 1e-6 and ret <= record["return"] + 1e-6
         assert ret < record["return"] - 1.0  # and here the improvement is real
+
+
+def test_the_critic_is_read_only_when_asked_for(hopper, monkeypatch):
+    """By default plan scores a rollout by its own rewards: the victim's value net is never called. value='critic'
+    (trusted agents) reads it, with the victim's discount."""
+    from robust_rl.attacks.plan import _critic
+
+    calls = []
+    real = hopper.policy.predict_values
+    monkeypatch.setattr(hopper.policy, "predict_values", lambda obs: calls.append(1) or real(obs))
+    env = make_env("Hopper-v5")
+    sims = EnvListSims([env])
+    obs, _ = env.reset(seed=3)
+    batch = obs[None]
+    actions = hopper.act(batch)
+    for value in (None, "critic"):
+        attack = PlanAttack(budget=0.5, horizon=3, seed=0, value=value, **SMALL)
+        attack.reset(1, env.action_space)
+        attack.perturb(hopper, batch, actions, rows=np.array([0]), sims=sims)
+        assert bool(calls) == (value == "critic") and attack.config()["value"] == value
+        assert attack._critic_cache[2] == (hopper.model.gamma if value else 1.0)
+    assert _critic(hopper, None, None)[1] == hopper.model.gamma
+    env.close()
+
+
+def test_a_value_callable_scores_live_candidates_by_v_at_their_last_state_and_step(hopper):
+    """value=V: J = Σ_k γ^k r_k + γ^s V(s_end, t + s) for a candidate alive after s steps from episode step t,
+    with γ = V.gamma; candidates that fell get no V."""
+    seen = []
+
+    class V:
+        gamma = 0.9
+
+        def __call__(self, obs, steps):
+            seen.append((obs.copy(), steps.copy()))
+            return 100.0 * obs[:, 0] + steps
+
+        def config(self):
+            return {"kind": "test"}
+
+    env = make_env("Hopper-v5")
+    sims = EnvListSims([env])
+    kw = dict(budget=0.3, horizon=3, seed=0, candidates=2, tail=3, steps=3)
+    with_v, plain = PlanAttack(value=V(), **kw), PlanAttack(gamma=0.9, **kw)
+    for a in (with_v, plain):
+        a.reset(1, env.action_space)
+    obs, _ = env.reset(seed=3)
+    rows = np.array([0])
+    for t in range(3):
+        batch = obs[None]
+        actions = hopper.act(batch)
+        delta = with_v.perturb(hopper, batch, actions, rows=rows, sims=sims)
+        plain.perturb(hopper, batch, actions, rows=rows, sims=sims)
+        X, lengths = with_v.last_candidates, with_v.last_lengths
+        for a in (with_v, plain):
+            a.t[0] -= 1  # score from the step just taken (perturb advanced the counter)
+        seen.clear()
+        J = with_v.score(hopper, sims, rows, batch, X, lengths=lengths)
+        ret = plain.score(hopper, sims, rows, batch, X, lengths=lengths)  # same rollouts, γ = 0.9, no V
+        for a in (with_v, plain):
+            a.t[0] += 1
+        (final, steps), = seen
+        s = int(min(lengths[0], X.shape[2]))
+        np.testing.assert_array_equal(steps, np.full(X.shape[1], t + s))  # all alive at this budget
+        np.testing.assert_allclose(J[0], ret[0] + 0.9**s * (100.0 * final[:, 0] + t + s), rtol=0, atol=1e-9)
+        obs, *_ = env.step(np.clip(actions[0] + delta[0], -1, 1))
+    assert with_v.config()["value"] == {"kind": "test"} and with_v._critic_cache[2] == 0.9
+    with pytest.raises(ValueError, match="value must be None") as info:
+        PlanAttack(budget=1.0, value="mine")
+    assert "\n" not in str(info.value)
+    env.close()
+
+
+def test_fitted_value_is_seeded_on_fit_seeds_and_reads_the_time_left(hopper):
+    from robust_rl.eval import episode_seeds
+    from robust_rl.eval.value_fit import fit_value, value_seed_list
+
+    kw = dict(episodes=2, max_steps=40, iterations=30)
+    a, b = fit_value(hopper, "Hopper-v5", **kw), fit_value(hopper, "Hopper-v5", **kw)
+    obs = np.random.default_rng(0).standard_normal((5, 11))
+    steps = np.array([0, 10, 100, 999, 2000])
+    np.testing.assert_array_equal(a(obs, steps), b(obs, steps))  # bit for bit
+    assert a.config()["fit_seeds"] == value_seed_list(0, 2) and a.gamma == 1.0 and a.limit == 1000
+    assert not set(a.config()["fit_seeds"]) & set(episode_seeds(0, 1000))
+    assert a.config()["samples"] == 80 and a.config()["attacks"] == [None]
+    ridge = fit_value(hopper, "Hopper-v5", method="ridge", **kw)
+    assert np.isfinite(ridge(obs, steps)).all() and ridge.config()["method"] == "ridge"
+    with pytest.raises(ValueError, match="method"):
+        fit_value(hopper, "Hopper-v5", method="knn", **kw)
