@@ -22,6 +22,7 @@ import pytest
 import yaml
 
 from robust_rl.cli import main
+from robust_rl.io import atomic_write, sha256_file
 from robust_rl.leaderboard import find_entries, load_entry
 from robust_rl.leaderboard import protocol as P
 from robust_rl.leaderboard.validate import check_entry_consistency, recompute
@@ -52,9 +53,6 @@ def one_line_exit_2(argv, capsys, match: str | None = None) -> str:
 def _fake_cell(ran: list):
     """A stand-in for the sandboxed cell: numbers that depend on the model's and the statistics' bytes, so an
     entry made from cached cells of another model shows it."""
-    from robust_rl.agents.safe_load import sha256_file
-    from robust_rl.leaderboard import submit as S
-
     def run(cell, out_dir):
         ran.append(cell["cell"])
         salt = int(sha256_file(cell["model"])[:6], 16) % 997
@@ -70,8 +68,8 @@ def _fake_cell(ran: list):
             result = {"seeds": seeds["attack"][:n], "configs": {},
                       "attacks": {a: [float(salt - 10 * k - cell["budget"] * 7 + i) for i in range(n)]
                                   for k, a in enumerate(cell["attacks"])}}
-        S._atomic_json(Path(out_dir) / "cells" / f"{cell['cell']}.json",
-                       {"config": cell, "result": result, "wall_s": 0.0})
+        atomic_write(Path(out_dir) / "cells" / f"{cell['cell']}.json",
+                     json.dumps({"config": cell, "result": result, "wall_s": 0.0}), mkdir=True)
         return {"cell": cell["cell"], "wall_s": 0.0}
 
     return run
@@ -86,7 +84,6 @@ def _submit(model: Path, tmp_path: Path, env=LLC, obs_norm=None) -> dict:
 
 
 def test_a_different_model_at_the_same_path_recomputes_every_cell(tmp_path, monkeypatch) -> None:
-    from robust_rl.agents.safe_load import sha256_file
     from robust_rl.leaderboard import submit as S
 
     ran: list = []

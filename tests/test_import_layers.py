@@ -8,7 +8,8 @@ that ``pkg/__init__.py`` does not bind itself, and ``pkg`` (its ``__init__``) ot
 Three rules, each a test:
 
 - **no circles**: the module graph has no cycle, and neither has the graph of packages (a package is
-  ``robust_rl.<name>``; the top-level modules together are ``robust_rl``);
+  ``robust_rl.<name>``; the top-level modules together are ``robust_rl``) once the upward imports, which the
+  floor rule reports, are left out: two packages of one floor may not import each other;
 - **down the floors**: a module never imports a package on a higher floor than its own (``FLOORS``);
 - **private stays home**: a name or module spelled ``_x`` is imported only from inside the package that owns it.
 
@@ -38,18 +39,22 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("cli",),
 )
 
-#: (rule, what, reason). ``what`` is, per rule: "cycle" -> the modules of the cycle joined by " <-> " in sorted
-#: order; "floor" -> "importer -> imported module"; "private" -> "importer -> module.name".
+#: (rule, what, reason). ``what`` is, per rule: "cycle" -> the modules (or "package <name>"s) of a strongly
+#: connected component, sorted and joined by " <-> "; "floor" -> "importer -> imported module"; "private" ->
+#: "importer -> module.name". Each of these waits on a file that is being edited elsewhere.
 KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = (
-    ("cycle", "package agents <-> package eval", "agents.zoo_card evaluates runs to make cards"),
-    ("floor", "robust_rl.attacks.faults -> robust_rl.eval.evaluate", "the fault search evaluates candidates"),
-    ("floor", "robust_rl.attacks.faults -> robust_rl.eval.universal_fit", "the fault search checks fit seeds"),
-    ("floor", "robust_rl.attacks.kinds -> robust_rl.eval.universal_fit", "a kind threat fits a universal attack"),
-    ("floor", "robust_rl.attacks.takeover -> robust_rl.eval.evaluate", "the fixed-adversary search evaluates"),
-    ("floor", "robust_rl.attacks.takeover -> robust_rl.eval.universal_fit", "the fixed-adversary search checks seeds"),
-    ("floor", "robust_rl.eval.suite -> robust_rl.leaderboard.protocol", "plan's value bootstrap reads the protocol "
-              "version (suite.py and protocol.py are being edited)"),
-    ("private", "robust_rl.cli.zoo -> robust_rl.eval._document.atomic_write", "no shared atomic write yet"),
+    ("floor", "robust_rl.attacks.faults -> robust_rl.eval.evaluate",
+     "search_faults evaluates its candidates: the search belongs in eval, beside universal_fit"),
+    ("floor", "robust_rl.attacks.faults -> robust_rl.eval.universal_fit",
+     "search_faults checks its fit seeds with check_disjoint: moves with the search"),
+    ("floor", "robust_rl.attacks.kinds -> robust_rl.eval.universal_fit",
+     "the kind-threat factory fits a universal attack: fitted attacks are built in eval (suite)"),
+    ("floor", "robust_rl.attacks.takeover -> robust_rl.eval.evaluate",
+     "search_fixed_adversary evaluates its candidates: the search belongs in eval"),
+    ("floor", "robust_rl.attacks.takeover -> robust_rl.eval.universal_fit",
+     "search_fixed_adversary checks its fit seeds with check_disjoint: moves with the search"),
+    ("floor", "robust_rl.eval.suite -> robust_rl.leaderboard.protocol",
+     "plan's value bootstrap reads the protocol version: the versioned rule belongs below eval"),
 )
 
 
@@ -135,8 +140,9 @@ def _floor(package: str) -> int:
     raise KeyError(package)
 
 
-def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
-    """One cycle (first node repeated at the end) for every strongly connected component with more than one node."""
+def find_cycles(graph: dict[str, set[str]]) -> list[tuple[list[str], list[str]]]:
+    """(its nodes sorted, one cycle through them with the first node repeated at the end) for every strongly
+    connected component of more than one node."""
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
@@ -196,7 +202,7 @@ def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
                 if cycle:
                     break
             frontier = nxt
-        cycles.append(cycle)
+        cycles.append((comp, cycle))
     return cycles
 
 
@@ -207,10 +213,6 @@ def _graph(imports: list[Import], key=lambda m: m) -> dict[str, set[str]]:
         if a != b:
             graph.setdefault(a, set()).add(b)
     return graph
-
-
-def _cycle_key(cycle: list[str]) -> str:
-    return " <-> ".join(sorted(set(cycle)))
 
 
 def _where(imports: list[Import], a: str, b: str, key=lambda m: m) -> str:
@@ -226,12 +228,15 @@ def violations(root: Path = ROOT, package: str = PACKAGE) -> dict[str, dict[str,
     def package_of(module: str) -> str:
         return _package_of(module, root)
 
-    for cycle in find_cycles(_graph(imports)):
+    for comp, cycle in find_cycles(_graph(imports)):
         steps = [f"{a} -> {b} ({_where(imports, a, b)})" for a, b in zip(cycle, cycle[1:])]
-        found["cycle"][_cycle_key(cycle)] = "; ".join(steps)
-    for cycle in find_cycles(_graph(imports, package_of)):
-        steps = [f"{a} -> {b} ({_where(imports, a, b, package_of)})" for a, b in zip(cycle, cycle[1:])]
-        found["cycle"][_cycle_key([f"package {p}" for p in cycle])] = "; ".join(steps)
+        found["cycle"][" <-> ".join(comp)] = "; ".join(steps)
+    # Packages: an upward import is reported by the floor rule, so only the imports that keep to the floors
+    # count here; what is left can only circle between packages of one floor.
+    level = [i for i in imports if _floor(package_of(i.target)) <= _floor(package_of(i.importer))]
+    for comp, cycle in find_cycles(_graph(level, package_of)):
+        steps = [f"{a} -> {b} ({_where(level, a, b, package_of)})" for a, b in zip(cycle, cycle[1:])]
+        found["cycle"][" <-> ".join(f"package {p}" for p in comp)] = "; ".join(steps)
 
     for i in imports:
         low, high = package_of(i.target), package_of(i.importer)
@@ -316,8 +321,10 @@ def toy(tmp_path):
         "attacks/__init__.py": "",
         "attacks/base.py": "def f():\n    from robust_rl.eval.run import _secret\n",  # up a floor + private
         "agents/__init__.py": "",
+        "agents/victim.py": "def load():\n    from robust_rl.eval import score\n",  # floor 2 <-> floor 2 ...
         "eval/__init__.py": "",
-        "eval/run.py": "from ..attacks import base\n_secret = 1\n",  # relative: robust_rl.attacks.base
+        "eval/score.py": "",
+        "eval/run.py": "from ..attacks import base\nfrom ..agents import victim\n_secret = 1\n",  # ... via run
         "train/__init__.py": "",
         "leaderboard/__init__.py": "",
         "cli/__init__.py": "from robust_rl.envs import make_env\n",
@@ -329,7 +336,7 @@ def test_checker_finds_each_kind_of_violation(toy):
     found = violations(toy, PACKAGE)
     assert set(found["cycle"]) == {"robust_rl.envs.helpers <-> robust_rl.envs.make",
                                    "robust_rl.attacks.base <-> robust_rl.eval.run",
-                                   "package attacks <-> package eval"}
+                                   "package agents <-> package eval"}
     assert "robust_rl.envs.make -> robust_rl.envs.helpers (robust_rl.envs.make:2)" in \
         found["cycle"]["robust_rl.envs.helpers <-> robust_rl.envs.make"]
     assert set(found["floor"]) == {"robust_rl.attacks.base -> robust_rl.eval.run"}

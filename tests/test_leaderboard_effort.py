@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from robust_rl.agents.safe_load import sha256_file
 from robust_rl.attacks.threat import load_threat
+from robust_rl.io import sha256_file
 from robust_rl.leaderboard import protocol as P
 from robust_rl.leaderboard.submit import _effort_result, plan_cells
 

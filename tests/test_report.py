@@ -114,7 +114,7 @@ def test_report_writes_valid_pngs(built) -> None:
         assert img.shape[0] > 200 and img.shape[1] > 300, p.name
         colours = np.unique(img.reshape(-1, img.shape[-1])[::7], axis=0)
         assert len(colours) > 20, f"{p.name} is (nearly) a single colour"
-    assert not list((root / "report").rglob("*.tmp")), "atomic writes must not leave temp files"
+    assert not list((root / "report").rglob(".*.tmp*")), "atomic writes must not leave temp files"
 
 
 def test_markdown_median_and_spent_match_rows(built) -> None:

@@ -7,9 +7,10 @@ import pytest
 
 from robust_rl.agents import load_agent
 from robust_rl.agents.zoo import ZOO_DIR, list_zoo, zoo_names
-from robust_rl.agents.zoo_card import chaos_probe, jittered_victim, replay_agreement, sha256
+from robust_rl.agents.zoo_card import chaos_probe, jittered_victim, replay_agreement
 from robust_rl.cli import main
 from robust_rl.eval import evaluate
+from robust_rl.io import sha256_file
 from robust_rl.leaderboard.normalise import constants
 from robust_rl.platform_info import describe_differences, platform_differences
 
@@ -31,7 +32,7 @@ def test_zoo_is_not_empty_and_lists(capsys):
 def test_card_matches_files_and_target(name):
     card = json.loads((ZOO_DIR / name / "card.json").read_text())
     for fname, digest in card["sha256"].items():
-        assert sha256(ZOO_DIR / name / fname) == digest, f"{name}/{fname} changed since its card was written"
+        assert sha256_file(ZOO_DIR / name / fname) == digest, f"{name}/{fname} changed since its card was written"
     assert card["episodes"] >= 100 and len(card["returns"]) == card["episodes"]
     assert np.mean(card["returns"]) == pytest.approx(card["mean_return"], abs=0.01)
     if card.get("target") is not None:
@@ -163,7 +164,7 @@ def test_zoo_check_tells_a_reproduction_from_a_different_run(tmp_path):
     """A rerun of the same recipe and seed is bit-identical to the published agent; another seed is not."""
     from test_train import _recipe  # pytest puts tests/ on sys.path
 
-    from robust_rl.agents.zoo_card import add_to_zoo, check_run
+    from robust_rl.train.cards import add_to_zoo, check_run
     from robust_rl.train.runner import train
 
     recipe = _recipe(tmp_path)

@@ -24,7 +24,6 @@ unpickling. The victim is the same class ``load_agent`` gives, over a small mode
 
 from __future__ import annotations
 
-import hashlib
 import math
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from robust_rl.agents.safe_stats import normalizer_from, read_obs_stats
 from robust_rl.agents.safe_zip import DEFAULT_LIMITS, ZipLimits, plain_json, read_members, stored_copy
 from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, Victim
 from robust_rl.errors import UserError, short
+from robust_rl.io import sha256_file
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU, "silu": nn.SiLU,
@@ -335,14 +335,6 @@ def _load_into(policy: nn.Module, state: dict[str, torch.Tensor], path: Path) ->
         raise ValueError(f"{str(path)!r}: the weights do not fit the architecture of its plain policy_kwargs "
                          f"({' | '.join(parts)}); check --algo and --env")
     policy.load_state_dict(state, strict=True)
-
-
-def sha256_file(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: str | Path | None = None,

@@ -14,7 +14,6 @@ is refused too; its owner converts it on their own machine with :func:`convert_s
 from __future__ import annotations
 
 import io
-import os
 import pickle
 import sys
 import zipfile
@@ -24,6 +23,7 @@ import numpy as np
 
 from robust_rl.agents.safe_zip import ZipLimits, read_members
 from robust_rl.agents.victims import ObsNormalizer
+from robust_rl.io import atomic_path
 
 STATS_KEYS = ("mean", "var", "clip_obs", "epsilon")
 OPTIONAL_KEYS = ("reward_std",)
@@ -177,12 +177,7 @@ def convert_stats(vecnormalize_pkl: str | Path, out_npz: str | Path | None = Non
     if getattr(vn, "norm_reward", False) and ret is not None:  # the critic's values are in these units
         arrays["reward_std"] = np.float64(np.sqrt(float(ret.var) + float(vn.epsilon)))
     _validate(src, arrays, None)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.npz")
-    try:
+    with atomic_path(out, mkdir=True) as tmp:
         np.savez(tmp, **arrays)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
     read_obs_stats(out)
     return out

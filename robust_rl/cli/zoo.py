@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from robust_rl.cli._common import Parser, console, number, positive_int
+from robust_rl.io import atomic_write
 
 
 def add_parser(sub) -> None:
@@ -36,7 +37,7 @@ def run(args) -> int:
 
 
 def _add(args) -> int:
-    from robust_rl.agents.zoo_card import add_to_zoo
+    from robust_rl.train.cards import add_to_zoo
 
     dest = add_to_zoo(args.run, args.name, episodes=args.episodes, seed=args.seed, target=args.target,
                       notes=args.notes, progress=True)
@@ -47,7 +48,7 @@ def _add(args) -> int:
 
 
 def _check(args) -> int:
-    from robust_rl.agents.zoo_card import check_run
+    from robust_rl.train.cards import check_run
 
     res = check_run(args.run, args.name, episodes=args.episodes, progress=True)
     low, high = res["difference_ci95"]
@@ -59,11 +60,7 @@ def _check(args) -> int:
           f"{res['zoo_mean_return']:.1f}; paired difference {res['mean_difference']:+.1f} "
           f"(95% CI {low:+.1f} .. {high:+.1f})")
     if args.json:
-        from pathlib import Path
-
-        from robust_rl.eval._document import atomic_write
-
-        atomic_write(Path(args.json), json.dumps(res, indent=1) + "\n")
+        atomic_write(args.json, json.dumps(res, indent=1) + "\n")
     return 0
 
 

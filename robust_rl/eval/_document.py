@@ -1,4 +1,4 @@
-"""A report as a list of blocks, rendered to Markdown and to self-contained HTML; atomic file writes.
+"""A report as a list of blocks, rendered to Markdown and to self-contained HTML.
 
 Blocks: ``("h", level, text)``, ``("p", text)``, ``("note", text)``, ``("ul", [items])``, ``("table", DataFrame)``,
 ``("img", file_name, png_bytes, caption)``. Text may use ``**bold**`` and `` `code` `` (both renderers).
@@ -11,17 +11,14 @@ from __future__ import annotations
 import base64
 import html
 import io
-import os
 import re
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-__all__ = ["Document", "atomic_write"]
+__all__ = ["Document"]
 
 _CSS = ("body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222;"
         "line-height:1.45}table{border-collapse:collapse;font-size:13px;margin:.4em 0 1.4em}th,td{border:1px solid "
@@ -85,14 +82,6 @@ def _html(blocks: list[tuple], title: str) -> str:
             parts.append(f"<figure><img alt='{html.escape(a[2])}' src='data:{mime};base64,{data}'>"
                          f"<figcaption>{_inline(a[2])}</figcaption></figure>")
     return "\n".join(parts) + "\n</body></html>\n"
-
-
-def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write ``data`` to a temp file beside ``path``, then rename it over ``path`` (readers never see half)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "wb") as f:
-        f.write(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
 
 
 @dataclass

@@ -25,9 +25,10 @@ import pandas as pd
 
 from robust_rl._portable import portable_command, portable_path
 from robust_rl.eval import figures as F
-from robust_rl.eval._document import Document, atomic_write
+from robust_rl.eval._document import Document
 from robust_rl.eval.compare import agents_side_by_side
 from robust_rl.eval.stats import CELL_KEYS, cell_table, las_minus_mas, mass_shares
+from robust_rl.io import atomic_write
 
 __all__ = ["PAPER_LUNAR_PPO", "PaperMedian", "load_sweep", "report", "trend_checks"]
 

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.io import atomic_write
+
 
 @dataclass
 class EvalResult:
@@ -58,12 +60,7 @@ class EvalResult:
                 "std_return": float(self.returns.std()), "episodes": self.to_records(), "config": self.config}
 
     def to_json(self, path: str | os.PathLike) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1))
-        os.replace(tmp, path)
-        return path
+        return atomic_write(path, json.dumps(self.to_dict(), indent=1), mkdir=True)
 
     def summary(self) -> dict[str, float]:
         rets = self.returns

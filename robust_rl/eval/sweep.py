@@ -23,18 +23,13 @@ from typing import Any
 
 from robust_rl.errors import UserError, short
 from robust_rl.eval.grid import Grid, expand, load_grid
+from robust_rl.io import atomic_path, atomic_write
 
 __all__ = ["WINDOWED_ATTACKS", "ProgressBars", "cell_finished", "run_cell", "run_pool", "run_ray", "sweep",
            "write_results"]
 
 _VICTIMS: dict[tuple, Any] = {}
 _QUEUE = None
-
-
-def _atomic_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, default=float))
-    os.replace(tmp, path)
 
 
 def _victim(cell):
@@ -79,7 +74,7 @@ def run_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
                       trace=cell["trace"], progress=progress or False, agent_name=cell["agent"])
     data = {"config": cell, "records": result.records, "traces": result.traces, "eval_config": result.config,
             "wall_s": time.perf_counter() - t0}
-    _atomic_json(Path(out_dir) / "cells" / f"{cell['cell']}.json", data)
+    atomic_write(Path(out_dir) / "cells" / f"{cell['cell']}.json", json.dumps(data, default=float))
     return {"cell": cell["cell"], "wall_s": data["wall_s"], "mean_return": result.mean_return}
 
 
@@ -319,7 +314,7 @@ def _write_manifest(out: Path, grid: Grid, cells: list[dict]) -> None:
                 "versions": {"robust_rl": robust_rl.__version__, "stable_baselines3": stable_baselines3.__version__,
                              "gymnasium": gymnasium.__version__, "torch": torch.__version__},
                 "command": portable_command([Path(sys.argv[0]).name, *sys.argv[1:]])}
-    _atomic_json(out / "sweep.json", manifest)
+    atomic_write(out / "sweep.json", json.dumps(manifest, default=float))
 
 
 KEY_COLUMNS = ["agent", "env_id", "attack", "spatial", "temporal", "budget", "horizon", "step_budget",
@@ -355,10 +350,8 @@ def write_results(out: str | Path, cells: list[dict] | None = None) -> Path:
             traces.append(trow)
     frame = pd.DataFrame(rows)
     for name, df in (("results.csv", frame), ("traces.csv", pd.DataFrame(traces))):
-        tmp = out / f".{name}.tmp"
-        df.to_csv(tmp, index=False)
-        os.replace(tmp, out / name)
-    tmp = out / ".results.jsonl.tmp"
-    frame.to_json(tmp, orient="records", lines=True)
-    os.replace(tmp, out / "results.jsonl")
+        with atomic_path(out / name) as tmp:
+            df.to_csv(tmp, index=False)
+    with atomic_path(out / "results.jsonl") as tmp:
+        frame.to_json(tmp, orient="records", lines=True)
     return out / "results.csv"

@@ -35,6 +35,7 @@ import numpy as np
 from robust_rl.attacks.base import Attack
 from robust_rl.eval import _frames
 from robust_rl.eval.episodes import episode_seeds, run_episodes
+from robust_rl.io import atomic_path, atomic_write
 
 __all__ = ["Film", "VideoResult", "film_attack", "headless_gl", "record_attack_video", "write_video"]
 
@@ -308,15 +309,14 @@ def write_video(frames: np.ndarray, path: str | os.PathLike, *, fps: float = 30.
         raise ValueError(f"fps must be > 0, got {fps!r}")
     imageio = _imageio((fmt,))
     frames = np.asarray(frames)[::every]
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.{fmt}")
-    if fmt == "mp4":
-        with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps / every, codec="libx264", quality=6,
-                                macro_block_size=2, ffmpeg_log_level="error") as w:
-            for f in frames:
-                w.append_data(f)
-    else:
-        _write_gif(frames, tmp, duration_ms=round(1000.0 * every / fps))
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        if fmt == "mp4":
+            with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps / every, codec="libx264", quality=6,
+                                    macro_block_size=2, ffmpeg_log_level="error") as w:
+                for f in frames:
+                    w.append_data(f)
+        else:
+            _write_gif(frames, tmp, duration_ms=round(1000.0 * every / fps))
     return path
 
 
@@ -371,7 +371,5 @@ def record_attack_video(victim, env_id: str, attack: Attack, *, seed: int = 0, o
             "actuators": film.names, "nominal": film.nominal, "attacked": film.attacked,
             "files": {k: v.name for k, v in files.items()}, "wall_s": wall}
     files["json"] = out / f"{stem}.json"
-    tmp = files["json"].with_name(f".{stem}.{os.getpid()}.tmp.json")
-    tmp.write_text(json.dumps(meta, indent=1, default=_jsonable))
-    os.replace(tmp, files["json"])
+    atomic_write(files["json"], json.dumps(meta, indent=1, default=_jsonable))
     return VideoResult(files, int(frames.shape[0]), film.nominal, film.attacked, meta, wall)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from robust_rl.errors import UserError, short
+from robust_rl.io import atomic_write
 
 __all__ = ["SCHEMA_FILE", "DEFAULT_ROOT", "schema", "validate_entry", "load_entry", "write_entry", "find_entries",
            "ranked", "parse_entry_json", "MAX_ENTRY_BYTES", "MAX_DEPTH"]
@@ -216,11 +216,7 @@ def write_entry(data: dict[str, Any], root: str | Path = DEFAULT_ROOT, *, threat
     path = root / data["track"] / f"{data['name']}.json"
     if path.parent.exists() and not path.parent.is_dir():
         raise UserError(f"{short(str(path.parent))} is a file, not a folder; move it or pass another --out")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    os.replace(tmp, path)
-    return path
+    return atomic_write(path, json.dumps(data, indent=1) + "\n", mkdir=True)
 
 
 def find_entries(root: str | Path = DEFAULT_ROOT) -> list[tuple[Path, dict[str, Any]]]:

@@ -24,13 +24,13 @@ of ``workers``; in-process for one) or ``ray`` (Ray tasks; on an existing cluste
 from __future__ import annotations
 
 import json
-import os
 import re
 import time
 from pathlib import Path
 from typing import Any
 
 from robust_rl.errors import UserError, short
+from robust_rl.io import atomic_write, sha256_file
 from robust_rl.leaderboard import protocol as P
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, load_entry, validate_entry, write_entry
 from robust_rl.leaderboard.reproduce import DETERMINISTIC_FIELDS, compare_entries, reproduction  # noqa: F401
@@ -42,12 +42,6 @@ __all__ = ["submit", "verify", "run_protocol_cell", "SANDBOX_LIMITS", "compare_e
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,99}$")
 #: Limits of each cell's child process (memory in MiB, CPU seconds, largest file in MiB).
 SANDBOX_LIMITS = {"memory_mb": 8192, "cpu_s": 3 * 3600, "fsize_mb": 64}
-
-def _atomic_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, default=float))
-    os.replace(tmp, path)
 
 
 # -- what runs in the sandboxed child ------------------------------------------------------------------------
@@ -102,7 +96,7 @@ def run_protocol_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
     t0 = time.perf_counter()
     result = run_limited(_cell_body, cell, **SANDBOX_LIMITS)
     data = {"config": cell, "result": result, "wall_s": time.perf_counter() - t0}
-    _atomic_json(Path(out_dir) / "cells" / f"{cell['cell']}.json", data)
+    atomic_write(Path(out_dir) / "cells" / f"{cell['cell']}.json", json.dumps(data, default=float), mkdir=True)
     return {"cell": cell["cell"], "wall_s": data["wall_s"]}
 
 
@@ -139,15 +133,13 @@ def code_key() -> dict[str, Any]:
 
 
 def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path | None, threat,
-               quick: bool, adversary_dir: Path, code: dict[str, Any] | None = None
-               ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+               quick: bool, adversary_dir: Path, code: dict[str, Any] | None = None,
+               protocol_version: str = P.PROTOCOL_VERSION) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The adversary cell and the evaluation cells (clean, one per budget) of one submission.
 
     Every cell's configuration (its cache key: ``robust_rl.eval.sweep.cell_finished`` reuses a cached cell only
     when it is equal) holds the sha256 of the model, the statistics and the threat file, the protocol version
     and ``code`` (default ``code_key()``), besides the paths: the same path with other content is another cell."""
-    from robust_rl.agents.safe_load import sha256_file
-
     seeds = P.protocol_seeds(quick=quick)
     # the threat file's digest is part of each cell's config, so an edited suite or grid never reuses a cached
     # cell computed under the old file
@@ -155,7 +147,7 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
     base = {"model": str(model.resolve()), "model_sha256": sha256_file(model), "env_id": env_id, "algo": algo,
             "name": name, "obs_norm": str(obs_norm.resolve()) if obs_norm else None,
             "obs_norm_sha256": sha256_file(obs_norm) if obs_norm else None, "quick": bool(quick),
-            "protocol_version": P.PROTOCOL_VERSION, "threat_sha256": threat_sha,
+            "protocol_version": str(protocol_version), "threat_sha256": threat_sha,
             "code": dict(code) if code is not None else code_key()}
     grid = [float(b) for b in threat.budgets_for(env_id)]
     # the threat model's suite, plus the learned adversary trained against this entry: the protocol adds it to
@@ -205,7 +197,6 @@ def _effort_result(done: dict[str, Any], effort_cell: dict[str, Any]) -> tuple[d
 
 def _sha256_or_none(source) -> str | None:
     """sha256 of a threat model's file (``attacks/<file>`` resolves to the shipped folder from any directory)."""
-    from robust_rl.agents.safe_load import sha256_file
     from robust_rl.attacks.threat import default_folder
 
     if not source:
@@ -256,10 +247,13 @@ def _versions() -> dict[str, str]:
 def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: str | Path | None = None,
            threat: str = P.DEFAULT_THREAT, quick: bool = False, out: str | Path = DEFAULT_ROOT,
            backend: str = "local", workers: int = 1, work_dir: str | Path | None = None,
-           ray_address: str | None = None, progress: bool = False) -> Path:
-    """Run the protocol on ``model`` for the track ``env_id × threat`` and write the entry; returns its path."""
+           ray_address: str | None = None, progress: bool = False, protocol_version: str = P.PROTOCOL_VERSION
+           ) -> Path:
+    """Run the protocol on ``model`` for the track ``env_id × threat`` and write the entry; returns its path.
+
+    ``protocol_version``: the protocol the cells run under — the current one for a submission; ``verify`` passes
+    an older entry's own version, so that the entry is re-run under the rules it was made with."""
     import robust_rl
-    from robust_rl.agents.safe_load import sha256_file
     from robust_rl.attacks.threat import load_threat
     from robust_rl.eval.flags import curve_flags
     from robust_rl.eval.sweep import ProgressBars, cell_finished, run_pool, run_ray
@@ -279,7 +273,8 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     info = robust_rl.code_version()
     code = {"version": info.get("version"), "commit": info.get("commit")}  # as code_key(), read once
     adversary, cells = plan_cells(model=model, env_id=env_id, algo=algo, name=name, obs_norm=obs_norm, threat=tm,
-                                  quick=quick, adversary_dir=work / "adversary", code=code)
+                                  quick=quick, adversary_dir=work / "adversary", code=code,
+                                  protocol_version=str(protocol_version))
     t0 = time.perf_counter()
     if not cell_finished(work, adversary):  # every budget cell needs it: train it first
         if backend == "ray":
@@ -330,7 +325,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
         obs_norm_sha256=stats_sha, quick=quick, seeds=seeds,
         clean_returns=clean["returns"],
         cells=[{"budget": c["budget"], "attacks": done[c["cell"]]["result"]["attacks"]} for c in budget_cells],
-        flags=flags, versions=_versions(), commit=code.get("commit"),
+        flags=flags, versions=_versions(), commit=code.get("commit"), protocol_version=str(protocol_version),
         extra={"threat_model": {"name": tm.name, "spatial": tm.spatial, "temporal": tm.temporal,
                                 "horizon": tm.horizon, "relative": tm.relative, "suite": tm.suite,
                                 "budgets": list(tm.budgets_for(env_id)), "file": f"attacks/{Path(tm.source).name}",
@@ -353,8 +348,6 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
            progress: bool = False) -> dict[str, Any]:
     """Re-run the entry's protocol on ``model`` (whose sha256 must match) and compare: bit for bit where the
     entry's platform is this one, statistically elsewhere (``robust_rl.leaderboard.reproduce.reproduction``)."""
-    from robust_rl.agents.safe_load import sha256_file
-
     old = load_entry(entry_path)
     if sha256_file(model) != old["model_sha256"]:
         raise ValueError(f"model {str(model)!r} has sha256 {sha256_file(model)[:12]}..., the entry was made from "
@@ -371,6 +364,7 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
                          "resubmit instead of verifying")
     with tempfile.TemporaryDirectory(prefix="robust-rl-verify-") as tmp:
         path = submit(model, env_id=old["env"], algo=old["algo"], name=old["name"], obs_norm=obs_norm,
+                      protocol_version=old["protocol_version"],
                       threat=old["threat"], quick=old["quick"], out=Path(tmp) / "out", backend=backend,
                       workers=workers, work_dir=work_dir or Path(tmp) / "work", progress=progress)
         new = validate_entry(json.loads(path.read_text()))

@@ -45,9 +45,7 @@ TensorBoard keys, checkpoints (sub-folders usable as adversaries), and the comma
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import shutil
 import time
 from pathlib import Path
@@ -57,6 +55,7 @@ import numpy as np
 
 from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES
 from robust_rl.attacks.projections import norm_name
+from robust_rl.io import atomic_path, atomic_write, sha256_file
 from robust_rl.train.adversary_env import AdversaryEnv, training_seeds
 from robust_rl.train.distill import constant_search
 
@@ -74,14 +73,6 @@ TENSORBOARD_KEYS = {
 }
 
 
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _clone_into(model, venv, demos: dict[str, Any], seed: int, **kw) -> dict[str, Any]:
     """Fit ``model``'s actor to the demonstrations (``distill.behaviour_clone``) and start ``venv``'s observation
     statistics from theirs; returns the card's record of it."""
@@ -93,25 +84,22 @@ def _clone_into(model, venv, demos: dict[str, Any], seed: int, **kw) -> dict[str
     return {"demos": demos["stats"], "behaviour_cloning": bc}
 
 
-def _atomic_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
+def _write_card(path: Path, data: dict) -> None:
+    atomic_write(path, json.dumps(data, indent=1))
 
 
 def save_adversary(model, vecnorm, out: Path, card: dict[str, Any]) -> Path:
     """Write adversary.zip (SB3, without optimizer state is not possible: kept as SB3 saves it), obs_norm.npz
     and card.json into ``out`` (atomically per file)."""
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "adversary.tmp.zip"
-    model.save(tmp, exclude=["env", "tensorboard_log"])
-    os.replace(tmp, out / "adversary.zip")
+    with atomic_path(out / "adversary.zip") as tmp:
+        model.save(tmp, exclude=["env", "tensorboard_log"])
     if vecnorm is not None:
         rms = vecnorm.obs_rms
-        np.savez(out / "obs_norm.tmp.npz", mean=rms.mean, var=rms.var, epsilon=np.float64(vecnorm.epsilon),
-                 clip_obs=np.float64(vecnorm.clip_obs))
-        os.replace(out / "obs_norm.tmp.npz", out / "obs_norm.npz")
-    _atomic_json(out / "card.json", card)
+        with atomic_path(out / "obs_norm.npz") as tmp:
+            np.savez(tmp, mean=rms.mean, var=rms.var, epsilon=np.float64(vecnorm.epsilon),
+                     clip_obs=np.float64(vecnorm.clip_obs))
+    _write_card(out / "card.json", card)
     return out
 
 
@@ -159,7 +147,7 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if victim_sha256 is None and getattr(victim, "path", None):
-        victim_sha256 = file_sha256(victim.path)
+        victim_sha256 = sha256_file(victim.path)
     spatial, temporal = norm_name(spatial), norm_name(temporal)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     torch.set_num_threads(1)
@@ -304,7 +292,7 @@ def add_selection(out, victim, *, episodes: int = 2, seed: int = 0, per_budget: 
         for name in ("adversary.zip", "obs_norm.npz"):
             if (out / name).is_file():
                 shutil.copyfile(out / name, out / final / name)
-        _atomic_json(out / final / "card.json", {**card, "checkpoints": []})
+        _write_card(out / final / "card.json", {**card, "checkpoints": []})
         card["checkpoints"].append({"timesteps": steps, "path": final})
     u0 = (card["training"].get("init_search") or {}).get("u")
     # the constant-δ start (output weights zero, bias u0) is step 0, or beside a cloned step 0 (init="plan")
@@ -318,7 +306,7 @@ def add_selection(out, victim, *, episodes: int = 2, seed: int = 0, per_budget: 
         zero = out / name
         zero.mkdir(parents=True, exist_ok=True)
         model.save(zero / "adversary.zip")  # obs normalisation is irrelevant: the mean is the bias
-        _atomic_json(zero / "card.json", {**card, "checkpoints": [], "curve": [],
+        _write_card(zero / "card.json", {**card, "checkpoints": [], "curve": [],
                                           "training": {**card["training"], "timesteps": 0}})
         card["checkpoints"].insert(0, {"timesteps": 0, "path": name})
     card["selection"] = select_checkpoint(victim, card["env_id"], out, card, episodes=episodes, seed=seed,
@@ -326,13 +314,13 @@ def add_selection(out, victim, *, episodes: int = 2, seed: int = 0, per_budget: 
     best = out / card["selection"]["chosen"]
     for name in ("adversary.zip", "obs_norm.npz"):
         if (best / name).is_file():
-            shutil.copyfile(best / name, out / f"{name}.tmp")
-            os.replace(out / f"{name}.tmp", out / name)
+            with atomic_path(out / name) as tmp:
+                shutil.copyfile(best / name, tmp)
         elif name == "obs_norm.npz" and (out / name).is_file():
             (out / name).unlink()
     card["selection"]["wall_s"] = round(time.perf_counter() - t_wall, 1)
     card["selection"]["cpu_s"] = round(time.process_time() - t_cpu, 1)
-    _atomic_json(out / "card.json", card)
+    _write_card(out / "card.json", card)
     return card
 
 

@@ -9,7 +9,6 @@ TensorBoard keys (documented in the README):
 
 from __future__ import annotations
 
-import os
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, ObsNormalizer, Victim
+from robust_rl.io import atomic_path
 from robust_rl.train.adversarial import build_attack, find_adversary
 
 
@@ -221,9 +221,9 @@ class RobustEvalCallback(BaseCallback):
     def _save_best(self) -> None:
         out = Path(self.save_dir)
         out.mkdir(parents=True, exist_ok=True)
-        self.model.save(out / "best_model.tmp.zip")
-        os.replace(out / "best_model.tmp.zip", out / "best_model.zip")
+        with atomic_path(out / "best_model.zip") as tmp:
+            self.model.save(tmp)
         vn = self.model.get_vec_normalize_env()
         if vn is not None:
-            vn.save(str(out / "best_vecnormalize.pkl.tmp"))
-            os.replace(out / "best_vecnormalize.pkl.tmp", out / "best_vecnormalize.pkl")
+            with atomic_path(out / "best_vecnormalize.pkl") as tmp:
+                vn.save(str(tmp))

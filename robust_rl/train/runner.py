@@ -28,13 +28,8 @@ import yaml
 
 from robust_rl._portable import portable_command
 from robust_rl.agents.registry import algo_class, canonical_algo
+from robust_rl.io import atomic_path, atomic_write
 from robust_rl.train.recipes import RecipeError, resolve_recipe, split_recipe
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def run_name(algo: str, env_id: str, seed: int) -> str:
@@ -244,8 +239,8 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     config = {"algo": algo, "env_id": env_id, "seed": seed, "n_timesteps": total,
               "recipe_file": str(recipe), "hyperparameters": hp, "init_from": str(init_from) if init_from else None}
-    _atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(config, sort_keys=False))
-    _atomic_write_text(run_dir / "command.txt", portable_command([Path(sys.argv[0]).name, *sys.argv[1:]]) + "\n")
+    atomic_write(run_dir / "config.yaml", yaml.safe_dump(config, sort_keys=False))
+    atomic_write(run_dir / "command.txt", portable_command([Path(sys.argv[0]).name, *sys.argv[1:]]) + "\n")
 
     adv_cfg = runner.get("adversary")
     venv = build_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=runner.get("env_kwargs"),
@@ -321,13 +316,13 @@ def train(
                     reset_num_timesteps=latest is None, tb_log_name=run_dir.name)
     wall = wall_offset + time.time() - t0
     cpu = cpu_offset + time.process_time() - c0  # this process only (env servers of Box2D envs not included)
-    model.save(run_dir / "model.tmp.zip")
-    os.replace(run_dir / "model.tmp.zip", run_dir / "model.zip")
+    with atomic_path(run_dir / "model.zip") as tmp:
+        model.save(tmp)
     vn = model.get_vec_normalize_env()
     if vn is not None:
-        vn.save(str(run_dir / "vecnormalize.pkl.tmp"))
-        os.replace(run_dir / "vecnormalize.pkl.tmp", run_dir / "vecnormalize.pkl")
-    _atomic_write_text(run_dir / "done.json", json.dumps(
+        with atomic_path(run_dir / "vecnormalize.pkl") as tmp:
+            vn.save(str(tmp))
+    atomic_write(run_dir / "done.json", json.dumps(
         {"num_timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
          "stopped_by_cpu_budget": bool(runner.get("max_cpu_s")) and int(model.num_timesteps) < total}, indent=1))
     venv.close()

@@ -5,9 +5,10 @@ which first checks every file against its card's sha256 (``checked_zoo_model_pat
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
+
+from robust_rl.io import sha256_file
 
 ZOO_DIR = Path(__file__).resolve().parent
 
@@ -37,14 +38,6 @@ def list_zoo() -> list[dict]:
     return [zoo_card(name) for name in zoo_names()]
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def checked_zoo_model_path(name: str) -> Path:
     """``zoo_model_path(name)`` after checking each file of the entry against its card's sha256: a file that
     changed, a file the card lists that is missing, or a file the loader would use that the card does not
@@ -65,7 +58,7 @@ def checked_zoo_model_path(name: str) -> Path:
         path = folder / fname
         if not path.is_file():
             raise ValueError(f"zoo:{name} is missing {fname}, which its card lists; restore the file")
-        got = _sha256(path)
+        got = sha256_file(path)
         if got != digest:
             raise ValueError(f"zoo:{name}/{fname} does not match its card (sha256 {got[:12]}…, card "
                              f"{str(digest)[:12]}…); restore the file or re-add the agent with robust-rl zoo add")
