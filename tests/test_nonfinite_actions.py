@@ -104,3 +104,14 @@ def test_a_sandboxed_clean_cell_reports_the_same_line(models, tmp_path):
     msg = str(info.value)
     assert "\n" not in msg and "agent 'overflow' produced a non-finite action at step 0" in msg
 
+
+
+@pytest.mark.parametrize("path_kind", ["trusted", "safe"])
+def test_the_learned_adversarys_training_env_stops_on_a_nan_policy(models, path_kind):
+    """The leaderboard trains its adversary first: its env checks the victim's actions like evaluate does."""
+    from robust_rl.train.adversary_env import AdversaryEnv
+
+    env = AdversaryEnv(ENV, _victim(models, path_kind), budgets=(1.0,))
+    with pytest.raises(UserError, match=r"non-finite action at step 0 of episode seed 7\b") as err:
+        env.reset(seed=0, options={"episode_seed": 7})
+    assert "\n" not in str(err.value)

@@ -23,7 +23,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from robust_rl.attacks.base import apply, check_budget
+from robust_rl.attacks.base import apply, check_actions, check_budget
 from robust_rl.attacks.learned import WindowedProposal
 
 TRAIN_SEED_BASE = 2**31
@@ -107,8 +107,15 @@ class AdversaryEnv(gym.Env):
         self.attack.episode_start(np.array([0]))
         obs, info = self.env.reset(seed=episode_seed)
         self._obs = np.asarray(obs)
-        self._nominal = self.victim.act(self._obs[None], deterministic=self.deterministic_victim)
+        self._episode_seed, self._t = episode_seed, 0
+        self._act()
         return self._observe(), {**info, "episode_seed": episode_seed, "budget": self.attack.budget}
+
+    def _act(self) -> None:
+        """The victim's nominal action on the current observation; a NaN or inf one stops training here."""
+        self._nominal = self.victim.act(self._obs[None], deterministic=self.deterministic_victim)
+        check_actions(self._nominal, getattr(self.victim, "name", None) or type(self.victim).__name__,
+                      lambda _i: (self._t, self._episode_seed))
 
     def step(self, action):
         self.attack.set_u(np.clip(action, -1.0, 1.0))
@@ -118,7 +125,8 @@ class AdversaryEnv(gym.Env):
         self._obs = np.asarray(obs)
         info = {**info, "victim_reward": float(reward), "budget": self.attack.budget, "delta": delta[0],
                 "executed_delta": executed[0] - self._nominal[0], "remaining": float(self.attack.remaining[0])}
-        self._nominal = self.victim.act(self._obs[None], deterministic=self.deterministic_victim)
+        self._t += 1
+        self._act()
         return self._observe(), -float(reward), bool(terminated), bool(truncated), info
 
     def close(self):
