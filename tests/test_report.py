@@ -320,3 +320,17 @@ def test_tables_with_missing_values_render():
     md = doc.markdown()
     assert "| 1.5 | x\\|y |" in md and "| — | — |" in md
     assert "<table" in doc.html("t")
+
+
+def test_cells_and_side_by_side_rows_follow_the_attack_order():
+    """Every table lists the nominal run, then random, MAS, LAS, universal, plan; an unknown attack comes last."""
+    from robust_rl.eval.compare import agents_side_by_side
+
+    attacks = ["zzz", "plan", "las", "none", "universal", "mas", "random"]
+    want = ["none", "random", "mas", "las", "universal", "plan", "zzz"]
+    cells = pd.DataFrame({"attack": attacks, "spatial": "l2", "temporal": ""})
+    assert list(figures.sort_cells(cells)["attack"]) == want
+    two = pd.DataFrame([{"agent": agent, "env_id": "E", "attack": a, "spatial": "l2", "temporal": "", "budget": 1.0,
+                         "horizon": 1, "mean": 0.0, "degradation_mean": 0.0, "spent_l2_mean": 0.0}
+                        for agent in ("a", "b") for a in attacks])
+    assert list(agents_side_by_side(two)["attack"]) == want

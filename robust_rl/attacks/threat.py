@@ -40,13 +40,14 @@ import yaml
 
 from robust_rl.attacks.base import check_budget
 from robust_rl.attacks.kinds import parse_kind_threat
+from robust_rl.attacks.order import ATTACK_ORDER
 from robust_rl.attacks.projections import norm_name, norm_order
 from robust_rl.specs import find_spec, shipped_names, spec_folder
 
 THREAT_KEYS = {"name", "description", "spatial", "temporal", "horizon", "relative", "step_budget", "budgets",
                "suite"}
 STEP_BUDGETS = ("window", "B/H")
-SUITE_ATTACKS = ("random", "mas", "las", "universal", "plan", "learned")
+SUITE_ATTACKS = ATTACK_ORDER[1:]  # every attack but the nominal run, in the order they are listed
 #: Options the suite may give each attack besides those of its constructor (fit or training settings).
 _EXTRA_OPTIONS = {
     "universal": {"period", "population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps",

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from robust_rl.attacks.order import attack_rank
 from robust_rl.cli._common import positive_int
 
 
@@ -43,8 +44,7 @@ def print_summary(out: Path) -> None:
     table = Table(title="Median return per cell", caption=caption)
     for col in (["agent"] if several else []) + ["attack", "B", "H", "median", "IQR", "Δ mean"]:
         table.add_column(col, justify="left" if col in ("agent", "attack") else "right")
-    order = {"none": 0, "random": 1, "mas": 2, "las": 3}
-    cells = cells.assign(_o=cells["attack"].map(order).fillna(9)).sort_values(
+    cells = cells.assign(_o=cells["attack"].map(attack_rank)).sort_values(
         ["agent", "env_id", "_o", "label", "budget", "horizon"], kind="stable")
     for _, c in cells.iterrows():
         nominal = c["attack"] == "none"

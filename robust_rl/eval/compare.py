@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-ATTACK_ORDER = {"none": 0, "random": 1, "mas": 2, "las": 3}
+from robust_rl.attacks.order import attack_rank
 
 
 def agents_side_by_side(cells: pd.DataFrame) -> pd.DataFrame:
@@ -34,6 +34,6 @@ def agents_side_by_side(cells: pd.DataFrame) -> pd.DataFrame:
                 # "twice the attacked return" only means something for positive returns
                 wide["return ratio (2nd / 1st)"] = ratio.where((wide[f"{a}: return"] > 0) & (wide[f"{b}: return"] > 0))
                 wide["degradation ratio (2nd / 1st)"] = wide[f"{b}: Δ vs nominal"] / wide[f"{a}: Δ vs nominal"]
-        wide["_order"] = wide["attack"].map(ATTACK_ORDER)
+        wide["_order"] = wide["attack"].map(attack_rank)
         out.append(wide.sort_values(["_order", "budget", "horizon", "spatial", "temporal"]).drop(columns="_order"))
     return pd.concat(out, ignore_index=True) if out else pd.DataFrame(columns=keys)

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from robust_rl.attacks.order import attack_rank
 from robust_rl.eval.stats import mass_shares
 
 __all__ = ["ATTACK_COLORS", "cell_label", "return_boxplots", "las_minus_mas_plot", "delta_norm_over_time",
@@ -25,7 +26,6 @@ __all__ = ["ATTACK_COLORS", "cell_label", "return_boxplots", "las_minus_mas_plot
 
 ATTACK_COLORS: dict[str, str] = {"nominal": "#9e9e9e", "random": "#4daf4a", "mas": "#377eb8",
                                  "las/l1": "#ff7f00", "las/l2": "#e41a1c"}
-_ATTACK_RANK = {"none": 0, "random": 1, "mas": 2, "las": 3}
 _NORM_RANK = {"": 0, "l1": 1, "l2": 2, "linf": 3}
 # Preference when a default cell is chosen: LAS over MAS over random, l2 over l1 over linf.
 _PREFER = {"attack": {"las": 0, "mas": 1, "random": 2}, "norm": {"l2": 0, "l1": 1, "linf": 2, "": 3}}
@@ -46,8 +46,9 @@ def _labels(df: pd.DataFrame) -> pd.Series:
 
 
 def sort_cells(df: pd.DataFrame) -> pd.DataFrame:
-    """``df`` sorted in canonical cell order (stable): nominal, random, MAS, LAS; norms l1 < l2 < linf."""
-    rank = (df["attack"].map(_ATTACK_RANK).fillna(9) * 100 + df["spatial"].map(_NORM_RANK).fillna(9) * 10
+    """``df`` sorted in canonical cell order (stable): attacks in ``ATTACK_ORDER`` (nominal, random, MAS, LAS, ...);
+    norms l1 < l2 < linf."""
+    rank = (df["attack"].map(attack_rank) * 100 + df["spatial"].map(_NORM_RANK).fillna(9) * 10
             + df["temporal"].map(_NORM_RANK).fillna(9))
     return df.iloc[np.argsort(rank.to_numpy(), kind="stable")]
 
