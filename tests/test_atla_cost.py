@@ -1,12 +1,14 @@
-"""benchmarks/atla_cost.py: the process-tree CPU count (forks that RUSAGE_CHILDREN never sees) and the ratios."""
+"""benchmarks/atla_cost.py: the process-tree CPU count (forks that RUSAGE_CHILDREN never sees) and the ratios.
+
+The tree count is checked on /proc snapshots handed to it, so no test depends on when a sampler runs."""
 
 from __future__ import annotations
 
 import importlib.util
+import os
 import resource
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -15,64 +17,71 @@ spec = importlib.util.spec_from_file_location("atla_cost", Path(__file__).parent
 atla_cost = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(atla_cost)
 
-BURN = 0.6  # CPU seconds each test process burns
+class _FakeProc:
+    """``_proc_table`` snapshots to hand out one per ``TreeCpu.sample``: pid -> (ppid, start ticks, own CPU s)."""
 
-# A process that ignores SIGCHLD (as the env servers do) forks a child that burns BURN CPU-s; the kernel reaps
-# the child, so its CPU reaches nobody's RUSAGE_CHILDREN. ORPHAN: the parent exits while the child still burns.
-_TREE = """
-import os, signal, sys, time
-signal.signal(signal.SIGCHLD, signal.SIG_IGN)
-if os.fork() == 0:
-    t = time.process_time()
-    while time.process_time() - t < {burn}:
-        pass
-    os._exit(0)
-if {orphan}:
-    time.sleep(0.3)  # the sampler sees the child under us, then we exit and it is reparented
-else:
+    def __init__(self, *tables):
+        self.tables = list(tables)
+
+    def __call__(self):
+        return self.tables.pop(0)
+
+
+def test_tree_cpu_keeps_the_last_cpu_of_every_descendant(monkeypatch):
+    """Counted from /proc snapshots, no clock: a grandchild that exits between samples keeps its last value,
+    a reused pid (another start time) is another process, and processes outside the tree are not counted."""
+    me = os.getpid()
+    fake = _FakeProc(
+        {me: (1, 1, 9.0), 100: (me, 10, 0.2), 101: (100, 20, 0.1), 7: (1, 5, 50.0)},
+        {me: (1, 1, 9.5), 100: (me, 10, 0.5), 101: (100, 20, 0.4), 7: (1, 5, 60.0)},
+        {me: (1, 1, 9.9), 100: (me, 10, 0.6), 101: (100, 30, 0.05)},  # 101 exited; its pid is reused
+    )
+    monkeypatch.setattr(atla_cost, "_proc_table", fake)
+    tree = atla_cost.TreeCpu(subreaper=False)
+    for _ in range(3):
+        tree.sample()
+    assert tree.seen == {(100, 10): 0.6, (101, 20): 0.4, (101, 30): 0.05}
+    assert tree.children() == pytest.approx(1.05)
+
+
+def test_tree_cpu_reaps_an_orphan_reparented_to_it(monkeypatch):
+    """A grandchild is watched as a possible orphan; once reparented to this process it is reaped with wait4,
+    whose final CPU replaces the last sample; one that vanishes under another parent is let go."""
+    me = os.getpid()
+    fake = _FakeProc(
+        {me: (1, 1, 1.0), 100: (me, 10, 0.1), 200: (100, 20, 0.3), 300: (100, 30, 0.2)},
+        {me: (1, 1, 1.0), 100: (me, 10, 0.1), 200: (me, 20, 0.7)},  # 100's children: 200 reparented, 300 gone
+    )
+    monkeypatch.setattr(atla_cost, "_proc_table", fake)
+    reaped = []
+
+    def wait4(pid, options):
+        reaped.append(pid)
+        return pid, 0, resource.struct_rusage((0.8, 0.1) + (0,) * 14)
+
+    monkeypatch.setattr(atla_cost.os, "wait4", wait4)
+    tree = atla_cost.TreeCpu(subreaper=False)
+    tree.sample()
+    assert set(tree.orphans) == {200, 300}
+    tree.sample()
+    assert reaped == [200] and tree.orphans == {}
+    assert tree.seen[(200, 20)] == pytest.approx(0.9)  # wait4's utime + stime, more than the 0.7 last sampled
+    assert tree.seen[(300, 30)] == 0.2
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_proc_table_reads_a_real_child():
+    """The /proc fields: a child blocked on its stdin is in the table with this process as its parent."""
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE)
     try:
-        os.wait()  # with SIGCHLD ignored: blocks until the child is gone (reaped by the kernel), then ECHILD
-    except ChildProcessError:
-        pass
-"""
-
-
-def _children_rusage() -> float:
-    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return ru.ru_utime + ru.ru_stime
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and prctl are Linux's")
-@pytest.mark.parametrize("orphan", [False, True])
-def test_tree_cpu_counts_auto_reaped_and_orphaned_forks(orphan):
-    tree = atla_cost.TreeCpu(period=0.05)
-    tree.start()
-    try:
-        r0, t0 = _children_rusage(), tree.total()
-        # descendants this process already has (under xdist: a multiprocessing forkserver, env servers of earlier
-        # tests) are not part of the experiment; only orphans that appear from here on are waited for
-        before = set(tree.orphans)
-        # Not an orphan: the parent outlives the child (auto-reaped). Orphan: the parent exits after 0.3 s,
-        # the child is reparented to us (subreaper) and reaped by the sampler.
-        proc = subprocess.Popen([sys.executable, "-c", _TREE.format(burn=BURN, orphan=orphan)])
-        proc.wait()
-        if orphan:
-            deadline = time.monotonic() + 10
-            while time.monotonic() < deadline and set(tree.orphans) - before:
-                time.sleep(0.05)
-            assert not set(tree.orphans) - before, "the orphan was neither reaped nor seen to go"
-        tree_delta, rusage_delta = tree.total() - t0, _children_rusage() - r0
+        table = atla_cost._proc_table()
+        assert table[proc.pid][0] == os.getpid() and table[proc.pid][2] >= 0.0
+        tree = atla_cost.TreeCpu(subreaper=False)
+        tree.sample()
+        assert any(pid == proc.pid for pid, _start in tree.seen)
     finally:
-        tree.stop.set()
-        tree.join()
-        atla_cost._set_subreaper(False)
-    # The fork's BURN seconds are in the tree count (minus at most one sampling period when not reaped here).
-    assert tree_delta >= BURN - 0.1
-    if orphan:  # reaped here with wait4: RUSAGE_CHILDREN has it too, and both agree
-        assert abs(rusage_delta - tree_delta) < 0.1
-    else:  # auto-reaped: missing from RUSAGE_CHILDREN, which holds only the intermediate process's start-up
-        assert rusage_delta < tree_delta - (BURN - 0.15)
-    assert len(tree.seen) >= 2  # the intermediate process and its fork
+        proc.stdin.close()
+        proc.wait()
 
 
 def _run(kind, wall, cpu, steps=4096, start=(), phases=()):

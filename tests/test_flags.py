@@ -1,6 +1,5 @@
 """Sanity flags: each check fires exactly when its condition holds (synthetic curves with known answers)."""
 
-import numpy as np
 import pytest
 
 from robust_rl.eval import EvalResult, WorstCaseResult
@@ -52,7 +51,8 @@ def test_effort_threshold_is_five_percent_of_the_worst_case():
     assert not effort_moved(1000.0, 1049.0) and effort_moved(1000.0, 949.0)
     assert not effort_moved(-200.0, -209.0) and effort_moved(-200.0, -211.0)
     assert not effort_moved(0.2, 0.24) and effort_moved(0.2, 0.26)  # near 0: 5% of max(|W|, 1)
-    assert np.isclose(0.05 * max(abs(-200.0), 1.0), 10.0)
+    assert not effort_moved(100.0, 105.0) and not effort_moved(100.0, 95.0)  # exactly 5% is not more than 5%
+    assert effort_moved(10.0, 11.5, tolerance=0.1) and not effort_moved(10.0, 10.9, tolerance=0.1)
 
 
 def test_flags_from_a_sweep_frame_group_per_curve():

@@ -80,12 +80,20 @@ def test_bootstrap_seeded_reproducible_and_covers_mean() -> None:
     assert a[1] - a[0] == pytest.approx(2 * half, rel=0.2)
 
 
-def test_bootstrap_matches_reference_percentile_bootstrap() -> None:
-    x = np.random.default_rng(8).exponential(size=25)
-    rng = np.random.default_rng(11)
-    means = x[rng.integers(0, x.size, size=(400, x.size))].mean(axis=1)
-    expected = np.percentile(means, [5.0, 95.0])  # 90% interval
-    assert stats.bootstrap_ci(x, n_boot=400, confidence=0.9, seed=11) == pytest.approx(tuple(expected))
+@pytest.mark.parametrize(("x", "confidence", "expected"), [
+    # mean of 2 draws from {0, 1}: 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4
+    ([0.0, 1.0], 0.95, (0.0, 1.0)),
+    ([0.0, 1.0], 0.40, (0.5, 0.5)),  # the 30th and 70th percentiles both fall in the 1/2 of mass at 0.5
+    # mean of 3 draws from {0, 0, 3} is k ~ Binomial(3, 1/3): P(k <= 0, 1, 2) = 8/27, 20/27, 26/27 (0.963)
+    ([0.0, 0.0, 3.0], 0.95, (0.0, 3.0)),  # the 97.5th percentile is above 26/27: k = 3
+    ([0.0, 0.0, 3.0], 0.90, (0.0, 2.0)),  # the 95th is below it: k = 2
+])
+def test_bootstrap_percentiles_of_a_known_bootstrap_distribution(x, confidence, expected) -> None:
+    """Resampling with replacement and the percentile levels, on samples whose bootstrap distribution of the mean
+    is known exactly; each interval end lies at least 1.2% of the mass (9 standard errors at 20000 resamples)
+    away from a step of that distribution, so any seed lands on the same value."""
+    for seed in (0, 1):
+        assert stats.bootstrap_ci(x, n_boot=20000, confidence=confidence, seed=seed) == expected
 
 
 def test_bootstrap_ci_narrows_with_n() -> None:

@@ -74,20 +74,37 @@ def _shipped_recipes():
 @pytest.mark.parametrize("path,env_id", _shipped_recipes(), ids=lambda x: getattr(x, "name", x))
 def test_every_shipped_recipe_entry_resolves_and_validates(path, env_id):
     """Each env entry of every recipe in train/ (and the recipes kept beside results) resolves, splits into
-    runner options and algorithm arguments without an unknown key, and its adversary block builds (ATLA
-    options validated; other attacks constructed), so a recipe the docs point to cannot rot unnoticed."""
+    runner options and algorithm arguments with every key in exactly one of them, and its adversary block
+    builds the attack it names with the budget it gives (ATLA blocks: their options, defaults filled in), so a
+    recipe the docs point to cannot rot unnoticed."""
+    import inspect
+
     from robust_rl.agents.registry import algo_class
+    from robust_rl.attacks.base import Attack
     from robust_rl.train.adversarial import build_attack
-    from robust_rl.train.alternating import atla_options, is_alternating
-    from robust_rl.train.recipes import resolve_recipe, split_recipe
+    from robust_rl.train.alternating import ATLA_DEFAULTS, atla_options, is_alternating
+    from robust_rl.train.recipes import RUNNER_KEYS, resolve_recipe, split_recipe
 
     recipe = resolve_recipe(path, env_id)
-    runner, _kwargs = split_recipe(recipe, algo_class(recipe["algo"]))
+    cls = algo_class(recipe["algo"])
+    runner, kwargs = split_recipe(recipe, cls)
+    assert set(runner) | set(kwargs) == set(recipe) and not set(runner) & set(kwargs)
+    assert set(runner) <= set(RUNNER_KEYS)
+    assert set(kwargs) <= set(inspect.signature(cls.__init__).parameters)
     adv = runner.get("adversary")
-    if adv:
-        if is_alternating(adv):
-            atla_options(adv)
-        elif str(adv.get("attack", "las")).lower() != "learned":
-            build_attack({k: v for k, v in adv.items() if k not in (
-                "prob", "warmup_steps", "curriculum_steps", "curriculum_start", "eval_attacks", "eval_freq",
-                "eval_episodes", "best_metric")})
+    if not adv:
+        return
+    if is_alternating(adv):
+        opts = atla_options(adv)
+        assert set(opts) == set(ATLA_DEFAULTS)
+        assert all(opts[k] == v for k, v in (adv.get("atla") or {}).items() if not isinstance(v, dict))
+        return
+    name = str(adv.get("attack", "las")).lower()
+    if name == "learned":  # needs a trained adversary on disk; its block is checked when training starts
+        return
+    attack = build_attack({k: v for k, v in adv.items() if k not in (
+        "prob", "warmup_steps", "curriculum_steps", "curriculum_start", "eval_attacks", "eval_freq",
+        "eval_episodes", "best_metric")})
+    assert isinstance(attack, Attack) and attack.config()["attack"] == name
+    if name == "las":  # the window budget B as given (random/MAS may take the per-step b = B / H)
+        assert attack.budget == pytest.approx(float(adv["budget"]))
