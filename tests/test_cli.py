@@ -32,13 +32,15 @@ def test_attack_writes_json_and_prints_a_table(tiny_models, tmp_path, capsys):
     assert "las" in printed and "mean" in printed
 
 
-def test_mas_with_horizon_uses_b_equals_B_over_H(tiny_models, tmp_path):
+def test_mas_with_horizon_uses_b_equals_B_over_sqrt_H(tiny_models, tmp_path):
+    """--budget is the window budget B; MAS's per-step cap is the threat models' b = B / H^(1/p_t) (l2: B/√H)."""
     out = tmp_path / "m.json"
     assert main(_attack(tiny_models("ppo", "Pendulum-v1"), "--attack", "mas", "--budget", "3", "--horizon", "5",
                         "--steps", "2", "--json", str(out))) == 0
     data = json.loads(out.read_text())
-    assert data["config"]["attack"]["budget"] == pytest.approx(0.6)
-    assert all(ep["max_window_norm"] <= 0.6 + 1e-9 for ep in data["episodes"])
+    b = 3 / 5 ** 0.5
+    assert data["config"]["attack"]["budget"] == pytest.approx(b)
+    assert all(ep["max_window_norm"] <= b + 1e-9 for ep in data["episodes"])
 
 
 @pytest.mark.parametrize("extra,match", [

@@ -153,7 +153,12 @@ def test_zoo_folder_applies_its_normalisation(zoo_run, tmp_path):
     assert with_stats == pytest.approx(_manual(zoo_run, zoo_run / f"{ENV}.zip"), rel=1e-6, abs=1e-6)
     lone = tmp_path / "lone.zip"  # the same model outside its folder: no statistics
     shutil.copy(zoo_run / f"{ENV}.zip", lone)
-    without = _returns(load_agent(lone))
+    from robust_rl.agents.norm_check import NormalisationWarning
+
+    with pytest.warns(NormalisationWarning, match="looks trained on normalised observations"):
+        alone = load_agent(lone)  # never silently: the warning names the fix
+    assert "vec_normalize.pkl" in alone.stats_warning
+    without = _returns(alone)
     assert abs(np.mean(with_stats) - np.mean(without)) > 1.0
     assert load_agent(zoo_run / f"{ENV}.zip").vecnormalize_path == victim.vecnormalize_path  # plain zip inside
     assert load_agent(zoo_run / ENV).path == victim.path  # its <EnvId>/ folder names the same run

@@ -17,17 +17,20 @@ from pathlib import Path
 import numpy as np
 
 from robust_rl.agents.folders import AgentFolder
-from robust_rl.agents.registry import ALGO_NAMES, algo_class, canonical_algo
+from robust_rl.agents.registry import ALGO_NAMES, CONTRIB_NAMES, algo_class, canonical_algo
 from robust_rl.agents.victims import (
     CriticVictim,
     GaussianPolicyVictim,
     NAFVictim,
     ObsNormalizer,
+    QuantileCriticVictim,
     Victim,
 )
 from robust_rl.errors import UserError, short
 
-VECNORM_NAMES = ("vecnormalize.pkl", "{stem}_vecnormalize.pkl", "{stem}.vecnormalize.pkl", "{stem}.pkl")
+#: Statistics files looked for beside a plain model zip, in order (``vec_normalize.pkl``: the Hub's spelling).
+VECNORM_NAMES = ("vecnormalize.pkl", "vec_normalize.pkl", "{stem}_vecnormalize.pkl", "{stem}_vec_normalize.pkl",
+                 "{stem}.vecnormalize.pkl", "{stem}.pkl")
 
 
 def _read_data(path: Path) -> dict:
@@ -54,6 +57,11 @@ def _read_data(path: Path) -> dict:
     return data
 
 
+def _contrib_algo(name: str) -> str:
+    """--algo / algo= of ``load_agent``: the six, plus sb3-contrib's TQC, TRPO and CrossQ."""
+    return canonical_algo(name, contrib=True)
+
+
 def guess_algo(path: str | Path) -> str:
     """Guess the algorithm of an SB3 ``.zip`` from its stored policy class."""
     data = _read_data(Path(path))
@@ -61,21 +69,30 @@ def guess_algo(path: str | Path) -> str:
     module = policy.get("__module__", "") if isinstance(policy, dict) else ""
     if module.startswith("robust_rl.agents.naf"):
         return "ddqn"
+    if module.startswith("sb3_contrib."):  # sb3_contrib.<algo>.policies, or .common.recurrent for RecurrentPPO
+        part = module.split(".")[1]
+        key = "recurrentppo" if part == "common" and "recurrent" in module else part
+        return canonical_algo(key, contrib=True)  # a one-line refusal for those that cannot be attacked
     for algo in ("sac", "td3", "ppo", "a2c", "ddpg"):
         if f"stable_baselines3.{algo}." in module:
             return algo
-    if module == "stable_baselines3.common.policies":  # ActorCriticPolicy: PPO or A2C
-        return "ppo" if "clip_range" in data else "a2c"
+    if module == "stable_baselines3.common.policies":  # ActorCriticPolicy: PPO, A2C or sb3-contrib's TRPO
+        return "trpo" if "cg_max_steps" in data else "ppo" if "clip_range" in data else "a2c"
     raise ValueError(f"cannot tell which algorithm saved {str(path)!r} (policy module {module!r}); pass "
-                     f"--algo / algo= (one of {', '.join(ALGO_NAMES)})")
+                     f"--algo / algo= (one of {', '.join([*ALGO_NAMES, *CONTRIB_NAMES])})")
 
 
 def find_vecnormalize(path: Path) -> Path | None:
-    for pattern in VECNORM_NAMES:
-        candidate = path.parent / pattern.format(stem=path.stem)
-        if candidate.is_file() and candidate != path:
-            return candidate
-    return None
+    """The statistics beside the model ``path`` (``VECNORM_NAMES``, first found), or None. Two different files
+    under the two spellings (``vecnormalize.pkl``, ``vec_normalize.pkl``) are an error: which is right is not ours
+    to guess."""
+    found = [c for c in (path.parent / pattern.format(stem=path.stem) for pattern in VECNORM_NAMES)
+             if c.is_file() and c != path]
+    spellings = [c for c in found if c.name in VECNORM_NAMES[:2]]
+    if len(spellings) == 2 and spellings[0].read_bytes() != spellings[1].read_bytes():
+        raise UserError(f"{short(str(spellings[0]))} and {short(spellings[1].name)} beside the model differ; keep the "
+                        "one saved with this model (or pass --vecnormalize FILE)")
+    return found[0] if found else None
 
 
 def _load_normalizer(path: Path, obs_shape: tuple, frame_stack: int = 0) -> ObsNormalizer | None:
@@ -160,6 +177,30 @@ def _load_model(cls, path: Path, algo: str, device: str):
             from None
 
 
+def _stats_warning(model, path: Path, env_id: str | None, folder: AgentFolder | None) -> str | None:
+    """The loud warning for a model that looks trained on normalised observations and has no statistics (None
+    when it does not, or when that cannot be told); also raised as a ``NormalisationWarning``."""
+    import warnings
+
+    from robust_rl.agents.norm_check import RATIO_THRESHOLD, NormalisationWarning, normalisation_evidence
+
+    env_kwargs = dict(folder.env_kwargs) if folder is not None else None
+    evidence = normalisation_evidence(model, env_id, env_kwargs)
+    if not evidence["normalised"]:
+        return None
+    if evidence["signal"] == "training state":
+        why = "its saved training state was recorded under VecNormalize"
+    else:
+        why = (f"its first layer responds {evidence['ratio']:.2f}x as strongly to raw observations as to normalised "
+               f"ones, above {RATIO_THRESHOLD:g}")
+    message = (f"{short(str(path))} looks trained on normalised observations ({why}), but no VecNormalize statistics "
+               "were found, so it sees raw observations and its returns will be wrong. Fix: put the statistics saved "
+               "with it beside it as vecnormalize.pkl (or vec_normalize.pkl), or pass --vecnormalize FILE "
+               "(load_agent(..., vecnormalize=FILE))")
+    warnings.warn(message, NormalisationWarning, stacklevel=3)
+    return message
+
+
 def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None = None, best: bool = False,
                surrogate: str | None = None, vecnormalize: str | Path | None = None, device: str = "cpu") -> Victim:
     """Load an SB3 model as a Victim. Loading unpickles (as SB3's ``load`` does): only load files you trust;
@@ -168,13 +209,18 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
     agent: a ``.zip`` saved by ``model.save`` (or robust_rl's run folder), an rl-zoo run folder
       (``logs/<algo>/<EnvId>_<N>/``), a Hub download folder (``<algo>-<EnvId>.zip`` with config.yml,
       env_kwargs.yml, vec_normalize.pkl beside it), a zip inside either, or ``"zoo:<name>"``.
-    algo: ppo, a2c, sac, td3, ddpg or ddqn (alias naf); read from the folder or guessed from the file when
-      omitted; ValueError if it disagrees with the folder. env_id: likewise (``victim.env_id`` holds the
-      folder's). best: an rl-zoo run folder's ``best_model.zip`` instead of ``<EnvId>.zip``.
+    algo: ppo, a2c, sac, td3, ddpg or ddqn (alias naf), or sb3-contrib's tqc, trpo, crossq (RecurrentPPO and
+      other policies this interface cannot attack are refused, one line saying why); read from the folder or
+      guessed from the file when omitted; ValueError if it disagrees with the folder. env_id: likewise
+      (``victim.env_id`` holds the folder's). best: an rl-zoo run folder's ``best_model.zip`` instead of
+      ``<EnvId>.zip``.
     surrogate: the attack objective ("density"/"log_density" for PPO/A2C, "q" for Q-based agents).
     vecnormalize: VecNormalize statistics; by default the folder's (rl-zoo ``<EnvId>/vecnormalize.pkl``, Hub
       ``vec_normalize.pkl``; ValueError naming the file when the folder says it normalised and the file is
-      missing) or ``vecnormalize.pkl`` beside a plain model.
+      missing) or ``vecnormalize.pkl`` / ``vec_normalize.pkl`` beside a plain model (``VECNORM_NAMES``).
+      ``victim.vecnormalize_path`` is the file applied (None: none); a plain model that looks trained on
+      normalised observations and has none gets ``victim.stats_warning`` (also a ``NormalisationWarning``;
+      ``robust_rl.agents.norm_check``).
     """
     from robust_rl.agents.folders import inspect_agent
     from robust_rl.agents.obs_pipeline import ObsPipeline
@@ -187,9 +233,9 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
         raise ValueError(f"best=True / --best needs an rl-zoo run folder; {text!r} is not one")
     path = folder.model if folder is not None else resolve_agent_path(agent)
     if folder is not None:
-        algo = _check_named("--algo", algo, folder.algo, folder, canonical_algo)
+        algo = _check_named("--algo", algo, folder.algo, folder, _contrib_algo)
         env_id = _check_named("--env", env_id, folder.env_id, folder)
-    algo = canonical_algo(algo) if algo else guess_algo(path)
+    algo = _contrib_algo(algo) if algo else guess_algo(path)
     model = _load_model(algo_class(algo), path, algo, device)
     time_feature, frame_stack = (folder.time_feature(), folder.frame_stack) if folder is not None else (None, 0)
     if vecnormalize:
@@ -205,10 +251,12 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
     normalizer = _load_normalizer(stats, obs_shape, frame_stack) if stats else None
     name = text[4:] if text.startswith("zoo:") else path.stem if path.stem not in ("model", "best_model") \
         else path.parent.name
-    if algo in ("ppo", "a2c"):
+    if algo in ("ppo", "a2c", "trpo"):
         victim_cls = GaussianPolicyVictim
     elif algo == "ddqn":
         victim_cls = NAFVictim
+    elif algo == "tqc":
+        victim_cls = QuantileCriticVictim
     else:
         victim_cls = CriticVictim
     try:
@@ -218,6 +266,9 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
                          "check --algo") from None
     victim.path = path
     victim.vecnormalize_path = stats
+    said = folder is not None and folder.config is not None and folder.config.is_file()  # its config.yml said
+    victim.stats_warning = None if normalizer is not None or stats is not None or text.startswith("zoo:") or said \
+        else _stats_warning(model, path, env_id, folder)
     if folder is not None:
         victim.env_id = env_id
         victim.env_kwargs = dict(folder.env_kwargs)

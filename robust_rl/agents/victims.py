@@ -359,3 +359,18 @@ class CriticVictim(Victim):
             return qs.min(dim=1).values.to(torch.float64)
 
         return f
+
+
+class QuantileCriticVictim(CriticVictim):
+    """sb3-contrib's TQC: its critics give quantiles (n, n_critics, n_quantiles) of the return of (s, a); the
+    surrogate is their mean over quantiles and critics, the Q that TQC's own actor maximises."""
+
+    def _surrogate_fn(self, obs, params) -> SurrogateFn:
+        critic = self.policy.critic
+        obs = self.obs_tensor(obs)
+
+        def f(actions: torch.Tensor) -> torch.Tensor:
+            a = self.scale(actions.to(torch.float64)).to(torch.float32)
+            return critic(obs, a).mean(dim=(1, 2)).to(torch.float64)
+
+        return f

@@ -60,3 +60,35 @@ def console():
     from rich.console import Console
 
     return Console(stderr=False)
+
+
+def progress_bar(enabled: bool, total: int | None, desc: str, unit: str = "it"):
+    """A progress bar on stderr (tqdm, like the evaluation's per-episode bar), or None when ``enabled`` is false
+    (``--no-progress``)."""
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, leave=False, mininterval=0.5)
+
+
+def env_kwargs_arg(items) -> dict:
+    """``--env-kwargs KEY=VALUE ...`` (rl-zoo's ``KEY:VALUE`` too) -> dict; values are Python literals
+    (``True``, ``0.5``, ``[1, 2]``) or else strings."""
+    import ast
+
+    from robust_rl.errors import UserError
+
+    out: dict = {}
+    for item in items or ():
+        sep = "=" if "=" in item else ":"
+        key, found, text = item.partition(sep)
+        key = key.strip()
+        if not found or not key.isidentifier():
+            raise UserError(f"--env-kwargs {short(item)}: write KEY=VALUE, e.g. --env-kwargs continuous=True "
+                            "gravity=-9.8")
+        try:
+            out[key] = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+            out[key] = text.strip()
+    return out

@@ -17,6 +17,8 @@ from __future__ import annotations
 import dataclasses
 
 from robust_rl.attacks.threat import ThreatModel, load_threat
+from robust_rl.cli._common import progress_bar
+from robust_rl.cli._measured import announce, remind, with_nominal, write_json
 from robust_rl.cli._tables import print_result, print_worst
 
 MAIN_TRACK = "action-l2l2-h5"
@@ -55,6 +57,38 @@ def threat_from_args(args) -> ThreatModel:
     return dataclasses.replace(threat, suite=suite)
 
 
+def per_step_cap(threat: ThreatModel, budget: float) -> dict:
+    """The per-step cap b of random/MAS for window budget B: ``ThreatModel.step_cap`` (the threat models' one rule,
+    ``step_budget``), with the rule's name for the output: {"B", "H", "rule", "b"}."""
+    from robust_rl.attacks.base import check_budget
+
+    B = check_budget(budget, "--budget")
+    rule = "B/H" if threat.step_budget == "B/H" or threat.temporal == "l1" else "B/√H"
+    return {"B": B, "H": threat.horizon, "rule": rule, "b": threat.step_cap(B)}
+
+
+def fit_universal_with_progress(args, victim, threat: ThreatModel, B: float):
+    """The suite's universal attack (as ``build_suite`` fits it: the threat's options, fit seeds disjoint from the
+    evaluation's), fitted here so that its CEM iterations show a progress bar."""
+    from robust_rl.eval.universal_fit import fit_universal
+
+    opts = threat.options("universal")
+    bar = progress_bar(not args.no_progress, int(opts.get("iterations", 4)), "fitting universal", "iter")
+
+    def step(iteration, best):
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"best fit return {best:.1f}")
+
+    try:
+        return fit_universal(victim, args.env, budget=B, horizon=threat.horizon, spatial=threat.spatial,
+                             temporal=threat.temporal, relative=threat.relative, eval_seed=int(args.seed),
+                             seed=int(args.seed), progress=step, **opts)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
 def run_suite(args, victim) -> int:
     from robust_rl.attacks.base import check_budget
     from robust_rl.eval import evaluate, evaluate_worst_case
@@ -67,11 +101,13 @@ def run_suite(args, victim) -> int:
                          f"{', '.join(ORDER)}")
     common = dict(episodes=args.episodes, seed=args.seed, deterministic=not args.stochastic)
     if name == "none":
+        announce(victim, args)
         result = evaluate(victim, args.env, None, progress=not args.no_progress, agent_name=str(args.agent),
                           **common)
         if args.json:
-            result.to_json(args.json)
+            write_json(args.json, with_nominal(result.to_dict(), None, victim))
         print_result(result)
+        remind(victim)
         return 0
     if args.budget is None:
         grid = threat.budgets.get(args.env)
@@ -86,25 +122,64 @@ def run_suite(args, victim) -> int:
             names = (*names, "learned")
     else:
         names = (name,)
-    attacks = build_suite(threat, args.env, B, victim=victim, adversary=args.adversary, seed=args.seed,
-                          attacks=names)
+    announce(victim, args)
+    universal = fit_universal_with_progress(args, victim, threat, B) if "universal" in names else None
+    building = progress_bar(not args.no_progress and len(names) > 1, len(names), "building attacks", "attack")
+
+    started = []
+
+    def built(attack_name):  # called as each attack's build starts
+        if building is not None:
+            building.update(1 if started else 0)
+            building.set_postfix_str(attack_name)
+        started.append(attack_name)
+
+    try:
+        attacks = build_suite(threat, args.env, B, victim=victim, adversary=args.adversary, seed=args.seed,
+                              attacks=names, universal=universal, progress=built)
+    finally:
+        if building is not None:
+            building.close()
+    nominal = evaluate(victim, args.env, None, progress=not args.no_progress, agent_name=str(args.agent), **common)
+    per_step = per_step_cap(threat, B)
     if name != "worst":
         result = evaluate(victim, args.env, attacks[name], progress=not args.no_progress,
                           agent_name=str(args.agent), **common)
         if args.json:
-            result.to_json(args.json)
-        print_result(result)
+            write_json(args.json, with_nominal(result.to_dict(), nominal, victim,
+                                               per_step if name in ("random", "mas") else None))
+        print_result(result, nominal=nominal, per_step=per_step if name in ("random", "mas") else None)
+        remind(victim)
         return 0
     from robust_rl.eval.flags import format_flags, weak_optimizer_flags
 
-    wc = evaluate_worst_case(victim, args.env, attacks, agent_name=str(args.agent), **common)
+    bar = progress_bar(not args.no_progress, len(attacks), "worst case", "attack")
+    order = list(attacks)
+    if bar is not None:
+        bar.set_postfix_str(order[0])
+
+    def done(attack_name, k, n):
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(order[k] if k < n else "")
+
+    try:
+        wc = evaluate_worst_case(victim, args.env, attacks, agent_name=str(args.agent), progress=done, **common)
+    finally:
+        if bar is not None:
+            bar.close()
     flags = weak_optimizer_flags(B, wc)
     wc.config.update(threat=threat.name, budget=B, horizon=threat.horizon, spatial=threat.spatial,
-                     temporal=threat.temporal, relative=threat.relative, flags=flags)
+                     temporal=threat.temporal, relative=threat.relative, flags=flags,
+                     per_step_budget=per_step["b"], step_rule=per_step["rule"])
     if args.json:
-        wc.to_json(args.json)
-    print_worst(wc, title=f"{args.agent} on {args.env} — worst case over {', '.join(wc.names)} "
-                f"(B={B:g}, H={threat.horizon}, {threat.spatial}/{threat.temporal}, {threat.name})")
+        data = wc.to_dict()
+        data["episodes"] = [dict(e) for e in data["episodes"]]
+        write_json(args.json, with_nominal(data, nominal, victim))
+    print_worst(wc, nominal=nominal, title=f"{args.agent} on {args.env} — worst case over {', '.join(wc.names)} "
+                f"(B={B:g}, H={threat.horizon}, {threat.spatial}/{threat.temporal}, random/MAS b={per_step['b']:.4g}"
+                f" = {per_step['rule']}, {threat.name})")
     for line in format_flags(flags):
         print(f"flag: {line}")
+    remind(victim)
     return 0

@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 
 from robust_rl.attacks.projections import norm_order
-from robust_rl.cli._common import console, episodes_int, horizon_int, number, positive_int
-from robust_rl.cli._suite import run_suite
+from robust_rl.cli._common import console, env_kwargs_arg, episodes_int, horizon_int, number, positive_int
+from robust_rl.cli._measured import announce, load_victim, remind, with_nominal, write_json
+from robust_rl.cli._suite import per_step_cap, run_suite, threat_from_args
 from robust_rl.cli._tables import print_result
 
 
@@ -14,19 +15,30 @@ def add_parser(sub) -> None:
     a = sub.add_parser("attack", help="evaluate one agent under one attack")
     a.add_argument("--agent", required=True, help="an SB3 .zip, an rl-zoo run folder (logs/ALGO/ENV_N/), a Hub "
                    "folder (ALGO-ENV.zip with config.yml, vec_normalize.pkl), or zoo:NAME (see `robust-rl zoo list`)")
-    a.add_argument("--algo", default=None, help="algorithm of the .zip (ppo, a2c, sac, td3, ddpg, ddqn); "
-                   "read from the agent's folder or guessed from the file when omitted")
+    a.add_argument("--algo", default=None, help="algorithm of the .zip (ppo, a2c, sac, td3, ddpg, ddqn; sb3-contrib's "
+                   "tqc, trpo, crossq); read from the agent's folder or guessed from the file when omitted")
+    a.add_argument("--vecnormalize", default=None, metavar="FILE",
+                   help="VecNormalize statistics saved with the model (default: the agent folder's, or "
+                   "vecnormalize.pkl / vec_normalize.pkl beside the .zip); the output names the file applied")
+    a.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY=VALUE",
+                   help="keyword arguments of the env (gymnasium.make), values as Python literals, e.g. "
+                   "--env-kwargs continuous=True gravity=-9.8; they win over the agent folder's env_kwargs")
+    a.add_argument("--gym-packages", nargs="+", default=None, metavar="MODULE",
+                   help="modules to import before the env is made, so that the custom envs they register exist")
     a.add_argument("--env", default=None, help="gymnasium env id, e.g. LunarLanderContinuous-v3 (required unless "
                    "the agent's folder names it)")
     a.add_argument("--best", action="store_true", help="rl-zoo run folder: attack best_model.zip instead of ENV.zip")
     a.add_argument("--attack", default="las", help="none | random | mas | las | universal | plan | learned | worst "
                    "(worst: every attack of the threat's suite on the same seeds, the per-seed minimum)")
     a.add_argument("--threat", default=None, metavar="FILE",
-                   help="threat model (attacks/<name>.yaml or a path): its norms, H and suite options; --budget "
-                   "is then the window budget B of every attack (random/MAS: the threat's per-step cap)")
-    a.add_argument("--budget", type=number, default=None,
-                   help="LAS: window budget B; random/MAS: per-step budget b (default B/H when --horizon is set)")
-    a.add_argument("--horizon", type=horizon_int, default=None, help="LAS look-ahead window H (default 5)")
+                   help="threat model (attacks/<name>.yaml or a path): its norms, H, per-step rule and suite options")
+    a.add_argument("--budget", type=number, default=None, metavar="B",
+                   help="the window budget B, whatever the attack and flags: per window of H steps (--horizon, or "
+                   "the threat's) the temporal norm of the per-step norms of δ is at most B. Random and MAS, which "
+                   "cap each step, get b = B / H^(1/p_t): B/√H for the l2 temporal norm (B/√5 by default), B/H for "
+                   "l1 (or the threat file's step_budget rule); the derived b is printed")
+    a.add_argument("--horizon", type=horizon_int, default=None,
+                   help="window H of --budget, and LAS's look-ahead (default 5)")
     a.add_argument("--spatial", default=None, help="norm across action dimensions: l1 | l2 | linf (default l2)")
     a.add_argument("--temporal", default=None, help="LAS norm across steps: l1 | l2 (default l2)")
     a.add_argument("--relative", action="store_true",
@@ -85,13 +97,15 @@ def attack_from_args(args):
         if not getattr(args, "adversary", None):
             raise ValueError("--attack learned needs --adversary PATH (folder or zip from `robust-rl adversary train`)")
         kwargs = {"seed": args.seed, "relative": args.relative, "adversary": args.adversary, "env_id": args.env}
-    return make_attack(name, budget=args.budget, horizon=args.horizon, spatial=args.spatial, temporal=args.temporal,
-                       **kwargs)
+    budget, horizon = args.budget, args.horizon
+    if name in ("random", "mas"):  # a per-step cap: b from B by the threat models' rule
+        budget, horizon = per_step_cap(threat_from_args(args), args.budget)["b"], None
+    return make_attack(name, budget=budget, horizon=horizon, spatial=args.spatial, temporal=args.temporal, **kwargs)
 
 
 def run(args) -> int:
-    from robust_rl.agents import load_agent
     from robust_rl.envs import check_env_id
+    from robust_rl.envs.registry import import_gym_packages
     from robust_rl.eval import evaluate
 
     if getattr(args, "video", None) and (getattr(args, "threat", None) or args.attack.lower() in (
@@ -99,21 +113,31 @@ def run(args) -> int:
         raise ValueError(f"--video films one attack beside the nominal run: use --attack random, mas, las, plan or "
                          f"learned without --threat (got --attack {args.attack})")
     _check_json_path(getattr(args, "json", None))
-    victim = load_agent(args.agent, args.algo, env_id=args.env, best=args.best)
+    import_gym_packages(getattr(args, "gym_packages", None))  # before any env id is looked up
+    env_kwargs = env_kwargs_arg(getattr(args, "env_kwargs", None))
+    victim = load_victim(args)
     args.env = args.env or victim.env_id
     if args.env is None:
         raise ValueError(f"--env is required: {args.agent!r} does not name its env (e.g. --env Hopper-v5)")
     check_env_id(args.env)
+    if env_kwargs:
+        from robust_rl.agents.folders import check_env_kwargs
+
+        victim.env_kwargs = {**victim.env_kwargs, **check_env_kwargs(args.env, env_kwargs, "--env-kwargs")}
     if getattr(args, "threat", None) or args.attack.lower() in ("universal", "worst"):
         return run_suite(args, victim)
     args.spatial, args.temporal = args.spatial or "l2", args.temporal or "l2"
     attack = attack_from_args(args)
-    result = evaluate(victim, args.env, attack, episodes=args.episodes, seed=args.seed,
-                      deterministic=not args.stochastic, progress=not args.no_progress,
-                      agent_name=str(args.agent))
+    per_step = per_step_cap(threat_from_args(args), args.budget) if args.attack.lower() in ("random", "mas") else None
+    announce(victim, args)
+    common = dict(episodes=args.episodes, seed=args.seed, deterministic=not args.stochastic,
+                  progress=not args.no_progress, agent_name=str(args.agent))
+    nominal = None if attack is None else evaluate(victim, args.env, None, **common)
+    result = evaluate(victim, args.env, attack, **common)
     if args.json:
-        result.to_json(args.json)
-    print_result(result)
+        write_json(args.json, with_nominal(result.to_dict(), nominal, victim, per_step))
+    print_result(result, nominal=nominal, per_step=per_step)
+    remind(victim)
     if getattr(args, "video", None):
         film_from_args(args, victim, result)
     return 0

@@ -154,6 +154,15 @@ def _zygote(sock: socket.socket) -> None:
             msg = recv_msg(sock)
         except (EOFError, ConnectionError, OSError):
             return
+        if msg[0] == "import":  # --gym-packages: modules whose import registers custom envs
+            try:
+                sys.path.extend(p for p in msg[2] if p not in sys.path)  # found where the main process finds them
+                for name in msg[1]:
+                    __import__(name)
+                send_msg(sock, ("ok",))
+            except Exception as exc:
+                send_msg(sock, ("err", f"zygote: cannot import a --gym-packages module: {type(exc).__name__}: {exc}"))
+            continue
         if msg[0] != "make":
             send_msg(sock, ("err", f"zygote: unknown command {msg[0]!r}"))
             continue

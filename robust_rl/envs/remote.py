@@ -43,6 +43,7 @@ class _Zygote:
         theirs.close()
         self.sock = ours
         self.pid = os.getpid()
+        self.imported: list[str] = []  # --gym-packages this zygote has imported (robust_rl.envs.registry)
 
     @classmethod
     def get(cls) -> _Zygote:
@@ -53,7 +54,16 @@ class _Zygote:
             return inst
 
     def make(self, env_id: str, kwargs: dict[str, Any]) -> socket.socket:
+        from robust_rl.envs.registry import GYM_PACKAGES
+
         with self._lock:
+            wanted = [name for name in GYM_PACKAGES if name not in self.imported]
+            if wanted:  # custom envs register on import: the zygote imports what this process did
+                send_msg(self.sock, ("import", wanted, [p for p in sys.path if isinstance(p, str)]))
+                reply = recv_msg(self.sock)
+                if reply[0] != "ok":
+                    raise EnvServerError(reply[1])
+                self.imported.extend(wanted)
             send_msg(self.sock, ("make", env_id, kwargs))
             fd = _recv_fd_or_error(self.sock)
             reply = recv_msg(self.sock)
