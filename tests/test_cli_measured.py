@@ -84,7 +84,7 @@ def test_unnormalised_lunarlander_ppo_does_not_warn(tmp_path, capsys):
 def test_the_normalisation_signal_is_right_on_every_zoo_agent():
     """The decision ``load_agent`` warns on, for each zoo agent loaded without its statistics: normalised iff its
     zoo folder has a vecnormalize.pkl (benchmarks/obs_norm_signal.py measures both signals and their margin)."""
-    from robust_rl.agents.norm_check import RATIO_THRESHOLD, normalisation_evidence, training_state_says
+    from robust_rl.agents.norm_check import JUMP_THRESHOLD, normalisation_evidence, training_state_says
     from robust_rl.agents.registry import algo_class
     from robust_rl.agents.zoo import zoo_names
 
@@ -98,9 +98,29 @@ def test_the_normalisation_signal_is_right_on_every_zoo_agent():
         assert evidence["normalised"] is has_stats, (name, evidence)
         if card["algo"] == "ppo":  # on-policy: SB3's training state alone decides, exactly
             assert training_state_says(model) is has_stats and evidence["signal"] == "training state"
-        else:  # off-policy (NAF): the first layer's ratio, with margin on both sides of the threshold
-            assert evidence["signal"] == "first layer"
-            assert evidence["ratio"] < RATIO_THRESHOLD / 1.15, (name, evidence)
+        else:  # off-policy (NAF): the one-step jump between its saved observations, well under the threshold
+            assert evidence["signal"] == "one-step jump"
+            assert evidence["jump"] < JUMP_THRESHOLD / 1.5, (name, evidence)
+
+
+@pytest.mark.parametrize("normalised", [True, False])
+def test_off_policy_zip_trained_under_vecnormalize_warns(tmp_path, capsys, normalised):
+    """SAC's training state: under VecNormalize its last observation is normalised, beside its raw twin; without,
+    the two are one env step apart. Only the first warns."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    env = DummyVecEnv([lambda: gym.make("LunarLanderContinuous-v3")])
+    if normalised:
+        env = VecNormalize(env, norm_reward=False)
+    model = SAC("MlpPolicy", env, seed=0, device="cpu", learning_starts=10**6, buffer_size=500,
+                policy_kwargs={"net_arch": [8]})
+    model.learn(300)
+    model.save(tmp_path / "sac.zip")
+    assert main(_attack(tmp_path / "sac.zip", "LunarLanderContinuous-v3", "--attack", "none")) == 0
+    err = capsys.readouterr().err
+    assert ("looks trained on normalised observations" in err) is normalised
 
 
 # -- item 3: attack shows the baseline ---------------------------------------------------------------------------
@@ -260,3 +280,62 @@ def test_recurrent_ppo_is_refused_in_one_line_saying_why(tmp_path, capsys):
         assert main(_attack(path, "Pendulum-v1", *extra, "--attack", "none")) == 2
         err = capsys.readouterr().err.strip()
         assert "RecurrentPPO" in err and "LSTM" in err and "\n" not in err
+
+
+# -- item 6: tables fit the terminal ------------------------------------------------------------------------------
+
+
+def _fits_80(text: str) -> None:
+    lines = text.splitlines()
+    assert lines and max(len(line) for line in lines) <= 80, max(lines, key=len)
+    assert "…" not in text  # nothing cut with an ellipsis
+
+
+def test_zoo_and_leaderboard_lists_fit_80_columns_without_cutting_names(monkeypatch, capsys):
+    from pathlib import Path
+
+    from robust_rl.agents.zoo import zoo_names
+
+    monkeypatch.setenv("COLUMNS", "80")
+    assert main(["zoo", "list"]) == 0
+    text = capsys.readouterr().out
+    _fits_80(text)
+    assert all(name in text for name in zoo_names()) and "not shown at 80 columns" in text
+    root = Path(__file__).resolve().parents[1] / "results" / "leaderboard"
+    assert main(["leaderboard", "list", "--root", str(root)]) == 0
+    text = capsys.readouterr().out
+    _fits_80(text)
+    from robust_rl.leaderboard.entry import find_entries
+
+    names = {e["name"] for _, e in find_entries(root)}
+    assert names and all(name in text for name in names)
+    monkeypatch.setenv("COLUMNS", "250")
+    assert main(["zoo", "list"]) == 0
+    assert "not shown" not in capsys.readouterr().out  # a wide terminal gets every column
+
+
+def test_attack_and_worst_case_tables_fit_80_columns(tiny_models, monkeypatch, capsys):
+    from robust_rl.cli._tables import print_worst
+    from robust_rl.eval.result import EvalResult
+    from robust_rl.eval.worst_case import WorstCaseResult
+
+    monkeypatch.setenv("COLUMNS", "80")
+    assert main(_attack(tiny_models("ppo", "Pendulum-v1"), "Pendulum-v1", "--attack", "las", "--budget", "1",
+                        "--steps", "1", "--episodes", "3")) == 0
+    text = capsys.readouterr().out
+    _fits_80(text)
+    seeds = [2_000_000_000 + k for k in range(3)]
+
+    def result(name, base):
+        rec = [{"episode": i, "seed": s, "return": base - 10.0 * i, "length": 1000} for i, s in enumerate(seeds)]
+        return EvalResult(records=rec, config={"attack": {"attack": name}})
+
+    names = ("random", "mas", "las", "universal", "plan", "learned")
+    wc = WorstCaseResult({n: result(n, -1000.0 - k) for k, n in enumerate(names)}, config={"seed": 0})
+    print_worst(wc, title="ppo-robust-LunarLanderContinuous-v3 on LunarLanderContinuous-v3 — worst case",
+                nominal=result("none", 250.0))
+    text = capsys.readouterr().out
+    _fits_80(text)
+    header = "".join(text.split())
+    assert all(str(s) in text for s in seeds) and all(n in header for n in names)
+    assert "ppo-robust-LunarLanderContinuous-v3" in "".join(text.split())

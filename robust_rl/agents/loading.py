@@ -182,7 +182,7 @@ def _stats_warning(model, path: Path, env_id: str | None, folder: AgentFolder | 
     when it does not, or when that cannot be told); also raised as a ``NormalisationWarning``."""
     import warnings
 
-    from robust_rl.agents.norm_check import RATIO_THRESHOLD, NormalisationWarning, normalisation_evidence
+    from robust_rl.agents.norm_check import JUMP_THRESHOLD, NormalisationWarning, normalisation_evidence
 
     env_kwargs = dict(folder.env_kwargs) if folder is not None else None
     evidence = normalisation_evidence(model, env_id, env_kwargs)
@@ -191,8 +191,8 @@ def _stats_warning(model, path: Path, env_id: str | None, folder: AgentFolder | 
     if evidence["signal"] == "training state":
         why = "its saved training state was recorded under VecNormalize"
     else:
-        why = (f"its first layer responds {evidence['ratio']:.2f}x as strongly to raw observations as to normalised "
-               f"ones, above {RATIO_THRESHOLD:g}")
+        why = (f"the last observation saved with it is {evidence['jump']:.1f} typical env steps from its raw twin, "
+               f"more than the one step ({JUMP_THRESHOLD:g}) there is without VecNormalize")
     message = (f"{short(str(path))} looks trained on normalised observations ({why}), but no VecNormalize statistics "
                "were found, so it sees raw observations and its returns will be wrong. Fix: put the statistics saved "
                "with it beside it as vecnormalize.pkl (or vec_normalize.pkl), or pass --vecnormalize FILE "

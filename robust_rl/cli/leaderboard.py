@@ -131,14 +131,35 @@ def _list(args) -> int:
     if not found:
         print(f"no entries under {args.root}")
         return 0
-    text = markdown_tables([e for _, e in found])
+    entries = [e for _, e in found]
     if args.markdown:
-        print(text)
-    else:
-        from rich.console import Console
-        from rich.markdown import Markdown
+        print(markdown_tables(entries))
+        return 0
+    from collections import defaultdict
 
-        Console().print(Markdown(text))
+    from robust_rl.cli._common import console
+    from robust_rl.cli._tables import fit_table
+    from robust_rl.leaderboard.site import track_rows
+
+    by_track: dict[str, list] = defaultdict(list)
+    for e in entries:
+        by_track[e["track"]].append(e)
+    for track in sorted(by_track):  # the --markdown tables, fitted to the terminal (agent names never cut)
+        rows = track_rows(by_track[track])
+        budgets = sorted({w["budget"] for r in rows for w in r["worst"]})
+        worst = [{w["budget"]: w["text"] for w in r["worst"]} for r in rows]
+        columns = [("rank", [r["unranked"] if r["rank"] is None else str(r["rank"]) for r in rows]),
+                   ("agent", [r["name"] for r in rows], "whole"),
+                   ("algo", [r["algo"] for r in rows]),
+                   ("clean", [r["clean_text"] for r in rows]),
+                   ("robust AUC [95% CI]", [f"{r['auc_text']} {r['auc_ci']}" for r in rows]),
+                   *[(f"worst B={b:g}", [w.get(b, "–") for w in worst]) for b in budgets],
+                   ("flags", [r["flags"] or "—" for r in rows])]
+        table, cells = fit_table(track, "", columns, more="--markdown",
+                                 optional=("flags", *[f"worst B={b:g}" for b in reversed(budgets)], "algo"))
+        for row in zip(*cells):
+            table.add_row(*row)
+        console().print(table)
     return 0
 
 

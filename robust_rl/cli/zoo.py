@@ -79,13 +79,25 @@ def _list(args) -> int:
                   f"{c.get('timesteps', 0):,} | {c.get('mean_return', float('nan')):.1f} ± "
                   f"{c.get('std_return', float('nan')):.1f} | {c.get('episodes', '')} | {target_text} | {wall_text} |")
         return 0
-    from rich.table import Table
+    from robust_rl.cli._tables import fit_table
 
-    cols = ("name", "algo", "env_id", "timesteps", "mean_return", "std_return", "episodes", "target", "wall_s")
-    table = Table(title="robust_rl zoo (load with zoo:<name>)")
-    for col in cols:
-        table.add_column(col)
-    for c in cards:
-        table.add_row(*[(f"{c[k]:.1f}" if isinstance(c.get(k), float) else str(c.get(k, ""))) for k in cols])
+    def num(value, fmt: str) -> str:
+        return format(value, fmt) if isinstance(value, (int, float)) and not isinstance(value, bool) else ""
+
+    columns = [
+        ("name", [str(c.get("name", "")) for c in cards], "whole"),
+        ("algo", [str(c.get("algo", "")) for c in cards]),
+        ("env_id", [str(c.get("env_id", "")) for c in cards], "whole"),
+        ("return (mean ± std)", [f"{num(c.get('mean_return'), '.1f')} ± {num(c.get('std_return'), '.1f')}"
+                                 for c in cards]),
+        ("timesteps", [num(c.get("timesteps"), ",") for c in cards]),
+        ("episodes", [num(c.get("episodes"), "d") for c in cards]),
+        ("target", ["—" if c.get("target") is None else f"≥ {num(c.get('target'), 'g')}" for c in cards]),
+        ("train time", [num((c.get("wall_s") or 0) / 60, ".0f") + " min" if c.get("wall_s") else "" for c in cards]),
+    ]
+    table, cells = fit_table("robust_rl zoo (load with zoo:<name>)", "", columns,
+                             optional=("train time", "target", "episodes", "timesteps", "algo"), more="--markdown")
+    for row in zip(*cells):
+        table.add_row(*row)
     console().print(table)
     return 0
