@@ -339,3 +339,25 @@ def test_attack_and_worst_case_tables_fit_80_columns(tiny_models, monkeypatch, c
     header = "".join(text.split())
     assert all(str(s) in text for s in seeds) and all(n in header for n in names)
     assert "ppo-robust-LunarLanderContinuous-v3" in "".join(text.split())
+
+
+def test_train_ends_with_a_short_evaluation(tmp_path, capsys):
+    import yaml
+
+    recipe = tmp_path / "ppo.yaml"
+    recipe.write_text(yaml.safe_dump({"Pendulum-v1": {
+        "policy": "MlpPolicy", "n_timesteps": 128, "n_envs": 1, "n_steps": 64, "batch_size": 64, "n_epochs": 1,
+        "normalize": True, "eval_freq": 10_000, "eval_episodes": 1, "checkpoint_freq": 10_000,
+        "policy_kwargs": {"net_arch": {"pi": [8], "vf": [8]}}}}))
+    assert main(["train", str(recipe), "--env", "Pendulum-v1", "--out", str(tmp_path / "runs"), "--no-progress",
+                 "--eval-episodes", "2"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    run = tmp_path / "runs" / "ppo-Pendulum-v1-s0"
+    assert lines[-1] == str(run)  # the run folder stays the last line
+    summary = lines[-2]
+    assert summary.startswith("evaluation: 2 episodes of the final model on Pendulum-v1") and "return" in summary
+    assert f"observation statistics: {run / 'vecnormalize.pkl'}" in summary
+    out = tmp_path / "r.json"  # the numbers are those of `attack --attack none` on the run
+    assert main(["attack", "--agent", str(run), "--env", "Pendulum-v1", "--attack", "none", "--episodes", "2",
+                 "--no-progress", "--json", str(out)]) == 0
+    assert f"return {json.loads(out.read_text())['mean_return']:.1f}" in summary
