@@ -500,11 +500,15 @@ def test_a_killed_sweep_takes_its_manager_and_workers_with_it(tiny_models, tmp_p
             time.sleep(0.1)                                                               # resource tracker
             family = _descendants(proc.pid)
         assert len(family) >= 4, f"the sweep did not start its processes: {family}"
-        time.sleep(0.5)
+        # kill once a worker has finished a cell: the workers are past their start-up (imports take seconds at
+        # load), so what is tested is the armed parent-death signal, not a worker that exits on its first look
+        while time.monotonic() < deadline and not any((out / "cells").glob("*.json")) and proc.poll() is None:
+            time.sleep(0.1)
+        assert proc.poll() is None and any((out / "cells").glob("*.json")), "no cell finished while it ran"
         family = _descendants(proc.pid)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-        left = _gone_within(family)
+        left = _gone_within(family, seconds=30.0)
         assert not left, f"processes outlived the killed sweep: {sorted(left)}"
     finally:
         proc.kill()

@@ -53,8 +53,6 @@ KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = (
      "search_fixed_adversary evaluates its candidates: the search belongs in eval"),
     ("floor", "robust_rl.attacks.takeover -> robust_rl.eval.universal_fit",
      "search_fixed_adversary checks its fit seeds with check_disjoint: moves with the search"),
-    ("floor", "robust_rl.eval.suite -> robust_rl.leaderboard.protocol",
-     "plan's value bootstrap reads the protocol version: the versioned rule belongs below eval"),
 )
 
 

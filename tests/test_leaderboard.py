@@ -58,12 +58,37 @@ def test_worst_case_is_the_per_seed_minimum_with_first_listed_winning_ties() -> 
     cells = [{"budget": 1.0, "attacks": {"a": [5.0, 1.0, 7.0], "b": [5.0, 2.0, 3.0], "c": [9.0, 9.0, 3.0]}}]
     e = assemble_entry(name="x", env_id=ENV, algo="ppo", threat="t", model_sha256=SHA, obs_norm_sha256=None,
                        quick=True, seeds=seeds, clean_returns=[10.0, 10.0, 10.0], cells=cells, flags=[],
-                       versions={"robust_rl": "0"}, commit=None)
+                       versions={"robust_rl": "0"}, commit=None, protocol_version="3")
     w = e["budgets"][0]["worst"]
     assert w["returns"] == [5.0, 1.0, 3.0] and w["winner_per_seed"] == ["a", "a", "b"]
     assert w["mean"] == pytest.approx(3.0)
     c = constants(ENV)
+    # protocol 3: the raw normalised mean (here below 0: a Hopper return of 3 is under the random policy's)
     assert e["robust_auc"]["mean"] == pytest.approx((3.0 - c["r_low"]) / (c["r_ref"] - c["r_low"]))
+    assert "survival" not in e
+    validate_entry(e)
+
+
+def test_protocol_4_nests_budgets_floors_at_zero_and_reports_survival() -> None:
+    """Known answers on Hopper (failure return 1000, R_low 14.9, R_ref 3536.6)."""
+    seeds = {"clean": [1, 2, 3], "attack": [1, 2, 3]}
+    cells = [{"budget": 0.5, "attacks": {"a": [3000.0, 800.0, 3500.0], "b": [3100.0, 900.0, 3400.0]}},
+             {"budget": 1.0, "attacks": {"a": [3200.0, 0.0, 1200.0], "b": [2000.0, 950.0, 1100.0]}}]
+    e = assemble_entry(name="x", env_id=ENV, algo="ppo", threat="t", model_sha256=SHA, obs_norm_sha256=None,
+                       quick=True, seeds=seeds, clean_returns=[3500.0] * 3, cells=cells, flags=[],
+                       versions={"robust_rl": "0"}, commit=None, protocol_version="4")
+    w1 = e["budgets"][1]["worst"]
+    assert w1["returns"] == [2000.0, 0.0, 1100.0]  # seed 0: b at B=1 beats a's 3000 at B=0.5
+    assert w1["winner_per_seed"] == ["b", "a", "b"] and w1["witness_budget_per_seed"] == [1.0, 1.0, 1.0]
+    assert e["budgets"][0]["worst"]["witness_budget_per_seed"] == [0.5, 0.5, 0.5]
+    c = constants(ENV)
+    norm = (np.array([[3000.0, 800.0, 3400.0], [2000.0, 0.0, 1100.0]]) - c["r_low"]) / (c["r_ref"] - c["r_low"])
+    assert e["robust_auc"]["mean"] == pytest.approx(float(np.maximum(norm, 0).mean()))  # 0 - R_low < 0 -> 0
+    assert e["robust_auc"]["floored"] is True
+    s = e["survival"]
+    assert s["failure_return"] == 1000.0 and s["success_rate"] == pytest.approx([2 / 3, 2 / 3])
+    assert s["breaking_budget"] == [[1.0, None], [0.0, 0.5], [1.0, None]]  # seeds 0, 2 survive the grid
+    assert s["radius"]["median"] is None and s["radius"]["beyond_grid"] == 2  # the median lies beyond the grid
     validate_entry(e)
 
 

@@ -25,6 +25,7 @@ from robust_rl.agents.safe_load import load_untrusted
 from robust_rl.attacks.threat import parse_threat
 from robust_rl.eval.suite import build_suite
 from robust_rl.eval.worst_case import evaluate_worst_case
+from robust_rl.leaderboard import protocol as P
 
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = ROOT / "robust_rl" / "agents" / "zoo"
@@ -73,14 +74,14 @@ def _identity_stats(path: Path, reward_std: float | None) -> Path:
 
 @pytest.fixture(autouse=True)
 def _small_value_fit(monkeypatch):
-    from robust_rl.leaderboard import protocol as P
+    from robust_rl.eval import suite
 
-    monkeypatch.setattr(P, "PLAN_VALUE", {**P.PLAN_VALUE, "scales": (1.0, 2.0), "episodes": 1})
+    monkeypatch.setattr(suite, "PLAN_FIT", {**suite.PLAN_FIT, "scales": (1.0, 2.0), "episodes": 1})
 
 
 def _cell(model: Path, algo: str, protocol: str, obs_norm: Path | None = None) -> dict[str, list[float]]:
     victim = load_untrusted(model, env_id=ENV, algo=algo, obs_norm=obs_norm, name="t")
-    attacks = build_suite(THREAT, ENV, B, victim=victim, seed=0, quick=True, protocol=protocol)
+    attacks = build_suite(THREAT, ENV, B, victim=victim, seed=0, quick=True, **P.plan_bootstrap(protocol, ENV))
     wc = evaluate_worst_case(victim, ENV, attacks, episodes=1, seed=0, deterministic=True, max_steps=30)
     return {n: [r["return"] for r in res.records] for n, res in wc.results.items()}
 
@@ -115,8 +116,8 @@ def test_protocol_4_refuses_a_threat_file_that_asks_plan_for_the_critic():
                            "suite": {"plan": {"value": "critic"}}})
     victim = load_agent("zoo:ppo-LunarLanderContinuous-v3")
     with pytest.raises(ValueError, match="protocol 4") as info:
-        build_suite(threat, ENV, B, victim=victim, protocol="4")
+        build_suite(threat, ENV, B, victim=victim, **P.plan_bootstrap("4", ENV))
     assert "\n" not in str(info.value)
-    assert build_suite(threat, ENV, B, victim=victim, protocol="3")["plan"].value == "critic"
+    assert build_suite(threat, ENV, B, victim=victim, **P.plan_bootstrap("3", ENV))["plan"].value == "critic"
     with pytest.raises(ValueError, match="unknown protocol version"):
-        build_suite(threat, ENV, B, victim=victim, protocol="5")
+        P.plan_bootstrap("5", ENV)

@@ -11,14 +11,13 @@ Every attack is held to the threat model's windows (per window of H steps: the �
 - ``universal``: a pattern fitted against ``victim`` by CEM (``fit_universal``) on fit seeds disjoint from the
   evaluation seeds of ``seed``.
 - ``plan``: PlanAttack(B, H), its candidates seeded with the fitted universal pattern when there is one. What
-  scores a candidate still running at the end of its rollout depends on ``protocol`` (the leaderboard protocol
-  version; default the current one). Up to protocol 3: the victim's own critic and discount (``value="critic"``),
-  which reads what a submission says about itself (γ, value weights, reward scales) and not only what it does.
-  From protocol 4 the numbers depend on the policy's actions only: a value function the suite fits itself
-  (``robust_rl.eval.value_fit.fit_value``) on the victim's rollouts under the universal pattern at
-  ``PLAN_VALUE["scales"]`` × B, on fit seeds disjoint from the evaluation seeds, with the protocol's discount
-  for the env (``plan_gamma``); none when the suite has no universal attack. A threat file may not ask
-  protocol 4's plan for the critic.
+  scores a candidate still running at the end of its rollout is ``plan_value``: ``"fit"`` (the default) a value
+  function the suite fits itself (``robust_rl.eval.value_fit.fit_value``) on the victim's rollouts under the
+  universal pattern at ``PLAN_FIT["scales"]`` × B, on fit seeds disjoint from the evaluation seeds, discounted by
+  ``plan_gamma`` (none when the suite has no universal attack), so the numbers depend on the policy's actions
+  only; ``"critic"`` the victim's own critic and discount, which reads what a model says about itself (γ, value
+  weights, reward scales) and not only what it does (the leaderboard's protocols up to 3). A threat file may not
+  set plan's ``value`` under ``"fit"``.
 - ``learned``: LearnedAttack(B, H) from ``adversary`` (a trained adversary's folder or zip), only when given.
 
 Options come from the threat file's ``suite:`` block (only the attacks listed there are built, in the
@@ -39,6 +38,9 @@ from robust_rl.attacks.base import Attack, check_budget, check_positive_int
 from robust_rl.attacks.threat import ThreatModel, load_threat
 
 ORDER = ("random", "mas", "las", "universal", "plan", "learned")
+PLAN_VALUES = ("fit", "critic")
+PLAN_FIT = {"scales": (0.5, 1.0, 1.5, 2.0), "episodes": 2, "method": "mlp"}
+"""The fitted bootstrap's rollouts: ``episodes`` of the victim per scale s under the universal pattern at s × B."""
 _FIT_KEYS = {"period", "population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps", "fit_seed"}
 _TRAIN_KEYS = {"timesteps", "train_seed"}
 
@@ -57,17 +59,16 @@ def _box_scale(env_id: str, spatial: str) -> float:
 def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim, adversary=None, seed: int = 0,
                 quick: bool = False, effort: int = 1, attacks: tuple[str, ...] | None = None,
                 universal: Attack | None = None, progress: Callable[[str], None] | None = None,
-                protocol: str | None = None) -> dict[str, Attack]:
+                plan_value: str = "fit", plan_gamma: float = 1.0) -> dict[str, Attack]:
     """name -> Attack for the worst case at window budget ``budget`` (see the module doc).
 
     ``attacks``: build only these (default: the threat's suite; ``learned`` needs ``adversary``).
     ``seed`` is the evaluation seed: it seeds the attacks and the fit seeds avoid its episode seeds.
     ``universal``: an already fitted UniversalAttack for this victim and budget, reused instead of a new fit
-    (and to seed plan's candidates). ``protocol``: the leaderboard protocol version whose plan bootstrap to use
-    (default: ``robust_rl.leaderboard.protocol.PROTOCOL_VERSION``; see the module doc)."""
-    from robust_rl.leaderboard import protocol as P
-
-    critic = P.plan_reads_critic(P.PROTOCOL_VERSION if protocol is None else protocol)
+    (and to seed plan's candidates). ``plan_value``, ``plan_gamma``: plan's bootstrap (see the module doc)."""
+    if plan_value not in PLAN_VALUES:
+        raise ValueError(f"plan_value must be one of {PLAN_VALUES}, got {plan_value!r}")
+    critic = plan_value == "critic"
     if isinstance(threat, str):
         threat = load_threat(threat)
     B = check_budget(budget)
@@ -118,10 +119,10 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
             if critic:  # protocol <= 3: the victim's own critic (what it was then)
                 opts.setdefault("value", "critic")
             elif "value" in opts:
-                raise ValueError(f"threat model {threat.name!r}: plan's 'value' option is the protocol's under "
-                                 "protocol 4 and later (a value fitted on the victim's rollouts); remove it")
+                raise ValueError(f"threat model {threat.name!r}: plan's 'value' option is set by the suite (a value "
+                                 "fitted on the victim's rollouts, as the leaderboard's protocol 4 has it); remove it")
             elif universal is not None and opts.get("bootstrap", True):
-                opts["value"] = _plan_value(victim, env_id, universal, seed=seed)
+                opts["value"] = _plan_value(victim, env_id, universal, seed=seed, gamma=plan_gamma)
             out[name] = PlanAttack(budget=B, **windowed, **opts)
         elif name == "learned":
             from robust_rl.attacks.learned import LearnedAttack
@@ -133,13 +134,12 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
     return out
 
 
-def _plan_value(victim, env_id, universal, *, seed):
-    """Protocol 4's plan bootstrap: V fitted on the victim's rollouts under the universal pattern at several scales."""
+def _plan_value(victim, env_id, universal, *, seed, gamma):
+    """Plan's fitted bootstrap: V fitted on the victim's rollouts under the universal pattern at several scales."""
     from robust_rl.eval.value_fit import fit_value, scaled_universals
-    from robust_rl.leaderboard import protocol as P
 
-    return fit_value(victim, env_id, attacks=scaled_universals(universal, P.PLAN_VALUE["scales"]),
-                     episodes=P.PLAN_VALUE["episodes"], gamma=P.plan_gamma(env_id), method=P.PLAN_VALUE["method"],
+    return fit_value(victim, env_id, attacks=scaled_universals(universal, PLAN_FIT["scales"]),
+                     episodes=PLAN_FIT["episodes"], gamma=float(gamma), method=PLAN_FIT["method"],
                      fit_seed=int(seed), eval_seed=int(seed))
 
 

@@ -127,7 +127,11 @@ def validate_entry(data: Any, *, where: str = "entry") -> dict[str, Any]:
 def _check_auc(data: dict[str, Any], where: str) -> None:
     from robust_rl.leaderboard.normalise import normalise
 
-    expected = float(np.mean([normalise(data["env"], b["worst"]["mean"]) for b in data["budgets"]]))
+    if data["robust_auc"].get("floored"):  # protocol 4: each episode's normalised return floored at 0 first
+        expected = float(np.mean([np.maximum(normalise(data["env"], b["worst"]["returns"]), 0.0).mean()
+                                  for b in data["budgets"]]))
+    else:
+        expected = float(np.mean([normalise(data["env"], b["worst"]["mean"]) for b in data["budgets"]]))
     if not _close(data["robust_auc"]["mean"], expected):
         raise UserError(f"{where}: robust_auc.mean {data['robust_auc']['mean']!r} is not the mean normalised "
                         f"worst-case return over the grid ({expected!r})")

@@ -44,14 +44,18 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.eval.flags import failure_return
 from robust_rl.eval.stats import bootstrap_ci
+from robust_rl.eval.suite import PLAN_FIT
 from robust_rl.leaderboard.normalise import normalise
+from robust_rl.leaderboard.score import floored, grid_brackets, nested_worst, robustness_radius, success_rates
 
 __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISODES", "SEED", "N_BOOT",
            "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "ADVERSARY_INIT", "ADVERSARY_SELECT_EPISODES",
            "QUICK_ADVERSARY_TIMESTEPS", "EFFORT_EPISODES",
            "EFFORT_FACTOR",
-           "PLAN_GAMMA", "PLAN_VALUE", "plan_gamma", "plan_reads_critic",
+           "PLAN_GAMMA", "PLAN_VALUE", "plan_gamma", "plan_reads_critic", "plan_bootstrap", "bounded", "survival",
+           "score_budgets",
            "effort_budget", "track_name", "protocol_seeds",
            "summary", "robust_auc", "assemble_entry"]
 
@@ -79,7 +83,7 @@ QUICK_ADVERSARY_TIMESTEPS = 2_000
 EFFORT_EPISODES = 5
 EFFORT_FACTOR = 2
 ADVERSARY_SEED = 1  # its training episodes are seeded apart from the evaluation seeds
-PLAN_VALUE = {"scales": (0.5, 1.0, 1.5, 2.0), "episodes": 2, "method": "mlp"}
+PLAN_VALUE = PLAN_FIT
 """Protocol 4's plan bootstrap: V fitted (``robust_rl.eval.value_fit.fit_value``, a 2 × 64 tanh MLP) on the return-to-go
 of ``episodes`` rollouts of the victim per scale s, under the budget cell's universal pattern at s × B. On the zoo
 PPO agents (3 seeds; benchmarks/results/plan_value.json) it matched the agent's own critic on Hopper (368 vs 364
@@ -94,6 +98,11 @@ on; γ = 0.99 made the fitted bootstrap erratic on Hopper: 1184 against 384 at B
 def plan_gamma(env_id: str) -> float:
     """The protocol's discount for plan on ``env_id`` (``PLAN_GAMMA``; 1 for an env it does not list)."""
     return float(PLAN_GAMMA.get(env_id, 1.0))
+
+
+def plan_bootstrap(version: str, env_id: str) -> dict[str, Any]:
+    """``build_suite``'s plan options under protocol ``version``: the critic up to 3, the fitted value since."""
+    return {"plan_value": "critic" if plan_reads_critic(version) else "fit", "plan_gamma": plan_gamma(env_id)}
 
 
 def plan_reads_critic(version: str) -> bool:
@@ -137,16 +146,90 @@ def summary(returns: Sequence[float], env_id: str) -> dict[str, Any]:
             "normalised": float(normalise(env_id, mean))}
 
 
-def robust_auc(env_id: str, worst_returns: Sequence[Sequence[float]]) -> dict[str, Any]:
-    """Robust AUC from the per-budget per-seed worst-case returns ``(budgets, seeds)``."""
+def robust_auc(env_id: str, worst_returns: Sequence[Sequence[float]], *, floor: bool = False) -> dict[str, Any]:
+    """Robust AUC from the per-budget per-seed worst-case returns ``(budgets, seeds)``; ``floor``: each
+    episode's normalised return floored at 0 first (protocol 4)."""
     w = normalise(env_id, np.asarray(worst_returns, dtype=float))
     if w.ndim != 2 or w.shape[0] < 1:
         raise ValueError(f"worst_returns must be (budgets, seeds), got shape {w.shape}")
+    if floor:
+        w = floored(w)
     per_seed = w.mean(axis=0)
     low, high = bootstrap_ci(per_seed, np.mean, n_boot=N_BOOT, seed=SEED)
     # the mean of per-budget means (the AUC as defined), equal to mean(per_seed) up to rounding
-    return {"mean": float(np.mean(w.mean(axis=1))), "ci95": [float(low), float(high)],
-            "per_budget": [float(v) for v in w.mean(axis=1)]}
+    out = {"mean": float(np.mean(w.mean(axis=1))), "ci95": [float(low), float(high)],
+           "per_budget": [float(v) for v in w.mean(axis=1)]}
+    return {**out, "floored": True} if floor else out
+
+
+def bounded(version: str) -> bool:
+    """Whether protocol ``version`` scores with the bounded score (4 and later): nested budgets, the floor at 0,
+    robust success rates and the robustness radius (``robust_rl.leaderboard.score``)."""
+    return not plan_reads_critic(version)
+
+
+def survival(env_id: str, budgets: Sequence[float], worst: Any) -> dict[str, Any]:
+    """Protocol 4's survival block from the nested per-seed worst case ``(budgets, seeds)``: the robust success
+    rate per budget, each seed's breaking-budget bracket on the grid, and the robustness radius (the median
+    breaking budget; ``null`` where it lies beyond the grid)."""
+    fail = failure_return(env_id)
+    if fail is None:
+        raise ValueError(f"protocol 4 needs a failure return for {env_id!r} (robust_rl.eval.flags.FAILURE_RETURN): "
+                         "a track without one cannot rank survival")
+    brackets = grid_brackets(budgets, worst, fail)
+    radius = robustness_radius(brackets, n_boot=N_BOOT, seed=SEED)
+
+    def finite(x):
+        return None if not np.isfinite(x) else float(x)
+
+    return {"failure_return": float(fail), "success_rate": [float(v) for v in success_rates(worst, fail)],
+            "breaking_budget": [[float(lo), finite(hi)] for lo, hi in brackets],
+            "radius": {"median": finite(radius["median"]), "median_lower": float(radius["median_lower"]),
+                       "ci95": [finite(radius["ci95"][0]), finite(radius["ci95"][1])],
+                       "beyond_grid": int(radius["censored"]), "tolerance": "the grid's spacing"}}
+
+
+def score_budgets(env_id: str, cells: Sequence[Mapping[str, Any]], n_seeds: int, *, version: str = PROTOCOL_VERSION,
+                  summarise=None) -> tuple[list[dict[str, Any]], dict[str, Any], dict[str, Any]]:
+    """``(budget blocks, robust_auc, extra fields)`` from per-budget per-attack per-seed returns.
+
+    ``cells``: ``{"budget": B, "attacks": {name: [return per attack seed]}}``. Up to protocol 3 the worst case
+    is the per-seed minimum over the attacks at that budget (ties: the attack listed first) and the AUC the
+    mean normalised worst case. From protocol 4 the worst case is nested (the running minimum over every
+    budget up to B, with the witness attack and budget), the AUC is the mean of per-episode normalised returns
+    floored at 0, and the extra fields hold the survival block. ``summarise(rows)`` -> one summary per row
+    (default ``summary``; the validator passes its vectorised twin)."""
+    if summarise is None:
+        def summarise(rows):
+            return [summary(r, env_id) for r in rows]
+    ordered = sorted(cells, key=lambda c: float(c["budget"]))
+    grid = [float(c["budget"]) for c in ordered]
+    tables = []
+    for cell in ordered:
+        names = list(cell["attacks"])
+        table = np.array([cell["attacks"][a] for a in names], dtype=float)  # (attacks, seeds)
+        if table.ndim != 2 or table.shape[1] != n_seeds:
+            raise ValueError(f"budget {cell['budget']}: {table.shape[-1]} returns per attack for {n_seeds} attack "
+                             "seeds")
+        tables.append((names, table))
+    if bounded(version):
+        worst_all, witness = nested_worst(grid, [{a: t[i] for i, a in enumerate(n)} for n, t in tables])
+        winners = [[w["attack"] for w in row] for row in witness]
+    else:
+        idx = [t.argmin(axis=0) for _, t in tables]  # first minimum: ties go to the attack listed first
+        worst_all = np.array([t[i, np.arange(t.shape[1])] for (_, t), i in zip(tables, idx)])
+        winners, witness = [[n[j] for j in i] for (n, _), i in zip(tables, idx)], None
+    blocks = []
+    for k, (b, (names, table)) in enumerate(zip(grid, tables)):
+        sums = summarise(np.vstack([worst_all[k][None, :], table]))
+        worst = {**sums[0], "winner_per_seed": winners[k]}
+        if witness is not None:
+            worst["witness_budget_per_seed"] = [w["budget"] for w in witness[k]]
+            worst["floored"] = float(floored(normalise(env_id, worst_all[k])).mean())
+        blocks.append({"budget": b, "worst": worst, "attacks": dict(zip(names, sums[1:]))})
+    auc = robust_auc(env_id, worst_all, floor=bounded(version))
+    extra = {"survival": survival(env_id, grid, worst_all)} if bounded(version) else {}
+    return blocks, auc, extra
 
 
 def assemble_entry(*, name: str, env_id: str, algo: str, threat: str, model_sha256: str,
@@ -160,25 +243,12 @@ def assemble_entry(*, name: str, env_id: str, algo: str, threat: str, model_sha2
     is recomputed here as the per-seed minimum (ties: the attack listed first wins, as in
     ``evaluate_worst_case``). ``protocol_version``: the version the cells ran under (``verify`` of an older entry).
     """
-    budgets = []
-    worst_all = []
-    for cell in sorted(cells, key=lambda c: c["budget"]):
-        names = list(cell["attacks"])
-        table = np.array([cell["attacks"][a] for a in names], dtype=float)  # (attacks, seeds)
-        if table.shape[1] != len(seeds["attack"]):
-            raise ValueError(f"budget {cell['budget']}: {table.shape[1]} returns per attack for "
-                             f"{len(seeds['attack'])} attack seeds")
-        idx = table.argmin(axis=0)  # first minimum: ties go to the attack listed first
-        worst = table[idx, np.arange(table.shape[1])]
-        worst_all.append(worst)
-        budgets.append({"budget": float(cell["budget"]),
-                        "worst": {**summary(worst, env_id), "winner_per_seed": [names[i] for i in idx]},
-                        "attacks": {a: summary(table[i], env_id) for i, a in enumerate(names)}})
+    budgets, auc, scored = score_budgets(env_id, cells, len(seeds["attack"]), version=str(protocol_version))
     entry: dict[str, Any] = {
         "name": name, "env": env_id, "algo": algo, "track": track_name(env_id, threat),
         "protocol_version": str(protocol_version), "model_sha256": model_sha256, "obs_norm_sha256": obs_norm_sha256,
         "quick": bool(quick), "clean": summary(clean_returns, env_id), "budgets": budgets,
-        "robust_auc": robust_auc(env_id, worst_all), "flags": [dict(f) for f in flags],
+        "robust_auc": auc, "flags": [dict(f) for f in flags], **scored,
         "seeds": {"clean": list(seeds["clean"]), "attack": list(seeds["attack"])},
         "versions": dict(versions), "commit": commit, "threat": threat,
     }

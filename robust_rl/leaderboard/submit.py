@@ -78,7 +78,7 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
     attacks = build_suite(cell["threat"], cell["env_id"], cell["budget"], victim=victim,
                           adversary=cell["adversary"], seed=cell["seed"], quick=cell["quick"],
                           attacks=tuple(cell["attacks"]), effort=int(cell.get("factor", 1)),
-                          protocol=cell.get("protocol_version", P.PROTOCOL_VERSION))
+                          **P.plan_bootstrap(cell.get("protocol_version", P.PROTOCOL_VERSION), cell["env_id"]))
     t_suite, c_suite = time.perf_counter() - t0, time.process_time() - c0
     wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
                              deterministic=True)

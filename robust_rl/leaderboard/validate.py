@@ -124,33 +124,22 @@ def recompute(entry: Mapping[str, Any]) -> dict[str, Any]:
     """``clean``, ``budgets``, ``robust_auc`` and ``flags`` as the protocol computes them from ``entry``'s
     per-seed returns (clean returns, every budget's per-attack returns) and its effort block."""
     from robust_rl.eval.flags import curve_flags
-    from robust_rl.leaderboard.normalise import normalise
+    from robust_rl.leaderboard.protocol import score_budgets
 
     env_id = entry["env"]
     clean = _summaries([entry["clean"]["returns"]], env_id)[0]
-    budgets, worst_all, curve = [], [], []
-    for cell in entry["budgets"]:
-        names = list(cell["attacks"])
-        table = np.array([cell["attacks"][a]["returns"] for a in names], dtype=float)  # (attacks, seeds)
-        idx = table.argmin(axis=0)  # first minimum: ties go to the attack listed first
-        worst = table[idx, np.arange(table.shape[1])]
-        worst_all.append(worst)
-        sums = _summaries(np.vstack([worst[None, :], table]), env_id)
-        budgets.append({"budget": float(cell["budget"]),
-                        "worst": {**sums[0], "winner_per_seed": [names[i] for i in idx]},
-                        "attacks": dict(zip(names, sums[1:]))})
-        curve.append((float(cell["budget"]), CurveCell({"seeds": entry["seeds"]["attack"],
-                                                        "attacks": {a: list(table[i]) for i, a in enumerate(names)}})))
-    w = normalise(env_id, np.asarray(worst_all, dtype=float))
-    low, high = mean_ci(w.mean(axis=0))
-    auc = {"mean": float(np.mean(w.mean(axis=1))), "ci95": [float(low), float(high)],
-           "per_budget": [float(v) for v in w.mean(axis=1)]}
+    cells = [{"budget": float(c["budget"]), "attacks": {a: r["returns"] for a, r in c["attacks"].items()}}
+             for c in entry["budgets"]]
+    budgets, auc, scored = score_budgets(env_id, cells, len(entry["seeds"]["attack"]),
+                                         version=str(entry["protocol_version"]),
+                                         summarise=lambda rows: _summaries(rows, env_id))
+    curve = [(c["budget"], CurveCell({"seeds": entry["seeds"]["attack"], "attacks": c["attacks"]})) for c in cells]
     flags = curve_flags(curve, env_id=env_id)
     effort = entry.get("effort")
     if isinstance(effort, Mapping) and effort.get("moved"):
         flags.append(effort_flag_dict(effort["budget"], effort["factor"], len(effort["seeds"]), effort["worst"],
                                       effort["worst_more_effort"]))
-    return {"clean": clean, "budgets": budgets, "robust_auc": auc, "flags": flags}
+    return {"clean": clean, "budgets": budgets, "robust_auc": auc, "flags": flags, **scored}
 
 
 # -- comparison ---------------------------------------------------------------------------------------------
@@ -327,7 +316,10 @@ def check_entry_consistency(entry: Mapping[str, Any], *, threat=None, where: str
     _check_blocks(entry, threat, grid, where)
     _check_effort(entry, grid, where)
     want = recompute(entry)
-    for key in ("clean", "budgets", "robust_auc"):
+    for key in ("clean", "budgets", "robust_auc", *(("survival",) if "survival" in want else ())):
+        if key not in entry:
+            raise UserError(f"{where}: protocol {entry['protocol_version']} entries have a {key!r} block; this one "
+                            "has none: resubmit it")
         diff = _first_difference(entry[key], want[key], key)
         if diff is not None:
             raise _refuse(where, diff, "recomputing it from the per-seed returns")
