@@ -113,3 +113,16 @@ def test_a_systematic_shift_fails_even_when_each_seed_is_small(shift):
     res = reproduction(old, new)
     clean = next(c for c in res["cells"] if c["cell"] == "clean")
     assert not res["ok"] and not clean["ok"] and clean["within"] == 0.0
+
+
+def test_a_quick_entry_of_three_seeds_is_compared_seed_by_seed():
+    """Quick entries have 3 attack seeds: the per-seed check still runs, and the report prints."""
+    old = json.loads((TRACK / "ppo-las-LunarLanderContinuous-v3.json").read_text())
+    assert old["quick"] and len(old["seeds"]["attack"]) == 3
+    res = reproduction(old, _noisy(old, 1e-5))
+    assert res["ok"] and all(c["within"] == 1.0 for c in res["cells"])
+    assert "statistically consistent" in format_reproduction(res, "q.json")
+    edited = copy.deepcopy(old)
+    edited["clean"]["returns"][1] += 0.05 * UNIT  # one of three clean seeds edited
+    res = reproduction(edited, _noisy(old, 1e-5))
+    assert not res["ok"] and "NOT reproduced" in format_reproduction(res, "q.json")

@@ -59,8 +59,8 @@ def replay_agreement(replayed, stored, unit: float, *, chaotic=None, seed_tol: f
     Two checks, both must hold:
 
     - *seed by seed*, on the stable seeds (those not marked in ``chaotic``, see ``chaos_probe``): at least
-      ``min_fraction`` of them within ``seed_tol · unit`` of the stored return (skipped when fewer than 4
-      seeds are stable);
+      ``min_fraction`` of them within ``seed_tol · unit`` of the stored return (skipped when every seed is
+      chaotic);
     - *in the mean*: |mean difference| at most ``max(seed_tol · unit, 3 standard errors)`` of the differences,
       which catches a systematic shift (statistics left out, another policy) even when every seed is chaotic.
 
@@ -74,7 +74,7 @@ def replay_agreement(replayed, stored, unit: float, *, chaotic=None, seed_tol: f
     d = got - ref
     tol = float(seed_tol) * float(unit)
     stable = np.ones(len(d), bool) if chaotic is None else ~np.asarray(chaotic, dtype=bool)
-    within = float(np.mean(np.abs(d[stable]) <= tol)) if stable.sum() >= 4 else None
+    within = float(np.mean(np.abs(d[stable]) <= tol)) if stable.any() else None
     se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
     mean_ok = bool(abs(d.mean()) <= max(tol, 3.0 * se))
     return {"ok": bool((within is None or within >= min_fraction) and mean_ok), "within": within,

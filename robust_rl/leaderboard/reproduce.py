@@ -150,6 +150,7 @@ def format_reproduction(res: dict[str, Any], label: str) -> str:
             continue
         mark = "ok " if c["ok"] else "BAD"
         off = c["seeds_beyond_tolerance"]
-        lines.append(f"  {mark} {c['cell']:<18} within {c['within']:.0%}, mean shift {c['mean_shift']:+.2e}, "
+        within = "n/a" if c["within"] is None else f"{c['within']:.0%}"
+        lines.append(f"  {mark} {c['cell']:<18} within {within}, mean shift {c['mean_shift']:+.2e}, "
                      f"max |diff| {c['max_abs_diff']:.3g}" + (f", seeds beyond tolerance: {off[:8]}" if off else ""))
     return "\n".join(lines)
