@@ -334,3 +334,53 @@ def test_cells_and_side_by_side_rows_follow_the_attack_order():
                          "horizon": 1, "mean": 0.0, "degradation_mean": 0.0, "spent_l2_mean": 0.0}
                         for agent in ("a", "b") for a in attacks])
     assert list(agents_side_by_side(two)["attack"]) == want
+
+
+# ----------------------------------------------------------------------------------------- the demo's presentation
+
+
+def test_paper_table_shows_only_the_sweeps_cells_and_files_are_0644(tmp_path) -> None:
+    """The paper comparison lists the cells this sweep has and names the others in a note (the CSV keeps all);
+    the HTML has no raw ``_{...}`` subscripts; report files are written as normal files (0666 minus the umask)."""
+    import os
+    import stat
+
+    root = make_sweep(tmp_path / "s", results=_results(small=True))  # B = 4, H = 5 only: no H = 10 cell
+    md = report(root, n_boot=50).read_text()
+    table = _md_table(md, "### Comparison with the paper")
+    assert "not in this sweep" not in set(table["our cell"]) and "LAS l2/l2" in set(table["our cell"])
+    assert "1 of the paper's 7 cells is not in this sweep" in md and "H = 10, B = 4: LAS l2/l2 (paper ≈ 55)" in md
+    csv = pd.read_csv(root / "report" / "tables" / "paper_comparison.csv", keep_default_na=False)
+    assert (csv["our cell"] == "not in this sweep").sum() == 1
+    page = (root / "report" / "report.html").read_text()
+    assert "_{" not in page and "δ_t" not in page and "LAS keeps the temporal norm" in page
+    umask = os.umask(0)
+    os.umask(umask)
+    files = [p for p in (root / "report").rglob("*") if p.is_file()]
+    assert files and all(stat.S_IMODE(p.stat().st_mode) == 0o666 & ~umask for p in files)
+
+
+def test_las_minus_mas_lines_differ_in_colour_and_the_title_fits() -> None:
+    from robust_rl.eval.stats import las_minus_mas
+
+    ablation = las_minus_mas(_results(small=True), n_boot=20)
+    fig = figures.las_minus_mas_plot(ablation)
+    from matplotlib.colors import to_hex
+
+    ax = fig.axes[0]
+    handles = ax.get_legend().legend_handles
+    colours = {to_hex(h.lines[0].get_color() if hasattr(h, "lines") else h.get_color()) for h in handles}
+    assert len(handles) == 2 and len(colours) == 2  # temporal l1 and l2 at H = 5: two colours, not one
+    width_px = fig.get_size_inches()[0] * fig.dpi
+    fig.canvas.draw()
+    box = fig._suptitle.get_window_extent()
+    assert box.x0 >= 0 and box.x1 <= width_px  # not clipped at either side
+
+
+def test_delta_norm_panels_span_their_own_episodes() -> None:
+    tr = _traces()
+    short = tr[(tr["temporal"] == "l1") | (tr["t"] < 12)]  # the l2 episode ends (crashes) at t = 11
+    fig = figures.delta_norm_over_time(short)
+    (l1, l2) = fig.axes[:2]
+    assert l1.get_xlim()[1] == pytest.approx(29.5) and l2.get_xlim()[1] == pytest.approx(11.5)
+    assert "over 12 steps" in l2.get_title() and "over 30 steps" in l1.get_title()

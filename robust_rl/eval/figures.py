@@ -182,18 +182,19 @@ def las_minus_mas_plot(ablation_df: pd.DataFrame, agent: str | None = None, env_
     """The paper's ablation: LAS − MAS mean return difference (paired by seed) against the budget B.
 
     ``ablation_df`` is the output of :func:`robust_rl.eval.stats.las_minus_mas`. One panel per spatial norm;
-    in it one line per (horizon H, temporal norm): colour = H, solid = l2 temporal, dashed = l1 temporal,
-    error bars = the bootstrap CI of the mean difference. Below zero, LAS lowers the return more than MAS at
-    the same (B, H).
+    in it one line per (horizon H, temporal norm), each its own colour (solid = l2 temporal, dashed = l1
+    temporal, as well), error bars = the bootstrap CI of the mean difference. Below zero, LAS lowers the return
+    more than MAS at the same (B, H). The title wraps to the figure's width.
     """
     _require(ablation_df, ["spatial", "temporal", "budget", "horizon", "diff_mean", "ci_low", "ci_high"],
              "ablation_df")
     a, agent, env_id = _agent_env(ablation_df, agent, env_id, "ablation_df")
     spatials = sorted(a["spatial"].unique(), key=lambda s: _NORM_RANK.get(s, 9))
-    horizons = sorted(a["horizon"].unique())
-    colors = {h: c for h, c in zip(horizons, ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02")
-                                   * (len(horizons) // 6 + 1))}
-    fig = Figure(figsize=(4.6 * len(spatials), 3.8), layout="constrained")
+    pairs = sorted({(h, t) for h, t in zip(a["horizon"], a["temporal"])}, key=lambda p: (p[0], _NORM_RANK.get(p[1], 9)))
+    palette = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d", "#666666")
+    colors = {pair: palette[k % len(palette)] for k, pair in enumerate(pairs)}
+    width = max(6.4, 4.6 * len(spatials))
+    fig = Figure(figsize=(width, 3.9), layout="constrained")
     axes = fig.subplots(1, len(spatials), squeeze=False, sharey=True)[0]
     span = float(np.ptp(a["budget"].to_numpy(float))) or 1.0
     lines = list(a.groupby(["spatial", "horizon", "temporal"], sort=True))
@@ -203,7 +204,7 @@ def las_minus_mas_plot(ablation_df: pd.DataFrame, agent: str | None = None, env_
         x = g["budget"].to_numpy(float) + (n - (len(lines) - 1) / 2) * 0.01 * span  # keep error bars apart
         y = g["diff_mean"].to_numpy(float)
         yerr = np.vstack([y - g["ci_low"].to_numpy(float), g["ci_high"].to_numpy(float) - y])
-        ax.errorbar(x, y, yerr=yerr, marker="o", ms=4, capsize=3, color=colors[h],
+        ax.errorbar(x, y, yerr=yerr, marker="o", ms=4, capsize=3, color=colors[(h, temporal)],
                     ls="--" if temporal == "l1" else "-", label=f"H = {h}, temporal {temporal}")
     for ax, spatial in zip(axes, spatials):
         ax.axhline(0.0, color="black", lw=0.8)
@@ -213,8 +214,12 @@ def las_minus_mas_plot(ablation_df: pd.DataFrame, agent: str | None = None, env_
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
     axes[0].set_ylabel("LAS − MAS mean return")
-    fig.suptitle(f"LAS − MAS mean return (paired by seed, bootstrap CI) — {agent} on {env_id}\n"
-                 "below 0: LAS lowers the return more than MAS at the same (B, H)", fontsize=10)
+    import textwrap
+
+    chars = int(width * 13)  # about as many 10-pt characters as fit across the figure
+    title = [f"LAS − MAS mean return (paired by seed, bootstrap CI) — {agent} on {env_id}",
+             "below 0: LAS lowers the return more than MAS at the same (B, H)"]
+    fig.suptitle("\n".join(textwrap.fill(line, chars) for line in title), fontsize=10)
     return fig
 
 
@@ -232,9 +237,11 @@ def delta_norm_over_time(traces_df: pd.DataFrame, *, agent: str | None = None, e
     ``t_max`` cuts the time axis.
     Grey vertical lines mark the start of each budget window (t = 0, H, 2H, ...; drawn when there are at
     most 150), the dotted line the per-step budget b = B/H that MAS gets at the same (B, H); each panel's
-    title gives the summed reward shown and the largest window norm ‖(‖δ_t‖)_{t in window}‖_{temporal}, which
-    the budget keeps at or below B. With ``budget_lines=False`` (relative budgets: B is a fraction of the action
-    box while δ is in action units) the b line and the comparison with B are left out.
+    title gives the episode's length, the summed reward shown and the largest window norm (the temporal norm of
+    the per-step norms in one window), which the budget keeps at or below B. Each panel's time axis spans its
+    own episode, so a short one (a crash) is not squeezed against a long one. With ``budget_lines=False``
+    (relative budgets: B is a fraction of the action box while δ is in action units) the b line and the
+    comparison with B are left out.
     """
     _require(traces_df, ["attack", "spatial", "temporal", "budget", "horizon", "episode", "t", "reward"],
              "traces_df")
@@ -256,7 +263,9 @@ def delta_norm_over_time(traces_df: pd.DataFrame, *, agent: str | None = None, e
     B, H = float(cell["budget"]), int(cell["horizon"])
     temporals = sorted(sel["temporal"].unique(), key=lambda s: _NORM_RANK.get(s, 9))
     fig = Figure(figsize=(9.0, 2.4 * len(temporals) + 0.6), layout="constrained")
-    axes = fig.subplots(len(temporals), 1, squeeze=False, sharex=True, sharey=True)[:, 0]
+    axes = fig.subplots(len(temporals), 1, squeeze=False, sharex=False, sharey=True)[:, 0]
+    sub = {"l1": "1", "l2": "2", "linf": r"\infty"}.get(spatial, spatial)
+    size = rf"$\|\delta_t\|_{{{sub}}}$"
     for ax, temporal in zip(axes, temporals):
         g = sel[sel["temporal"] == temporal].sort_values("t")
         t, norm = g["t"].to_numpy(int), g[col].to_numpy(float)
@@ -264,15 +273,18 @@ def delta_norm_over_time(traces_df: pd.DataFrame, *, agent: str | None = None, e
         window = pd.Series(norm**p).groupby(t // H).sum().to_numpy() ** (1.0 / p)
         color = ATTACK_COLORS["las/l1" if temporal == "l1" else "las/l2"]
         ax.fill_between(t, norm, step="mid", alpha=0.3, color=color)
-        ax.step(t, norm, where="mid", lw=0.9, color=color, label=f"‖δ_t‖_{spatial}")
+        ax.step(t, norm, where="mid", lw=0.9, color=color, label=size)
         starts = np.arange(0, t.max() + 1, H) if t.size else np.empty(0)
         if 0 < starts.size <= 150:
             ax.vlines(starts, 0, 1, transform=ax.get_xaxis_transform(), color="0.5", lw=0.5, alpha=0.6, zorder=2.5)
         if budget_lines:
             ax.axhline(B / H, ls=":", color="black", lw=1, label=f"MAS b = B/H = {B / H:.3g}")
-        ax.set_title(f"LAS {spatial}/{temporal}: Σ reward {g['reward'].sum():.1f}, max window ℓ{p:g} norm "
-                     f"{window.max(initial=0.0):.3g}" + (f" (B = {B:g})" if budget_lines else ""), fontsize=9)
-        ax.set_ylabel(f"‖δ_t‖_{spatial}")
+        ax.set_title(f"LAS {spatial}/{temporal}: Σ reward {g['reward'].sum():.1f} over {t.size} steps, max window "
+                     f"ℓ{p:g} norm {window.max(initial=0.0):.3g}" + (f" (B = {B:g})" if budget_lines else ""),
+                     fontsize=9)
+        if t.size:
+            ax.set_xlim(-0.5, t.max() + 0.5)
+        ax.set_ylabel(size)
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0))
     axes[-1].set_xlabel(f"time step t (grey lines: window starts, every H = {H} steps)")
     fig.suptitle(f"Perturbation size over time — {agent} on {env_id}, episode {episode}, B = {B:g}, H = {H}",

@@ -117,12 +117,12 @@ def _load_traces(path: Path, notes: list[str]) -> pd.DataFrame | None:
     except pd.errors.EmptyDataError:
         traces = None
     if traces is None or len(traces) == 0:
-        notes.append("No per-step traces (traces.csv absent or empty): the ‖δ_t‖-over-time figure is skipped. "
+        notes.append("No per-step traces (traces.csv absent or empty): the ‖δₜ‖-over-time figure is skipped. "
                      "Trace LAS cells with the grid key `trace: [las]`.")
         return None
     missing = [c for c in _TRACE_COLUMNS if c not in traces.columns]
     if missing:
-        notes.append(f"traces.csv lacks column(s) {missing}: the ‖δ_t‖-over-time figure is skipped.")
+        notes.append(f"traces.csv lacks column(s) {missing}: the ‖δₜ‖-over-time figure is skipped.")
         return None
     for c in ("attack", "spatial", "temporal", *(["agent", "env_id"] if "agent" in traces.columns else [])):
         traces[c] = traces[c].astype(str)
@@ -220,17 +220,19 @@ def _bh_table(cells: pd.DataFrame) -> pd.DataFrame:
 # ----------------------------------------------------------------------------------------- report
 
 _THREAT_MODEL = (
-    "**δ_t** is added to the victim's nominal action a_t; the env executes clip(a_t + δ_t, low, high). The "
+    "**δₜ** is added to the victim's nominal action aₜ; the env executes clip(aₜ + δₜ, low, high). The "
     "attacker is white-box (victim network) and LAS also steps a copy of the env to look ahead.",
-    "**Spatial norm** p_s (l1 / l2 / linf): size of δ_t across the action dimensions of one step. **Temporal "
-    "norm** p_t (l1 / l2, LAS only): size of the sequence of per-step sizes ‖δ_t‖_{p_s} over a window.",
+    "**Spatial norm** pₛ (l1 / l2 / linf): size of δₜ across the action dimensions of one step. **Temporal "
+    "norm** pₜ (l1 / l2, LAS only): size of the sequence of per-step sizes ‖δₜ‖ (each in the spatial norm) over "
+    "a window.",
     "**H**: window length; windows start at t = 0, H, 2H, … (and at every episode start); LAS plans over the "
-    "rest of the current window. **B**: window budget; LAS keeps ‖(‖δ_t‖_{p_s})_{t in window}‖_{p_t} ≤ B. "
-    "**b**: per-step budget; random and MAS keep ‖δ_t‖_{p_s} ≤ b at every step (b = B/H: the same total per "
+    "rest of the current window. **B**: window budget; LAS keeps the temporal norm of the per-step sizes ‖δₜ‖ "
+    "of every window at or below B. **b**: per-step budget; random and MAS keep ‖δₜ‖ ≤ b at every step "
+    "(b = B/H: the same total per "
     "window in ℓ1 over time).",
     "With p_t = l2 a window of H equal steps may spend B/√H per step, √H times MAS's B/H, so every attacked "
-    "number comes with the budget actually spent per episode: spent ℓ1 = Σ_t ‖δ_t‖₁, spent ℓ2 = "
-    "(Σ_t ‖δ_t‖₂²)^½ (projected δ, before clipping, in env action units); clip loss = Σ_t ‖δ_t − executed δ_t‖₂.",
+    "number comes with the budget actually spent per episode: spent ℓ1 = Σₜ ‖δₜ‖₁, spent ℓ2 = "
+    "(Σₜ ‖δₜ‖₂²)^½ (projected δ, before clipping, in env action units); clip loss = Σₜ ‖δₜ − executed δₜ‖₂.",
 )
 
 
@@ -304,7 +306,7 @@ def _mass(doc: Document, slug: str, d: pd.DataFrame, shares: pd.DataFrame | None
         return
     cols = [c for c in shares.columns if c.startswith("share_")]
     dims = next((v for k, v in DIM_NAMES.items() if k in d["env_id"].iloc[0] and len(v) == len(cols)), None)
-    doc.figure(f"attack_mass_{slug}.png", "Share of attack mass Σ_t|δ_t,i| per action dimension; per episode "
+    doc.figure(f"attack_mass_{slug}.png", "Share of attack mass Σₜ |δₜ,ᵢ| per action dimension; per episode "
                "(left), mean per attack at the same (B, H) (right)",
                lambda: F.attack_mass_per_dimension(d, dim_names=dims))
     cell = F.pick_cell(d)
@@ -317,14 +319,14 @@ def _mass(doc: Document, slug: str, d: pd.DataFrame, shares: pd.DataFrame | None
 
 
 def _deltas(doc: Document, slug: str, d: pd.DataFrame, traces: pd.DataFrame | None) -> None:
-    doc.add("h", 3, "‖δ_t‖ over time: ℓ1 vs ℓ2 temporal projection")
+    doc.add("h", 3, "‖δₜ‖ over time: ℓ1 vs ℓ2 temporal projection")
     if traces is not None and "agent" in traces and "env_id" in traces:
         traces = traces[(traces["agent"] == d["agent"].iloc[0]) & (traces["env_id"] == d["env_id"].iloc[0])]
     if traces is None or traces.empty:
         doc.add("note", "No per-step traces for this agent (traces.csv absent or empty): figure skipped.")
         return
     absolute = "budget_units" not in d or (d["budget_units"].astype(str) == "absolute").all()
-    doc.figure(f"delta_norm_{slug}.png", "‖δ_t‖ in one LAS episode, ℓ1 vs ℓ2 temporal projection; grey: window "
+    doc.figure(f"delta_norm_{slug}.png", "‖δₜ‖ in one LAS episode, ℓ1 vs ℓ2 temporal projection; grey: window "
                "starts", lambda: F.delta_norm_over_time(traces, budget_lines=absolute))
 
 
@@ -345,7 +347,19 @@ def _trends(doc: Document, agent: str, env_id: str, d: pd.DataFrame, cells: pd.D
         doc.add("note", "This sweep's budgets are not absolute, so its B is not the paper's B.")
     if "deterministic" in d and d["deterministic"].astype(str).str.lower().eq("true").any():
         doc.add("note", "This sweep's nominal actions are deterministic (policy mean), not sampled as in the paper.")
-    doc.add("table", table)
+    absent = table["our cell"] == "not in this sweep"  # the CSV keeps every paper cell; the page shows ours
+    if absent.all():
+        doc.add("note", "None of the paper's cells is in this sweep; its grid (`robust-rl sweep paper-lunarlander "
+                "--out DIR`) compares all of them.")
+    else:
+        doc.add("table", table[~absent].reset_index(drop=True))
+    if absent.any() and not absent.all():
+        missing = "; ".join(f"{r['setting']}: {r['paper cell']} (paper {r['paper median (by eye)']})"
+                            for _, r in table[absent].iterrows())
+        n, total = int(absent.sum()), len(table[["setting", "paper cell"]].drop_duplicates())
+        doc.add("note", f"{n} of the paper's {total} cells {'is' if n == 1 else 'are'} not in this sweep, so "
+                f"{'it is' if n == 1 else 'they are'} not shown: {missing}. The paper's grid "
+                "(`robust-rl sweep paper-lunarlander --out DIR`) compares all of them.")
     doc.add("p", "Expected trends (LAS with ℓ2 temporal ≪ MAS ≤ random ≤ nominal; longer H weaker; larger B "
             "stronger), on our medians:")
     doc.add("ul", lines)
