@@ -4,6 +4,7 @@ budgets, the threat wrapper (bit-identical to the evaluator) and the kind threat
 from __future__ import annotations
 
 import functools
+import json
 import pickle
 from pathlib import Path
 
@@ -524,3 +525,20 @@ def test_reach_is_exact_in_float32():
     assert not np.array_equal((a + reach(a, x)).astype(np.float32), x.astype(np.float32))
     assert (reach(a, a) == 0).all()
     assert FixedAdversary([0.0, 1.0]).pattern.shape == (1, 2)
+
+
+def test_the_attack_cli_runs_a_kind_threat_and_refuses_faults_in_one_line(tmp_path, capsys):
+    from robust_rl.cli import main
+
+    out = tmp_path / "pr.json"
+    args = ["attack", "--agent", "zoo:ppo-LunarLanderContinuous-v3", "--env", "LunarLanderContinuous-v3",
+            "--threat", "pr-mdp", "--attack", "random", "--budget", "0.3", "--episodes", "1", "--no-progress",
+            "--json", str(out)]
+    assert main(args) == 0
+    data = json.loads(out.read_text())
+    assert data["config"]["attack"]["attack"] == "pr-mdp" or "alpha" in json.dumps(data["config"]["attack"])
+    capsys.readouterr()
+    args[args.index("pr-mdp")] = "faults"
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "fault" in err[0]

@@ -63,6 +63,8 @@ def per_step_cap(threat: ThreatModel, budget: float) -> dict:
     from robust_rl.attacks.base import check_budget
 
     B = check_budget(budget, "--budget")
+    if getattr(threat, "kind", None):  # PR-MDP, NR-MDP, coupled: --budget is the kind's own parameter (α, ε)
+        return {"B": B, "H": None, "rule": f"{threat.kind}: --budget is its parameter", "b": None}
     rule = "B/H" if threat.step_budget == "B/H" or threat.temporal == "l1" else "B/√H"
     return {"B": B, "H": threat.horizon, "rule": rule, "b": threat.step_cap(B)}
 
@@ -145,10 +147,10 @@ def run_suite(args, victim) -> int:
     if name != "worst":
         result = evaluate(victim, args.env, attacks[name], progress=not args.no_progress,
                           agent_name=str(args.agent), **common)
+        capped = per_step if name in ("random", "mas") and per_step["b"] is not None else None
         if args.json:
-            write_json(args.json, with_nominal(result.to_dict(), nominal, victim,
-                                               per_step if name in ("random", "mas") else None))
-        print_result(result, nominal=nominal, per_step=per_step if name in ("random", "mas") else None)
+            write_json(args.json, with_nominal(result.to_dict(), nominal, victim, capped))
+        print_result(result, nominal=nominal, per_step=capped)
         remind(victim)
         return 0
     from robust_rl.eval.flags import format_flags, weak_optimizer_flags

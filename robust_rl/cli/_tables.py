@@ -82,7 +82,9 @@ def print_result(result, *, nominal=None, per_step: dict | None = None) -> None:
     title = f"{cfg['agent']} on {cfg['env_id']} — {att['attack']}"
     if att["attack"] != "none":
         windowed = att["attack"] in ("las", "learned", "universal", "plan")
-        if windowed:
+        if "spatial" not in att:  # a threat of another kind (PR-MDP, NR-MDP, faults, coupled): its own parameters
+            bits = [f"{k}={v}" for k, v in att.items() if k != "attack" and isinstance(v, int | float | str)][:4]
+        elif windowed:
             bits = [f"B={att['budget']:g}", f"spatial={att['spatial']}", f"H={att['horizon']}",
                     f"temporal={att['temporal']}"]
         elif per_step is not None:
@@ -90,7 +92,7 @@ def print_result(result, *, nominal=None, per_step: dict | None = None) -> None:
                     f"spatial={att['spatial']}"]
         else:
             bits = [f"b={att['budget']:g}", f"spatial={att['spatial']}"]
-        title += " (" + ", ".join(bits) + f", {cfg['budget_units']} units)"
+        title += " (" + ", ".join(bits) + (f", {cfg['budget_units']} units)" if "budget_units" in cfg else ")")
     caption = (f"{cfg['episodes']} episodes, seed {cfg['seed']}, "
                f"{'deterministic' if cfg['deterministic'] else 'stochastic'} nominal actions, {cfg['wall_s']:.1f} s")
     s = result.summary()

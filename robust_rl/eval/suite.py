@@ -36,6 +36,7 @@ import numpy as np
 
 from robust_rl.attacks.base import Attack, check_budget, check_positive_int
 from robust_rl.attacks.threat import ThreatModel, load_threat
+from robust_rl.errors import UserError
 
 ORDER = ("random", "mas", "las", "universal", "plan", "learned")
 PLAN_VALUES = ("fit", "critic")
@@ -71,6 +72,8 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
     critic = plan_value == "critic"
     if isinstance(threat, str):
         threat = load_threat(threat)
+    if getattr(threat, "kind", None):  # PR-MDP, NR-MDP, faults, coupled: their own factory
+        return _kind_suite(threat, env_id, budget, victim=victim, adversary=adversary, seed=seed, attacks=attacks)
     B = check_budget(budget)
     effort = check_positive_int(effort, "effort")
     names = [n for n in ORDER if n in (threat.suite or dict.fromkeys(ORDER))]
@@ -132,6 +135,20 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
     if not out:
         raise ValueError(f"threat model {threat.name!r} builds no attack here; list attacks in its 'suite:'")
     return out
+
+
+def _kind_suite(threat, env_id, budget, *, victim, adversary, seed, attacks) -> dict[str, Attack]:
+    """The suite of a threat of another kind (``robust_rl.attacks.kinds``) at grid value ``budget``."""
+    from robust_rl.attacks.kinds import SUITES, build_attack
+
+    if threat.kind == "faults":
+        raise UserError(f"threat model {threat.name!r} (faults) needs a fault name besides its grid value; run it "
+                        "from Python with robust_rl.attacks.kinds.build_attack(threat, attack, fault=...)")
+    names = [n for n in (attacks or threat.suite or SUITES[threat.kind])]
+    if adversary is None:
+        names = [n for n in names if n != "learned"] if attacks is None else names
+    return {n: build_attack(threat, n, budget=float(budget), env_id=env_id, victim=victim, adversary=adversary,
+                            seed=int(seed), eval_seed=int(seed)) for n in names}
 
 
 def _plan_value(victim, env_id, universal, *, seed, gamma):
