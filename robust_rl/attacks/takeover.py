@@ -127,30 +127,8 @@ def as_adversary(spec: Any) -> AdversarySource:
     return FixedAdversary(spec)
 
 
-class _AdversaryMixin:
-    """Shared by the two kinds: the source, bound to the box at reset; ā for the rows now."""
-
-    def _bind(self) -> None:
-        self.adversary.bind(self.low, self.high)
-        self.last_adversary = np.full((self.n_envs, self.action_dim), np.nan)
-
-    def _abar(self, obs, agent, rows) -> np.ndarray:
-        abar = np.asarray(self.adversary.act(obs, agent, self.t[rows], [self.rngs[r] for r in rows]),
-                          dtype=np.float64)
-        if abar.shape != agent.shape:
-            raise UserError(f"adversary returned ā of shape {abar.shape}, expected {agent.shape}")
-        self.last_adversary[rows] = abar
-        return abar
-
-
-class PRMDPAttack(_AdversaryMixin, TargetAttack):
-    """PR-MDP (probabilistic robust): with probability α per step, ā replaces a (see the module doc).
-
-    ``alpha`` = α ∈ [0, 1] (also ``budget``); ``adversary``: the ā source (``as_adversary``); the coin and a
-    uniform ā come from the row's generator (coin first, then ā, every step). ``self.took`` (n_envs,) marks
-    the rows taken over at their last step; ``self.takeovers`` counts takeover steps per row this episode."""
-
-    name = "pr-mdp"
+class _Takeover(TargetAttack):
+    """Shared by the two kinds: α (the budget), the ā source bound to the box at reset, ā for the rows now."""
 
     def __init__(self, *, alpha: float, adversary: Any = "uniform", start_step: int = 0, seed: int | None = 0):
         super().__init__(budget=check_fraction(alpha, "alpha"), start_step=start_step, seed=seed)
@@ -162,7 +140,33 @@ class PRMDPAttack(_AdversaryMixin, TargetAttack):
 
     def _on_reset(self) -> None:
         super()._on_reset()
-        self._bind()
+        self.adversary.bind(self.low, self.high)
+        self.last_adversary = np.full((self.n_envs, self.action_dim), np.nan)
+
+    def config(self):
+        return {**super().config(), "alpha": self.alpha, "adversary": self.adversary.config(),
+                **({"fit": self.fit} if getattr(self, "fit", None) else {})}
+
+    def _abar(self, obs, agent, rows) -> np.ndarray:
+        abar = np.asarray(self.adversary.act(obs, agent, self.t[rows], [self.rngs[r] for r in rows]),
+                          dtype=np.float64)
+        if abar.shape != agent.shape:
+            raise UserError(f"adversary returned ā of shape {abar.shape}, expected {agent.shape}")
+        self.last_adversary[rows] = abar
+        return abar
+
+
+class PRMDPAttack(_Takeover):
+    """PR-MDP (probabilistic robust): with probability α per step, ā replaces a (see the module doc).
+
+    ``alpha`` = α ∈ [0, 1] (also ``budget``); ``adversary``: the ā source (``as_adversary``); the coin and a
+    uniform ā come from the row's generator (coin first, then ā, every step). ``self.took`` (n_envs,) marks
+    the rows taken over at their last step; ``self.takeovers`` counts takeover steps per row this episode."""
+
+    name = "pr-mdp"
+
+    def _on_reset(self) -> None:
+        super()._on_reset()
         self.took = np.zeros(self.n_envs, dtype=bool)
         self.takeovers = np.zeros(self.n_envs, dtype=np.int64)
 
@@ -179,12 +183,8 @@ class PRMDPAttack(_AdversaryMixin, TargetAttack):
         self.takeovers[rows] += take
         return np.where(take[:, None], abar, actions)  # not taken: a itself (δ = 0)
 
-    def config(self):
-        return {**super().config(), "alpha": self.alpha, "adversary": self.adversary.config(),
-                **({"fit": self.fit} if getattr(self, "fit", None) else {})}
 
-
-class NRMDPAttack(_AdversaryMixin, TargetAttack):
+class NRMDPAttack(_Takeover):
     """NR-MDP (noisy robust): executed = (1 − α)·clip(a) + α·ā at every step (see the module doc).
 
     ``alpha`` = α ∈ [0, 1] (also ``budget``); ``adversary``: the ā source (``as_adversary``). α = 0 executes
@@ -192,28 +192,12 @@ class NRMDPAttack(_AdversaryMixin, TargetAttack):
 
     name = "nr-mdp"
 
-    def __init__(self, *, alpha: float, adversary: Any = "uniform", start_step: int = 0, seed: int | None = 0):
-        super().__init__(budget=check_fraction(alpha, "alpha"), start_step=start_step, seed=seed)
-        self.adversary = as_adversary(adversary)
-
-    @property
-    def alpha(self) -> float:
-        return self.budget
-
-    def _on_reset(self) -> None:
-        super()._on_reset()
-        self._bind()
-
     def _target(self, obs, actions, rows):
         agent = self.clip(actions)
         abar = self._abar(obs, agent, rows)
         if self.alpha == 0.0:
             return actions
         return mix(agent, abar, self.alpha)
-
-    def config(self):
-        return {**super().config(), "alpha": self.alpha, "adversary": self.adversary.config(),
-                **({"fit": self.fit} if getattr(self, "fit", None) else {})}
 
 
 def mix(agent: np.ndarray, abar: np.ndarray, alpha: float) -> np.ndarray:
