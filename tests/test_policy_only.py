@@ -121,3 +121,24 @@ def test_protocol_4_refuses_a_threat_file_that_asks_plan_for_the_critic():
     assert build_suite(threat, ENV, B, victim=victim, **P.plan_bootstrap("3", ENV))["plan"].value == "critic"
     with pytest.raises(ValueError, match="unknown protocol version"):
         P.plan_bootstrap("5", ENV)
+
+
+def test_ppo_log_std_leaves_a_protocol_4_cell_unchanged(tmp_path):
+    """log_std changes no deterministic action, but MAS/LAS's density surrogate read it: the protocol-4 cell
+    scores with σ = 1 (``unit_scale_surrogate``), so a scaled log_std gives bit for bit the same cell."""
+    from robust_rl.leaderboard.submit import run_protocol_cell
+
+    model = ZOO / "ppo-LunarLanderContinuous-v3" / "model.zip"
+    edited = _edit(model, tmp_path / "log_std.zip", data={},
+                   weights=lambda s: s.__setitem__("log_std", s["log_std"] - 3.0))
+
+    def cell(path, version):
+        out = tmp_path / f"{path.stem}-{version}"
+        run_protocol_cell({"cell": "b", "kind": "budget", "model": str(path), "env_id": ENV, "algo": "ppo",
+                           "name": "t", "obs_norm": None, "quick": True, "protocol_version": version,
+                           "budget": B, "threat": "action-l2l2-h5", "episodes": 1, "seed": 0, "adversary": None,
+                           "attacks": ["mas", "las"]}, str(out))
+        return json.loads((out / "cells" / "b.json").read_text())["result"]["attacks"]
+
+    assert cell(edited, "4") == cell(model, "4")
+    assert cell(edited, "3") != cell(model, "3")  # protocol 3 read log_std: the same edit moved MAS/LAS

@@ -208,6 +208,21 @@ class GaussianPolicyVictim(Victim):
             self._fast = numpy_actor(self.policy)
             self._std = np.exp(self.policy.log_std.detach().cpu().numpy().astype(np.float64))
 
+    def unit_scale_surrogate(self) -> None:
+        """Score actions with σ = 1 on every dimension instead of the policy's ``log_std``.
+
+        ``log_std`` does not change a deterministic action, yet the density surrogate of MAS and LAS reads it;
+        the leaderboard (protocol 4) calls this so that an entry depends on the policy's actions only. A
+        state-dependent σ (gSDE) is left as it is."""
+        import torch
+
+        log_std = getattr(self.policy, "log_std", None)
+        if isinstance(log_std, torch.nn.Parameter) and not getattr(self.policy, "use_sde", False):
+            with torch.no_grad():
+                log_std.zero_()
+            if self._fast is not None:
+                self._std = np.ones_like(self._std)
+
     def _params_raw(self, obs: np.ndarray) -> tuple:
         if self._fast is None:
             return self._params(self.obs_tensor(obs))

@@ -51,6 +51,8 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
 
     victim = load_untrusted(cell["model"], env_id=cell["env_id"], algo=cell["algo"], obs_norm=cell["obs_norm"],
                             name=cell["name"])
+    if not P.plan_reads_critic(cell.get("protocol_version", P.PROTOCOL_VERSION)):  # 4+: actions only
+        getattr(victim, "unit_scale_surrogate", lambda: None)()
     for key in ("model_sha256", "obs_norm_sha256"):  # the cell is cached under these: it must run on that content
         if key in cell and getattr(victim, key) != cell[key]:
             raise UserError(f"{key[:-7].replace('_', ' ')} file changed during the submit (sha256 "
