@@ -1,5 +1,6 @@
 """Sanity flags: each check fires exactly when its condition holds (synthetic curves with known answers)."""
 
+import numpy as np
 import pytest
 
 from robust_rl.eval import EvalResult, WorstCaseResult
@@ -97,3 +98,53 @@ def test_effort_flag_reruns_the_suite_with_doubled_effort(tiny_models):
     assert (flag is not None) == moved
     if flag is not None:
         assert flag["worst_more_effort"] == pytest.approx(doubled.mean_return) and flag["factor"] == 2
+
+
+class _Cell:
+    """A budget cell read back from per-seed numbers (what curve_flags reads)."""
+
+    def __init__(self, attacks):
+        self._a = {k: np.asarray(v, dtype=float) for k, v in attacks.items()}
+        self.returns = np.min(list(self._a.values()), axis=0)
+        self.mean_return = float(self.returns.mean())
+        self.seeds = list(range(len(self.returns)))
+
+    def attack_means(self):
+        return {k: float(v.mean()) for k, v in self._a.items()}
+
+    def attack_returns(self):
+        return {k: list(v) for k, v in self._a.items()}
+
+
+def test_protocol_4_weak_optimizers_fires_only_when_every_optimiser_is_significantly_worse():
+    from robust_rl.eval.flags import weak_optimizer_flags
+
+    rng = np.random.default_rng(0)
+    base = rng.normal(100, 5, 20)
+    # universal beats MAS (the old rule fires) but plan matches it: the optimisers are not broken
+    mixed = _Cell({"universal": base, "mas": base + 30, "plan": base + rng.normal(0, 5, 20)})
+    assert weak_optimizer_flags(1.0, mixed, rule="any") and not weak_optimizer_flags(1.0, mixed, rule="all")
+    broken = _Cell({"random": base + 10, "universal": base, "mas": base + 30, "plan": base + 20})
+    (flag,) = weak_optimizer_flags(1.0, broken, rule="all")
+    assert flag["baseline"] == "universal" and flag["beaten"] == ["mas", "plan"]
+    assert "raise their effort" in flag["message"]
+    with pytest.raises(ValueError, match="rule"):
+        weak_optimizer_flags(1.0, broken, rule="some")
+
+
+def test_protocol_4_weak_optimizers_fires_on_fewer_than_half_the_committed_board():
+    """On the committed entries' own per-seed numbers: the old rule fired on all 17, the new one on 4."""
+    import json
+    from pathlib import Path
+
+    from robust_rl.eval.flags import curve_flags
+
+    entries = [json.loads(p.read_text()) for p in
+               sorted((Path(__file__).resolve().parents[1] / "results" / "leaderboard").glob("*/*.json"))]
+    fired = {"any": 0, "all": 0}
+    for e in entries:
+        curve = [(c["budget"], _Cell({a: r["returns"] for a, r in c["attacks"].items()})) for c in e["budgets"]]
+        for rule in fired:
+            fired[rule] += any(f["flag"] == "weak_optimizers" for f in curve_flags(curve, env_id=e["env"],
+                                                                                    weak_rule=rule))
+    assert fired["any"] == len(entries) and 0 < fired["all"] < len(entries) / 2

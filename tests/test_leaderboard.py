@@ -168,8 +168,8 @@ def test_older_protocol_full_entries_are_listed_unranked() -> None:
 
 def test_site_lists_every_entry_links_json_and_embeds_plots(tmp_path: Path) -> None:
     root = tmp_path / "board"
-    hardened = make_entry("hardened", drop=100.0)
-    assert hardened["flags"], "random beats the attacks the fixture pads the suite with: a flag to show"
+    hardened = make_entry("hardened", level=2000.0, drop=100.0)
+    assert hardened["flags"], "its worst case stays above Hopper's failure return: a no_failure flag to show"
     for e in (make_entry("vanilla", drop=300.0), hardened, make_entry("smoke", quick=True)):
         write_entry(e, root)
     index = build_site(root, tmp_path / "site")

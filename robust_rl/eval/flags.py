@@ -51,7 +51,18 @@ def _paired_ci(diff: np.ndarray, seed: int = 0) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def weak_optimizer_flags(budget: float, result) -> list[dict[str, Any]]:
+WEAK_RULES = ("any", "all")
+
+
+def weak_optimizer_flags(budget: float, result, *, rule: str = "any") -> list[dict[str, Any]]:
+    """``weak_optimizers`` at one budget. ``rule="any"`` (the leaderboard's protocols up to 3): a baseline's mean
+    is lower than some optimiser's. ``rule="all"`` (protocol 4): the best baseline is significantly lower than
+    every optimiser (the paired 95% CI of baseline − optimiser lies below 0 for each), so no optimising attack
+    reaches what a non-adaptive one does: the optimisers are broken for this agent."""
+    if rule not in WEAK_RULES:
+        raise ValueError(f"rule must be one of {WEAK_RULES}, got {rule!r}")
+    if rule == "all":
+        return _broken_optimizers(budget, result)
     means = result.attack_means()
     opt = {n: m for n, m in means.items() if n in OPTIMISERS}
     flags = []
@@ -72,14 +83,39 @@ def weak_optimizer_flags(budget: float, result) -> list[dict[str, Any]]:
     return flags
 
 
-def curve_flags(curve: Sequence[tuple[float, Any]], *, env_id: str, tol: float | None = None) -> list[dict]:
-    """Flags of a budget curve ``[(budget, WorstCaseResult), ...]`` (sorted here by budget)."""
+def _broken_optimizers(budget: float, result) -> list[dict[str, Any]]:
+    means = result.attack_means()
+    opt = {n: m for n, m in means.items() if n in OPTIMISERS}
+    bases = {n: m for n, m in means.items() if n in BASELINES}
+    if hasattr(result, "attack_returns"):  # a curve read back from an entry's per-seed numbers
+        per = {n: np.asarray(r, dtype=float) for n, r in result.attack_returns().items()}
+    elif getattr(result, "results", None) is not None:  # a WorstCaseResult
+        per = {n: np.asarray(r.returns, dtype=float) for n, r in result.results.items()}
+    else:
+        return []
+    if not opt or not bases:
+        return []
+    base = min(bases, key=lambda n: (bases[n], n))
+    highs = {n: _paired_ci(per[base] - per[n])[1] for n in opt}
+    if not all(h < 0 for h in highs.values()):
+        return []
+    return [{"flag": "weak_optimizers", "budget": float(budget), "baseline": base, "beaten": sorted(opt),
+             "significant": sorted(opt), "beats_all": True, "baseline_mean": float(means[base]),
+             "message": f"B={budget:g}: {base} ({means[base]:.1f}) is significantly below every optimising attack ("
+                        + ", ".join(f"{n} {opt[n]:.1f}" for n in sorted(opt))
+                        + "): the optimisers fail on this agent; raise their effort or check their gradients"}]
+
+
+def curve_flags(curve: Sequence[tuple[float, Any]], *, env_id: str, tol: float | None = None,
+                weak_rule: str = "any") -> list[dict]:
+    """Flags of a budget curve ``[(budget, WorstCaseResult), ...]`` (sorted here by budget); ``weak_rule``:
+    see ``weak_optimizer_flags``."""
     curve = sorted(((float(b), r) for b, r in curve), key=lambda x: x[0])
     if not curve:
         return []
     flags: list[dict[str, Any]] = []
     for b, res in curve:
-        flags += weak_optimizer_flags(b, res)
+        flags += weak_optimizer_flags(b, res, rule=weak_rule)
     means = np.array([r.mean_return for _, r in curve])
     span = float(means.max() - means.min()) if len(means) > 1 else 0.0
     tol = 0.01 * span if tol is None else float(tol)

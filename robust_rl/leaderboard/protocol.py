@@ -54,7 +54,8 @@ __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISO
            "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "ADVERSARY_INIT", "ADVERSARY_SELECT_EPISODES",
            "QUICK_ADVERSARY_TIMESTEPS", "EFFORT_EPISODES",
            "EFFORT_FACTOR",
-           "PLAN_GAMMA", "PLAN_VALUE", "plan_gamma", "plan_reads_critic", "plan_bootstrap", "bounded", "survival",
+           "PLAN_GAMMA", "PLAN_VALUE", "plan_gamma", "plan_reads_critic", "plan_bootstrap", "weak_rule", "bounded",
+           "survival",
            "score_budgets",
            "effort_budget", "track_name", "protocol_seeds",
            "summary", "robust_auc", "assemble_entry"]
@@ -98,6 +99,13 @@ on; γ = 0.99 made the fitted bootstrap erratic on Hopper: 1184 against 384 at B
 def plan_gamma(env_id: str) -> float:
     """The protocol's discount for plan on ``env_id`` (``PLAN_GAMMA``; 1 for an env it does not list)."""
     return float(PLAN_GAMMA.get(env_id, 1.0))
+
+
+def weak_rule(version: str) -> str:
+    """``weak_optimizers``' rule under protocol ``version`` (``robust_rl.eval.flags.weak_optimizer_flags``): up to 3
+    a baseline beating any optimiser ("any", which fired on every entry); since 4 the best baseline significantly
+    below every optimiser ("all")."""
+    return "any" if plan_reads_critic(version) else "all"
 
 
 def plan_bootstrap(version: str, env_id: str) -> dict[str, Any]:

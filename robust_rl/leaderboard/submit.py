@@ -314,7 +314,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
         if list(c["seeds"]) != expected:
             raise ValueError(f"cell seeds {c['seeds'][:3]}... differ from the protocol's {expected[:3]}...")
     curve = [(c["budget"], CurveCell(done[c["cell"]]["result"])) for c in budget_cells]
-    flags = curve_flags(curve, env_id=env_id)
+    flags = curve_flags(curve, env_id=env_id, weak_rule=P.weak_rule(protocol_version))
     effort = None
     if effort_cells:
         effort, effort_flags = _effort_result(done, effort_cells[0])

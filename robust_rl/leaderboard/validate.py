@@ -108,6 +108,9 @@ class CurveCell:
     def attack_means(self) -> dict[str, float]:
         return {n: float(sum(r) / len(r)) for n, r in self._attacks.items()}
 
+    def attack_returns(self) -> dict[str, list[float]]:
+        return dict(self._attacks)
+
 
 # -- recomputation ------------------------------------------------------------------------------------------
 def _summaries(rows: Sequence[Sequence[float]], env_id: str) -> list[dict[str, Any]]:
@@ -124,7 +127,7 @@ def recompute(entry: Mapping[str, Any]) -> dict[str, Any]:
     """``clean``, ``budgets``, ``robust_auc`` and ``flags`` as the protocol computes them from ``entry``'s
     per-seed returns (clean returns, every budget's per-attack returns) and its effort block."""
     from robust_rl.eval.flags import curve_flags
-    from robust_rl.leaderboard.protocol import score_budgets
+    from robust_rl.leaderboard.protocol import score_budgets, weak_rule
 
     env_id = entry["env"]
     clean = _summaries([entry["clean"]["returns"]], env_id)[0]
@@ -134,7 +137,7 @@ def recompute(entry: Mapping[str, Any]) -> dict[str, Any]:
                                          version=str(entry["protocol_version"]),
                                          summarise=lambda rows: _summaries(rows, env_id))
     curve = [(c["budget"], CurveCell({"seeds": entry["seeds"]["attack"], "attacks": c["attacks"]})) for c in cells]
-    flags = curve_flags(curve, env_id=env_id)
+    flags = curve_flags(curve, env_id=env_id, weak_rule=weak_rule(entry["protocol_version"]))
     effort = entry.get("effort")
     if isinstance(effort, Mapping) and effort.get("moved"):
         flags.append(effort_flag_dict(effort["budget"], effort["factor"], len(effort["seeds"]), effort["worst"],
