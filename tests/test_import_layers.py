@@ -41,19 +41,8 @@ FLOORS: tuple[tuple[str, ...], ...] = (
 
 #: (rule, what, reason). ``what`` is, per rule: "cycle" -> the modules (or "package <name>"s) of a strongly
 #: connected component, sorted and joined by " <-> "; "floor" -> "importer -> imported module"; "private" ->
-#: "importer -> module.name". Each of these waits on a file that is being edited elsewhere.
-KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = (
-    ("floor", "robust_rl.attacks.faults -> robust_rl.eval.evaluate",
-     "search_faults evaluates its candidates: the search belongs in eval, beside universal_fit"),
-    ("floor", "robust_rl.attacks.faults -> robust_rl.eval.universal_fit",
-     "search_faults checks its fit seeds with check_disjoint: moves with the search"),
-    ("floor", "robust_rl.attacks.kinds -> robust_rl.eval.universal_fit",
-     "the kind-threat factory fits a universal attack: fitted attacks are built in eval (suite)"),
-    ("floor", "robust_rl.attacks.takeover -> robust_rl.eval.evaluate",
-     "search_fixed_adversary evaluates its candidates: the search belongs in eval"),
-    ("floor", "robust_rl.attacks.takeover -> robust_rl.eval.universal_fit",
-     "search_fixed_adversary checks its fit seeds with check_disjoint: moves with the search"),
-)
+#: "importer -> module.name". Empty: every package keeps to its floor.
+KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = ()
 
 
 @dataclass(frozen=True)

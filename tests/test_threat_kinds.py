@@ -17,13 +17,15 @@ from scipy import optimize, stats
 from robust_rl.attacks.base import apply
 from robust_rl.attacks.coupled import CoupledAttack, feasible, project_coupled
 from robust_rl.attacks.executed import reach
-from robust_rl.attacks.faults import FaultAttack, fault_grid, search_faults
-from robust_rl.attacks.kinds import KINDS, build_attack, load_kind_threat, parse_kind_threat
+from robust_rl.attacks.faults import FaultAttack, fault_grid
+from robust_rl.attacks.kinds import KINDS, load_kind_threat, parse_kind_threat
 from robust_rl.attacks.random_attack import RandomAttack
 from robust_rl.attacks.takeover import FixedAdversary, NRMDPAttack, PolicyAdversary, PRMDPAttack, mix
 from robust_rl.attacks.wrapper import ThreatWrapper, make_threat_env, threat_env_fns
 from robust_rl.errors import UserError
 from robust_rl.eval.evaluate import episode_seeds, evaluate
+from robust_rl.eval.kind_search import build_kind_attack as build_attack
+from robust_rl.eval.kind_search import search_faults
 
 ROOT = Path(__file__).resolve().parents[1]
 BOX = gym.spaces.Box(np.array([-1.0, -2.0, 0.5], np.float32), np.array([1.0, 2.0, 1.5], np.float32))

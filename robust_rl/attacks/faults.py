@@ -16,8 +16,8 @@ The other actuators, and every actuator before the onset, execute a_t itself (δ
 
 Severity (``budget``, the scalar a threat file's grid lists): stuck and drop, the number of faulty
 actuators; delay, k; gain, the lost gain 1 − min(g). ``FaultAttack.from_budget`` maps a grid value back to
-the fault. ``search_faults`` is the universal fault: the worst fixed choice of which actuators fail, and when,
-over a small grid (actuator sets × onsets), each scored with ``evaluate`` on fit seeds.
+the fault. The universal fault, the worst fixed choice of which actuators fail and when over a small grid
+(actuator sets × onsets), is ``robust_rl.eval.kind_search.search_faults``.
 """
 
 from __future__ import annotations
@@ -170,50 +170,3 @@ def fault_grid(fault: str, budget: float, d: int, onsets, actuator_sets=None) ->
             actuator_sets = [tuple(range(d))]
     sets = [tuple(int(i) for i in check_actuators(list(s), d, f"{fault} search")) for s in actuator_sets]
     return [(s, o) for s in sets for o in ons]
-
-
-def search_faults(victim, env_id: str, *, fault: str, budget: float, onsets=(0,), actuator_sets=None,
-                  noop: Any = None, fit_episodes: int = 2, fit_seed: int = 1, eval_seed: int = 0,
-                  candidates: int | None = None, seed: int = 0, fit_max_steps: int | None = None,
-                  deterministic: bool = True, n_envs: int | None = None, env_kwargs: dict | None = None,
-                  snapshot: str = "auto") -> FaultAttack:
-    """The universal fault: the fixed (actuator set, onset) of severity ``budget`` that minimises the victim's
-    mean return over ``fit_episodes`` episodes ``evaluate(..., seed=fit_seed)``; returns that ``FaultAttack``,
-    its search record in ``fit`` (every candidate's score). The fit episodes must differ from the evaluation's
-    (``eval_seed``; checked against its first 1000 seeds). ``candidates``: score only that many grid points,
-    drawn without replacement with ``seed`` (grid order kept); ties go to the first in grid order."""
-    from robust_rl.eval.evaluate import episode_seeds, evaluate
-    from robust_rl.eval.universal_fit import check_disjoint
-
-    if fault not in FAULTS:
-        raise UserError(f"unknown fault {fault!r}; use one of {', '.join(FAULTS)}")
-    fit_episodes = check_positive_int(fit_episodes, "fit_episodes")
-    try:
-        check_disjoint(episode_seeds(int(fit_seed), fit_episodes), int(eval_seed))
-    except ValueError as exc:
-        raise UserError(f"{exc} (pass another fit_seed)") from None
-    space = getattr(victim, "action_space", None)
-    if space is None:
-        import gymnasium as gym
-
-        probe = gym.make(env_id, **(env_kwargs or {}))
-        space = probe.action_space
-        probe.close()
-    grid = fault_grid(fault, budget, int(np.prod(space.shape)), onsets, actuator_sets)
-    if candidates is not None and check_positive_int(candidates, "candidates") < len(grid):
-        keep = np.sort(np.random.default_rng(int(seed)).choice(len(grid), int(candidates), replace=False))
-        grid = [grid[i] for i in keep]
-    scores = []
-    for acts, onset in grid:
-        attack = FaultAttack.from_budget(fault=fault, budget=budget, actuators=list(acts), onset=onset, noop=noop)
-        res = evaluate(victim, env_id, attack, episodes=fit_episodes, seed=int(fit_seed), deterministic=deterministic,
-                       n_envs=n_envs, max_steps=fit_max_steps, env_kwargs=env_kwargs, snapshot=snapshot)
-        scores.append(float(np.mean(res.returns)))
-    best = int(np.argmin(scores))
-    acts, onset = grid[best]
-    attack = FaultAttack.from_budget(fault=fault, budget=budget, actuators=list(acts), onset=onset, noop=noop)
-    attack.fit = {"method": "grid", "fit_seed": int(fit_seed), "eval_seed": int(eval_seed),
-                  "fit_episodes": fit_episodes, "fit_max_steps": fit_max_steps, "seed": int(seed),
-                  "grid": [{"actuators": list(a), "onset": o, "fit_return": s} for (a, o), s in zip(grid, scores)],
-                  "best_fit_return": scores[best]}
-    return attack

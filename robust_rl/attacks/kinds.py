@@ -10,9 +10,9 @@ reads the additive windowed ones). Keys, besides ``name``, ``description``, ``bu
 - ``coupled``: ``budgets`` = the ε grid per env; ``step_bound``: b per env; ``spatial``: l2 | linf;
   ``initial``: free | zero; ``relative``: bool.
 
-``build_attack(threat, attack, budget=..., env_id=...)`` is the attack factory for these files: the suite's
-attack at one grid budget, with the suite's options (fits run here: the universal ā / fault searches, the
-coupled universal δ). An attack that does not apply to a kind is a one-line ``UserError`` naming the ones that do.
+The attack factory for these files, which runs the fits (the universal ā and fault searches, the coupled
+universal δ), is ``robust_rl.eval.kind_search.build_kind_attack``: fitting evaluates the victim, which is eval's
+floor. ``SUITES`` and ``WHY_NOT`` say which attacks apply to each kind.
 """
 
 from __future__ import annotations
@@ -21,10 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
-from robust_rl.attacks import make_attack
 from robust_rl.attacks.faults import FAULTS
 from robust_rl.errors import UserError
 
@@ -213,81 +211,3 @@ def load_kind_threat(path_or_name: str | Path) -> KindThreat:
     except yaml.YAMLError as exc:
         raise UserError(f"threat {str(path)!r} is not valid YAML: {str(exc).splitlines()[0]}") from None
     return parse_kind_threat(raw, default_name=path.stem, source=str(path))
-
-
-def build_attack(threat: KindThreat, attack: str, *, budget: float, env_id: str, victim=None, fault: str | None = None,
-                 adversary=None, seed: int = 0, eval_seed: int = 0, **overrides):
-    """The suite's ``attack`` of ``threat`` at grid value ``budget`` on ``env_id`` (module doc).
-
-    ``fault``: which fault (faults files); ``victim``: needed by the fits (universal) and by MAS;
-    ``adversary``: the trained ā policy (pr/nr ``learned``: a callable, see ``PolicyAdversary``) or the
-    adversary folder (coupled ``learned``); ``overrides`` replace the suite's options."""
-    key = str(attack).lower()
-    if key not in SUITES[threat.kind]:
-        raise UserError(f"{key!r} does not apply to {threat.kind} ({WHY_NOT[threat.kind]}); use "
-                        f"{', '.join(SUITES[threat.kind])}")
-    opts = {**threat.suite.get(key, {}), **overrides}
-    if threat.kind in ("pr-mdp", "nr-mdp"):
-        from robust_rl.attacks.takeover import NRMDPAttack, PolicyAdversary, PRMDPAttack, search_fixed_adversary
-
-        cls = PRMDPAttack if threat.kind == "pr-mdp" else NRMDPAttack
-        if key == "random":
-            return cls(alpha=budget, adversary="uniform", seed=seed)
-        if key == "universal":
-            _need(victim, key, threat.kind)
-            return search_fixed_adversary(victim, env_id, kind=threat.kind, alpha=budget, seed=seed,
-                                          eval_seed=eval_seed, **opts)
-        if adversary is None:
-            raise UserError(f"{threat.kind} learned needs an adversary policy (callable(obs, actions) -> ā)")
-        return cls(alpha=budget, adversary=PolicyAdversary(adversary, units=opts.get("units", "env")), seed=seed)
-    if threat.kind == "faults":
-        from robust_rl.attacks.faults import FaultAttack, fault_grid, search_faults
-
-        if fault is None:
-            raise UserError(f"a faults threat needs fault=... (one of {', '.join(FAULTS)})")
-        threat.budgets_for(env_id, fault)  # the file covers this fault on this env
-        onsets = opts.pop("onsets", threat.param("onsets", default=(0,)))
-        noop = (threat.params.get("noop") or {}).get(env_id)
-        if key == "universal":
-            _need(victim, key, threat.kind)
-            return search_faults(victim, env_id, fault=fault, budget=budget, onsets=list(onsets), noop=noop, seed=seed,
-                                 eval_seed=eval_seed, **opts)
-        grid = fault_grid(fault, budget, _action_dim(victim, env_id), list(onsets))
-        acts, onset = grid[int(np.random.default_rng(seed).integers(len(grid)))]  # a random fault, seeded
-        return FaultAttack.from_budget(fault=fault, budget=budget, actuators=list(acts), onset=onset, noop=noop,
-                                       seed=seed)
-    from robust_rl.attacks.coupled import CoupledAttack
-
-    spatial, relative = threat.param("spatial"), threat.param("relative")
-    b = threat.param("step_bound", env_id)
-    if key == "universal":
-        from robust_rl.eval.universal_fit import fit_universal
-
-        _need(victim, key, threat.kind)
-        inner = fit_universal(victim, env_id, budget=b, horizon=1, spatial=spatial, temporal="l2", relative=relative,
-                              seed=seed, eval_seed=eval_seed, **opts)
-    elif key == "learned":
-        if adversary is None:
-            raise UserError("coupled learned needs an adversary folder (trained per step, budget b)")
-        inner = make_attack("learned", budget=b, horizon=1, spatial=spatial, adversary=adversary, per_step=True,
-                            relative=relative, env_id=env_id, seed=seed, **opts)
-    else:
-        inner = make_attack(key, budget=b, spatial=spatial, relative=relative, seed=seed, **opts)
-    return CoupledAttack(attack=inner, budget=budget, step_bound=b, spatial_p=spatial, relative=relative,
-                         initial=threat.param("initial"), seed=seed)
-
-
-def _action_dim(victim, env_id: str) -> int:
-    space = getattr(victim, "action_space", None)
-    if space is None:
-        import gymnasium as gym
-
-        probe = gym.make(env_id)
-        space = probe.action_space
-        probe.close()
-    return int(np.prod(space.shape))
-
-
-def _need(victim, attack: str, kind: str) -> None:
-    if victim is None:
-        raise UserError(f"{kind} {attack} fits against the victim; pass victim=...")

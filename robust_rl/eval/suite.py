@@ -139,15 +139,16 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
 
 def _kind_suite(threat, env_id, budget, *, victim, adversary, seed, attacks) -> dict[str, Attack]:
     """The suite of a threat of another kind (``robust_rl.attacks.kinds``) at grid value ``budget``."""
-    from robust_rl.attacks.kinds import SUITES, build_attack
+    from robust_rl.attacks.kinds import SUITES
+    from robust_rl.eval.kind_search import build_kind_attack
 
     if threat.kind == "faults":
         raise UserError(f"threat model {threat.name!r} (faults) needs a fault name besides its grid value; run it "
-                        "from Python with robust_rl.attacks.kinds.build_attack(threat, attack, fault=...)")
+                        "from Python with robust_rl.eval.kind_search.build_kind_attack(threat, attack, fault=...)")
     names = [n for n in (attacks or threat.suite or SUITES[threat.kind])]
     if adversary is None:
         names = [n for n in names if n != "learned"] if attacks is None else names
-    return {n: build_attack(threat, n, budget=float(budget), env_id=env_id, victim=victim, adversary=adversary,
+    return {n: build_kind_attack(threat, n, budget=float(budget), env_id=env_id, victim=victim, adversary=adversary,
                             seed=int(seed), eval_seed=int(seed)) for n in names}
 
 
