@@ -128,3 +128,21 @@ def test_site_in_headless_chromium(site: Path) -> None:
             assert driver.severe_logs() == []
     finally:
         driver.close()
+
+
+def test_the_committed_board_fits_1280_pixels(tmp_path: Path) -> None:
+    """The widest track (LunarLander: five budgets, nine entries) fits a 1280-px window without sideways scrolling."""
+    if not (CHROMIUM and DRIVER):
+        pytest.fail("CI is set but chromium/chromedriver are missing: .ci/run must install them")
+    build_site(Path(__file__).resolve().parents[1] / "results" / "leaderboard", tmp_path / "site")
+    driver = Driver(tmp_path / "profile")
+    try:
+        driver.cmd("POST", "/window/rect", {"width": 1280, "height": 1000})
+        for page in ("index.html", "tracks/LunarLanderContinuous-v3__action-l2l2-h5.html"):
+            driver.cmd("POST", "/url", {"url": (tmp_path / "site" / page).as_uri()})
+            width = driver.js("return [document.documentElement.scrollWidth, document.documentElement.clientWidth,"
+                              " Math.max(...Array.from(document.querySelectorAll('table')).map(t => "
+                              "t.getBoundingClientRect().right))];")
+            assert width[0] <= width[1] and width[2] <= width[1], (page, width)
+    finally:
+        driver.close()
