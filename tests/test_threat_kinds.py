@@ -18,9 +18,10 @@ from robust_rl.attacks.base import apply
 from robust_rl.attacks.coupled import CoupledAttack, feasible, project_coupled
 from robust_rl.attacks.executed import reach
 from robust_rl.attacks.faults import FaultAttack, fault_grid
-from robust_rl.attacks.kinds import KINDS, load_kind_threat, parse_kind_threat
+from robust_rl.attacks.kinds import KINDS, parse_kind_threat
 from robust_rl.attacks.random_attack import RandomAttack
 from robust_rl.attacks.takeover import FixedAdversary, NRMDPAttack, PolicyAdversary, PRMDPAttack, mix
+from robust_rl.attacks.threat import load_threat as load_kind_threat  # the one loader: kind files included
 from robust_rl.attacks.wrapper import ThreatWrapper, make_threat_env, threat_env_fns
 from robust_rl.errors import UserError
 from robust_rl.eval.evaluate import episode_seeds, evaluate

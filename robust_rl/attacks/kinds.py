@@ -18,10 +18,7 @@ floor. ``SUITES`` and ``WHY_NOT`` say which attacks apply to each kind.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
-
-import yaml
 
 from robust_rl.attacks.faults import FAULTS
 from robust_rl.errors import UserError
@@ -197,17 +194,3 @@ def parse_kind_threat(raw: Any, *, default_name: str = "threat", source: str = "
     return KindThreat(name=str(raw.get("name", default_name)), kind=kind, budgets=budgets,
                       suite=_suite(kind, raw.get("suite"), w), params=params,
                       description=str(raw.get("description", "")), source=source)
-
-
-def load_kind_threat(path_or_name: str | Path) -> KindThreat:
-    """A ``KindThreat`` from a YAML path or a bare name in ``attacks/`` (``robust_rl.specs.find_spec``)."""
-    from robust_rl.specs import find_spec
-
-    path = find_spec("attacks", str(path_or_name))
-    if not path.is_file():
-        raise UserError(f"threat {str(path_or_name)!r} not found; give a YAML path or a name in attacks/")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise UserError(f"threat {str(path)!r} is not valid YAML: {str(exc).splitlines()[0]}") from None
-    return parse_kind_threat(raw, default_name=path.stem, source=str(path))
