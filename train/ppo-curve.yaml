@@ -44,3 +44,36 @@ Hopper-v5:
       budget_start: 0.25
       weights: {learned: 0.3, snapshots: 0.1, universal: 0.2, las: 0.1, random: 0.05, bias: 0.25}
       bias: {radius: uniform}
+
+# Walker2d: the same alternation, at B = 0.25 (the protocol-3 grid had every agent failing from 0.25; the
+# curriculum covers 0.0625 -> 0.25), from the zoo agent, with its learning rate at the end of its schedule.
+Walker2d-v5:
+  init_from: zoo:ppo-Walker2d-v5
+  normalize: {norm_obs: true, norm_reward: true, gamma: 0.99}
+  n_timesteps: 1000000
+  n_envs: 8
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 1.0e-4
+  clip_range: 0.2
+  ent_coef: 0.001
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  adversary:
+    attack: learned
+    threat: action-l2l2-h5
+    budget: 0.25
+    prob: 0.6
+    eval_freq: 1000000000
+    atla:
+      agent_rollouts: 2
+      adversary_iterations: 2
+      adversary_n_envs: 2
+      adversary_n_steps: 512
+      ramp_frac: 0.5
+      budget_start: 0.25
+      weights: {learned: 0.3, snapshots: 0.1, universal: 0.2, las: 0.1, random: 0.05, bias: 0.25}
+      bias: {radius: uniform}
