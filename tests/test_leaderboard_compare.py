@@ -88,3 +88,56 @@ def test_cli_compare_prints_the_table_and_json(tmp_path, capsys) -> None:
     assert main(["leaderboard", "compare", str(pa), str(pb), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["middle"]["budget"] == 0.25
     assert format_comparison(compare_entries_pair(HARD, VAN)).startswith("**hardened vs vanilla**")
+
+
+# -- protocol 4's reading: floored AUC, robust success, the median seed ---------------------------------------
+def _floored_auc(worst_means) -> float:
+    """Brute force: every seed's nested, floored normalised worst case, averaged over budgets and seeds."""
+    n = len(protocol_seeds(quick=False)["attack"])
+    noise = np.linspace(-10, 10, n)
+    w = np.array([[m + e for e in noise] for m in worst_means])
+    w = np.array([[min(w[j, i] for j in range(k + 1)) for i in range(n)] for k in range(len(w))])
+    from robust_rl.leaderboard.normalise import constants
+
+    k = constants("Hopper-v5")
+    norm = (w - k["r_low"]) / (k["r_ref"] - k["r_low"])
+    return float(np.maximum(norm, 0).mean())
+
+
+def test_floored_auc_and_success_rates_have_known_answers() -> None:
+    c = compare_entries_pair(HARD, VAN)
+    f = c["floored"]
+    assert f["auc"]["a"] == pytest.approx(_floored_auc([3300, 2500, 1200, 700]))
+    assert f["auc"]["b"] == pytest.approx(_floored_auc([3200, 1000, 550, 366]))
+    # failure return 1000 on Hopper; per-seed noise is linspace(-10, 10, 20): 10 of 20 seeds of the vanilla
+    # 1000 cell are at or above it
+    assert [x["a"] for x in f["success"]] == [1.0, 1.0, 1.0, 0.0]
+    assert [x["b"] for x in f["success"]] == [1.0, 0.5, 0.0, 0.0]
+    assert not any(x["significantly_below"] for x in f["success"])
+    ratio = f["auc"]["a"] / f["auc"]["b"]
+    assert c["targets"]["floored_auc_target"] == (ratio >= 2.0) and c["targets"]["success_not_below"]
+    text = format_comparison(c)
+    assert "| B=0.1 | 1.00 | 0.50 |" in text and "Floored robust AUC" in text
+
+
+def test_a_success_rate_below_the_baselines_is_caught() -> None:
+    brittle = _entry("brittle", 3500.0, [900.0, 3000.0, 3000.0, 3000.0])  # fails the smallest budget everywhere
+    c = compare_entries_pair(brittle, VAN)
+    first = c["floored"]["success"][0]
+    assert (first["a"], first["b"]) == (0.0, 1.0) and first["significantly_below"]
+    assert not c["targets"]["success_not_below"] and not c["targets"]["hardening_met"]
+    # nested: a seed broken at 0.05 stays broken at every larger budget, so the floored AUC sees 900 everywhere
+    assert c["floored"]["auc"]["a"] == pytest.approx(_floored_auc([900, 900, 900, 900]))
+
+
+def test_median_entry_is_the_median_floored_auc() -> None:
+    from robust_rl.leaderboard.compare import floored_auc, median_entry
+
+    a = _entry("a", 3500.0, [3300.0, 2000.0, 1000.0, 500.0])
+    b = _entry("b", 3500.0, [3300.0, 3000.0, 2000.0, 900.0])
+    d = _entry("d", 3500.0, [3300.0, 1000.0, 600.0, 400.0])
+    assert floored_auc(d) < floored_auc(a) < floored_auc(b)
+    assert median_entry([b, d, a])["name"] == "a"
+    assert median_entry([b, a])["name"] == "a"  # the lower median of two
+    with pytest.raises(ValueError, match="several tracks"):
+        median_entry([a, dict(b, track="Walker2d-v5__action-l2l2-h5")])

@@ -11,9 +11,22 @@ with the same attack seeds and budget grid, so every difference is paired by see
 - ``middle``: the same at the grid's middle budget (``protocol.effort_budget``);
 - ``poi``: the probability of improvement P(A > B) under the worst case over the grid (rliable's definition,
   ``robust_rl.eval.profiles``), with its CI;
-- ``targets``: the hardening issue's targets read off the above — ``auc_2x`` (robust AUC ≥ 2× B's, B's AUC
-  positive), else ``middle_worst_2x`` (worst case at the middle budget ≥ 2× B's, B's positive) or
-  ``middle_half_degradation`` (degradation at most half of B's); ``clean_within_10pct``.
+- ``floored``: the bounded score of protocol 4 for both, whatever protocol the entries ran under (each
+  episode's normalised worst case floored at 0, ``robust_rl.leaderboard.score.floored``): the floored AUC of
+  each, ``a / b``, its paired CI, and per budget the robust success rates (worst case ≥ the env's failure
+  return), their paired difference and its bootstrap CI;
+- ``targets``: the hardening targets read off the above —
+  - ``floored_auc_target``: A's floored AUC ≥ ``AUC_TARGET[env]`` × B's (2× on the MuJoCo tracks, 1.3× on
+    LunarLander and BipedalWalker);
+  - ``success_not_below``: at no budget is A's success rate significantly below B's (the paired CI of the
+    difference lies wholly below 0);
+  - ``clean_within_10pct``; ``hardening_met``: all three;
+  - the older readings, kept for protocol-3 entries: ``auc_2x`` (robust AUC ≥ 2× B's, B's AUC positive), else
+    ``middle_worst_2x`` (worst case at the middle budget ≥ 2× B's, B's positive) or ``middle_half_degradation``
+    (degradation at most half of B's), any of which sets ``robustness_met``.
+
+``median_entry(entries)`` picks, of several seeds of one agent, the entry with the median floored AUC (the
+lower median of an even count): the seed the hardening targets are judged on.
 """
 
 from __future__ import annotations
@@ -24,9 +37,44 @@ import numpy as np
 
 from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.leaderboard import protocol as P
+from robust_rl.eval.flags import failure_return
 from robust_rl.leaderboard.normalise import normalise
+from robust_rl.leaderboard.score import floored
 
-__all__ = ["compare_entries_pair", "format_comparison"]
+__all__ = ["AUC_TARGET", "compare_entries_pair", "format_comparison", "floored_auc", "median_entry"]
+
+AUC_TARGET = {"Hopper-v5": 2.0, "Walker2d-v5": 2.0, "HalfCheetah-v5": 2.0, "LunarLanderContinuous-v3": 1.3,
+              "BipedalWalker-v3": 1.3}
+"""The hardened agent's floored robust AUC, as a multiple of its vanilla's, that hardening aims for per env."""
+DEFAULT_AUC_TARGET = 2.0
+
+
+def _worst(entry: dict[str, Any]) -> np.ndarray:
+    """The entry's per-budget per-seed worst-case returns, (budgets, seeds)."""
+    return np.array([x["worst"]["returns"] for x in entry["budgets"]], dtype=float)
+
+
+def _nested(worst: np.ndarray) -> np.ndarray:
+    """The running minimum over ascending budgets (protocol 4's nested worst case; a no-op on its entries)."""
+    return np.minimum.accumulate(worst, axis=0)
+
+
+def floored_auc(entry: dict[str, Any]) -> float:
+    """The entry's robust AUC under protocol 4's score, computed from its worst case: nested over budgets, each
+    episode's normalised return floored at 0."""
+    return float(floored(normalise(entry["env"], _nested(_worst(entry)))).mean())
+
+
+def median_entry(entries: list[dict[str, Any]]) -> dict[str, Any]:
+    """Of several entries (seeds of one agent, on one track), the one with the median floored AUC; the lower
+    median of an even count. Ties keep the order given."""
+    if not entries:
+        raise ValueError("median_entry needs at least one entry")
+    tracks = {e["track"] for e in entries}
+    if len(tracks) > 1:
+        raise ValueError(f"entries of several tracks {sorted(tracks)}: take the median of one agent on one track")
+    order = sorted(range(len(entries)), key=lambda i: floored_auc(entries[i]))
+    return entries[order[(len(order) - 1) // 2]]
 
 
 def _ratio(a: float, b: float) -> float | None:
@@ -74,12 +122,37 @@ def compare_entries_pair(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]
                "middle_half_degradation": deg is not None and deg <= 0.5,
                "clean_within_10pct": abs(clean_a - clean_b) <= 0.1 * abs(clean_b)}
     targets["robustness_met"] = any(targets[k] for k in ("auc_2x", "middle_worst_2x", "middle_half_degradation"))
+    fl = _floored_block(env, grid_a, _nested(wa), _nested(wb))
+    target = AUC_TARGET.get(env, DEFAULT_AUC_TARGET)
+    targets["floored_auc_target"] = fl["auc"]["ratio"] is not None and fl["auc"]["ratio"] >= target
+    targets["success_not_below"] = not any(x["significantly_below"] for x in fl["success"])
+    targets["hardening_met"] = (targets["floored_auc_target"] and targets["success_not_below"]
+                                and targets["clean_within_10pct"])
+    fl["auc"]["target"] = target
     return {"a": a["name"], "b": b["name"], "track": a["track"], "quick": bool(a["quick"] or b["quick"]),
             "seeds": len(a["seeds"]["attack"]),
             "clean": {"a": clean_a, "b": clean_b, "ratio": _ratio(clean_a, clean_b),
                       "within_10pct": targets["clean_within_10pct"]},
             "auc": {"a": auc_a, "b": auc_b, "ratio": auc_ratio, "diff_ci95": _paired(na.mean(0) - nb.mean(0))},
-            "budgets": budgets, "middle": middle, "poi": poi, "targets": targets}
+            "budgets": budgets, "middle": middle, "poi": poi, "floored": fl, "targets": targets}
+
+
+def _floored_block(env: str, grid: list[float], wa: np.ndarray, wb: np.ndarray) -> dict[str, Any]:
+    """Floored AUCs and robust success rates of A and B from their nested worst cases, with paired CIs."""
+    fa, fb = floored(normalise(env, wa)), floored(normalise(env, wb))
+    auc_a, auc_b = float(fa.mean()), float(fb.mean())
+    out: dict[str, Any] = {"auc": {"a": auc_a, "b": auc_b, "ratio": _ratio(auc_a, auc_b),
+                                   "diff_ci95": _paired(fa.mean(0) - fb.mean(0))}, "success": []}
+    fail = failure_return(env)
+    out["failure_return"] = fail
+    if fail is None:  # no failure return: no success rate to compare
+        return out
+    sa, sb = (wa >= fail).astype(float), (wb >= fail).astype(float)
+    for k, B in enumerate(grid):
+        ci = _paired(sa[k] - sb[k])
+        out["success"].append({"budget": float(B), "a": float(sa[k].mean()), "b": float(sb[k].mean()),
+                               "diff_ci95": ci, "significantly_below": bool(ci[1] < 0)})
+    return out
 
 
 def _x(v: float | None) -> str:
@@ -102,5 +175,20 @@ def format_comparison(c: dict[str, Any]) -> str:
                   f"[{p['ci_low']:.2f}, {p['ci_high']:.2f}].",
               f"Middle budget B={m['budget']:g}: degradation {m['degradation_a']:.1f} vs {m['degradation_b']:.1f} "
               f"({_x(m['degradation_ratio'])}).",
+              "", *_format_floored(c), "",
               "Targets: " + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in t.items()) + "."]
     return "\n".join(lines)
+
+
+def _format_floored(c: dict[str, Any]) -> list[str]:
+    f, t = c["floored"], c["targets"]
+    lines = [f"Floored robust AUC (each episode's normalised worst case floored at 0): {f['auc']['a']:.3f} vs "
+             f"{f['auc']['b']:.3f} ({_x(f['auc']['ratio'])}; target {f['auc']['target']:g}×: "
+             f"{'met' if t['floored_auc_target'] else 'missed'}), A − B "
+             f"[{f['auc']['diff_ci95'][0]:+.3f}, {f['auc']['diff_ci95'][1]:+.3f}]."]
+    if f["success"]:
+        lines += ["", f"| robust success (worst ≥ {f['failure_return']:g}) | " + c["a"] + " | " + c["b"]
+                  + " | A − B [95% CI] |", "|---|---:|---:|---:|"]
+        lines += [f"| B={x['budget']:g} | {x['a']:.2f} | {x['b']:.2f} | [{x['diff_ci95'][0]:+.2f}, "
+                  f"{x['diff_ci95'][1]:+.2f}]{' below' if x['significantly_below'] else ''} |" for x in f["success"]]
+    return lines
