@@ -4,8 +4,9 @@ from __future__ import annotations
 
 __all__ = ["ATTACK_ORDER", "attack_rank"]
 
-#: The nominal run first, then the attacks from the simplest to those that are fitted or trained.
-ATTACK_ORDER = ("none", "random", "mas", "las", "universal", "plan", "learned")
+#: The nominal run first, then the attacks from the simplest to those that are fitted or trained (plan_universal:
+#: plan with the universal pattern as its tail, next to plan).
+ATTACK_ORDER = ("none", "random", "mas", "las", "universal", "plan", "plan_universal", "learned")
 
 
 def attack_rank(name: object) -> int:

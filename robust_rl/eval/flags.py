@@ -28,6 +28,7 @@ Failure returns (``FAILURE_RETURN``), per env, documented and fixed: an episode 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -86,7 +87,7 @@ def weak_optimizer_flags(budget: float, result, *, rule: str = "any") -> list[di
 def _broken_optimizers(budget: float, result) -> list[dict[str, Any]]:
     means = result.attack_means()
     opt = {n: m for n, m in means.items() if n in OPTIMISERS}
-    bases = {n: m for n, m in means.items() if n in BASELINES}
+    bases = {n: m for n, m in means.items() if n in BASELINES and not math.isnan(m)}  # NaN: ran on no seed
     if hasattr(result, "attack_returns"):  # a curve read back from an entry's per-seed numbers
         per = {n: np.asarray(r, dtype=float) for n, r in result.attack_returns().items()}
     elif getattr(result, "results", None) is not None:  # a WorstCaseResult
@@ -96,7 +97,11 @@ def _broken_optimizers(budget: float, result) -> list[dict[str, Any]]:
     if not opt or not bases:
         return []
     base = min(bases, key=lambda n: (bases[n], n))
-    highs = {n: _paired_ci(per[base] - per[n])[1] for n in opt}
+    highs = {}
+    for n in opt:  # on the seeds both ran on (protocol 4's cascade leaves NaN where it skipped one)
+        diff = per[base] - per[n]
+        diff = diff[~np.isnan(diff)]
+        highs[n] = _paired_ci(diff)[1] if diff.size else math.inf
     if not all(h < 0 for h in highs.values()):
         return []
     return [{"flag": "weak_optimizers", "budget": float(budget), "baseline": base, "beaten": sorted(opt),

@@ -18,10 +18,15 @@ Every attack is held to the threat model's windows (per window of H steps: the �
   only; ``"critic"`` the victim's own critic and discount, which reads what a model says about itself (γ, value
   weights, reward scales) and not only what it does (the leaderboard's protocols up to 3). A threat file may not
   set plan's ``value`` under ``"fit"``.
+- ``plan_universal``: plan as a rollout step over the fitted universal pattern: PlanAttack(B, H,
+  ``tail_policy="universal"``), every candidate deviates in the current window and then follows the pattern for
+  ``tail`` steps (default ``PLAN_UNIVERSAL_TAIL`` = 120, long enough to reach the fall; benchmarks/plan_rollout.py),
+  with plan's bootstrap (the same fitted value, or the critic under ``plan_value="critic"``). Needs the
+  ``universal`` attack in the suite (or ``universal=``). Its result is ``plan_universal``'s name in the worst case.
 - ``learned``: LearnedAttack(B, H) from ``adversary`` (a trained adversary's folder or zip), only when given.
 
 Options come from the threat file's ``suite:`` block (only the attacks listed there are built, in the
-order random, mas, las, universal, plan, learned). ``quick`` shrinks the searches (universal: population ≤ 8,
+order random, mas, las, universal, plan, plan_universal, learned). ``quick`` shrinks the searches (universal: population ≤ 8,
 iterations ≤ 2, fit_max_steps ≤ 200; plan: iterations 1) for smoke tests. ``effort`` multiplies the
 search effort — gradient steps of MAS/LAS, the universal fit's population, plan's candidates — which the
 effort flag (``robust_rl.eval.flags.effort_flag``) uses with effort 2.
@@ -38,7 +43,10 @@ from robust_rl.attacks.base import Attack, check_budget, check_positive_int
 from robust_rl.attacks.threat import ThreatModel, load_threat
 from robust_rl.errors import UserError
 
-ORDER = ("random", "mas", "las", "universal", "plan", "learned")
+ORDER = ("random", "mas", "las", "universal", "plan", "plan_universal", "learned")
+PLAN_UNIVERSAL_TAIL = 120
+"""``plan_universal``'s default tail: zoo PPO Walker2d B = 0.25 (5 seeds) 298.5 against the pattern's 332.0; zoo PPO
+LunarLander (20 seeds) 49.6-114.8 below the pattern at B = 0.5-2 (results/attacks-*/plan-rollout/)."""
 PLAN_VALUES = ("fit", "critic")
 PLAN_FIT = {"scales": (0.5, 1.0, 1.5, 2.0), "episodes": 2, "method": "mlp"}
 """The fitted bootstrap's rollouts: ``episodes`` of the victim per scale s under the universal pattern at s × B."""
@@ -86,7 +94,11 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
         names = [n for n in names if n != "learned"]
     common: dict[str, Any] = {"spatial_p": threat.spatial, "relative": threat.relative, "seed": int(seed)}
     windowed = {**common, "horizon": threat.horizon, "temporal_p": threat.temporal}
+    if "plan_universal" in names and universal is None and "universal" not in names:
+        raise ValueError(f"threat model {threat.name!r}: plan_universal follows the fitted universal pattern after "
+                         "each window; list universal in the suite too")
     out: dict[str, Attack] = {}
+    value = None  # plan's fitted bootstrap, fitted once for plan and plan_universal
     for name in names:
         if progress is not None:
             progress(name)
@@ -109,24 +121,35 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
             if universal is None:
                 universal = _fit(threat, env_id, B, victim, opts, seed=seed, quick=quick, effort=effort)
             out[name] = universal
-        elif name == "plan":
+        elif name in ("plan", "plan_universal"):
             from robust_rl.attacks.plan import PlanAttack
 
+            if name == "plan_universal":
+                if opts.get("tail_policy", "universal") != "universal":
+                    raise ValueError(f"threat model {threat.name!r}: plan_universal is plan with "
+                                     "tail_policy='universal'; remove its tail_policy option (or use plan)")
+                opts["tail_policy"] = "universal"
+                opts.setdefault("tail", PLAN_UNIVERSAL_TAIL)
             if quick:
                 opts["iterations"] = 1
             if effort > 1:
-                opts["candidates"] = int(opts.get("candidates", 8)) * effort
+                opts["candidates"] = int(opts.get("candidates", 8 if name == "plan" else 4)) * effort
             if universal is not None and "universal" not in opts:
                 scale = _box_scale(env_id, threat.spatial) if threat.relative else 1.0
                 opts["universal"] = universal.pattern * scale
             if critic:  # protocol <= 3: the victim's own critic (what it was then)
                 opts.setdefault("value", "critic")
             elif "value" in opts:
-                raise ValueError(f"threat model {threat.name!r}: plan's 'value' option is set by the suite (a value "
+                raise ValueError(f"threat model {threat.name!r}: {name}'s 'value' option is set by the suite (a value "
                                  "fitted on the victim's rollouts, as the leaderboard's protocol 4 has it); remove it")
             elif universal is not None and opts.get("bootstrap", True):
-                opts["value"] = _plan_value(victim, env_id, universal, seed=seed, gamma=plan_gamma)
-            out[name] = PlanAttack(budget=B, **windowed, **opts)
+                if value is None:
+                    value = _plan_value(victim, env_id, universal, seed=seed, gamma=plan_gamma)
+                opts["value"] = value
+            attack = PlanAttack(budget=B, **windowed, **opts)
+            if name == "plan_universal":
+                attack.name = "plan_universal"  # its results and config carry the suite's name
+            out[name] = attack
         elif name == "learned":
             from robust_rl.attacks.learned import LearnedAttack
 

@@ -12,6 +12,13 @@ A *track* is an env × a threat model (``attacks/<name>.yaml``), named ``<env>__
 - **robust AUC**: the mean over the grid of the normalised worst-case mean return. Its 95% CI is the
   percentile bootstrap over seeds of the per-seed AUC ``a_i = mean_B norm(W_i(B))`` (seeds are shared by
   every budget, so they are resampled jointly); ``mean_i a_i`` is the AUC itself;
+- **cascade** (protocol 4, in the manner of AutoAttack): every attack episode runs alone, the attack re-seeded
+  from (attack seed, episode seed) (``evaluate_worst_case(independent=True)``), and the attacks of a budget cell
+  run in ``CASCADE_ORDER`` (cheapest first), each only on the seeds whose worst case so far is above the env's
+  ``R_low`` (``cascade_threshold``): a seed at or below it is already floored at 0, so the floored score, the
+  success rates and the breaking budgets are exactly the full suite's (``R_low`` is below every env's failure
+  return). A skipped (attack, seed) is ``null`` in the entry; each budget block says per attack how many seeds
+  it ran on and won (``cascade``). The effort check runs with the same cascade;
 - **flags**: the sanity checks of :mod:`robust_rl.eval.flags` on the budget curve;
 - **effort check** (full entries; ``EFFORT_EPISODES`` seeds at the grid's middle budget, ``effort_budget``): the
   suite re-run at ``EFFORT_FACTOR``× search effort (MAS/LAS gradient steps, the universal fit's population,
@@ -48,13 +55,15 @@ from robust_rl.eval.flags import failure_return
 from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.eval.suite import PLAN_FIT
 from robust_rl.leaderboard.normalise import normalise
-from robust_rl.leaderboard.score import floored, grid_brackets, nested_worst, robustness_radius, success_rates
+from robust_rl.leaderboard.score import (cascade_counts, floored, grid_brackets, nested_worst, robustness_radius,
+                                         success_rates)
 
 __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISODES", "SEED", "N_BOOT",
            "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "ADVERSARY_INIT", "ADVERSARY_SELECT_EPISODES",
            "QUICK_ADVERSARY_TIMESTEPS", "EFFORT_EPISODES",
            "EFFORT_FACTOR",
            "PLAN_GAMMA", "PLAN_VALUE", "plan_gamma", "plan_reads_critic", "plan_bootstrap", "weak_rule", "bounded",
+           "CASCADE_ORDER", "cascades", "cascade_threshold", "cascade_attacks",
            "survival",
            "score_budgets",
            "effort_budget", "track_name", "protocol_seeds",
@@ -94,6 +103,37 @@ PLAN_GAMMA = {"Hopper-v5": 1.0, "Walker2d-v5": 1.0, "HalfCheetah-v5": 1.0, "Bipe
               "LunarLanderContinuous-v3": 1.0}
 """Protocol 4's discount of plan's rollouts and of its value's targets, per env (1: the return the entry is scored
 on; γ = 0.99 made the fitted bootstrap erratic on Hopper: 1184 against 384 at B = 0.5, ridge features)."""
+
+
+CASCADE_ORDER = ("random", "universal", "learned", "mas", "las", "plan", "plan_universal")
+"""Protocol 4's cascade order, by what each attack costs per evaluated step (its fit or training is paid before the
+cascade, in the suite or the adversary cell): the non-adaptive ones (random, the fitted pattern), the learned
+adversary (one policy forward), the gradient attacks (MAS, then LAS with its look-ahead), the planners (plan,
+then plan with the universal tail, several times its cost)."""
+
+
+def cascades(version: str) -> bool:
+    """Whether budget cells of protocol ``version`` run the cascade on independent episodes (4 and later)."""
+    return not plan_reads_critic(version)
+
+
+def cascade_threshold(env_id: str) -> float:
+    """The cascade's threshold on ``env_id``: the normalisation's ``R_low``. A worst case at or below it has a
+    normalised return ≤ 0, which the floor makes 0 whatever the later attacks reach."""
+    from robust_rl.leaderboard.normalise import constants
+
+    r_low = float(constants(env_id)["r_low"])
+    fail = failure_return(env_id)
+    if fail is not None and not r_low < fail:  # else a skipped seed could still move a success rate
+        raise ValueError(f"{env_id}: R_low {r_low:g} is not below the failure return {fail:g}; the cascade would "
+                         "change success rates: fix constants.json or FAILURE_RETURN under a new protocol")
+    return r_low
+
+
+def cascade_attacks(names: Sequence[str]) -> list[str]:
+    """``names`` in ``CASCADE_ORDER`` (any other name after those, in the order given)."""
+    names = list(names)
+    return [n for n in CASCADE_ORDER if n in names] + [n for n in names if n not in CASCADE_ORDER]
 
 
 def plan_gamma(env_id: str) -> float:
@@ -205,8 +245,12 @@ def score_budgets(env_id: str, cells: Sequence[Mapping[str, Any]], n_seeds: int,
     is the per-seed minimum over the attacks at that budget (ties: the attack listed first) and the AUC the
     mean normalised worst case. From protocol 4 the worst case is nested (the running minimum over every
     budget up to B, with the witness attack and budget), the AUC is the mean of per-episode normalised returns
-    floored at 0, and the extra fields hold the survival block. ``summarise(rows)`` -> one summary per row
-    (default ``summary``; the validator passes its vectorised twin)."""
+    floored at 0, and the extra fields hold the survival block. From protocol 4 a return may be None (the
+    cascade skipped that seed): an attack's summary is then over the seeds it ran on (``mean``, ``ci95`` and
+    ``normalised`` None where it ran on none, ``returns`` keeps the None), and each budget block has a
+    ``cascade`` block, per attack ``{"ran", "won"}`` (``score.cascade_counts``: won = seeds whose minimum over
+    this budget's attacks it reached). ``summarise(rows)`` -> one summary per row (default ``summary``; the
+    validator passes its vectorised twin)."""
     if summarise is None:
         def summarise(rows):
             return [summary(r, env_id) for r in rows]
@@ -215,11 +259,30 @@ def score_budgets(env_id: str, cells: Sequence[Mapping[str, Any]], n_seeds: int,
     tables = []
     for cell in ordered:
         names = list(cell["attacks"])
-        table = np.array([cell["attacks"][a] for a in names], dtype=float)  # (attacks, seeds)
+        table = np.array([cell["attacks"][a] for a in names], dtype=float)  # (attacks, seeds); None -> NaN
         if table.ndim != 2 or table.shape[1] != n_seeds:
             raise ValueError(f"budget {cell['budget']}: {table.shape[-1]} returns per attack for {n_seeds} attack "
                              "seeds")
+        if np.isnan(table).any() and not cascades(version):
+            raise ValueError(f"budget {cell['budget']}: a protocol {version} cell has a null return, but only "
+                             "protocol 4's cascade skips seeds; every attack runs on every seed before it")
         tables.append((names, table))
+
+    def summaries(worst_row, table):
+        """The worst case's summary and each attack's (over the seeds it ran on)."""
+        full = ~np.isnan(table).any(axis=1)
+        sums = summarise(np.vstack([worst_row[None, :], table[full]]))
+        out, it = [sums[0]], iter(sums[1:])
+        for k in range(table.shape[0]):
+            if full[k]:
+                out.append(next(it))
+                continue
+            ran = ~np.isnan(table[k])
+            s = summarise(table[k][ran][None, :])[0] if ran.any() else {"mean": None, "ci95": None,
+                                                                         "normalised": None}
+            s["returns"] = [float(r) if m else None for r, m in zip(table[k], ran)]
+            out.append(s)
+        return out
     if bounded(version):
         worst_all, witness = nested_worst(grid, [{a: t[i] for i, a in enumerate(n)} for n, t in tables])
         winners = [[w["attack"] for w in row] for row in witness]
@@ -229,12 +292,15 @@ def score_budgets(env_id: str, cells: Sequence[Mapping[str, Any]], n_seeds: int,
         winners, witness = [[n[j] for j in i] for (n, _), i in zip(tables, idx)], None
     blocks = []
     for k, (b, (names, table)) in enumerate(zip(grid, tables)):
-        sums = summarise(np.vstack([worst_all[k][None, :], table]))
+        sums = summaries(worst_all[k], table)
         worst = {**sums[0], "winner_per_seed": winners[k]}
         if witness is not None:
             worst["witness_budget_per_seed"] = [w["budget"] for w in witness[k]]
             worst["floored"] = float(floored(normalise(env_id, worst_all[k])).mean())
-        blocks.append({"budget": b, "worst": worst, "attacks": dict(zip(names, sums[1:]))})
+        block = {"budget": b, "worst": worst, "attacks": dict(zip(names, sums[1:]))}
+        if cascades(version):
+            block["cascade"] = cascade_counts(names, table)
+        blocks.append(block)
     auc = robust_auc(env_id, worst_all, floor=bounded(version))
     extra = {"survival": survival(env_id, grid, worst_all)} if bounded(version) else {}
     return blocks, auc, extra
@@ -247,9 +313,10 @@ def assemble_entry(*, name: str, env_id: str, algo: str, threat: str, model_sha2
                    extra: Mapping[str, Any] | None = None, protocol_version: str = PROTOCOL_VERSION) -> dict[str, Any]:
     """An entry dict from the cells' raw outputs.
 
-    ``cells``: one per budget, ``{"budget": B, "attacks": {name: [return per attack seed]}}``. The worst case
-    is recomputed here as the per-seed minimum (ties: the attack listed first wins, as in
-    ``evaluate_worst_case``). ``protocol_version``: the version the cells ran under (``verify`` of an older entry).
+    ``cells``: one per budget, ``{"budget": B, "attacks": {name: [return per attack seed, None where the cascade
+    skipped it]}}``. The worst case is recomputed here (``score_budgets``: ties go to the attack listed first, as
+    in ``evaluate_worst_case``). ``protocol_version``: the version the cells ran under (``verify`` of an older
+    entry).
     """
     budgets, auc, scored = score_budgets(env_id, cells, len(seeds["attack"]), version=str(protocol_version))
     entry: dict[str, Any] = {

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["floored", "nested_worst", "success_rates", "grid_brackets", "bisect_breaking_budget",
-           "robustness_radius", "cascade_order"]
+           "robustness_radius", "cascade_order", "cascade_mask", "cascade_counts"]
 
 
 def floored(normalised: Any) -> np.ndarray:
@@ -42,7 +42,8 @@ def nested_worst(budgets: Sequence[float], tables: Sequence[dict[str, Sequence[f
     ``tables[k]`` maps attack name → per-seed returns at ``budgets[k]`` (ascending; the same seeds everywhere).
     Returns ``(worst (budgets, seeds), witness[k][i] = {"attack", "budget"})``: ``worst[k, i]`` is the lowest
     return over every attack at every budget ≤ budgets[k]. Ties go to the smaller budget, then to the attack
-    listed first, so the witness is the cheapest δ sequence that reaches the value."""
+    listed first, so the witness is the cheapest δ sequence that reaches the value. A return may be None or NaN
+    (an attack a cascade skipped on that seed): it never wins, and every seed needs one return per budget."""
     b = [float(x) for x in budgets]
     if len(b) != len(tables) or not b:
         raise ValueError(f"{len(b)} budgets for {len(tables)} tables")
@@ -54,14 +55,19 @@ def nested_worst(budgets: Sequence[float], tables: Sequence[dict[str, Sequence[f
     best_w: list[dict[str, Any]] = []
     for budget, table in zip(b, tables):
         names = list(table)
-        arr = np.array([table[a] for a in names], dtype=float)  # (attacks, seeds)
+        arr = np.array([table[a] for a in names], dtype=float)  # (attacks, seeds); None -> NaN
         if arr.ndim != 2 or not names:
             raise ValueError(f"budget {budget:g}: no attack returns")
         if n is None:
             n = arr.shape[1]
         elif arr.shape[1] != n:
             raise ValueError(f"budget {budget:g}: {arr.shape[1]} seeds, expected {n}")
-        idx = arr.argmin(axis=0)
+        skipped = np.isnan(arr)
+        if skipped.all(axis=0).any():
+            raise ValueError(f"budget {budget:g}: no attack returned on seed {int(np.argmax(skipped.all(axis=0)))}: "
+                             "the first attack of a cascade runs on every seed")
+        arr = np.where(skipped, np.inf, arr)
+        idx = arr.argmin(axis=0)  # first minimum: ties go to the attack listed first; skipped pairs never win
         here = arr[idx, np.arange(n)]
         if best is None:
             best, best_w = here, [{"attack": names[j], "budget": budget} for j in idx]
@@ -169,3 +175,30 @@ def robustness_radius(brackets: Sequence[tuple[float, float]], *, n_boot: int = 
 def cascade_order(costs: dict[str, float]) -> list[str]:
     """Attack names from cheapest to most expensive (ties by name), the order the cascade runs them in."""
     return sorted(costs, key=lambda a: (float(costs[a]), a))
+
+
+def cascade_mask(table: Any, threshold: float) -> np.ndarray:
+    """Which (attack, seed) pairs a cascade runs, given its returns ``table`` (attacks in the order they ran,
+    seeds; NaN or None where skipped): attack k runs on seed i exactly when the lowest return of the attacks
+    before it that ran on i is above ``threshold`` (the first attack runs on every seed)."""
+    a = np.array(table, dtype=float)
+    if a.ndim != 2 or not a.shape[0]:
+        raise ValueError(f"table must be (attacks, seeds), got shape {a.shape}")
+    run = np.ones(a.shape, dtype=bool)
+    so_far = np.full(a.shape[1], np.inf)
+    for k in range(a.shape[0]):
+        run[k] = so_far > float(threshold)
+        so_far = np.where(run[k] & ~np.isnan(a[k]), np.minimum(so_far, np.nan_to_num(a[k], nan=np.inf)), so_far)
+    return run
+
+
+def cascade_counts(names: Sequence[str], table: Any) -> dict[str, dict[str, int]]:
+    """Per attack ``{"ran": seeds with a return, "won": seeds whose minimum over the attacks it reached}``, from
+    ``table`` (attacks in the order of ``names``, seeds; NaN or None where skipped; ties: the attack listed
+    first, skipped pairs never win)."""
+    a = np.array(table, dtype=float)
+    if a.ndim != 2 or a.shape[0] != len(names):
+        raise ValueError(f"table must be ({len(names)} attacks, seeds), got shape {a.shape}")
+    ran = ~np.isnan(a)
+    win = np.where(ran, a, np.inf).argmin(axis=0)
+    return {n: {"ran": int(ran[k].sum()), "won": int((win == k).sum())} for k, n in enumerate(names)}

@@ -58,7 +58,7 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
             raise UserError(f"{key[:-7].replace('_', ' ')} file changed during the submit (sha256 "
                             f"{str(getattr(victim, key))[:12]}..., planned {str(cell[key])[:12]}...); leave the "
                             "submitted files alone while it runs, then rerun")
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0, e0 = time.perf_counter(), time.process_time(), _children_cpu()
     if cell["kind"] == "adversary":
         from robust_rl.train.adversary import train_adversary
 
@@ -67,13 +67,15 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
                               seed=cell["seed"], out=cell["adversary"], victim_sha256=victim.model_sha256,
                               victim_name=cell["name"], init=P.ADVERSARY_INIT,
                               select_episodes=P.ADVERSARY_SELECT_EPISODES, select_per_budget=False)
-        return {"adversary": str(out), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+        return {"adversary": str(out), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+                "env_server_cpu_s": _children_cpu() - e0}
     if cell["kind"] == "clean":
         from robust_rl.eval.evaluate import evaluate
 
         res = evaluate(victim, cell["env_id"], None, episodes=cell["episodes"], seed=cell["seed"], deterministic=True)
         return {"seeds": [r["seed"] for r in res.records], "returns": [float(r["return"]) for r in res.records],
-                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+                "env_server_cpu_s": _children_cpu() - e0}
     from robust_rl.eval.suite import build_suite
     from robust_rl.eval.worst_case import evaluate_worst_case
 
@@ -82,13 +84,30 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
                           attacks=tuple(cell["attacks"]), effort=int(cell.get("factor", 1)),
                           **P.plan_bootstrap(cell.get("protocol_version", P.PROTOCOL_VERSION), cell["env_id"]))
     t_suite, c_suite = time.perf_counter() - t0, time.process_time() - c0
-    wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
-                             deterministic=True)
-    return {"seeds": list(wc.seeds), "attacks": {n: [float(r["return"]) for r in res.records]
-                                                 for n, res in wc.results.items()},
+    if "cascade_below" not in cell:  # protocol <= 3: every attack on every seed, one batched run each
+        wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
+                                 deterministic=True)
+        per_seed = {n: [float(r["return"]) for r in res.records] for n, res in wc.results.items()}
+        cascade = {}
+    else:  # protocol 4+: the cascade, in the cell's order (CASCADE_ORDER), on independent episodes
+        attacks = {n: attacks[n] for n in cell["attacks"] if n in attacks}
+        wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
+                                 deterministic=True, independent=True, cascade_below=float(cell["cascade_below"]))
+        per_seed = {n: [rec["returns"][n] for rec in wc.records] for n in wc.names}  # None: skipped
+        cascade = {"cascade": wc.cascade()}
+    return {"seeds": list(wc.seeds), "attacks": per_seed, **cascade,
             "configs": {n: res.config.get("attack", {}) for n, res in wc.results.items()},
             "suite_wall_s": t_suite, "attack_wall_s": {n: res.config.get("wall_s") for n, res in wc.results.items()},
-            "suite_cpu_s": c_suite, "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
+            "suite_cpu_s": c_suite, "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0,
+            "env_server_cpu_s": _children_cpu() - e0}
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of this process's reaped children: the env servers a cell forked and closed."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return float(ru.ru_utime + ru.ru_stime)
 
 
 def run_protocol_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
@@ -155,6 +174,13 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
     # the threat model's suite, plus the learned adversary trained against this entry: the protocol adds it to
     # every track (adaptive evaluation), whether or not the threat file lists it
     suite = protocol_attacks(threat)
+    # protocol 4+: each budget cell (and the effort cell) runs the cascade: its attacks in CASCADE_ORDER, each on the
+    # seeds whose worst case so far is above R_low (see protocol.py); protocol <= 3 cells keep their configuration
+    # (and so their cache keys and numbers) as they were
+    cascade = {}
+    if P.cascades(str(protocol_version)):
+        suite = P.cascade_attacks(suite)
+        cascade = {"cascade_below": P.cascade_threshold(env_id)}
     learned = threat.options("learned") if "learned" in (threat.suite or {}) else {}
     timesteps = int(learned.get("timesteps", P.ADVERSARY_TIMESTEPS))
     adversary = {**base, "cell": "adversary", "kind": "adversary", "budgets": grid, "horizon": threat.horizon,
@@ -165,13 +191,13 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
     for b in grid:
         cells.append({**base, "cell": f"budget-{b:g}", "kind": "budget", "budget": b, "threat": threat.source
                       or threat.name, "episodes": len(seeds["attack"]),
-                      "seed": P.SEED, "adversary": str(adversary_dir.resolve()), "attacks": suite})
+                      "seed": P.SEED, "adversary": str(adversary_dir.resolve()), "attacks": suite, **cascade})
     if not quick:  # the effort check: the suite at EFFORT_FACTOR x effort, the middle budget, the first seeds
         b = P.effort_budget(grid)
         cells.append({**base, "cell": "effort", "kind": "effort", "budget": b, "threat": threat.source or threat.name,
                       "episodes": min(P.EFFORT_EPISODES, len(seeds["attack"])),
                       "seed": P.SEED, "factor": P.EFFORT_FACTOR, "adversary": str(adversary_dir.resolve()),
-                      "attacks": suite})
+                      "attacks": suite, **cascade})
     return adversary, cells
 
 
@@ -186,15 +212,24 @@ def _effort_result(done: dict[str, Any], effort_cell: dict[str, Any]) -> tuple[d
     n = len(more["seeds"])
     if list(base["seeds"][:n]) != list(more["seeds"]):
         raise ValueError(f"effort cell seeds {more['seeds']} are not the first {n} attack seeds")
-    w0 = np.min(np.array([r[:n] for r in base["attacks"].values()], dtype=float), axis=0)
-    w1 = np.min(np.array(list(more["attacks"].values()), dtype=float), axis=0)
+    # protocol 4's cascade leaves None where it skipped a seed (None -> NaN: the minimum over the attacks that ran)
+    w0 = np.nanmin(np.array([r[:n] for r in base["attacks"].values()], dtype=float), axis=0)
+    w1 = np.nanmin(np.array(list(more["attacks"].values()), dtype=float), axis=0)
     m0, m1 = float(w0.mean()), float(w1.mean())
     moved = effort_moved(m0, m1)
     block = {"budget": float(effort_cell["budget"]), "factor": int(effort_cell["factor"]), "seeds": more["seeds"],
              "worst": m0, "worst_more_effort": m1, "moved": bool(moved), "tolerance": EFFORT_TOLERANCE,
-             "attacks_more_effort": {k: float(np.mean(v)) for k, v in more["attacks"].items()}}
+             "attacks_more_effort": {k: _ran_mean(v) for k, v in more["attacks"].items()}}
     flags = [] if not moved else [effort_flag_dict(effort_cell["budget"], effort_cell["factor"], n, m0, m1)]
     return block, flags
+
+
+def _ran_mean(returns: list) -> float | None:
+    """The mean of an attack's returns over the seeds it ran on (None: it ran on none)."""
+    import numpy as np
+
+    ran = [r for r in returns if r is not None]
+    return float(np.mean(ran)) if ran else None
 
 
 def _sha256_or_none(source) -> str | None:

@@ -12,6 +12,8 @@ trusted beyond the per-seed returns, which only a re-run can check):
   and resample count), the normalised means, each budget's per-seed worst case (the minimum over the attacks,
   ties to the attack listed first) and its winners, the robust AUC, its per-budget values and its CI; every CI
   is finite, ordered and contains its mean;
+- **the cascade** (protocol 4): each budget lists its attacks in ``CASCADE_ORDER`` and its null returns are
+  exactly the (attack, seed) pairs the cascade skips at the env's ``R_low``; its ``cascade`` block is recomputed;
 - **the flags** are the ones ``robust_rl.eval.flags.curve_flags`` gives on these numbers, plus the effort
   check's flag exactly when the effort block says the worst case moved (and that block is the protocol's:
   budget, factor, seeds, its base worst case recomputed);
@@ -97,19 +99,29 @@ def effort_flag_dict(budget: float, factor: int, n: int, worst: float, worst_mor
 
 
 class CurveCell:
-    """What ``robust_rl.eval.flags.curve_flags`` reads of a WorstCaseResult, from per-attack per-seed returns."""
+    """What ``robust_rl.eval.flags.curve_flags`` reads of a WorstCaseResult, from per-attack per-seed returns.
+
+    A None return (a pair the protocol-4 cascade skipped) is left out: the per-seed minimum is over the attacks
+    that ran, an attack's mean over the seeds it ran on (NaN where none), and ``attack_returns`` has NaN there,
+    so a paired CI involving a skipped seed is NaN and never significant."""
 
     def __init__(self, result: Mapping[str, Any]):
         self.seeds = list(result["seeds"])
         self._attacks = result["attacks"]
-        self.returns = np.min(np.array(list(result["attacks"].values()), dtype=float), axis=0)
+        table = np.array(list(result["attacks"].values()), dtype=float)  # None -> NaN
+        self.returns = np.min(np.where(np.isnan(table), np.inf, table), axis=0)
         self.mean_return = float(self.returns.mean())
+        self._table = table
 
     def attack_means(self) -> dict[str, float]:
-        return {n: float(sum(r) / len(r)) for n, r in self._attacks.items()}
+        out = {}
+        for n, row in zip(self._attacks, self._table):
+            ran = row[~np.isnan(row)]
+            out[n] = float(ran.sum() / len(ran)) if len(ran) else math.nan
+        return out
 
     def attack_returns(self) -> dict[str, list[float]]:
-        return dict(self._attacks)
+        return {n: [math.nan if r is None else r for r in v] for n, v in self._attacks.items()}
 
 
 # -- recomputation ------------------------------------------------------------------------------------------
@@ -193,7 +205,8 @@ def _check_cis(entry: Mapping[str, Any], where: str) -> None:
     named = [("clean", entry["clean"]), ("robust_auc", entry["robust_auc"])]
     for i, cell in enumerate(entry["budgets"]):
         named.append((f"budgets[{i}].worst", cell["worst"]))
-        named += [(f"budgets[{i}].attacks.{a}", s) for a, s in cell["attacks"].items()]
+        # an attack the cascade skipped on every seed has no mean and no CI (recompute checks that it is so)
+        named += [(f"budgets[{i}].attacks.{a}", s) for a, s in cell["attacks"].items() if s.get("mean") is not None]
     for field, s in named:
         low, high = s["ci95"]
         if not (math.isfinite(low) and math.isfinite(high) and low <= s["mean"] <= high):
@@ -217,10 +230,14 @@ def _check_effort(entry: Mapping[str, Any], grid: list[float], where: str) -> No
     budget = P.effort_budget(grid)
     n = min(P.EFFORT_EPISODES, len(entry["seeds"]["attack"]))
     at = next(c for c in entry["budgets"] if c["budget"] == budget)
+    # the base is the effort budget's own per-seed minimum over its attacks (submit's _effort_result), not the
+    # nested worst case of protocol 4, which also carries smaller budgets' witnesses; None: a cascade skip
+    own = np.array([[math.nan if v is None else v for v in a["returns"][:n]] for a in at["attacks"].values()],
+                   dtype=float)
+    base = float(np.mean(np.nanmin(own, axis=0)))
     want = {"budget": budget, "factor": P.EFFORT_FACTOR, "seeds": entry["seeds"]["attack"][:n],
-            "worst": float(np.mean(at["worst"]["returns"][:n])),
-            "moved": bool(effort_moved(float(np.mean(at["worst"]["returns"][:n])),
-                                       float(effort.get("worst_more_effort", math.nan)))),
+            "worst": base,
+            "moved": bool(effort_moved(base, float(effort.get("worst_more_effort", math.nan)))),
             "tolerance": EFFORT_TOLERANCE}
     have = {k: effort.get(k) for k in want}
     diff = _first_difference(have, want, "effort")
@@ -231,8 +248,13 @@ def _check_effort(entry: Mapping[str, Any], grid: list[float], where: str) -> No
         listed = sorted(more) if isinstance(more, Mapping) else more
         raise UserError(f"{where}: effort.attacks_more_effort lists {short(listed)}, not the attacks "
                         f"{sorted(at['attacks'])}; resubmit instead of editing the entry")
-    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in more.values()) or \
-            effort["worst_more_effort"] > min(more.values()) + _TOL * max(1.0, abs(min(more.values()))):
+    # under the cascade an attack's mean is over the seeds it ran on (None: none), so only the first attack, which
+    # runs on every seed, bounds the mean of the per-seed minima
+    bound = [next(iter(at["attacks"]))] if P.cascades(entry["protocol_version"]) else list(more)
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) or (v is None and k not in bound)
+               for k, v in more.items()) or \
+            effort["worst_more_effort"] > min(more[k] for k in bound) + _TOL * max(1.0, abs(min(more[k] for k in
+                                                                                            bound))):
         raise UserError(f"{where}: effort.worst_more_effort {effort['worst_more_effort']!r} is above the smallest "
                         "attack mean of attacks_more_effort (a mean of per-seed minima is at most every attack's "
                         "mean); resubmit instead of editing the entry")
@@ -267,6 +289,32 @@ def _check_blocks(entry: Mapping[str, Any], threat, grid: list[float], where: st
         sha = entry.get(key)
         if not (sha is None and key == "obs_norm_sha256") and not (isinstance(sha, str) and _SHA_RE.match(sha)):
             raise UserError(f"{where}: {key} {short(sha)} is not 64 lowercase hex digits")
+
+
+def _check_cascade(entry: Mapping[str, Any], where: str) -> None:
+    """Protocol 4: every budget lists its attacks in the cascade's order, and its null returns are exactly the
+    (attack, seed) pairs the cascade skips (``robust_rl.leaderboard.score.cascade_mask`` at ``R_low``)."""
+    from robust_rl.leaderboard import protocol as P
+    from robust_rl.leaderboard.score import cascade_mask
+
+    threshold = P.cascade_threshold(entry["env"])
+    for i, cell in enumerate(entry["budgets"]):
+        names = list(cell["attacks"])
+        if names != P.cascade_attacks(names):
+            raise UserError(f"{where}: budgets[{i}] (B={cell['budget']:g}) lists its attacks as {names}, not in the "
+                            f"cascade's order {P.cascade_attacks(names)} (protocol.CASCADE_ORDER); resubmit")
+        rows = [cell["attacks"][a]["returns"] for a in names]
+        if any(not isinstance(r, list) for r in rows):
+            continue  # the schema refuses it
+        table = np.array([[math.nan if v is None else v for v in r] for r in rows], dtype=float)
+        want = cascade_mask(table, threshold)
+        bad = np.argwhere(want != ~np.isnan(table))
+        if bad.size:
+            k, j = (int(x) for x in bad[0])
+            what = "is null, but the cascade runs it (the worst case before it is above" if want[k, j] else \
+                "has a return, but the cascade skips it (the worst case before it is at or below"
+            raise UserError(f"{where}: budgets[{i}].attacks.{names[k]}.returns[{j}] {what} R_low = {threshold:g}); "
+                            "resubmit instead of editing the entry")
 
 
 def check_entry_consistency(entry: Mapping[str, Any], *, threat=None, where: str = "entry") -> None:
@@ -315,6 +363,8 @@ def check_entry_consistency(entry: Mapping[str, Any], *, threat=None, where: str
             raise UserError(f"{where}: budgets[{i}] (B={cell['budget']:g}) has attacks {sorted(cell['attacks'])}, "
                             f"not the suite of {threat.name!r} plus learned ({sorted(attacks)}); every attack "
                             "runs at every budget")
+    if P.cascades(entry["protocol_version"]):
+        _check_cascade(entry, where)
     _check_cis(entry, where)
     _check_blocks(entry, threat, grid, where)
     _check_effort(entry, grid, where)
