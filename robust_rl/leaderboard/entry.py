@@ -7,7 +7,9 @@ steps, both raising ``ValueError`` with one line naming the file, the field and 
 2. consistency the schema cannot say: the per-seed lists match the seed lists, each budget's worst case is
    the per-seed minimum over its attacks and names a winner that reaches it, means are the means of the
    returns, budgets increase, the track starts with the env, a ranked (non-quick) entry has the protocol's
-   episode counts, and ``robust_auc`` is the mean normalised worst-case return over the grid.
+   episode counts, and ``robust_auc`` is the mean normalised worst-case return over the grid; the provenance
+   fields (``robust_rl.leaderboard.provenance``) fit the entry: a claimed budget is a grid budget, and each
+   external evaluation has the entry's attack seeds, grid budgets and one finite return per seed.
 
 Reading or writing an entry adds a third: ``robust_rl.leaderboard.validate.check_entry_consistency``, which
 refuses what a re-run of the protocol would not write (the threat file's attack set and grid, the protocol's
@@ -28,8 +30,8 @@ import numpy as np
 from robust_rl.errors import UserError, short
 from robust_rl.io import atomic_write
 
-__all__ = ["SCHEMA_FILE", "DEFAULT_ROOT", "schema", "validate_entry", "load_entry", "write_entry", "find_entries",
-           "ranked", "parse_entry_json", "MAX_ENTRY_BYTES", "MAX_DEPTH"]
+__all__ = ["SCHEMA_FILE", "DEFAULT_ROOT", "schema", "validate_entry", "read_entry", "load_entry", "write_entry",
+           "find_entries", "ranked", "parse_entry_json", "MAX_ENTRY_BYTES", "MAX_DEPTH"]
 
 SCHEMA_FILE = Path(__file__).with_name("entry.schema.json")
 DEFAULT_ROOT = Path("results") / "leaderboard"
@@ -68,9 +70,16 @@ def _cut(text: str, limit: int = 80) -> str:
 def _check_summary(s: dict[str, Any], n: int, field: str, where: str) -> None:
     if len(s["returns"]) != n:
         raise UserError(f"{where}: {field}.returns has {len(s['returns'])} values for {n} seeds: one return per seed")
-    if not _close(s["mean"], float(np.mean(s["returns"]))):
+    ran = [r for r in s["returns"] if r is not None]  # protocol 4's cascade: null where it skipped the seed
+    if not ran:
+        if s["mean"] is not None or s.get("ci95") is not None:
+            raise UserError(f"{where}: {field} ran on no seed but has a mean or a CI; both are null then")
+        return
+    if s["mean"] is None or not _close(s["mean"], float(np.mean(ran))):
         raise UserError(f"{where}: {field}.mean {short(s['mean'])} is not the mean of its returns "
-                        f"({float(np.mean(s['returns']))!r})")
+                        f"({float(np.mean(ran))!r})")
+    if s.get("ci95") is None:
+        raise UserError(f"{where}: {field}.ci95 is null, but it has returns; give their bootstrap CI")
     low, high = s["ci95"]
     if not low <= high:
         raise UserError(f"{where}: {field}.ci95 {short(s['ci95'])} has low > high")
@@ -98,6 +107,7 @@ def validate_entry(data: Any, *, where: str = "entry") -> dict[str, Any]:
                              f"attack seeds, got {n_clean} and {n_attack}; rerun without --quick")
     _check_summary(data["clean"], n_clean, "clean", where)
     previous = -math.inf
+    running, cells_by_budget = None, {}
     for i, cell in enumerate(data["budgets"]):
         field = f"budgets/{i}"
         if not cell["budget"] > previous:
@@ -111,17 +121,44 @@ def validate_entry(data: Any, *, where: str = "entry") -> dict[str, Any]:
         if len(worst["winner_per_seed"]) != n_attack:
             raise UserError(f"{where}: {field}/worst.winner_per_seed has {len(worst['winner_per_seed'])} names "
                              f"for {n_attack} seeds")
-        table = np.array([attacks[a]["returns"] for a in attacks], dtype=float)  # (attacks, seeds)
-        minima = table.min(axis=0)
+        table = np.array([attacks[a]["returns"] for a in attacks], dtype=float)  # (attacks, seeds); null -> NaN
+        if np.isnan(table).all(axis=0).any():
+            raise UserError(f"{where}: {field}: seed {int(np.argmax(np.isnan(table).all(axis=0)))} has no attack's "
+                            "return; the cascade's first attack runs on every seed")
+        minima = np.nanmin(table, axis=0)
+        # protocol 4 nests budgets: the worst case is the running minimum over every budget up to this one, and
+        # its witness (attack, budget) is where it was reached
+        nested = "witness_budget_per_seed" in worst
+        if nested:
+            running = minima if i == 0 or running is None else np.minimum(running, minima)
+            cells_by_budget[float(cell["budget"])] = attacks
         for j, (r, winner) in enumerate(zip(worst["returns"], worst["winner_per_seed"])):
-            if not _close(r, float(minima[j])):
+            want = float(running[j]) if nested else float(minima[j])
+            if not _close(r, want):
                 raise UserError(f"{where}: {field}/worst.returns[{j}] = {r!r} is not the per-seed minimum over "
-                                 f"the attacks ({float(minima[j])!r})")
-            if winner not in attacks or not _close(attacks[winner]["returns"][j], r):
+                                 f"the attacks{' at every budget up to this one' if nested else ''} ({want!r})")
+            at = cells_by_budget.get(float(worst["witness_budget_per_seed"][j]), {}) if nested else attacks
+            if winner not in at or at[winner]["returns"][j] is None or not _close(at[winner]["returns"][j], r):
                 raise UserError(f"{where}: {field}/worst.winner_per_seed[{j}] = {winner!r} is not an attack "
                                  f"reaching the worst case {r!r}")
     _check_auc(data, where)
+    _check_provenance(data, where)
     return data
+
+
+def _check_provenance(data: dict[str, Any], where: str) -> None:
+    """``claimed`` names grid budgets; every external evaluation fits the entry (seeds, budgets, finite)."""
+    grid = [float(c["budget"]) for c in data["budgets"]]
+    claimed = data.get("claimed")
+    if isinstance(claimed, dict):
+        for row in claimed.get("worst", []):
+            if float(row["budget"]) not in grid:
+                raise UserError(f"{where}: claimed.worst has the budget {row['budget']!r}, not one of the grid {grid}; "
+                                "claim numbers at the entry's budgets")
+    from robust_rl.leaderboard.provenance import check_evaluation
+
+    for i, ev in enumerate(data.get("external_evaluations") or []):
+        check_evaluation(data, ev, f"{where}: external_evaluations/{i}")
 
 
 def _check_auc(data: dict[str, Any], where: str) -> None:
@@ -183,10 +220,9 @@ def parse_entry_json(text: str | bytes, where: str) -> Any:
     return data
 
 
-def load_entry(path: str | Path) -> dict[str, Any]:
-    """Read and validate one entry file (schema, internal arithmetic, and consistency with a re-run)."""
-    from robust_rl.leaderboard.validate import check_entry_consistency
-
+def read_entry(path: str | Path) -> dict[str, Any]:
+    """One entry file parsed with the limits of ``parse_entry_json`` and checked by ``validate_entry`` (schema and
+    internal arithmetic), without the re-run checks against a threat file (``load_entry`` adds those)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no entry file {str(path)!r}; entries live at results/leaderboard/<track>/<name>.json")
@@ -198,8 +234,19 @@ def load_entry(path: str | Path) -> dict[str, Any]:
     except UnicodeDecodeError:
         raise UserError(f"{path}: not UTF-8 text; an entry file is JSON") from None
     data = parse_entry_json(text, str(path))
-    validate_entry(data, where=str(path))
-    check_entry_consistency(data, where=str(path))
+    return validate_entry(data, where=str(path))
+
+
+def load_entry(path: str | Path, *, threat=None) -> dict[str, Any]:
+    """Read and validate one entry file (schema, internal arithmetic, and consistency with a re-run).
+
+    ``threat``: the ThreatModel to check it against (default: the shipped one its ``threat`` names); ``verify``
+    passes the one the entry records, so an entry stays loadable for a re-run after the threat file changed."""
+    from robust_rl.leaderboard.validate import check_entry_consistency
+
+    path = Path(path)
+    data = read_entry(path)
+    check_entry_consistency(data, where=str(path), threat=threat)
     if path.stem != data["name"] or path.parent.name != data["track"]:
         raise UserError(f"{path}: an entry named {data['name']!r} on track {data['track']!r} belongs at "
                         f"<root>/{data['track']}/{data['name']}.json")
@@ -233,38 +280,51 @@ def find_entries(root: str | Path = DEFAULT_ROOT) -> list[tuple[Path, dict[str, 
     return sorted(found, key=lambda pe: (pe[1]["track"], pe[1]["name"]))
 
 
-def ranked(entries: list[dict[str, Any]]) -> list[tuple[int | None, dict[str, Any]]]:
-    """One track's entries in board order: full entries of the current protocol ranked by robust AUC (ties:
-    clean return), then, unranked, full entries of an older protocol (their numbers were measured by different
-    rules: resubmit to rank them) and quick ones.
+def _rankable(e: dict[str, Any]) -> bool:
+    from robust_rl.leaderboard.protocol import PROTOCOL_VERSION
 
-    Equal robust AUC and clean return share a rank (1, 2, 2, 4, ...).
+    return e["protocol_version"] == PROTOCOL_VERSION and not e["quick"] and e.get("dirty") is not True
+
+
+def ranked(entries: list[dict[str, Any]]) -> list[tuple[int | None, dict[str, Any]]]:
+    """One track's entries in board order: full entries of the current protocol from a committed tree ranked by
+    robust AUC (ties: clean return), then, unranked, full entries of an older protocol (their numbers were
+    measured by different rules: resubmit to rank them), entries computed from a tree with uncommitted
+    changes (``dirty``: their commit does not reproduce them) and quick ones.
+
+    The AUC ranked by is the lowest score (``robust_rl.leaderboard.provenance.ranking_auc``): the entry's own,
+    or, when others' external evaluations are recorded, the per-seed minimum of its worst case and theirs,
+    rescored. Equal robust AUC and clean return share a rank (1, 2, 2, 4, ...).
     """
     from robust_rl.leaderboard.protocol import PROTOCOL_VERSION
+    from robust_rl.leaderboard.provenance import ranking_auc
 
     tracks = {e["track"] for e in entries}
     if len(tracks) > 1:
         raise ValueError(f"ranked() takes one track's entries, got tracks {sorted(tracks)}")
-    current = [e for e in entries if e["protocol_version"] == PROTOCOL_VERSION]
-    full = sorted((e for e in current if not e["quick"]),
-                  key=lambda e: (-e["robust_auc"]["mean"], -e["clean"]["mean"], e["name"]))
+    auc = {id(e): ranking_auc(e) for e in entries if _rankable(e)}
+    full = sorted((e for e in entries if _rankable(e)), key=lambda e: (-auc[id(e)], -e["clean"]["mean"], e["name"]))
     out: list[tuple[int | None, dict[str, Any]]] = []
     for i, e in enumerate(full):
         prev = out[-1] if out else None
-        same = prev is not None and (prev[1]["robust_auc"]["mean"], prev[1]["clean"]["mean"]) == (
-            e["robust_auc"]["mean"], e["clean"]["mean"])
+        same = prev is not None and (auc[id(prev[1])], prev[1]["clean"]["mean"]) == (auc[id(e)], e["clean"]["mean"])
         out.append((prev[0] if same else i + 1, e))  # type: ignore[index]
     old = sorted((e for e in entries if not e["quick"] and e["protocol_version"] != PROTOCOL_VERSION),
                  key=lambda e: e["name"])
+    dirty = sorted((e for e in entries if not e["quick"] and e["protocol_version"] == PROTOCOL_VERSION
+                    and e.get("dirty") is True), key=lambda e: e["name"])
     quick = sorted((e for e in entries if e["quick"]), key=lambda e: e["name"])
-    return out + [(None, e) for e in old + quick]
+    return out + [(None, e) for e in old + dirty + quick]
 
 
 def unranked_label(entry: dict[str, Any]) -> str:
-    """Why an entry has no rank: "quick (unranked)", "protocol 2 (unranked)" or "quick, protocol 2"."""
+    """Why an entry has no rank: "quick (unranked)", "protocol 2 (unranked)", "quick, protocol 2" or "dirty tree
+    (unranked)" (a full entry of the current protocol computed from a tree with uncommitted changes)."""
     from robust_rl.leaderboard.protocol import PROTOCOL_VERSION
 
     old = entry["protocol_version"] != PROTOCOL_VERSION
     if entry["quick"]:
         return f"quick, protocol {entry['protocol_version']}" if old else "quick (unranked)"
-    return f"protocol {entry['protocol_version']} (unranked)"
+    if old:
+        return f"protocol {entry['protocol_version']} (unranked)"
+    return "dirty tree (unranked)"
