@@ -176,18 +176,28 @@ def test_ray_backend_runs_the_same_cell(tmp_path: Path) -> None:
     assert res["returns"] == _trusted_clean_returns(2)
 
 
-def test_verify_refuses_a_changed_track_or_another_model(tmp_path: Path) -> None:
+def test_verify_refuses_a_changed_track_or_another_model(tmp_path: Path, monkeypatch) -> None:
+    """An entry that records no threat_model block is re-run under the shipped file, so it is refused once that
+    file gives another grid; an entry that records one is re-run under it (tests/test_provenance.py), but never
+    on another model."""
+    import dataclasses
+
+    from robust_rl.leaderboard import validate as V
     from robust_rl.leaderboard import write_entry
     from robust_rl.leaderboard.submit import verify
 
     e = load_entry(LLC_ENTRY)
-    e["threat_model"] = {**e.get("threat_model", {}), "sha256": "0" * 64}
     path = write_entry(e, tmp_path)
-    with pytest.raises(ValueError, match="changed since this entry"):
-        verify(path, model=ZOO_LLC)
     other = ROOT / "robust_rl" / "agents" / "zoo" / "ppo-las-LunarLanderContinuous-v3" / "model.zip"
     with pytest.raises(ValueError, match="pass the submitted file"):
         verify(path, model=other)
+    del e["threat_model"]
+    path = write_entry(e, tmp_path)
+    shipped = V.known_threat(e["threat"])
+    changed = dataclasses.replace(shipped, budgets={**shipped.budgets, e["env"]: (0.5, 1.0)})
+    monkeypatch.setattr(V, "known_threat", lambda name: changed)
+    with pytest.raises(ValueError, match="changed since this entry"):
+        verify(path, model=ZOO_LLC)
 
 
 def test_submit_warns_when_stats_lack_the_reward_scale(tmp_path, capsys, monkeypatch):

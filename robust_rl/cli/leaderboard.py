@@ -1,4 +1,5 @@
-"""``robust-rl leaderboard``: submit a model to a track, verify an entry, build the site, list the board."""
+"""``robust-rl leaderboard``: submit a model to a track, verify an entry, record an external evaluation, build
+the site, list the board."""
 
 from __future__ import annotations
 
@@ -27,6 +28,17 @@ def add_parser(sub) -> None:
     s.add_argument("--workers", type=positive_int, default=1, help="parallel cells (local pool or Ray CPUs)")
     s.add_argument("--work-dir", default=None, help="cell cache (default runs/leaderboard/<track>/<name>); "
                                                     "rerun the same command to resume")
+    s.add_argument("--provenance", default=None, metavar="FILE",
+                   help="YAML/JSON with training: (recipe, seeds, shipped_seed, selection, rule) and claimed: "
+                        "(robust_auc, clean, worst per budget, source); a zoo agent's training comes from its card")
+    s.add_argument("--allow-dirty", action="store_true",
+                   help="submit a full entry from a tree with uncommitted changes (a local experiment: the entry "
+                        "is marked dirty and never ranked)")
+    ae = lsub.add_parser("add-evaluation", help="record someone's attack on an entry's own seeds (validated, "
+                                                "appended atomically); the board ranks by the lowest score")
+    ae.add_argument("entry", help="results/leaderboard/<track>/<name>.json")
+    ae.add_argument("evaluation", help="JSON: by, attack, date, commit and/or url, seeds (the entry's attack "
+                                       "seeds), budgets: [{budget, returns: one worst-case return per seed}]")
     v = lsub.add_parser("verify", help="re-run an entry and compare it exactly (deterministic protocol)")
     v.add_argument("entry", help="results/leaderboard/<track>/<name>.json")
     v.add_argument("--model", default=None, help="the submitted zip (default: the path the entry recorded)")
@@ -55,7 +67,23 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     return {"submit": _submit, "verify": _verify, "build": _build, "list": _list,
-            "convert-stats": _convert, "compare": _compare}[args.leaderboard_command](args)
+            "convert-stats": _convert, "compare": _compare,
+            "add-evaluation": _add_evaluation}[args.leaderboard_command](args)
+
+
+def _add_evaluation(args) -> int:
+    from robust_rl.leaderboard.provenance import add_evaluation, recorded_names
+
+    path, low = add_evaluation(args.entry, args.evaluation)
+    import json
+
+    e = json.loads(path.read_text())
+    evals = e["external_evaluations"]
+    moved = (f"lowest robust AUC {low['robust_auc']['mean']:.3f} (measured {e['robust_auc']['mean']:.3f}; lowered by "
+             f"{', '.join(recorded_names(evals, low['lowered_by']))})" if low["lowered"] else
+             f"robust AUC unchanged at {e['robust_auc']['mean']:.3f} (no seed below the entry's worst case)")
+    print(f"{e['track']}/{e['name']}: {len(evals)} external evaluation(s); {moved} -> {path}")
+    return 0
 
 
 def _compare(args) -> int:
@@ -74,11 +102,11 @@ def _submit(args) -> int:
 
     path = submit(args.model, env_id=args.env, algo=args.algo, name=args.name, obs_norm=args.obs_norm,
                   threat=args.threat, quick=args.quick, out=args.out, backend=args.backend, workers=args.workers,
-                  work_dir=args.work_dir, progress=True)
+                  work_dir=args.work_dir, progress=True, provenance=args.provenance, allow_dirty=args.allow_dirty)
     import json
 
     e = json.loads(path.read_text())  # submit validated it against the threat file it ran under
-    tag = " (quick: not ranked)" if e["quick"] else ""
+    tag = " (quick: not ranked)" if e["quick"] else " (dirty tree: not ranked)" if e.get("dirty") is True else ""
     print(f"{e['track']}/{e['name']}{tag}: clean {e['clean']['mean']:.1f}, robust AUC {e['robust_auc']['mean']:.3f} "
           f"[{e['robust_auc']['ci95'][0]:.3f}, {e['robust_auc']['ci95'][1]:.3f}], {len(e['flags'])} flag(s) -> {path}")
     return 0

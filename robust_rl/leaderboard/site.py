@@ -4,7 +4,8 @@
 
     out/index.html                 every track, and every entry of every track in one sortable table
     out/tracks/<track>.html        one track: the ranked table, the budget curves, the performance profiles,
-                                   the probability of improvement between its entries
+                                   the probability of improvement between its entries, and (when any entry
+                                   records them) each entry's training, claimed numbers and external evaluations
     out/entries/<track>/<name>.json  a copy of each entry, linked from the tables
 
 Everything is relative links, inline SVG figures (matplotlib) and a few lines of inline JavaScript that sort a
@@ -37,11 +38,67 @@ def _fmt(x: float, digits: int = 1) -> str:
     return f"{x:,.{digits}f}"
 
 
+def _training_text(t: dict[str, Any] | None) -> str:
+    """One line on how the agent was trained (the entry's ``training`` block), or "" when it records none."""
+    if not t:
+        return ""
+    r = t["recipe"]
+    parts = [f"recipe {r['name']}" + (f" (sha256 {r['sha256'][:12]}…)" if r.get("sha256") else "")]
+    if t.get("init_from"):
+        parts.append(f"from {t['init_from']}")
+    if t.get("seeds"):
+        parts.append(f"seeds {', '.join(map(str, t['seeds']))}")
+    if t.get("shipped_seed") is not None:
+        parts.append(f"shipped seed {t['shipped_seed']}")
+    sel = t.get("selection") or {}
+    if sel.get("rule"):
+        parts.append(f"chosen by: {sel['rule']}")
+    return "; ".join(parts)
+
+
+def _provenance(e: dict[str, Any], low: dict[str, Any] | None) -> dict[str, Any]:
+    """What the track page shows of an entry's provenance: training, claimed numbers, external evaluations."""
+    from robust_rl.leaderboard.provenance import lowest_score
+
+    claimed = e.get("claimed") or {}
+    said = []
+    if "robust_auc" in claimed:
+        said.append(f"robust AUC {_fmt(claimed['robust_auc'], 3)}")
+    if "clean" in claimed:
+        said.append(f"clean {_fmt(claimed['clean'])}")
+    said += [f"worst B={w['budget']:g} {_fmt(w['mean'])}" for w in claimed.get("worst", [])]
+    evals = []
+    for i, ev in enumerate(e.get("external_evaluations") or []):
+        alone = lowest_score({**e, "external_evaluations": [ev]})
+        evals.append({"by": ev["by"], "attack": ev["attack"], "date": ev["date"], "url": ev.get("url"),
+                      "commit": ev.get("commit"), "budgets": ", ".join(f"{c['budget']:g}" for c in ev["budgets"]),
+                      "auc_text": _fmt(alone["robust_auc"]["mean"], 3), "won": low is not None and i in low["lowered_by"]})
+    return {"training": _training_text(e.get("training")),
+            "selection": ((e.get("training") or {}).get("selection") or {}).get("how", ""),
+            "source": (e.get("training") or {}).get("source", ""),
+            "claimed": ", ".join(said),
+            "claimed_source": claimed.get("source", ""), "evaluations": evals}
+
+
 def track_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Table rows of one track in board order: display strings and the numbers the table sorts by."""
+    """Table rows of one track in board order: display strings and the numbers the table sorts by.
+
+    An entry with external evaluations shows its lowest score (``provenance.lowest_score``, what it is ranked
+    by) as its AUC and worst cases, with the measured AUC beside it when an evaluation lowered it."""
+    from robust_rl.leaderboard.provenance import lowest_score, recorded_names
+
     rows = []
     for rank, e in ranked(entries):
-        auc = e["robust_auc"]
+        low = lowest_score(e) if e.get("external_evaluations") else None
+        auc = low["robust_auc"] if low is not None else e["robust_auc"]
+        worst = ([{"budget": b["budget"], "mean": b["mean"]} for b in low["budgets"]] if low is not None else
+                 [{"budget": b["budget"], "mean": b["worst"]["mean"]} for b in e["budgets"]])
+        notes = []
+        if low is not None and low["lowered"]:
+            notes.append(f"measured {_fmt(e['robust_auc']['mean'], 3)}; lowest of "
+                         f"{len(e['external_evaluations'])} external")
+        if (e.get("claimed") or {}).get("robust_auc") is not None:
+            notes.append(f"claimed {_fmt(e['claimed']['robust_auc'], 3)}")
         rows.append({
             "rank": rank, "name": e["name"], "algo": e["algo"], "quick": e["quick"],
             "protocol": e["protocol_version"], "unranked": None if rank is not None else unranked_label(e),
@@ -50,8 +107,10 @@ def track_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "clean_ci": "[{}, {}]".format(*(_fmt(v) for v in e["clean"]["ci95"])),
             "auc": auc["mean"], "auc_text": _fmt(auc["mean"], 3),
             "auc_ci": "[{}, {}]".format(*(_fmt(v, 3) for v in auc["ci95"])),
-            "worst": [{"budget": b["budget"], "value": b["worst"]["mean"], "text": _fmt(b["worst"]["mean"])}
-                      for b in e["budgets"]],
+            "auc_note": "; ".join(notes),
+            "lowered_by": recorded_names(e.get("external_evaluations") or [], low["lowered_by"]) if low else [],
+            "worst": [{"budget": b["budget"], "value": b["mean"], "text": _fmt(b["mean"])} for b in worst],
+            "provenance": _provenance(e, low),
             "flags": ", ".join(sorted({f["flag"] for f in e["flags"]})), "n_flags": len(e["flags"]),
             "flag_messages": "; ".join(f["message"] for f in e["flags"]),
         })
@@ -182,7 +241,9 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
         info = {"track": track, "env": first["env"], "threat": track.split("__", 1)[1], "rows": rows,
                 "budgets": budgets, "n_ranked": sum(r["rank"] is not None for r in rows),
                 "n_quick": sum(r["rank"] is None for r in rows), "page": f"tracks/{track}.html",
-                "protocol": sorted({e["protocol_version"] for e in entries})}
+                "protocol": sorted({e["protocol_version"] for e in entries}),
+                "any_provenance": any(r["provenance"]["training"] or r["provenance"]["claimed"]
+                                      or r["provenance"]["evaluations"] for r in rows)}
         tracks.append(info)
         page = env.get_template("track.html").render(
             title=f"{track} — robust_rl leaderboard", base="../", t=info,

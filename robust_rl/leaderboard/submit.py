@@ -281,37 +281,87 @@ def _versions() -> dict[str, str]:
             "gymnasium": gymnasium.__version__, "torch": torch.__version__, "numpy": numpy.__version__}
 
 
+def _threat_file(tm, work: Path) -> Path:
+    """``tm`` written as a threat file under ``<work>/threat/`` (the cells' children load their suite from a
+    file), unchanged when it already holds that content."""
+    import yaml
+
+    path = work / "threat" / f"{tm.name}.yaml"
+    text = yaml.safe_dump(tm.to_dict(), sort_keys=False)
+    if not path.is_file() or path.read_text() != text:
+        atomic_write(path, text, mkdir=True)
+    return path
+
+
+def _cost(done: dict[str, Any], t0: float, backend: str, workers: int) -> dict[str, Any]:
+    """The entry's ``cost`` block: per cell, wall seconds and CPU seconds, the latter with the env servers' CPU
+    added where the cell reports it (``env_server_cpu_s``: the CPU of the children the cell's process reaped)."""
+    wall = {k: round(v["wall_s"], 1) for k, v in done.items()}
+    env = {}
+    for k, v in done.items():
+        x = v["result"].get("env_server_cpu_s")
+        env[k] = float(x) if isinstance(x, int | float) and not isinstance(x, bool) else None
+    cpu = {k: round(float(v["result"].get("cpu_s", 0.0)) + (env[k] or 0.0), 1) for k, v in done.items()}
+    return {"cell_wall_s": wall, "cell_cpu_s": cpu, "cpu_s": round(sum(cpu.values()), 1),
+            "cell_env_server_cpu_s": {k: None if x is None else round(x, 1) for k, x in env.items()},
+            "env_servers_included": all(x is not None for x in env.values()),
+            "submit_wall_s": round(time.perf_counter() - t0, 1), "backend": backend, "workers": workers}
+
+
 def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: str | Path | None = None,
-           threat: str = P.DEFAULT_THREAT, quick: bool = False, out: str | Path = DEFAULT_ROOT,
+           threat=P.DEFAULT_THREAT, quick: bool = False, out: str | Path = DEFAULT_ROOT,
            backend: str = "local", workers: int = 1, work_dir: str | Path | None = None,
-           ray_address: str | None = None, progress: bool = False, protocol_version: str = P.PROTOCOL_VERSION
-           ) -> Path:
+           ray_address: str | None = None, progress: bool = False, protocol_version: str = P.PROTOCOL_VERSION,
+           provenance: str | Path | None = None, allow_dirty: bool = False,
+           _threat_record: dict[str, Any] | None = None) -> Path:
     """Run the protocol on ``model`` for the track ``env_id × threat`` and write the entry; returns its path.
 
-    ``protocol_version``: the protocol the cells run under — the current one for a submission; ``verify`` passes
-    an older entry's own version, so that the entry is re-run under the rules it was made with."""
+    ``threat``: a threat file or name (``attacks/<name>.yaml``), or a ThreatModel (written to
+    ``<work>/threat/<name>.yaml`` for the cells). ``protocol_version``: the protocol the cells run under — the
+    current one for a submission; ``verify`` passes an older entry's own version, so that the entry is re-run
+    under the rules it was made with. ``provenance``: a YAML/JSON file with ``training`` and ``claimed``
+    (``robust_rl.leaderboard.provenance.read_provenance``); without one, a zoo agent's training comes from its
+    card. A full (non-quick) submission from a tree with uncommitted changes is refused unless ``allow_dirty``
+    (the entry records ``dirty: true`` and is never ranked). ``_threat_record``: the ``threat_model`` block to
+    write instead of this file's (``verify`` re-runs under an entry's recorded block and keeps it)."""
     import robust_rl
-    from robust_rl.attacks.threat import load_threat
+    from robust_rl.attacks.threat import ThreatModel, load_threat
     from robust_rl.eval.flags import curve_flags
     from robust_rl.eval.sweep import ProgressBars, cell_finished, run_pool, run_ray
+    from robust_rl.leaderboard.provenance import check_clean_tree, read_provenance, training_from_zoo
 
     model, obs_norm = Path(model), Path(obs_norm) if obs_norm is not None else None
     _check_inputs(model, env_id, name, obs_norm)
     if backend not in ("local", "ray"):
         raise ValueError(f"unknown backend {backend!r}; use 'local' or 'ray'")
-    tm = load_threat(threat)
+    info = robust_rl.code_version()
+    check_clean_tree(info, quick=quick, allow_dirty=allow_dirty)
+    prov = read_provenance(provenance) if provenance is not None else {"training": None, "claimed": None}
+    given = threat if isinstance(threat, ThreatModel) else None
+    tm = given if given is not None else load_threat(threat)
     track = P.track_name(env_id, tm.name)
     work = Path(work_dir) if work_dir is not None else Path("runs") / "leaderboard" / track / name
     for folder in (work, work / "cells", Path(out)):
         if folder.exists() and not folder.is_dir():
             raise UserError(f"{short(str(folder))} is a file, not a folder; pass a folder for "
                             f"{'--out' if folder == Path(out) else '--work-dir'} (it is created if missing)")
+    grid = [float(b) for b in tm.budgets_for(env_id)]
+    for row in (prov["claimed"] or {}).get("worst", []):
+        if row["budget"] not in grid:
+            raise UserError(f"{provenance}: claimed.worst has the budget {row['budget']:g}, not one of the track's "
+                            f"grid {grid}; claim numbers at the track's budgets")
     (work / "cells").mkdir(parents=True, exist_ok=True)
-    info = robust_rl.code_version()
+    if given is not None:  # the cells' children read their suite from a file: give them this one
+        tm = load_threat(_threat_file(given, work))
+        if (tm.name, tm.spatial, tm.temporal, tm.horizon, tm.relative, tm.step_budget, tm.budgets_for(env_id),
+                tm.suite) != (given.name, given.spatial, given.temporal, given.horizon, given.relative,
+                              given.step_budget, given.budgets_for(env_id), given.suite):
+            raise ValueError(f"the threat model {given.name!r} does not survive a round trip through its YAML file")
     code = {"version": info.get("version"), "commit": info.get("commit")}  # as code_key(), read once
     adversary, cells = plan_cells(model=model, env_id=env_id, algo=algo, name=name, obs_norm=obs_norm, threat=tm,
                                   quick=quick, adversary_dir=work / "adversary", code=code,
                                   protocol_version=str(protocol_version))
+    training = prov["training"] or training_from_zoo(adversary["model_sha256"])
     t0 = time.perf_counter()
     if not cell_finished(work, adversary):  # every budget cell needs it: train it first
         if backend == "ray":
@@ -355,28 +405,28 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
         effort, effort_flags = _effort_result(done, effort_cells[0])
         flags += effort_flags
     code = info
-    wall = {k: round(v["wall_s"], 1) for k, v in done.items()}
-    cpu = {k: round(float(v["result"].get("cpu_s", 0.0)), 1) for k, v in done.items()}
+    record = {"name": tm.name, "spatial": tm.spatial, "temporal": tm.temporal, "horizon": tm.horizon,
+              "relative": tm.relative, "suite": tm.suite, "budgets": list(tm.budgets_for(env_id)),
+              "step_budget": tm.step_budget, "file": f"attacks/{Path(tm.source).name}",
+              "sha256": _sha256_or_none(tm.source)}
+    if _threat_record is not None:
+        record = json.loads(json.dumps(_threat_record))
     entry = P.assemble_entry(
         name=name, env_id=env_id, algo=algo, threat=tm.name, model_sha256=model_sha,
         obs_norm_sha256=stats_sha, quick=quick, seeds=seeds,
         clean_returns=clean["returns"],
         cells=[{"budget": c["budget"], "attacks": done[c["cell"]]["result"]["attacks"]} for c in budget_cells],
         flags=flags, versions=_versions(), commit=code.get("commit"), protocol_version=str(protocol_version),
-        extra={"threat_model": {"name": tm.name, "spatial": tm.spatial, "temporal": tm.temporal,
-                                "horizon": tm.horizon, "relative": tm.relative, "suite": tm.suite,
-                                "budgets": list(tm.budgets_for(env_id)), "file": f"attacks/{Path(tm.source).name}",
-                                "sha256": _sha256_or_none(tm.source)},
+        extra={"threat_model": record,
                "adversary": {"timesteps": adversary["timesteps"], "seed": adversary["seed"]},
                "effort": effort,
                "attack_configs": {f"{c['budget']:g}": _strip_paths(done[c["cell"]]["result"].get("configs", {}),
                                                                  work)
                                   for c in budget_cells},
-               "cost": {"cell_wall_s": wall, "cell_cpu_s": cpu, "cpu_s": round(sum(cpu.values()), 1),
-                        "submit_wall_s": round(time.perf_counter() - t0, 1),
-                        "backend": backend, "workers": workers},
+               "cost": _cost(done, t0, backend, workers),
                "dirty": code.get("dirty"), "submission": {"model": _rel(model), "obs_norm": _rel(obs_norm)},
-               "platform": platform_record()})
+               "platform": platform_record(),
+               "training": training, "claimed": prov["claimed"], "external_evaluations": []})
     return write_entry(entry, out, threat=tm)
 
 
@@ -384,25 +434,45 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
            backend: str = "local", workers: int = 1, work_dir: str | Path | None = None,
            progress: bool = False) -> dict[str, Any]:
     """Re-run the entry's protocol on ``model`` (whose sha256 must match) and compare: bit for bit where the
-    entry's platform is this one, statistically elsewhere (``robust_rl.leaderboard.reproduce.reproduction``)."""
-    old = load_entry(entry_path)
+    entry's platform is this one, statistically elsewhere (``robust_rl.leaderboard.reproduce.reproduction``).
+
+    The re-run uses the threat model the entry records (its ``threat_model`` block: norms, horizon, suite, grid;
+    ``provenance.recorded_threat``), not the threat file as it is now, so an entry stays verifiable after its
+    file changes; the re-run's ``threat_model`` block is the recorded one. An entry without that block is
+    re-run under the shipped file, and refused when that file no longer gives the entry's grid and attacks."""
+    from robust_rl.leaderboard import validate as V
+    from robust_rl.leaderboard.entry import read_entry
+    from robust_rl.leaderboard.provenance import recorded_threat
+
+    entry_path = Path(entry_path)
+    pre = read_entry(entry_path)  # schema and arithmetic; the threat file is not read yet
+    try:
+        current = V.known_threat(pre["threat"])
+    except UserError:
+        current = None
+    tm = recorded_threat(pre, step_budget=current.step_budget if current is not None else None)
+    if tm is None:
+        if current is None:
+            raise UserError(f"{entry_path}: records no threat_model block and {short(pre['threat'])} is not a shipped "
+                            "threat model; there is nothing to re-run it under: resubmit it")
+        have = ([float(c["budget"]) for c in pre["budgets"]], {a for c in pre["budgets"] for a in c["attacks"]})
+        want = ([float(b) for b in current.budgets_for(pre["env"])] if pre["env"] in current.budgets else None,
+                set(V.protocol_attacks(current)))
+        if have != want:
+            raise UserError(f"{entry_path}: records no threat_model block, and the threat file {current.source!r} "
+                            "no longer gives its grid and attacks (it changed since this entry was made); resubmit "
+                            "instead of verifying")
+    old = load_entry(entry_path, threat=tm)
     if sha256_file(model) != old["model_sha256"]:
         raise ValueError(f"model {str(model)!r} has sha256 {sha256_file(model)[:12]}..., the entry was made from "
                          f"{old['model_sha256'][:12]}...: pass the submitted file")
     import tempfile
 
-    from robust_rl.attacks.threat import load_threat
-
-    recorded = old.get("threat_model", {}).get("sha256")
-    current = load_threat(old["threat"])
-    if recorded is not None and _sha256_or_none(current.source) != recorded:
-        raise ValueError(f"the threat file {current.source!r} changed since this entry was made (sha256 "
-                         f"{recorded[:12]}... then): the track is no longer the one it was evaluated on; "
-                         "resubmit instead of verifying")
     with tempfile.TemporaryDirectory(prefix="robust-rl-verify-") as tmp:
         path = submit(model, env_id=old["env"], algo=old["algo"], name=old["name"], obs_norm=obs_norm,
-                      protocol_version=old["protocol_version"],
-                      threat=old["threat"], quick=old["quick"], out=Path(tmp) / "out", backend=backend,
-                      workers=workers, work_dir=work_dir or Path(tmp) / "work", progress=progress)
+                      protocol_version=old["protocol_version"], threat=tm if tm is not None else old["threat"],
+                      quick=old["quick"], out=Path(tmp) / "out", backend=backend, workers=workers,
+                      work_dir=work_dir or Path(tmp) / "work", progress=progress, allow_dirty=True,
+                      _threat_record=old.get("threat_model") if tm is not None else None)
         new = validate_entry(json.loads(path.read_text()))
     return reproduction(old, new)
