@@ -488,6 +488,9 @@ def test_verify_reruns_the_recorded_grid_after_the_threat_file_changed(tmp_path,
     assert sorted(fake_cells) == ["adversary", "budget-0.5", "budget-1", "clean"]
     cell = json.loads((tmp_path / "w2" / "cells" / "budget-1.json").read_text())["config"]
     assert yaml.safe_load(Path(cell["threat"]).read_text())["suite"]["mas"] == {"steps": 3}
+    fake_cells.clear()  # the command too: it reads the entry without checking it against the edited file
+    assert main(["leaderboard", "verify", str(path), "--model", str(MODEL)]) == 0
+    assert sorted(fake_cells) == ["adversary", "budget-0.5", "budget-1", "clean"]
     # the same model under the edited file is another run: it would not have reproduced the entry
     fake_cells.clear()
     other = submit(MODEL, env_id=LLC, algo="ppo", name="t", threat=str(threat), quick=True,

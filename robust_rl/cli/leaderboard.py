@@ -122,10 +122,13 @@ def _verify(args) -> int:
             what = "a folder" if Path(given).is_dir() else "not a file"
             raise UserError(f"{flag} {short(given)} is {what}; pass the submitted "
                             f"{'.zip' if flag == '--model' else '.npz'} file itself")
-    e = load_entry(args.entry)
     if args.check_only:
+        e = load_entry(args.entry)
         print(f"{args.entry}: valid ({e['track']}/{e['name']})")
         return 0
+    from robust_rl.leaderboard.entry import read_entry
+
+    e = read_entry(args.entry)  # verify checks it against the threat model it records, not the file as it is now
     recorded = e.get("submission") if isinstance(e.get("submission"), dict) else {}
     model = args.model or recorded.get("model")
     obs_norm = args.obs_norm or recorded.get("obs_norm")
