@@ -178,8 +178,23 @@ def _zygote(sock: socket.socket) -> None:
         env.close()
 
 
+def _reap(_signum=None, _frame=None) -> None:
+    """Wait for every child that has exited (the SIGCHLD handler of the zygote, the env servers and their forked
+    copies, which inherit it). A waited child's CPU time adds to this process's ``RUSAGE_CHILDREN``, and when
+    this process is waited in turn, to its parent's: so the process that started the env servers can count
+    their CPU (``robust_rl.envs.remote.env_server_cpu``). Children ignored with SIG_IGN would be reaped by the
+    kernel and their CPU lost."""
+    while True:
+        try:
+            pid, _status = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
+
+
 def main() -> None:
-    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # forked copies are reaped automatically
+    signal.signal(signal.SIGCHLD, _reap)  # forked copies are waited for, so their CPU is counted upward
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the main process, which closes us
     sock = socket.socket(fileno=int(sys.argv[1]))
     _zygote(sock)

@@ -90,6 +90,48 @@ def _recv_fd_or_error(sock: socket.socket) -> int:
     raise EnvServerError(reply[1] if len(reply) > 1 else str(reply))
 
 
+_PR_SET_CHILD_SUBREAPER = 36
+
+
+def adopt_orphans() -> None:
+    """Make this process a child subreaper (Linux; elsewhere nothing): env servers and forked copies whose parent
+    exits first are reparented to it rather than to init, so ``env_server_cpu`` can still wait for them."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: orphans leave the tree (their CPU is not counted)
+        pass
+
+
+def env_server_cpu() -> float:
+    """CPU seconds (user + system) of the env servers this process started and of their forked copies, so far.
+
+    Closes this process's zygote (it is started again on the next env server) and waits for it, and waits for
+    every exited child, then reads ``RUSAGE_CHILDREN``: the servers reap their copies and the zygote its
+    servers (``robust_rl.envs._server._reap``), so their CPU reaches this process through the zygote. Servers
+    still open (an env not yet closed) count only once they exit; call it after closing the envs. Includes any
+    other child this process has waited for."""
+    import gc
+    import resource
+
+    gc.collect()  # closes env servers whose env objects are gone
+    with _Zygote._lock:
+        inst = _Zygote._instance
+        if inst is not None and inst.pid == os.getpid():
+            inst.close()
+            _Zygote._instance = None
+    while True:
+        try:
+            pid, _status = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            break
+        if pid == 0:
+            break
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return float(ru.ru_utime + ru.ru_stime)
+
+
 @atexit.register
 def _close_zygote():  # pragma: no cover - interpreter shutdown
     if _Zygote._instance is not None and _Zygote._instance.pid == os.getpid():

@@ -58,6 +58,9 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
             raise UserError(f"{key[:-7].replace('_', ' ')} file changed during the submit (sha256 "
                             f"{str(getattr(victim, key))[:12]}..., planned {str(cell[key])[:12]}...); leave the "
                             "submitted files alone while it runs, then rerun")
+    from robust_rl.envs.remote import adopt_orphans, env_server_cpu
+
+    adopt_orphans()  # env servers orphaned by their parent come back to this process, to be counted
     t0, c0, e0 = time.perf_counter(), time.process_time(), _children_cpu()
     if cell["kind"] == "adversary":
         from robust_rl.train.adversary import train_adversary
@@ -68,14 +71,14 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
                               victim_name=cell["name"], init=P.ADVERSARY_INIT,
                               select_episodes=P.ADVERSARY_SELECT_EPISODES, select_per_budget=False)
         return {"adversary": str(out), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
-                "env_server_cpu_s": _children_cpu() - e0}
+                "env_server_cpu_s": env_server_cpu() - e0}
     if cell["kind"] == "clean":
         from robust_rl.eval.evaluate import evaluate
 
         res = evaluate(victim, cell["env_id"], None, episodes=cell["episodes"], seed=cell["seed"], deterministic=True)
         return {"seeds": [r["seed"] for r in res.records], "returns": [float(r["return"]) for r in res.records],
                 "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
-                "env_server_cpu_s": _children_cpu() - e0}
+                "env_server_cpu_s": env_server_cpu() - e0}
     from robust_rl.eval.suite import build_suite
     from robust_rl.eval.worst_case import evaluate_worst_case
 
@@ -99,11 +102,12 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
             "configs": {n: res.config.get("attack", {}) for n, res in wc.results.items()},
             "suite_wall_s": t_suite, "attack_wall_s": {n: res.config.get("wall_s") for n, res in wc.results.items()},
             "suite_cpu_s": c_suite, "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0,
-            "env_server_cpu_s": _children_cpu() - e0}
+            "env_server_cpu_s": env_server_cpu() - e0}
 
 
 def _children_cpu() -> float:
-    """CPU seconds (user + system) of this process's reaped children: the env servers a cell forked and closed."""
+    """CPU seconds (user + system) of this process's waited-for children so far (the baseline of
+    ``env_server_cpu``)."""
     import resource
 
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
