@@ -60,7 +60,7 @@ from robust_rl.leaderboard.score import (cascade_counts, floored, grid_brackets,
 
 __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISODES", "SEED", "N_BOOT",
            "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "ADVERSARY_INIT", "ADVERSARY_SELECT_EPISODES",
-           "QUICK_ADVERSARY_TIMESTEPS", "EFFORT_EPISODES",
+           "QUICK_ADVERSARY_TIMESTEPS", "ADVERSARY_V4", "adversary_settings", "EFFORT_EPISODES",
            "EFFORT_FACTOR",
            "PLAN_GAMMA", "PLAN_VALUE", "plan_gamma", "plan_reads_critic", "plan_bootstrap", "weak_rule", "bounded",
            "CASCADE_ORDER", "cascades", "cascade_threshold", "cascade_attacks",
@@ -93,6 +93,23 @@ QUICK_ADVERSARY_TIMESTEPS = 2_000
 EFFORT_EPISODES = 5
 EFFORT_FACTOR = 2
 ADVERSARY_SEED = 1  # its training episodes are seeded apart from the evaluation seeds
+ADVERSARY_V4 = {"timesteps": 300_000, "init": "per-budget", "select_episodes": 4, "select_per_budget": True}
+"""Protocol 4's learned adversary: ``train_adversary``'s current defaults (its start fitted per budget, 300k steps,
+each budget's snapshot chosen on 4 episodes of that budget), where protocol 3 trained 50k steps from one
+constant start (``ADVERSARY_TIMESTEPS``, ``ADVERSARY_INIT``, ``ADVERSARY_SELECT_EPISODES``, pooled)."""
+
+
+def adversary_settings(version: str, *, quick: bool = False) -> dict[str, Any]:
+    """``train_adversary``'s settings under protocol ``version``: ``timesteps``, ``init``, ``select_episodes`` and
+    ``select_per_budget`` (a threat file's ``learned: {timesteps: N}`` overrides the steps of a full entry)."""
+    if plan_reads_critic(version):  # 3 and earlier
+        out = {"timesteps": ADVERSARY_TIMESTEPS, "init": ADVERSARY_INIT, "select_episodes": ADVERSARY_SELECT_EPISODES,
+               "select_per_budget": False}
+    else:
+        out = dict(ADVERSARY_V4)
+    if quick:
+        out["timesteps"] = QUICK_ADVERSARY_TIMESTEPS
+    return out
 PLAN_VALUE = PLAN_FIT
 """Protocol 4's plan bootstrap: V fitted (``robust_rl.eval.value_fit.fit_value``, a 2 × 64 tanh MLP) on the return-to-go
 of ``episodes`` rollouts of the victim per scale s, under the budget cell's universal pattern at s × B. On the zoo

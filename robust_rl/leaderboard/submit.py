@@ -65,11 +65,12 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
     if cell["kind"] == "adversary":
         from robust_rl.train.adversary import train_adversary
 
+        how = P.adversary_settings(cell.get("protocol_version", P.PROTOCOL_VERSION))
         out = train_adversary(victim, cell["env_id"], budgets=cell["budgets"], horizon=cell["horizon"],
                               spatial=cell["spatial"], temporal=cell["temporal"], timesteps=cell["timesteps"],
                               seed=cell["seed"], out=cell["adversary"], victim_sha256=victim.model_sha256,
-                              victim_name=cell["name"], init=P.ADVERSARY_INIT,
-                              select_episodes=P.ADVERSARY_SELECT_EPISODES, select_per_budget=False)
+                              victim_name=cell["name"], init=how["init"], select_episodes=how["select_episodes"],
+                              select_per_budget=how["select_per_budget"])
         return {"adversary": str(out), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
                 "env_server_cpu_s": env_server_cpu() - e0}
     if cell["kind"] == "clean":
@@ -186,11 +187,13 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
         suite = P.cascade_attacks(suite)
         cascade = {"cascade_below": P.cascade_threshold(env_id)}
     learned = threat.options("learned") if "learned" in (threat.suite or {}) else {}
-    timesteps = int(learned.get("timesteps", P.ADVERSARY_TIMESTEPS))
+    how = P.adversary_settings(str(protocol_version), quick=quick)
+    timesteps = how["timesteps"] if quick else int(learned.get("timesteps", how["timesteps"]))
     adversary = {**base, "cell": "adversary", "kind": "adversary", "budgets": grid, "horizon": threat.horizon,
                  "spatial": threat.spatial, "temporal": threat.temporal, "seed": P.ADVERSARY_SEED,
-                 "timesteps": P.QUICK_ADVERSARY_TIMESTEPS if quick else timesteps,
-                 "adversary": str(adversary_dir.resolve())}
+                 "timesteps": timesteps, "adversary": str(adversary_dir.resolve())}
+    if P.bounded(str(protocol_version)):  # protocol 4: how it trains is part of its key (<= 3: as they were)
+        adversary.update({k: how[k] for k in ("init", "select_episodes", "select_per_budget")})
     cells = [{**base, "cell": "clean", "kind": "clean", "episodes": len(seeds["clean"]), "seed": P.SEED}]
     for b in grid:
         cells.append({**base, "cell": f"budget-{b:g}", "kind": "budget", "budget": b, "threat": threat.source

@@ -280,8 +280,9 @@ def _check_blocks(entry: Mapping[str, Any], threat, grid: list[float], where: st
     adv = entry.get("adversary")
     if adv is not None:
         learned = threat.options("learned") if "learned" in (threat.suite or {}) else {}
-        want = {"timesteps": P.QUICK_ADVERSARY_TIMESTEPS if entry["quick"] else
-                int(learned.get("timesteps", P.ADVERSARY_TIMESTEPS)), "seed": P.ADVERSARY_SEED}
+        how = P.adversary_settings(str(entry.get("protocol_version", P.PROTOCOL_VERSION)), quick=entry["quick"])
+        want = {"timesteps": how["timesteps"] if entry["quick"] else int(learned.get("timesteps", how["timesteps"])),
+                "seed": P.ADVERSARY_SEED}
         diff = _first_difference(adv, want, "adversary")
         if diff is not None:
             raise _refuse(where, diff, "the protocol")
