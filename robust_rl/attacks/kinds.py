@@ -75,6 +75,20 @@ class KindThreat:
                 "suite": {k: dict(v) for k, v in self.suite.items()},
                 **{k: (list(v) if isinstance(v, tuple) else v) for k, v in self.params.items()}}
 
+    def env_spec(self, env_id: str, budgets: Any = None) -> dict[str, Any]:
+        """``to_dict()`` cut down to ``env_id`` (its grid, or ``budgets`` in its place; its per-env parameters):
+        a plain mapping that ``parse_kind_threat`` reads back into the same threat on that env. Sweep cells
+        carry it, so a cell is rebuilt from its own configuration. With ``budgets``, the takeover kinds (no
+        per-env parameters) serve envs the file has no grid for."""
+        if env_id not in self.budgets and (budgets is None or self.kind not in ("pr-mdp", "nr-mdp")):
+            self.budgets_for(env_id)  # the one-line error that names the envs it has
+        out = self.to_dict()
+        out["budgets"] = {env_id: out["budgets"][env_id] if budgets is None else budgets}
+        for key, value in list(out.items()):
+            if key not in ("budgets", "suite") and isinstance(value, dict):
+                out[key] = {e: v for e, v in value.items() if e == env_id}
+        return out
+
     def param(self, key: str, env_id: str | None = None, default: Any = None) -> Any:
         value = self.params.get(key, default)
         if isinstance(value, dict) and env_id is not None:
@@ -82,6 +96,29 @@ class KindThreat:
                 raise UserError(f"threat {self.name!r}: {key} has no value for {env_id!r}")
             return value[env_id]
         return value
+
+
+#: What a kind's grid value is, for messages.
+PARAMETER = {"pr-mdp": "α", "nr-mdp": "α", "faults": "severity", "coupled": "ε"}
+
+
+def value_range(kind: str, fault: str | None = None) -> dict[str, Any]:
+    """The range of one grid value of ``kind`` (faults: of ``fault``): ``{lo, hi, integer}`` (hi None: no cap)."""
+    if kind in ("pr-mdp", "nr-mdp"):
+        return {"lo": 0.0, "hi": 1.0, "integer": False}
+    if kind == "coupled":
+        return {"lo": 0.0, "hi": None, "integer": False}
+    if kind != "faults":
+        raise UserError(f"kind: bad value {kind!r}; use {', '.join(KINDS)}")
+    if fault not in FAULTS:
+        raise UserError(f"unknown fault {fault!r}; use {', '.join(FAULTS)}")
+    return {"lo": 0.0, "hi": 1.0, "integer": False} if fault == "gain" else {"lo": 1.0, "hi": None, "integer": True}
+
+
+def check_grid(kind: str, items: Any, where: str, fault: str | None = None) -> tuple:
+    """A strictly increasing grid of ``kind``'s values (α in [0, 1]; ε >= 0; a fault's severity), else a
+    one-line ``UserError`` that starts with ``where`` and names the bad value and the range."""
+    return _numbers(items, where, **value_range(kind, fault))
 
 
 def _numbers(items: Any, where: str, *, lo: float, hi: float | None, integer: bool = False) -> tuple:
@@ -116,18 +153,15 @@ def _budgets(kind: str, raw: Any, w: str) -> dict[str, Any]:
     for env_id, grid in raw.items():
         where = f"threat{w}: budgets.{env_id}"
         env = _env(env_id, where)
-        if kind in ("pr-mdp", "nr-mdp"):
-            out[env] = _numbers(grid, where, lo=0.0, hi=1.0)
-        elif kind == "coupled":
-            out[env] = _numbers(grid, where, lo=0.0, hi=None)
+        if kind != "faults":
+            out[env] = check_grid(kind, grid, where)
         else:
             if not isinstance(grid, dict) or not grid:
                 raise UserError(f"{where}: expected a mapping fault -> grid ({', '.join(FAULTS)})")
             bad = sorted(set(grid) - set(FAULTS))
             if bad:
                 raise UserError(f"{where}: unknown fault(s) {bad}; use {', '.join(FAULTS)}")
-            out[env] = {f: _numbers(g, f"{where}.{f}", lo=0.0 if f == "gain" else 1.0,
-                                    hi=1.0 if f == "gain" else None, integer=f != "gain") for f, g in grid.items()}
+            out[env] = {f: check_grid(kind, g, f"{where}.{f}", f) for f, g in grid.items()}
     return out
 
 

@@ -25,6 +25,17 @@ With ``threat:``, the keys it sets must not be given too (an error names them), 
 then overrides the threat's per-env grids for every agent. Its ``step_budget: window`` (b = B / H^(1/p_t))
 maps to the grid rule ``B/sqrt(H)`` for l2 temporal norms and ``B/H`` for l1.
 
+A threat of another kind (``threat: pr-mdp``, ``nr-mdp``, ``coupled``, ``faults``: ``robust_rl.attacks.kinds``)
+runs its own suite over its own per-env grid: α for the takeover kinds, ε for coupled, each fault's severity
+for faults. ``attacks`` then lists ``none`` and attacks of that kind's suite (default: ``none`` and the
+file's suite but ``learned``; ``universal`` is fitted inside its cell, on fit seeds disjoint from the
+evaluation's), ``budgets`` overrides the grid (checked against the kind's range: α in [0, 1]), and
+``spatial``, ``temporal``, ``horizons``, ``relative``, ``step_budget`` and ``attack_options`` are errors (the
+threat file's suite holds the options). A faults threat also takes ``faults: [drop, delay]``, which faults
+to sweep (default: every fault the file grids for the agent's env); each fault runs over its own severity
+grid. Every such cell carries the threat, cut down to its env (``KindThreat.env_spec``), in ``threat_spec``,
+and reports ``threat``, ``kind`` and ``fault`` besides the usual keys (budget = the grid value).
+
 Every cell of an agent uses the same episode seed list, so attacks are compared on the same initial states.
 Unknown keys and bad values are errors that name the key. Sizes are capped, so a typo cannot ask for a run
 that never ends or exhausts memory: ``episodes`` <= ``MAX_EPISODES``, each H <= ``MAX_HORIZON``,
@@ -51,7 +62,7 @@ from robust_rl.specs import find_spec
 STEP_BUDGET_RULES = {"B/H": lambda B, H: B / H, "B/sqrt(H)": lambda B, H: B / math.sqrt(H), "B": lambda B, H: B}
 GRID_KEYS = {"name", "agents", "attacks", "spatial", "temporal", "budgets", "horizons", "step_budget", "episodes",
              "seed", "deterministic", "relative", "attack_options", "trace", "max_steps", "n_envs", "description",
-             "threat"}
+             "threat", "faults"}
 THREAT_SETS = ("spatial", "temporal", "horizons", "relative", "step_budget")
 ATTACK_OPTION_KEYS = GRADIENT_OPTIONS | {"paper_code", "start_step"}
 #: Caps of a grid (also of ``robust-rl attack``'s --episodes and --horizon): far beyond any real benchmark
@@ -99,6 +110,9 @@ class Grid:
     description: str = ""
     threat: str | None = None
     env_budgets: dict[str, list[float]] = field(default_factory=dict)  # per-env grids from the threat model
+    kind: str | None = None  # a threat of another kind (pr-mdp, nr-mdp, faults, coupled)
+    kind_grids: dict[str, dict[str, list[float]]] = field(default_factory=dict)  # env -> fault ("" if none) -> grid
+    threat_specs: dict[str, dict[str, Any]] = field(default_factory=dict)  # env -> KindThreat.env_spec
 
     def budgets_for(self, env_id: str) -> list[float]:
         return list(self.env_budgets.get(env_id, self.budgets))
@@ -176,6 +190,8 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
                         f"{', '.join(sorted(GRID_KEYS))}")
     if raw.get("threat") is not None:
         return _with_threat(raw, default_name)
+    if "faults" in raw:
+        raise GridError("grid key 'faults' applies to a faults threat only; add 'threat: faults' or remove it")
     if not raw.get("agents"):
         raise GridError("grid key 'agents' is missing; list zoo:<name> entries or {agent: path, env: EnvId}")
     agents = [_agent(a, i) for i, a in enumerate(raw["agents"] if isinstance(raw["agents"], list) else [raw["agents"]])]
@@ -252,6 +268,11 @@ def _bounded(raw: dict[str, Any], key: str, default, low: int, high: int) -> int
 def count_cells(grid: Grid) -> int:
     """How many cells ``expand(grid)`` gives, counted without building them."""
     total = 0
+    if grid.kind:
+        for spec in grid.agents:
+            per_attack = sum(len(v) for v in grid.kind_grids[spec.env_id].values())
+            total += sum(1 if a == "none" else per_attack for a in grid.attacks)
+        return total
     for spec in grid.agents:
         per_budget = len(grid.horizons) * len(grid.spatial)
         for attack in grid.attacks:
@@ -275,13 +296,15 @@ def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
     """A grid whose norms, window, step rule and per-env budgets come from a threat model."""
     from robust_rl.attacks.threat import load_threat
 
-    clash = sorted(k for k in THREAT_SETS if k in raw)
-    if clash:
-        raise GridError(f"grid keys {clash} are set by 'threat: {raw['threat']}'; remove them from the grid")
     try:
         threat = load_threat(str(raw["threat"]))
     except (ValueError, FileNotFoundError) as exc:
         raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]}") from None
+    if getattr(threat, "kind", None):
+        return _with_kind_threat(raw, threat, default_name)
+    clash = sorted(k for k in THREAT_SETS if k in raw)
+    if clash:
+        raise GridError(f"grid keys {clash} are set by 'threat: {raw['threat']}'; remove them from the grid")
     rule = "B/H" if threat.step_budget == "B/H" or threat.temporal == "l1" else "B/sqrt(H)"
     rest = {k: v for k, v in raw.items() if k != "threat"}
     grid = parse_grid({**rest, "spatial": [threat.spatial], "temporal": [threat.temporal],
@@ -299,9 +322,107 @@ def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
     return grid
 
 
+def _with_kind_threat(raw: dict[str, Any], threat, default_name: str) -> Grid:
+    """A grid over a threat of another kind (module doc): its suite over its per-env (per-fault) grids."""
+    from robust_rl.attacks.faults import FAULTS
+    from robust_rl.attacks.kinds import PARAMETER, SUITES, WHY_NOT, check_grid
+
+    kind, name = threat.kind, raw["threat"]
+    clash = sorted(k for k in (*THREAT_SETS, "attack_options") if k in raw)
+    if clash:
+        raise GridError(f"grid keys {clash} do not apply to 'threat: {name}' (a {kind} threat: its per-env grid "
+                        "and its suite's options set them); remove them")
+    rest = {k: v for k, v in raw.items() if k not in ("threat", "attacks", "budgets", "faults")}
+    grid = parse_grid({**rest, "attacks": ["none"]}, default_name)
+    default = ["none", *(a for a in threat.suite if a != "learned")]
+    attacks = _list(raw.get("attacks", default), "attacks", lambda v: str(v).lower())
+    for a in attacks:
+        if a == "learned":
+            raise GridError(f"grid key 'attacks': 'learned' needs an adversary trained against each agent, which a "
+                            f"grid cannot give; run it with `robust-rl attack --threat {name} --attack learned` or "
+                            "remove it")
+        if a != "none" and a not in SUITES[kind]:
+            raise GridError(f"grid key 'attacks': {a!r} does not apply to {kind} ({WHY_NOT[kind]}); use none, "
+                            f"{', '.join(x for x in SUITES[kind] if x != 'learned')}")
+    if len(set(attacks)) != len(attacks):
+        raise GridError(f"grid key 'attacks' lists an attack twice: {short(attacks)}")
+    if "faults" in raw and kind != "faults":
+        raise GridError(f"grid key 'faults' applies to a faults threat only, not 'threat: {name}' ({kind}); remove it")
+    given = None if raw.get("faults") is None else _list(raw["faults"], "faults", str)
+    for f in given or ():
+        if f not in FAULTS:
+            raise GridError(f"grid key 'faults': unknown fault {short(f)}; use {', '.join(FAULTS)}")
+    override = raw.get("budgets")
+    for env_id in sorted({a.env_id for a in grid.agents}):
+        if env_id not in threat.budgets and (override is None or kind not in ("pr-mdp", "nr-mdp")):
+            try:  # (an α grid needs nothing else per env: with 'budgets' the takeover kinds serve any env)
+                threat.budgets_for(env_id)
+            except ValueError as exc:
+                raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]} (or give 'budgets:' for a "
+                                "pr-mdp / nr-mdp threat)" if kind in ("pr-mdp", "nr-mdp")
+                                else f"grid key 'threat': {str(exc).splitlines()[0]}") from None
+        own = threat.budgets.get(env_id, ())
+        if kind == "faults":
+            faults = list(given) if given is not None else list(own)
+            missing = [f for f in faults if f not in own]
+            if missing:
+                raise GridError(f"grid key 'faults': threat {threat.name!r} has no {missing[0]!r} grid for {env_id} "
+                                f"(it has {', '.join(own)}); list only those, or add the grid to the threat file")
+        else:
+            faults = [""]
+        grids = {}
+        for f in faults:
+            if override is None:
+                grids[f] = list(own[f] if f else own)
+                continue
+            what = f"{kind} {PARAMETER[kind]}" + (f" of {f}" if f else "")
+            try:
+                grids[f] = list(check_grid(kind, override, f"grid key 'budgets' ({what}, {env_id})", f or None))
+            except ValueError as exc:
+                raise GridError(str(exc).splitlines()[0]) from None
+        grid.kind_grids[env_id] = grids
+        spec_grid = None if override is None else dict(grids) if kind == "faults" else grids[""]
+        grid.threat_specs[env_id] = threat.env_spec(env_id, spec_grid)
+    grid.attacks, grid.threat, grid.kind = attacks, threat.name, kind
+    grid.budgets = [] if override is None else [float(x) for x in (override if isinstance(override, list)
+                                                                   else [override])]
+    check_size(grid)
+    return grid
+
+
+def _expand_kind(grid: Grid) -> list[dict[str, Any]]:
+    """The cells of a kind grid: per agent, ``none`` once and each attack at each (fault,) grid value."""
+    cells = []
+    for spec in grid.agents:
+        common = {"agent": spec.label, "agent_path": spec.agent, "algo": spec.algo, "env_id": spec.env_id,
+                  "episodes": grid.episodes, "seed": grid.seed, "deterministic": grid.deterministic,
+                  "relative": False, "max_steps": grid.max_steps, "n_envs": grid.n_envs,
+                  "budget_units": "absolute", "threat": grid.threat, "kind": grid.kind}
+        tspec = grid.threat_specs[spec.env_id]
+        for attack in grid.attacks:
+            trace = attack in grid.trace
+            if attack == "none":
+                cells.append({**common, "attack": "none", "spatial": "", "temporal": "", "budget": 0.0,
+                              "horizon": 0, "step_budget": 0.0, "options": {}, "trace": trace, "fault": ""})
+                continue
+            for fault, values in grid.kind_grids[spec.env_id].items():
+                for value in values:
+                    cells.append({**common, "attack": attack, "spatial": "", "temporal": "", "budget": float(value),
+                                  "horizon": 0, "step_budget": 0.0, "options": dict(tspec["suite"].get(attack, {})),
+                                  "trace": trace, "fault": fault, "threat_spec": tspec})
+    return cells
+
+
 def expand(grid: Grid) -> list[dict[str, Any]]:
     """One dict per cell: what to run and the tidy-table keys it reports under. Expensive cells first."""
     check_size(grid)
+    if grid.kind:
+        cells = _expand_kind(grid)
+        order = {"universal": 0, "mas": 1, "random": 2, "none": 3}
+        cells.sort(key=lambda c: order.get(c["attack"], 0))
+        for c in cells:
+            c["cell"] = cell_id(c)
+        return cells
     cells = []
     rule = STEP_BUDGET_RULES[grid.step_budget]
     for spec in grid.agents:
@@ -335,7 +456,10 @@ def cell_id(cell: dict[str, Any]) -> str:
     payload = json.dumps({k: v for k, v in cell.items() if k != "cell"}, sort_keys=True, default=str)
     digest = hashlib.sha256(payload.encode()).hexdigest()[:10]
     parts = [cell["agent"], cell["attack"]]
-    if cell["attack"] != "none":
+    if cell.get("kind") and cell["attack"] != "none":
+        label = {"pr-mdp": "alpha", "nr-mdp": "alpha", "coupled": "eps", "faults": "sev"}[cell["kind"]]
+        parts += [cell["kind"], *([cell["fault"]] if cell.get("fault") else []), f"{label}{cell['budget']:g}"]
+    elif cell["attack"] != "none":
         parts += [cell["spatial"] + (f"-{cell['temporal']}" if cell["temporal"] else ""),
                   f"B{cell['budget']:g}", f"H{cell['horizon']}"]
     slug = "_".join(parts).replace("/", "-").replace(":", "-")

@@ -7,6 +7,11 @@ Layout of the output folder::
     DIR/results.csv       tidy table, one row per episode (also results.jsonl); rebuilt from cells/ at the end
     DIR/traces.csv        per-step δ for the cells the grid traces
 
+A grid over a threat of another kind (``threat: pr-mdp``, ...: ``robust_rl.eval.grid``) runs each cell's
+attack as ``robust_rl.eval.kind_search.build_kind_attack`` builds it from the cell's ``threat_spec``; a
+universal attack is fitted inside its cell with the cell's ``deterministic`` and, unless the threat's suite
+sets ``fit_max_steps``, its ``max_steps``. Its rows carry the ``threat``, ``kind`` and ``fault`` columns too.
+
 A cell is skipped when its file exists with the same configuration, so rerunning the same command after a
 kill resumes where it stopped and recomputes nothing. Within a worker, loaded agents are cached and a cell's
 episodes run as one vectorised batch.
@@ -49,6 +54,19 @@ def _attack(cell):
 
     if cell["attack"] == "none":
         return None
+    if cell.get("kind"):  # a threat of another kind: its suite's attack, rebuilt from the cell's own threat spec
+        from robust_rl.attacks.kinds import parse_kind_threat
+        from robust_rl.eval.kind_search import build_kind_attack
+
+        threat = parse_kind_threat(cell["threat_spec"], source=f"sweep cell {cell['cell']}")
+        fit = {}
+        if cell["attack"] == "universal":  # fitted the way the cell evaluates: its actions, its episode cap
+            fit["deterministic"] = cell["deterministic"]
+            if cell["max_steps"] is not None and "fit_max_steps" not in threat.suite.get("universal", {}):
+                fit["fit_max_steps"] = cell["max_steps"]
+        return build_kind_attack(threat, cell["attack"], budget=cell["budget"], env_id=cell["env_id"],
+                                 victim=_victim(cell), fault=cell["fault"] or None, seed=cell["seed"],
+                                 eval_seed=cell["seed"], **fit)
     opts = dict(cell["options"])
     common = {"seed": cell["seed"], "relative": cell["relative"], **opts}
     if cell["attack"] in WINDOWED_ATTACKS:  # the window budget B over H steps, not the per-step b
@@ -319,6 +337,8 @@ def _write_manifest(out: Path, grid: Grid, cells: list[dict]) -> None:
 
 KEY_COLUMNS = ["agent", "env_id", "attack", "spatial", "temporal", "budget", "horizon", "step_budget",
                "budget_units", "deterministic", "cell"]
+#: Columns of the cells of a threat of another kind (``budget`` is then its grid value: α, ε, a severity).
+KIND_COLUMNS = ["threat", "kind", "fault"]
 
 
 def write_results(out: str | Path, cells: list[dict] | None = None) -> Path:
@@ -335,6 +355,7 @@ def write_results(out: str | Path, cells: list[dict] | None = None) -> Path:
             continue
         data = json.loads(path.read_text())
         keys = {k: cell[k] for k in KEY_COLUMNS}
+        keys.update({k: cell[k] for k in KIND_COLUMNS if k in cell})
         for r in data["records"]:
             row = {**keys, **{k: v for k, v in r.items() if k != "mass"}}
             row.update({f"mass_{i}": m for i, m in enumerate(r["mass"])})

@@ -8,11 +8,23 @@ with probability ``prob`` (Tessler et al.'s probabilistic-robust MDP); the budge
 schedule. LAS looks ahead on exact copies of each sub-env (DummyVecEnv directly, SubprocVecEnv through
 ``env_method``), so training envs must come from ``robust_rl.envs.make_env``.
 
-Per-step statistics go into ``info["adv"]``: attacked (bool), delta_l2, delta_l1, clip_loss, budget.
+Per-step statistics go into ``info["adv"]``: attacked (bool), delta_l2, delta_l1, clip_loss, budget, and
+under the PR-MDP ``took`` (this step's action was taken over).
+
+Threats of another kind (an adversary config with ``threat: pr-mdp``/``nr-mdp``/``faults``/``coupled``,
+checked by ``robust_rl.train.recipes.expand_kind``): the attack is the one the evaluator runs, built by
+``robust_rl.eval.kind_search.build_kind_attack`` — ``PRMDPAttack``, ``NRMDPAttack``, ``FaultAttack``,
+``CoupledAttack`` — and executed here through the same ``perturb`` and ``apply`` as ``evaluate`` and
+``robust_rl.attacks.wrapper.ThreatWrapper`` (row i of this VecEnv draws the same per-row stream as the
+wrapper's ``row=i``; tested). ``budget`` is the kind's grid value (α, ε, a severity); the curriculum scales
+α or ε. A ``universal`` attack is fitted against the learner: ``build_attack`` returns an ``UnfittedAttack``
+that ``AdversarialActionVecEnv.refit(victim)`` replaces (``AdversarialTrainingCallback`` calls it at
+training start and every ``refit_freq`` steps); until then it refuses to perturb.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -20,6 +32,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from robust_rl.attacks import make_attack
 from robust_rl.attacks.base import Attack, apply
+from robust_rl.errors import UserError
 
 ADVERSARY_KEYS = {
     "attack": "random | mas | las | learned",
@@ -41,14 +54,80 @@ ADVERSARY_KEYS = {
     "eval_episodes": "episodes per robust evaluation (default 5)",
     "best_metric": "robust metric that picks best_model.zip: worst | mean | <attack name> (default worst)",
     "atla": "learned without an adversary: alternating training options (robust_rl.train.alternating)",
+    "threat": "a threat model (attacks/<name>.yaml); one of another kind (pr-mdp, nr-mdp, faults, coupled) "
+              "puts that kind's attack in the loop (robust_rl.train.recipes)",
+    "kind": "set by robust_rl.train.recipes.expand_kind: the kind of the threat",
+    "env_id": "set by robust_rl.train.recipes.expand_kind: the env the kind's attack is built for",
+    "fault": "faults threats: stuck | drop | delay | gain",
+    "refit_freq": "universal attacks of a kind: refit against the learner every this many steps (default 0: "
+                  "only at training start)",
 }
 
 
-def build_attack(cfg: dict[str, Any], *, seed: int = 0) -> Attack:
-    """An Attack from an adversary/eval config mapping (validated: unknown keys name themselves)."""
+class UnfittedAttack(Attack):
+    """Stands in for an attack fitted against the learner (a kind's universal ā, fault or δ) until
+    ``fit_against(victim)`` builds it; ``perturb`` before that is a one-line ``UserError``."""
+
+    name = "unfitted"
+
+    def __init__(self, fit: Callable[[Any], Attack], *, budget: float, what: str):
+        super().__init__(budget=budget)
+        self._fit, self.what = fit, what
+
+    def fit_against(self, victim) -> Attack:
+        """The fitted attack against ``victim`` (a frozen copy of the learner)."""
+        return self._fit(victim)
+
+    def _perturb(self, victim, obs, actions, rows, sims):
+        raise UserError(f"{self.what} is fitted against the learner and was not yet: AdversarialTrainingCallback "
+                        "fits it at training start (or call AdversarialActionVecEnv.refit(victim))")
+
+    def _cap(self, rows):
+        return np.zeros(len(rows))
+
+    def config(self) -> dict[str, Any]:
+        return {**super().config(), "unfitted": self.what}
+
+
+def _kind_attack(cfg: dict[str, Any], seed: int, eval_seed: int | None) -> Attack:
+    """The in-loop attack of a block naming a threat of another kind (expanded by ``recipes.expand_kind``)."""
+    from robust_rl.attacks.threat import load_threat
+    from robust_rl.eval.kind_search import build_kind_attack
+
+    threat = load_threat(str(cfg["threat"]))
+    name, budget, env_id = str(cfg["attack"]), float(cfg["budget"]), cfg.get("env_id")
+    kwargs = {"budget": budget, "env_id": env_id, "fault": cfg.get("fault"), "seed": int(seed)}
+    if name == "universal":
+        # fit seeds disjoint from the robust evaluation's (RobustEvalCallback: training seed + 20000)
+        held_out = int(seed) + 20_000 if eval_seed is None else int(eval_seed)
+
+        def fit(victim, _threat=threat, _kw=kwargs):
+            return build_kind_attack(_threat, "universal", victim=victim, eval_seed=held_out, **_kw)
+
+        return UnfittedAttack(fit, budget=budget, what=f"{threat.kind} universal ({threat.name}, budget {budget:g})")
+    return build_kind_attack(threat, name, adversary=cfg.get("adversary"), **kwargs)
+
+
+def build_attack(cfg: dict[str, Any], *, seed: int = 0, eval_seed: int | None = None) -> Attack:
+    """An Attack from an adversary/eval config mapping (validated: unknown keys name themselves).
+
+    A ``threat:`` key is expanded first (``robust_rl.train.recipes.expand_threat``, with the block's
+    ``env_id``); a threat of another kind gives that kind's attack (module doc). ``eval_seed``: the seed of
+    the evaluation a fitted (universal) kind attack must not fit on (default ``seed`` + 20000, the robust
+    evaluation's seed in training)."""
     unknown = set(cfg) - set(ADVERSARY_KEYS) - {"name"}
     if unknown:
         raise ValueError(f"adversary: unknown keys {sorted(unknown)}; allowed: {', '.join(sorted(ADVERSARY_KEYS))}")
+    if cfg.get("threat") is not None and not cfg.get("kind"):
+        from robust_rl.train.recipes import expand_threat
+
+        cfg = expand_threat(cfg, env_id=cfg.get("env_id"))
+    if cfg.get("kind"):
+        return _kind_attack(cfg, seed, eval_seed)
+    for key in ("env_id", "fault", "refit_freq"):
+        if key in cfg:
+            raise ValueError(f"adversary: {key!r} applies to threats of another kind (pr-mdp, nr-mdp, faults, "
+                             "coupled) only; remove it")
     name = str(cfg.get("attack", "las")).lower()
     if name == "none":
         raise ValueError("adversary: attack 'none' puts no adversary in the loop; drop --adversary instead")
@@ -79,6 +158,7 @@ class AdversarialActionVecEnv(VecEnvWrapper):
         if not 0.0 <= float(prob) <= 1.0:
             raise ValueError(f"adversary prob must be in [0, 1], got {prob}")
         self.attack = attack
+        self.fitter = attack if isinstance(attack, UnfittedAttack) else None
         self.base_budget = attack.budget
         self.prob = float(prob)
         self.enabled = True
@@ -95,6 +175,19 @@ class AdversarialActionVecEnv(VecEnvWrapper):
     # -- schedule ---------------------------------------------------------------------------------------------
     def set_budget_scale(self, scale: float) -> None:
         self.attack.budget = self.base_budget * float(scale)
+
+    def refit(self, victim) -> Attack:
+        """Fit the attack again against ``victim`` (an ``UnfittedAttack``'s fit: a kind's universal) and put it
+        in the loop at the current budget scale. Running episodes go on under the new attack as if they had
+        just started (its per-row state and episode step restart)."""
+        if self.fitter is None:
+            raise ValueError(f"the in-loop attack {self.attack.name!r} is not fitted against the learner")
+        scale = self.attack.budget / self.base_budget if self.base_budget else 1.0
+        attack = self.fitter.fit_against(victim)
+        attack.reset(self.num_envs, self.action_space)
+        self.attack, self.base_budget = attack, attack.budget
+        self.set_budget_scale(scale)
+        return attack
 
     def redraw(self) -> None:
         """Draw again which of the running episodes are attacked (after ``prob`` changed at training start)."""
@@ -115,6 +208,7 @@ class AdversarialActionVecEnv(VecEnvWrapper):
         actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
         delta = np.zeros_like(actions)
         rows = np.nonzero(self.attacked)[0] if self.enabled and self.victim is not None else np.zeros(0, int)
+        took = None
         if rows.size and self.attack.budget > 0:
             if self.attack.needs_simulators and self._sims is None:
                 from robust_rl.envs.virtual import sims_for
@@ -122,13 +216,16 @@ class AdversarialActionVecEnv(VecEnvWrapper):
                 self._sims = sims_for(self.venv)
             delta[rows] = self.attack.perturb(self.victim, self._obs[rows], actions[rows], rows=rows,
                                               sims=self._sims)
+            if getattr(self.attack, "took", None) is not None:  # PR-MDP: the rows taken over at this step
+                took = np.zeros(self.num_envs, dtype=bool)
+                took[rows] = self.attack.took[rows]
         executed = apply(actions, delta, self.low, self.high)
-        self._step_stats = (delta, executed - actions, rows)
+        self._step_stats = (delta, executed - actions, rows, took)
         self.venv.step_async(executed.astype(self.action_space.dtype))
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        delta, executed_delta, rows = self._step_stats
+        delta, executed_delta, rows, took = self._step_stats
         attacked = np.zeros(self.num_envs, dtype=bool)
         attacked[rows] = True
         l2 = np.linalg.norm(delta, axis=-1)
@@ -137,6 +234,8 @@ class AdversarialActionVecEnv(VecEnvWrapper):
                            "delta_l1": float(np.abs(delta[i]).sum()),
                            "clip_loss": float(np.linalg.norm(delta[i] - executed_delta[i])),
                            "budget": float(self.attack.budget)}
+            if getattr(self.attack, "took", None) is not None:
+                info["adv"]["took"] = bool(took is not None and took[i])
         self._obs = np.array(obs, copy=True)
         done_rows = np.nonzero(dones)[0]
         if done_rows.size:

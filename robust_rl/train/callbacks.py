@@ -2,7 +2,9 @@
 
 TensorBoard keys (documented in the README):
   adv/enabled, adv/attack_prob, adv/budget, adv/attacked_step_frac, adv/delta_l2_mean, adv/delta_l1_mean,
-  adv/clip_loss_mean, adv/attacked_ep_rew_mean, adv/clean_ep_rew_mean
+  adv/clip_loss_mean, adv/attacked_ep_rew_mean, adv/clean_ep_rew_mean,
+  adv/takeover_frac (PR-MDP: taken-over steps per attacked step), adv/refit_return (a fitted kind attack's
+  fit return at its last refit), adv/refits
   robust/nominal/mean_reward, robust/<attack>/mean_reward, robust/<attack>/degradation,
   robust/<attack>/spent_l2, robust/best_metric
 """
@@ -18,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, ObsNormalizer, Victim
 from robust_rl.io import atomic_path
-from robust_rl.train.adversarial import build_attack, find_adversary
+from robust_rl.train.adversarial import UnfittedAttack, build_attack, find_adversary
 
 
 class LiveNormalizer:
@@ -57,16 +59,22 @@ class AdversarialTrainingCallback(BaseCallback):
 
     prob: fraction of episodes attacked. warmup_steps: no attack before. curriculum_steps: the budget ramps
     linearly from ``curriculum_start`` × budget to the full budget over this many steps after warm-up.
+    An attack fitted against the learner (``AdversarialActionVecEnv.fitter``: a kind's universal) is fitted
+    at training start against a frozen copy of the learner and again at the first rollout end after every
+    ``refit_freq`` steps (0: never again).
     """
 
     def __init__(self, *, prob: float = 1.0, warmup_steps: int = 0, curriculum_steps: int = 0,
                  curriculum_start: float = 0.25, hparams: dict[str, Any] | None = None, log_every: int = 2048,
-                 verbose: int = 0):
+                 refit_freq: int = 0, verbose: int = 0):
         super().__init__(verbose)
         if not 0.0 <= prob <= 1.0:
             raise ValueError(f"prob must be in [0, 1], got {prob}")
         if warmup_steps < 0 or curriculum_steps < 0:
             raise ValueError("warmup_steps and curriculum_steps must be >= 0")
+        if isinstance(refit_freq, bool) or not isinstance(refit_freq, (int, np.integer)) or refit_freq < 0:
+            raise ValueError(f"refit_freq must be an integer >= 0 (steps; 0: fit once), got {refit_freq!r}")
+        self.refit_freq, self.refits, self._last_refit = int(refit_freq), 0, 0
         self.prob, self.warmup_steps, self.curriculum_steps = prob, warmup_steps, curriculum_steps
         self.curriculum_start = curriculum_start
         self.hparams = dict(hparams or {})
@@ -82,6 +90,8 @@ class AdversarialTrainingCallback(BaseCallback):
             raise ValueError("AdversarialTrainingCallback: the training env has no AdversarialActionVecEnv; "
                              "wrap it with robust_rl.train.wrap_adversary(venv, cfg)")
         self.adversary.victim = live_victim(self.model)
+        if self.adversary.fitter is not None:
+            self._refit()
         n = self.adversary.num_envs
         self._ep_attacked = np.zeros(n, dtype=bool)
         self._attacked_returns: deque = deque(maxlen=100)
@@ -96,8 +106,17 @@ class AdversarialTrainingCallback(BaseCallback):
         self._apply_schedule()
         self.adversary.redraw()  # the env was reset (and drawn) before this callback set prob
 
+    def _refit(self) -> None:
+        attack = self.adversary.refit(live_victim(self.model, frozen=True))
+        self.refits += 1
+        self._last_refit = self.num_timesteps
+        fit = getattr(attack, "fit", None) or {}
+        if "best_fit_return" in fit:
+            self.logger.record("adv/refit_return", float(fit["best_fit_return"]))
+        self.logger.record("adv/refits", float(self.refits))
+
     def _reset_window(self) -> None:
-        self._steps = self._attacked_steps = 0
+        self._steps = self._attacked_steps = self._took = 0
         self._l2 = self._l1 = self._clip = 0.0
 
     def budget_scale(self, t: int) -> float:
@@ -126,6 +145,7 @@ class AdversarialTrainingCallback(BaseCallback):
                 self._l2 += adv["delta_l2"]
                 self._l1 += adv["delta_l1"]
                 self._clip += adv["clip_loss"]
+                self._took += bool(adv.get("took", False))
             if dones[i]:
                 if "episode" in info:
                     target = self._attacked_returns if self._ep_attacked[i] else self._clean_returns
@@ -139,6 +159,9 @@ class AdversarialTrainingCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         if self.num_timesteps - self._last_record >= self.log_every or not hasattr(self.model, "replay_buffer"):
             self._record()
+        if self.adversary.fitter is not None and self.refit_freq and \
+                self.num_timesteps - self._last_refit >= self.refit_freq:
+            self._refit()
 
     def _record(self) -> None:
         if self._steps == 0:
@@ -152,6 +175,8 @@ class AdversarialTrainingCallback(BaseCallback):
         rec("adv/delta_l2_mean", self._l2 / k)
         rec("adv/delta_l1_mean", self._l1 / k)
         rec("adv/clip_loss_mean", self._clip / k)
+        if getattr(self.adversary.attack, "took", None) is not None:
+            rec("adv/takeover_frac", self._took / k)
         if self._attacked_returns:
             rec("adv/attacked_ep_rew_mean", float(np.mean(self._attacked_returns)))
         if self._clean_returns:
@@ -198,7 +223,10 @@ class RobustEvalCallback(BaseCallback):
         row = {"timesteps": float(self.num_timesteps), "nominal": nominal}
         self.logger.record("robust/nominal/mean_reward", nominal)
         for name, spec in zip(self.names, self.attack_specs):
-            attack = build_attack({k: v for k, v in spec.items() if k != "name"}, seed=self.seed)
+            attack = build_attack({k: v for k, v in spec.items() if k != "name"}, seed=self.seed,
+                                  eval_seed=self.seed)
+            if isinstance(attack, UnfittedAttack):  # a kind's universal: fitted against this policy
+                attack = attack.fit_against(victim)
             res = evaluate(victim, self.env_id, attack, episodes=self.episodes, seed=self.seed,
                            deterministic=self.deterministic)
             row[name] = res.mean_return

@@ -15,6 +15,16 @@ An ``adversary:`` block (and each of its ``eval_attacks``) may name a threat mod
 too) and, for random/MAS, the per-step budget rule of the threat (b = B / H^(1/p_t), or B/H); ``budget``
 stays the window budget B.
 
+A threat of another kind (``threat: pr-mdp``, ``nr-mdp``, ``faults``, ``coupled``; ``robust_rl.attacks.kinds``)
+puts that kind's suite attack in the loop, built by the evaluator's own factory
+(``robust_rl.eval.kind_search.build_kind_attack``): ``attack`` is one of its suite (default ``random``: for
+the takeover kinds a uniform ā; ``universal``: the worst constant ā, worst fault or coupled δ, fitted
+against the learner at training start and every ``refit_freq`` steps; ``learned``: coupled only, with
+``adversary: <folder>``), ``budget`` is the kind's grid value (α in [0, 1], ε, a fault's severity, checked
+here), and a faults block names its ``fault``. The block keeps ``threat`` and gains ``kind`` and ``env_id``;
+``horizon``, ``spatial``, ``temporal``, ``per_step_from_window``, ``steps``, ``step_size``, ``hold``,
+``radius`` and ``atla`` are errors there (the threat file's suite holds the options).
+
 Keys that are not the runner's own (below) must be keyword arguments of the algorithm's constructor;
 anything else is an error naming the key. Nothing is ``eval``-ed: activation functions are names from a
 fixed table, schedules are small mappings.
@@ -97,35 +107,100 @@ def resolve_recipe(path: str | Path, env_id: str, *, adversary: dict[str, Any] |
                 block.pop(key, None)
         merged["adversary"] = {**block, **adversary}
     if isinstance(merged.get("adversary"), dict):
-        merged["adversary"] = expand_threat(merged["adversary"], "adversary")
+        merged["adversary"] = expand_threat(merged["adversary"], "adversary", env_id=env_id)
     return merged
 
 
-def expand_threat(block: dict[str, Any], where: str = "adversary") -> dict[str, Any]:
-    """An adversary block with ``threat:`` replaced by the threat model's horizon and norms (see the doc)."""
+#: Keys of an adversary block that a threat of another kind does not take (its suite holds the options).
+KIND_REFUSED = ("horizon", "spatial", "temporal", "per_step_from_window", "steps", "step_size", "hold", "radius",
+                "atla")
+
+
+def expand_threat(block: dict[str, Any], where: str = "adversary", *, env_id: str | None = None) -> dict[str, Any]:
+    """An adversary block with ``threat:`` replaced by the threat model's horizon and norms (see the doc); a
+    threat of another kind is checked and kept (``expand_kind``). ``env_id``: the env trained on (a kind block
+    records it: coupled and faults attacks depend on it)."""
     out = dict(block)
     if isinstance(out.get("eval_attacks"), list):
-        out["eval_attacks"] = [expand_threat(a, f"{where}.eval_attacks[{i}]") if isinstance(a, dict) else a
-                               for i, a in enumerate(out["eval_attacks"])]
+        out["eval_attacks"] = [expand_threat(a, f"{where}.eval_attacks[{i}]", env_id=env_id)
+                               if isinstance(a, dict) else a for i, a in enumerate(out["eval_attacks"])]
     if out.get("threat") is None:
         out.pop("threat", None)
         return out
+    if out.get("kind"):  # expanded already (a kind block keeps its threat)
+        return out
     from robust_rl.attacks.threat import load_threat
 
-    name = out.pop("threat")
-    clash = sorted(k for k in ("horizon", "spatial", "temporal", "per_step_from_window") if k in out)
-    if clash:
-        raise RecipeError(f"{where}: keys {clash} are set by 'threat: {name}'; remove them")
+    name = out["threat"]
     try:
         threat = load_threat(str(name))
     except (ValueError, FileNotFoundError) as exc:
         raise RecipeError(f"{where}.threat: {str(exc).splitlines()[0]}") from None
+    if getattr(threat, "kind", None):
+        return expand_kind(out, threat, where, env_id=env_id)
+    out.pop("threat")
+    clash = sorted(k for k in ("horizon", "spatial", "temporal", "per_step_from_window") if k in out)
+    if clash:
+        raise RecipeError(f"{where}: keys {clash} are set by 'threat: {name}'; remove them")
     if threat.relative:
         raise RecipeError(f"{where}.threat: {name} has relative budgets; adversary blocks take absolute ones")
     out.update(horizon=threat.horizon, spatial=threat.spatial, temporal=threat.temporal)
     attack = str(out.get("attack", "las")).lower()
     if attack in ("random", "mas") and "budget" in out:  # the per-step cap of the threat's rule
         out.update(budget=threat.step_cap(float(out["budget"])), per_step_from_window=False)
+    return out
+
+
+def expand_kind(block: dict[str, Any], threat, where: str = "adversary", *, env_id: str | None = None) -> dict:
+    """A block naming a threat of another kind, checked (module doc): ``attack`` in its suite, ``budget`` in
+    its range, ``fault`` for faults; ``kind`` and ``env_id`` added. Errors are one line naming the value."""
+    from robust_rl.attacks.faults import FAULTS
+    from robust_rl.attacks.kinds import PARAMETER, SUITES, WHY_NOT, check_grid
+
+    out, kind, name = dict(block), threat.kind, block["threat"]
+    bad = sorted(k for k in KIND_REFUSED if k in out)
+    if bad:
+        raise RecipeError(f"{where}: key(s) {bad} do not apply to 'threat: {name}' (a {kind} threat: its suite "
+                          "holds the attack's options); remove them")
+    attack = str(out.get("attack", "random")).lower()
+    if attack not in SUITES[kind]:
+        raise RecipeError(f"{where}.attack: {attack!r} does not apply to {kind} ({WHY_NOT[kind]}); use "
+                          f"{', '.join(a for a in SUITES[kind] if a != 'learned' or kind == 'coupled')}")
+    if attack == "learned" and (kind != "coupled" or out.get("adversary") is None):
+        fix = ("give 'adversary: <folder>' (a per-step adversary trained for the cap b)" if kind == "coupled" else
+               "a learned ā adversary is a Python callable (robust_rl.attacks.takeover.PolicyAdversary), which a "
+               "recipe cannot name, and no ā trainer ships yet")
+        raise RecipeError(f"{where}.attack: learned under {kind}: {fix}; or use random or universal")
+    if attack != "learned" and out.get("adversary") is not None:
+        raise RecipeError(f"{where}.adversary is for attack learned, not {attack!r}; remove it")
+    fault = out.get("fault")
+    if kind == "faults":
+        if fault not in FAULTS:
+            raise RecipeError(f"{where}.fault: bad value {fault!r}; a faults threat needs one of {', '.join(FAULTS)}")
+        if env_id is not None and env_id in threat.budgets and fault not in threat.budgets[env_id]:
+            raise RecipeError(f"{where}.fault: threat {threat.name!r} has no {fault!r} grid for {env_id}; use one of "
+                              f"{', '.join(threat.budgets[env_id])}")
+        if out.get("curriculum_steps"):
+            raise RecipeError(f"{where}.curriculum_steps: a fault's severity does not scale; remove it")
+    elif fault is not None:
+        raise RecipeError(f"{where}.fault applies to a faults threat only, not {kind}; remove it")
+    if "budget" not in out:
+        raise RecipeError(f"{where}: a {kind} adversary needs 'budget:' (its {PARAMETER[kind]}, e.g. a value of the "
+                          f"threat's grid)")
+    what = f"{where}.budget ({kind} {PARAMETER[kind]}" + (f" of {fault})" if fault else ")")
+    try:
+        budget = check_grid(kind, [out["budget"]], what, fault)[0]
+    except ValueError as exc:
+        raise RecipeError(str(exc).splitlines()[0]) from None
+    if kind in ("faults", "coupled") and env_id is None:
+        raise RecipeError(f"{where}: a {kind} adversary depends on the env; expand it with env_id=...")
+    if kind == "coupled" and env_id not in threat.params["step_bound"]:
+        raise RecipeError(f"{where}.threat: {name} has no step_bound for {env_id}; add one to the threat file")
+    if kind == "faults" and env_id not in threat.budgets:
+        raise RecipeError(f"{where}.threat: {name} has no faults grid for {env_id}; add one to the threat file")
+    out.update(attack=attack, budget=budget, kind=kind, threat=str(threat.source or name))
+    if env_id is not None:
+        out["env_id"] = env_id
     return out
 
 

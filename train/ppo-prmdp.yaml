@@ -1,0 +1,41 @@
+# PR-MDP hardening (Tessler et al., ICML 2019): fine-tune the zoo PPO agent while, at every step of every
+# episode, with probability alpha the adversary's action replaces the agent's (attacks/pr-mdp.yaml, the
+# evaluator's own PRMDPAttack in the loop: robust_rl/train/adversarial.py).
+# alpha = 0.02, the middle of the PR-MDP track's Hopper grid [0.005, 0.01, 0.02, 0.05, 0.1].
+# Adversary: the threat's universal a_bar, the worst constant takeover action (box centre, axis ends, corners)
+# against the current agent on 2 fit episodes (fit seeds disjoint from the robust evaluation's), fitted at
+# training start and refitted every 50k steps so it follows the agent (20 refits over the run). Tessler et al.'s
+# adversary is a learned a_bar policy; no a_bar trainer ships here yet, so the fitted constant is the strongest
+# adversary available in the loop. The uniform a_bar (attack: random) is the cheaper alternative.
+# Optimiser settings are train/ppo-curve.yaml's (the hardening fine-tunes of the same zoo agent).
+# Reproduce:  robust-rl train train/ppo-prmdp.yaml --env Hopper-v5 --seed S --out runs --tensorboard runs/tb
+# A killed run resumes from its last checkpoint when the same command is run again.
+default:
+  algo: ppo
+  policy: MlpPolicy
+  eval_freq: 50000
+  eval_episodes: 5
+  checkpoint_freq: 16384
+
+Hopper-v5:
+  init_from: zoo:ppo-Hopper-v5
+  normalize: {norm_obs: true, norm_reward: true, gamma: 0.99}
+  n_timesteps: 1000000
+  n_envs: 8
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 1.0e-4
+  clip_range: 0.2
+  ent_coef: 0.001
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  adversary:
+    threat: pr-mdp
+    attack: universal
+    budget: 0.02
+    prob: 1.0
+    refit_freq: 50000
+    eval_freq: 1000000000
