@@ -72,7 +72,8 @@ def run(args) -> int:
 
 
 def _add_evaluation(args) -> int:
-    from robust_rl.leaderboard.provenance import add_evaluation, recorded_names
+    from robust_rl.leaderboard.entry import add_evaluation
+    from robust_rl.leaderboard.provenance import recorded_names
 
     path, low = add_evaluation(args.entry, args.evaluation)
     import json

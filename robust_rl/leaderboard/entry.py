@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,8 @@ from robust_rl.errors import UserError, short
 from robust_rl.io import atomic_write
 
 __all__ = ["SCHEMA_FILE", "DEFAULT_ROOT", "schema", "validate_entry", "read_entry", "load_entry", "write_entry",
-           "find_entries", "ranked", "parse_entry_json", "MAX_ENTRY_BYTES", "MAX_DEPTH"]
+           "find_entries", "ranked", "parse_entry_json", "MAX_ENTRY_BYTES", "MAX_DEPTH", "read_evaluation",
+           "check_evaluation", "add_evaluation"]
 
 SCHEMA_FILE = Path(__file__).with_name("entry.schema.json")
 DEFAULT_ROOT = Path("results") / "leaderboard"
@@ -40,6 +42,7 @@ _TOL = 1e-9
 MAX_ENTRY_BYTES = 8 << 20
 MAX_DEPTH = 32
 MAX_INT_DIGITS = 20
+MAX_EVALUATION_BYTES = 1 << 20  # an external evaluation's file
 
 
 @cache
@@ -155,8 +158,6 @@ def _check_provenance(data: dict[str, Any], where: str) -> None:
             if float(row["budget"]) not in grid:
                 raise UserError(f"{where}: claimed.worst has the budget {row['budget']!r}, not one of the grid {grid}; "
                                 "claim numbers at the entry's budgets")
-    from robust_rl.leaderboard.provenance import check_evaluation
-
     for i, ev in enumerate(data.get("external_evaluations") or []):
         check_evaluation(data, ev, f"{where}: external_evaluations/{i}")
 
@@ -328,3 +329,97 @@ def unranked_label(entry: dict[str, Any]) -> str:
     if old:
         return f"protocol {entry['protocol_version']} (unranked)"
     return "dirty tree (unranked)"
+
+
+# -- external evaluations: the files others send, appended to an entry -----------------------------------------
+def _evaluation_schema_errors(data: Any, where: str) -> None:
+    from jsonschema import Draft202012Validator
+    from jsonschema.exceptions import best_match
+
+    sub = {"$defs": schema()["$defs"], "$ref": "#/$defs/external_evaluation"}
+    error = best_match(Draft202012Validator(sub).iter_errors(data))
+    if error is not None:
+        path = "/".join(str(p) for p in error.absolute_path) or "(top level)"
+        raise UserError(f"{where}: {_cut(path)}: {_cut(error.message, 200)} (see $defs/external_evaluation in "
+                        f"{SCHEMA_FILE.name})")
+
+
+def check_evaluation(entry: Mapping[str, Any], ev: Mapping[str, Any], where: str = "evaluation") -> None:
+    """An external evaluation fits ``entry``: the entry's attack seeds in order, budgets of the entry's grid
+    (each once), one finite return per seed. UserError (one line) naming the value and the fix."""
+    import datetime
+
+    _evaluation_schema_errors(ev, where)
+    try:
+        datetime.date.fromisoformat(ev["date"])
+    except ValueError:
+        raise UserError(f"{where}: date {short(ev['date'])} is not a calendar date; give YYYY-MM-DD") from None
+    if not ev.get("commit") and not ev.get("url"):
+        raise UserError(f"{where}: gives neither commit nor url; say where the attack's code is (url: https://..., "
+                        "commit: its git hash)")
+    seeds = list(entry["seeds"]["attack"])
+    if list(ev["seeds"]) != seeds:
+        raise UserError(f"{where}: seeds {short(list(ev['seeds']), 60)} are not the entry's attack seeds "
+                        f"{short(seeds, 60)}; attack the same episodes, in the entry's order")
+    grid = [float(c["budget"]) for c in entry["budgets"]]
+    seen: set[float] = set()
+    for i, cell in enumerate(ev["budgets"]):
+        b = float(cell["budget"])
+        if b not in grid:
+            raise UserError(f"{where}: budgets[{i}].budget {b:g} is not a budget of the entry's grid {grid}; "
+                            "evaluate at the entry's budgets")
+        if b in seen:
+            raise UserError(f"{where}: budget {b:g} is listed twice; give each budget once")
+        seen.add(b)
+        returns = cell["returns"]
+        if len(returns) != len(seeds):
+            raise UserError(f"{where}: budgets[{i}] (B={b:g}) has {len(returns)} returns for {len(seeds)} seeds; "
+                            "give one worst-case return per attack seed")
+        for j, r in enumerate(returns):
+            if isinstance(r, bool) or not isinstance(r, int | float) or not math.isfinite(float(r)):
+                raise UserError(f"{where}: budgets[{i}].returns[{j}] (B={b:g}) is {short(r)}, not a finite number; "
+                                "every return is finite")
+
+
+def read_evaluation(path: str | Path) -> dict[str, Any]:
+    """One external evaluation from a JSON file (the entry files' parser: size, depth, finite numbers), checked
+    against ``$defs/external_evaluation`` of the entry schema."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"no evaluation file {short(str(path))}; pass a JSON file with by, attack, date, seeds, "
+                        "budgets (docs/leaderboard.md)")
+    if path.stat().st_size > MAX_EVALUATION_BYTES:
+        raise UserError(f"{path}: {path.stat().st_size} bytes, over the {MAX_EVALUATION_BYTES >> 20} MiB of an "
+                        "evaluation file")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: not UTF-8 text; an evaluation file is JSON") from None
+    data = parse_entry_json(text, str(path))
+    _evaluation_schema_errors(data, str(path))
+    return data
+
+
+def _same(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    keys = ("by", "attack", "date", "budgets")
+    return all(a.get(k) == b.get(k) for k in keys)
+
+
+def add_evaluation(entry_path: str | Path, eval_path: str | Path) -> tuple[Path, dict[str, Any]]:
+    """Append the evaluation in ``eval_path`` to the entry at ``entry_path`` (validated, then written atomically
+    in place); returns ``(path, lowest_score of the updated entry)``."""
+    from robust_rl.leaderboard.provenance import lowest_score
+
+    entry_path = Path(entry_path)
+    entry = load_entry(entry_path)
+    ev = read_evaluation(eval_path)
+    check_evaluation(entry, ev, str(eval_path))
+    ev = {**ev, "budgets": sorted(({"budget": float(c["budget"]), "returns": [float(r) for r in c["returns"]]}
+                                   for c in ev["budgets"]), key=lambda c: c["budget"])}
+    have = list(entry.get("external_evaluations") or [])
+    if any(_same(old, ev) for old in have):
+        raise UserError(f"{eval_path}: this evaluation ({ev['by']}, {ev['attack']}, {ev['date']}) is already recorded "
+                        f"in {entry_path}; nothing to add")
+    entry["external_evaluations"] = have + [ev]
+    path = write_entry(entry, entry_path.parent.parent)
+    return path, lowest_score(entry)

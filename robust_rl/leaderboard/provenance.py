@@ -13,8 +13,8 @@ valid):
   come from), shown on the site beside the measured ones and never used to rank;
 - ``external_evaluations``: a list of attacks someone else ran on the entry's own attack seeds
   (``{by, attack, date, seeds, budgets: [{budget, returns}], commit, url}``), appended by
-  ``robust-rl leaderboard add-evaluation ENTRY.json EVAL.json`` (``add_evaluation``), which checks the seeds,
-  the budgets and that every number is finite.
+  ``robust-rl leaderboard add-evaluation ENTRY.json EVAL.json`` (``robust_rl.leaderboard.entry.add_evaluation``),
+  which checks the seeds, the budgets and that every number is finite.
 
 The board ranks an entry by its *lowest* score (``lowest_score``): each seed's worst case is the minimum of the
 entry's own worst case and every external evaluation at that budget, rescored by the protocol's own scorer
@@ -36,8 +36,8 @@ from typing import Any
 
 from robust_rl.errors import UserError, short
 
-__all__ = ["read_provenance", "training_from_zoo", "normalise_training", "normalise_claimed", "read_evaluation",
-           "check_evaluation", "add_evaluation", "lowest_score", "ranking_auc", "check_clean_tree",
+__all__ = ["read_provenance", "training_from_zoo", "normalise_training", "normalise_claimed",
+           "lowest_score", "ranking_auc", "check_clean_tree",
            "recorded_threat", "recorded_names", "PROVENANCE_KEYS"]
 
 #: The keys a provenance file may hold.
@@ -237,103 +237,6 @@ def _repo_root() -> Path:
 
 
 # -- external evaluations --------------------------------------------------------------------------------------
-def _evaluation_schema_errors(data: Any, where: str) -> None:
-    from jsonschema import Draft202012Validator
-    from jsonschema.exceptions import best_match
-
-    from robust_rl.leaderboard.entry import SCHEMA_FILE, _cut, schema
-
-    sub = {"$defs": schema()["$defs"], "$ref": "#/$defs/external_evaluation"}
-    error = best_match(Draft202012Validator(sub).iter_errors(data))
-    if error is not None:
-        path = "/".join(str(p) for p in error.absolute_path) or "(top level)"
-        raise UserError(f"{where}: {_cut(path)}: {_cut(error.message, 200)} (see $defs/external_evaluation in "
-                        f"{SCHEMA_FILE.name})")
-
-
-def read_evaluation(path: str | Path) -> dict[str, Any]:
-    """One external evaluation from a JSON file (the entry files' parser: size, depth, finite numbers), checked
-    against ``$defs/external_evaluation`` of the entry schema."""
-    from robust_rl.leaderboard.entry import parse_entry_json
-
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"no evaluation file {short(str(path))}; pass a JSON file with by, attack, date, seeds, "
-                        "budgets (docs/leaderboard.md)")
-    if path.stat().st_size > MAX_FILE_BYTES:
-        raise UserError(f"{path}: {path.stat().st_size} bytes, over the {MAX_FILE_BYTES >> 20} MiB of an "
-                        "evaluation file")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not UTF-8 text; an evaluation file is JSON") from None
-    data = parse_entry_json(text, str(path))
-    _evaluation_schema_errors(data, str(path))
-    return data
-
-
-def check_evaluation(entry: Mapping[str, Any], ev: Mapping[str, Any], where: str = "evaluation") -> None:
-    """An external evaluation fits ``entry``: the entry's attack seeds in order, budgets of the entry's grid
-    (each once), one finite return per seed. UserError (one line) naming the value and the fix."""
-    import datetime
-
-    _evaluation_schema_errors(ev, where)
-    try:
-        datetime.date.fromisoformat(ev["date"])
-    except ValueError:
-        raise UserError(f"{where}: date {short(ev['date'])} is not a calendar date; give YYYY-MM-DD") from None
-    if not ev.get("commit") and not ev.get("url"):
-        raise UserError(f"{where}: gives neither commit nor url; say where the attack's code is (url: https://..., "
-                        "commit: its git hash)")
-    seeds = list(entry["seeds"]["attack"])
-    if list(ev["seeds"]) != seeds:
-        raise UserError(f"{where}: seeds {short(list(ev['seeds']), 60)} are not the entry's attack seeds "
-                        f"{short(seeds, 60)}; attack the same episodes, in the entry's order")
-    grid = [float(c["budget"]) for c in entry["budgets"]]
-    seen: set[float] = set()
-    for i, cell in enumerate(ev["budgets"]):
-        b = float(cell["budget"])
-        if b not in grid:
-            raise UserError(f"{where}: budgets[{i}].budget {b:g} is not a budget of the entry's grid {grid}; "
-                            "evaluate at the entry's budgets")
-        if b in seen:
-            raise UserError(f"{where}: budget {b:g} is listed twice; give each budget once")
-        seen.add(b)
-        returns = cell["returns"]
-        if len(returns) != len(seeds):
-            raise UserError(f"{where}: budgets[{i}] (B={b:g}) has {len(returns)} returns for {len(seeds)} seeds; "
-                            "give one worst-case return per attack seed")
-        for j, r in enumerate(returns):
-            if isinstance(r, bool) or not isinstance(r, int | float) or not math.isfinite(float(r)):
-                raise UserError(f"{where}: budgets[{i}].returns[{j}] (B={b:g}) is {short(r)}, not a finite number; "
-                                "every return is finite")
-
-
-def _same(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
-    keys = ("by", "attack", "date", "budgets")
-    return all(a.get(k) == b.get(k) for k in keys)
-
-
-def add_evaluation(entry_path: str | Path, eval_path: str | Path) -> tuple[Path, dict[str, Any]]:
-    """Append the evaluation in ``eval_path`` to the entry at ``entry_path`` (validated, then written atomically
-    in place); returns ``(path, lowest_score of the updated entry)``."""
-    from robust_rl.leaderboard.entry import load_entry, write_entry
-
-    entry_path = Path(entry_path)
-    entry = load_entry(entry_path)
-    ev = read_evaluation(eval_path)
-    check_evaluation(entry, ev, str(eval_path))
-    ev = {**ev, "budgets": sorted(({"budget": float(c["budget"]), "returns": [float(r) for r in c["returns"]]}
-                                   for c in ev["budgets"]), key=lambda c: c["budget"])}
-    have = list(entry.get("external_evaluations") or [])
-    if any(_same(old, ev) for old in have):
-        raise UserError(f"{eval_path}: this evaluation ({ev['by']}, {ev['attack']}, {ev['date']}) is already recorded "
-                        f"in {entry_path}; nothing to add")
-    entry["external_evaluations"] = have + [ev]
-    path = write_entry(entry, entry_path.parent.parent)
-    return path, lowest_score(entry)
-
-
 def lowest_score(entry: Mapping[str, Any]) -> dict[str, Any]:
     """The entry rescored on the per-seed minimum of its own worst case and every external evaluation.
 
