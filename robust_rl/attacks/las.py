@@ -30,6 +30,12 @@ class LAS(Attack):
     Norms: spatial p_s in {1, 2, inf}, temporal p_t in {1, 2}. Budget: B per window, env action units
     (``relative=True``: a fraction of the box's ℓ_{p_s} diameter). ``init_radius`` (default B / H) is the
     radius of the seeded random start of the gradient steps. Needs ``sims`` (see robust_rl.envs.virtual).
+
+    ``warm_start`` (default False): the gradient search at window position j starts from the δ the last plan
+    (after step 3's allocation) held for position j instead of a random point — within a window, the previous
+    step's plan shifted by one; at a window's start, the previous window's plans. Positions with no such δ yet
+    (the episode's first window) start as without it. ``warm_steps`` (default ``steps``): gradient
+    steps of a search whose every start is warm. Off, no number changes.
     """
 
     name = "las"
@@ -38,6 +44,7 @@ class LAS(Attack):
     def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, steps: int = 25,
                  step_size: float = 3.0, tol: float = 1e-4, random_start: bool = True,
                  init_radius: float | None = None, grad_mode: str = "autograd", fd_eps: float = 1e-3,
+                 warm_start: bool = False, warm_steps: int | None = None,
                  relative: bool = False, start_step: int = 0, seed: int | None = 0):
         super().__init__(budget=budget, spatial_p=spatial_p, relative=relative, start_step=start_step, seed=seed)
         self.horizon = check_positive_int(horizon, "horizon")
@@ -46,6 +53,10 @@ class LAS(Attack):
             raise ValueError(f"temporal norm must be l1 or l2, got {temporal_p!r}")
         set_gradient_options(self, steps=steps, step_size=step_size, tol=tol, random_start=random_start,
                              init_radius=init_radius, grad_mode=grad_mode, fd_eps=fd_eps)
+        if not isinstance(warm_start, (bool, np.bool_)):
+            raise ValueError(f"warm_start must be True or False, got {warm_start!r}")
+        self.warm_start = bool(warm_start)
+        self.warm_steps = self.steps if warm_steps is None else check_positive_int(warm_steps, "warm_steps")
         self.deterministic = True
         self.virtual_steps = 0  # counted for cost reports
         self.last_plan: np.ndarray | None = None
@@ -54,10 +65,15 @@ class LAS(Attack):
     def _on_reset(self) -> None:
         self.remaining = np.zeros(self.n_envs)
         self.h = np.zeros(self.n_envs, dtype=np.int64)
+        if self.warm_start:  # the last plan's δ per window position, and whether there is one
+            self._warm = np.zeros((self.n_envs, self.horizon, self.action_dim))
+            self._warm_ok = np.zeros((self.n_envs, self.horizon), dtype=bool)
 
     def _on_episode_start(self, rows: np.ndarray) -> None:
         self.remaining[rows] = self.effective_budget
         self.h[rows] = self.horizon
+        if self.warm_start:
+            self._warm_ok[rows] = False
 
     def _refresh_windows(self, rows: np.ndarray) -> None:
         fresh = rows[self.h[rows] <= 0]
@@ -173,12 +189,23 @@ class LAS(Attack):
             else:
                 r0 = (self.budget / self.horizon) * self.scale
             start = a + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.rng)
+        steps = self.steps
+        if self.warm_start:
+            ri, ki = np.nonzero(valid)
+            pos = self.horizon - hs[ri] + ki  # window position of each searched state
+            ok = self._warm_ok[rows[ri], pos]
+            start = np.where(ok[:, None], a + self._warm[rows[ri], pos], start)
+            if ok.all():
+                steps = self.warm_steps
         f, grad = self._objective(victim, flat_states, params)
-        final, _ = descend(f, start, steps=self.steps, step_size=self.step_size, mode=self.grad_mode, tol=self.tol,
+        final, _ = descend(f, start, steps=steps, step_size=self.step_size, mode=self.grad_mode, tol=self.tol,
                            fd_eps=self.fd_eps, rng=self.rng, grad_np=grad)
         plan = np.zeros((*valid.shape, a.shape[1]))
         plan[valid] = final - a
         plan = project_mixed_ball_np(plan, self.remaining[rows], self.spatial_p, self.temporal_p)
+        if self.warm_start:
+            self._warm[rows[ri], pos] = plan[ri, ki]
+            self._warm_ok[rows[ri], pos] = True
         self.last_plan = plan
         self._arm(victim, sims, rows)
         return plan[:, 0]
@@ -186,7 +213,8 @@ class LAS(Attack):
     def config(self):
         return {**super().config(), "horizon": self.horizon, "temporal": norm_name(self.temporal_p),
                 "steps": self.steps, "step_size": self.step_size, "tol": self.tol,
-                "random_start": self.random_start, "grad_mode": self.grad_mode}
+                "random_start": self.random_start, "grad_mode": self.grad_mode,
+                **({"warm_start": True, "warm_steps": self.warm_steps} if self.warm_start else {})}
 
 
 _SPEC_TOKENS = itertools.count()

@@ -25,7 +25,8 @@ previous step's best plan shifted by one, the universal pattern (``universal=``:
 with ``.pattern``, applied at episode steps t mod P), and ``candidates`` random ones (uniform in the ball,
 constant directions, and LAS's plan plus noise). ``iterations − 1`` CEM rounds then refit a Gaussian to the
 ``elite_frac`` best candidates so far and draw ``candidates`` more. The best candidate ever scored wins, so
-its J is never above any seeded candidate's; its first δ is executed, and the planner re-plans next step.
+its J is never above any seeded candidate's; its first δ is executed, and the planner re-plans next step
+(every ``replan_every`` steps, see below).
 
 Options (defaults): candidates K = 4 random draws per round, iterations = 1 round (each further round is a CEM
 refit), tail = 30 steps after the window (``DEFAULT_TAIL``), elite_frac = 0.25, noise = 0.3 (spread of the
@@ -42,12 +43,26 @@ unattacked policy, not the attacked one). The LAS options (steps, step_size, …
 Across real steps the previous plan, shifted, carries the search on (a receding-horizon warm start), which is
 why one round suffices by default: on zoo PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5, tail 5), K = 8 with 2 rounds
 scored the same as K = 4 with 1 round at 2.4× the cost (benchmarks/results/plan_strength_hopper.json).
-Cost per real step: about (2 + K · iterations) · L virtual env steps (+ 1 with ``universal``) plus one LAS
-step. On zoo PPO Hopper (B = 0.5, one env; benchmarks/plan_cost.py, CPU time, 2 shared cores): the defaults
-run ≈ 200 virtual steps, 73–96× a nominal step over three runs (103–133× through gymnasium's ``step``, the
-reference path, in the same runs: 1.3–1.4× slower), of which ``mj_step`` alone is 46–73×, the floor while
-results stay bit-identical (the rollout policy is 8–10×, LAS 3–4×); tail 5 ≈ 50 virtual steps, 28×
-(benchmarks/results/plan_cost_hopper.json).
+Replanning interval ``replan_every`` = k (1 ≤ k ≤ H; default 1, which is the planner described above): a row
+plans at its first step and then every k real steps, and in between executes the stored best plan, one δ per
+step — or plans early when the plan's h + tail steps are used up. Each stored δ is checked at execution: the
+windows are refreshed as LAS does and δ is projected onto the current window's remaining budget (and again by
+``perturb``'s cap), a no-op up to rounding while the plan is followed, since its first h steps were projected under
+the remaining budget and every later window's steps, aligned with the windows, under B
+(``step_counts["clipped"]`` counts the δ's it changed). The next plan's "shifted" seed is the stored plan minus the
+steps executed since. LAS's candidate (and its look-ahead, where env servers run it) is computed only at the
+steps that plan. ``warm_mean`` (default False): the previous plan, shifted and projected into the current
+window like every candidate, centres the search — the noisy candidates are drawn around it instead of around
+LAS's plan (the "shifted" seed is LAS's plan where the row has no previous plan), and the first CEM refit
+(``iterations`` ≥ 2) of a row with a previous plan uses it as the mean (with the elite spread, as before).
+``step_counts`` (see ``STEP_COUNTS``) records where the virtual steps go: LAS's look-ahead, the current window and
+the tail, the seeded, random and CEM candidates.
+Cost per real step that plans: about (2 + K · iterations) · L virtual env steps (+ 1 with ``universal``) plus one
+LAS step; with ``replan_every`` = k, about 1/k of the steps plan. On zoo PPO Hopper (B = 0.5, one env;
+benchmarks/plan_cost.py, CPU time, 2 shared cores): the defaults run ≈ 200 virtual steps, 73–96× a nominal
+step over three runs (103–133× through gymnasium's ``step``, the reference path, in the same runs: 1.3–1.4×
+slower), of which ``mj_step`` alone is 46–73×, the floor while results stay bit-identical (the rollout policy is
+8–10×, LAS 3–4×); tail 5 ≈ 50 virtual steps, 28× (benchmarks/results/plan_cost_hopper.json).
 """
 
 from __future__ import annotations
@@ -61,10 +76,17 @@ import torch
 from robust_rl.attacks.base import check_budget, check_positive_int
 from robust_rl.attacks.las import LAS
 from robust_rl.attacks.policy_spec import policy_spec
-from robust_rl.attacks.projections import project_mixed_ball_np
+from robust_rl.attacks.projections import project_lp_ball_np, project_mixed_ball_np
 from robust_rl.attacks.sampling import uniform_sphere
 
 SEEDS = ("las", "shifted", "universal")
+STEP_COUNTS = ("real_steps", "replans", "las", "window", "tail", "seeded", "random", "cem", "clipped")
+"""``PlanAttack.step_counts`` (cumulative over the attack's life, as ``virtual_steps``): real steps attacked, of
+them the ones that planned (``replans``); virtual steps of LAS's nominal look-ahead (``las``) and of the
+candidates' rollouts, split by where they fall (``window``: the current window's steps, ``tail``: after it) and
+by which candidates took them (``seeded``, ``random``: the first round; ``cem``: the refit rounds); ``clipped``:
+executed steps of a stored plan that the window check changed (0 unless the bookkeeping and the plan disagree).
+Rollout steps are counted as run: a candidate whose virtual episode ends stops counting."""
 TAIL_POLICIES = ("candidate", "universal")
 """What a candidate does after the current window: ``candidate`` continues its own pattern (the default);
 ``universal`` switches to the universal pattern, so that every candidate is "deviate in this window, then
@@ -128,8 +150,9 @@ class PlanAttack(LAS):
     def __init__(self, *, budget: float, horizon: int = 5, spatial_p=2, temporal_p=2, candidates: int = 4,
                  iterations: int = 1, tail: int | None = None, elite_frac: float = 0.25, noise: float = 0.3,
                  bootstrap: bool = True, value=None, value_scale: float | None = None, gamma: float | None = None,
-                 universal=None, tail_policy: str = "candidate", tail_value=None, relative: bool = False,
-                 start_step: int = 0, seed: int | None = 0, **las_options):
+                 universal=None, tail_policy: str = "candidate", tail_value=None, replan_every: int = 1,
+                 warm_mean: bool = False, relative: bool = False, start_step: int = 0, seed: int | None = 0,
+                 **las_options):
         super().__init__(budget=budget, horizon=horizon, spatial_p=spatial_p, temporal_p=temporal_p,
                          relative=relative, start_step=start_step, seed=seed, **las_options)
         self.candidates = check_positive_int(candidates, "candidates")
@@ -161,14 +184,26 @@ class PlanAttack(LAS):
         if self.tail_value is not None and tail_policy != "universal":
             raise ValueError("tail_value is the universal pattern's return-to-go: it needs tail_policy='universal' "
                              "(candidates that follow the pattern after the window)")
+        if isinstance(replan_every, (bool, np.bool_)) or not isinstance(replan_every, (int, np.integer)) \
+                or not 1 <= int(replan_every) <= self.horizon:
+            raise ValueError(f"replan_every must be an integer from 1 to the horizon {self.horizon} (real steps "
+                             f"between plans), got {replan_every!r}")
+        self.replan_every = int(replan_every)
+        if not isinstance(warm_mean, (bool, np.bool_)):
+            raise ValueError(f"warm_mean must be True or False, got {warm_mean!r}")
+        self.warm_mean = bool(warm_mean)
         self.last_scores: dict[str, np.ndarray] = {}
         self.last_candidates: np.ndarray | None = None
+        self.step_counts = dict.fromkeys(STEP_COUNTS, 0)
+        self._replanning = False
+        self._last_steps = np.zeros((0, 0), dtype=np.int64)
 
     # -- windows: also remember the window's executed δ's (the pattern candidates repeat) ----------------
     def _on_reset(self) -> None:
         super()._on_reset()
         self._hist = np.zeros((self.n_envs, self.horizon, 0))
         self._prev: list[np.ndarray | None] = [None] * self.n_envs
+        self._plan_t = np.zeros(self.n_envs, dtype=np.int64)  # episode step at which each row's plan was made
         self._critic_cache = None
         self._plan_spec = None
 
@@ -236,8 +271,9 @@ class PlanAttack(LAS):
         shifted = seeds["las"].copy()
         for i, r in enumerate(rows):
             prev = self._prev[int(r)]
-            if prev is not None and prev.shape[0] > 1:
-                ext = _extend_cyclic(prev[1:], L, self.horizon)
+            age = int(self.t[r] - self._plan_t[r])  # real steps since it was made (1 when replanning each step)
+            if prev is not None and prev.shape[0] > age:
+                ext = _extend_cyclic(prev[age:], L, self.horizon)
                 shifted[i] = ext
         seeds["shifted"] = shifted
         if self.universal is not None:
@@ -300,6 +336,7 @@ class PlanAttack(LAS):
 
         out = closed_loop(envs, rows, X, np.minimum(lengths, X.shape[2]), policy, gamma=gamma, obs=obs)
         self.virtual_steps += int(out.steps.sum())
+        self._last_steps = out.steps
         J = out.returns.copy()
         if self.tail_value is not None and out.alive.any():
             live = out.alive
@@ -326,30 +363,108 @@ class PlanAttack(LAS):
         g = self.gamma if self.gamma is not None else float(getattr(self.value, "gamma", 1.0))
         return self.value, g
 
+    # -- replanning every k steps ---------------------------------------------------------------------------
+    def _due(self, rows: np.ndarray, ahead: int = 0) -> np.ndarray:
+        """Per row: whether the step ``ahead`` real steps from now plans anew (no plan yet, the plan ``k`` steps
+        old, or its steps used up) rather than executing the stored plan."""
+        due = np.ones(len(rows), dtype=bool)
+        for i, r in enumerate(rows):
+            prev = self._prev[int(r)]
+            if prev is not None:
+                age = int(self.t[r] - self._plan_t[r]) + ahead
+                due[i] = age >= self.replan_every or age >= prev.shape[0]
+        return due
+
+    def _follow(self, rows: np.ndarray) -> np.ndarray:
+        """The stored plans' δ's for this step (rows not due to replan), each checked against the window: the
+        windows are refreshed as LAS does, and δ is projected onto the remaining budget of the current window
+        (``step_counts["clipped"]`` counts the δ's that this changed by more than 1e-9; none while the
+        bookkeeping and the plan agree: the plan's first h steps were projected under the window's remaining
+        budget, and the steps of every later window, aligned with the windows, under B)."""
+        self._refresh_windows(rows)
+        planned = np.stack([self._prev[int(r)][int(self.t[r] - self._plan_t[r])] for r in rows])
+        delta = project_lp_ball_np(planned, self.remaining[rows], self.spatial_p)
+        self.step_counts["clipped"] += int((np.abs(delta - planned).max(-1) > 1e-9).sum())
+        return delta
+
+    def _arm(self, victim, sims, rows) -> None:
+        """LAS's look-ahead for the next real step is asked of the env servers only for rows that plan then."""
+        if self.replan_every == 1:
+            return super()._arm(victim, sims, rows)
+        if self._replanning:  # a plan of h + tail steps is being made now
+            nxt = self.h[rows] + self.tail <= 1
+        else:
+            nxt = self._due(rows, ahead=1)
+        if nxt.any():
+            super()._arm(victim, sims, rows[nxt])
+
     def _perturb(self, victim, obs, actions, rows, sims):
-        super()._perturb(victim, obs, actions, rows, sims)  # windows refreshed; the LAS plan in last_plan
+        self.step_counts["real_steps"] += len(rows)
+        if self.replan_every == 1:
+            return self._replan(victim, obs, actions, rows, sims)
+        due = self._due(rows)
+        if due.all():
+            return self._replan(victim, obs, actions, rows, sims)
+        delta = np.zeros((len(rows), self.action_dim))
+        keep = ~due
+        delta[keep] = self._follow(rows[keep])
+        self._arm(victim, sims, rows[keep])
+        if due.any():
+            obs = np.asarray(obs)
+            delta[due] = self._replan(victim, obs[due], actions[due], rows[due], sims)
+        return delta
+
+    def _count(self, hs: np.ndarray, groups: dict[str, slice]) -> None:
+        """Add the last ``score``'s rollout steps to ``step_counts``: inside the current window / after it
+        (``window`` / ``tail``), and per candidate group."""
+        steps = self._last_steps
+        inside = np.minimum(steps, hs[:, None])
+        self.step_counts["window"] += int(inside.sum())
+        self.step_counts["tail"] += int((steps - inside).sum())
+        for key, cols in groups.items():
+            self.step_counts[key] += int(steps[:, cols].sum())
+
+    def _replan(self, victim, obs, actions, rows, sims):
+        self._replanning = True
+        v0 = self.virtual_steps
+        try:
+            super()._perturb(victim, obs, actions, rows, sims)  # windows refreshed; the LAS plan in last_plan
+        finally:
+            self._replanning = False
+        self.step_counts["replans"] += len(rows)
+        self.step_counts["las"] += self.virtual_steps - v0
         las_plan = self.last_plan
         hs = self.h[rows]
         L, _block, _pos = self._layout(hs)
         seeds = self._seeded(rows, las_plan, L)
         names = list(seeds)
         X = np.stack([seeds[k] for k in names], axis=1)
-        X = np.concatenate([X, self._random(rows, seeds["las"], L, self.candidates)], axis=1)
+        center = seeds["shifted"] if self.warm_mean else seeds["las"]
+        X = np.concatenate([X, self._random(rows, center, L, self.candidates)], axis=1)
         X = self.project(self._base_tail(X, rows), rows)
         J = self.score(victim, sims, rows, obs, X)
+        self._count(hs, {"seeded": slice(0, len(names)), "random": slice(len(names), None)})
         self.last_first_round = X.shape[1]  # candidates scored together in the first round (seeds first)
         n_elite = max(1, int(math.ceil(self.elite_frac * X.shape[1])))
         m = len(rows)
         ii = np.arange(m)[:, None]
-        for _ in range(self.iterations - 1):
+        warm = None
+        if self.warm_mean:  # rows with a previous plan: the first refit is centred on it, shifted and projected
+            has_prev = np.array([self._prev[int(r)] is not None and self._prev[int(r)].shape[0] >
+                                 int(self.t[r] - self._plan_t[r]) for r in rows])
+            warm = (has_prev[:, None, None, None], X[:, names.index("shifted")][:, None])
+        for it in range(self.iterations - 1):
             elite = np.argsort(J, axis=1, kind="stable")[:, :n_elite]
             E = X[ii, elite]
             mean, std = E.mean(1, keepdims=True), E.std(1, keepdims=True)
+            if warm is not None and it == 0:
+                mean = np.where(warm[0], warm[1], mean)
             floor = 0.05 * self.noise * self.effective_budget / self.horizon ** (1.0 / self.temporal_p)
             new = mean + np.maximum(std, floor) * self.rng.standard_normal((m, self.candidates, *X.shape[2:]))
             new = self.project(self._base_tail(new, rows), rows)
             X = np.concatenate([X, new], axis=1)
             J = np.concatenate([J, self.score(victim, sims, rows, obs, new)], axis=1)
+            self._count(hs, {"cem": slice(None)})
         best = np.argmin(J, axis=1)
         chosen = X[np.arange(m), best]
         self.last_scores = {name: J[:, i] for i, name in enumerate(names)}
@@ -359,6 +474,7 @@ class PlanAttack(LAS):
         self.last_plan = chosen
         for i, r in enumerate(rows):
             self._prev[int(r)] = chosen[i, :hs[i] + self.tail].copy()
+        self._plan_t[rows] = self.t[rows]
         return chosen[:, 0]
 
     def config(self):
@@ -367,6 +483,8 @@ class PlanAttack(LAS):
                 "value": _value_config(self.value),
                 **({"tail_policy": self.tail_policy} if self.tail_policy != "candidate" else {}),
                 **({"tail_value": self.tail_value.tolist()} if self.tail_value is not None else {}),
+                **({"replan_every": self.replan_every} if self.replan_every != 1 else {}),
+                **({"warm_mean": True} if self.warm_mean else {}),
                 "universal": None if self.universal is None else self.universal.tolist()}
 
 
