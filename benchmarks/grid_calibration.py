@@ -49,6 +49,14 @@ THREAT_FILE = ROOT / "attacks" / f"{THREAT}.yaml"
 OUT = ROOT / "results" / "grid-calibration"
 ENVS = ("Walker2d-v5", "HalfCheetah-v5", "BipedalWalker-v3", "LunarLanderContinuous-v3", "Hopper-v5")
 CALIBRATION_SUITE = ("universal", "plan")
+CHEAP_SUITE = ("random", "las", "universal")  # the brief's first idea; much weaker than the full suite (README)
+PROPOSED = {  # the protocol-4 grids of results/grid-calibration/README.md (why each budget: there)
+    "Walker2d-v5": [0.05, 0.1, 0.15, 0.25],
+    "HalfCheetah-v5": [0.025, 0.05, 0.1, 0.25],
+    "BipedalWalker-v3": [0.1, 0.25, 0.5, 1.0],
+    "LunarLanderContinuous-v3": [0.5, 1.0, 1.25, 1.5],
+    "Hopper-v5": [0.05, 0.1, 0.25, 0.5],
+}
 
 
 def _fmt(b: float) -> str:
@@ -77,8 +85,9 @@ def committed(env: str) -> dict[str, Any]:
         curve = entry_curve(e)
         have = set(e["budgets"][0]["attacks"])
         if set(CALIBRATION_SUITE) <= have:
-            cheap = entry_curve(e, attacks=CALIBRATION_SUITE)
-            curve["calibration_suite_success_rate"] = cheap["success_rate"]
+            curve["calibration_suite_success_rate"] = entry_curve(e, attacks=CALIBRATION_SUITE)["success_rate"]
+        if set(CHEAP_SUITE) <= have:
+            curve["cheap_suite_success_rate"] = entry_curve(e, attacks=CHEAP_SUITE)["success_rate"]
         out[e["name"]] = {"file": str(Path(f).relative_to(ROOT)), "protocol_version": e["protocol_version"],
                           "quick": bool(e["quick"]), "attacks": sorted(have), **curve}
     return out
@@ -91,8 +100,9 @@ def print_committed(envs) -> None:
             q = " quick" if c["quick"] else ""
             print(f"  {name:40s} {c['seeds']:2d} seeds{q}")
             for k, b in enumerate(c["budgets"]):
-                cs = c.get("calibration_suite_success_rate")
+                cs, ch = c.get("calibration_suite_success_rate"), c.get("cheap_suite_success_rate")
                 extra = f"  [{'+'.join(CALIBRATION_SUITE)} only: {cs[k]:.2f}]" if cs else ""
+                extra += f"  [{'+'.join(CHEAP_SUITE)} only: {ch[k]:.2f}]" if ch else ""
                 print(f"    B={_fmt(b):5s} success {c['success_rate'][k]:.2f}  floored {c['floored_mean'][k]:.3f}"
                       f"  worst mean {c['worst_mean'][k]:9.1f}{extra}")
 
@@ -197,15 +207,30 @@ def bisect(env: str, agent: str, lo: float, hi: float, *, rel_tol: float, attack
 
 
 # -- report -------------------------------------------------------------------------------------------------
+def suite_check(entries: dict[str, Any], key: str = "calibration_suite_success_rate") -> dict[str, Any]:
+    """Where a sub-suite's success rate (``key``) differs from the full suite's, on the full committed entries."""
+    cells, differ = 0, []
+    for name, c in entries.items():
+        if c["quick"] or key not in c:
+            continue
+        for b, full, cheap in zip(c["budgets"], c["success_rate"], c[key]):
+            cells += 1
+            if cheap != full:
+                differ.append({"agent": name, "budget": b, "full": full, "sub_suite": cheap})
+    return {"cells": cells, "differ": differ}
+
+
 def report(envs) -> None:
     from robust_rl.attacks.threat import load_threat
 
     grid = load_threat(str(THREAT_FILE)).budgets
     for env in envs:
+        entries = committed(env)
         data = {"env": env, "threat": str(THREAT_FILE.relative_to(ROOT)), "failure_return": failure_return(env),
-                "grid": [float(b) for b in grid.get(env, [])],
-                "calibration_suite": list(CALIBRATION_SUITE),
-                "committed": committed(env), "measured": measured(env),
+                "shipped_grid": [float(b) for b in grid.get(env, [])], "proposed_grid": PROPOSED[env],
+                "calibration_suite": list(CALIBRATION_SUITE), "calibration_suite_check": suite_check(entries),
+                "cheap_suite": list(CHEAP_SUITE), "cheap_suite_check": suite_check(entries, "cheap_suite_success_rate"),
+                "committed": entries, "measured": measured(env),
                 "how": "results/grid-calibration/README.md"}
         atomic_write(OUT / f"{env}.json", json.dumps(data, indent=1), mkdir=True)
         print(f"wrote {OUT / f'{env}.json'}")
