@@ -61,10 +61,9 @@ def test_lookaheads_from_spares_equal_rollout_requests(lander):
         env.close()
 
 
-def _las(lander, monkeypatch, served, **kw):
+def _las(lander, monkeypatch, served, served_from=3, **kw):
     monkeypatch.setattr(virtual, "SERVED_LOOKAHEAD", served)
-    monkeypatch.setattr(virtual, "SERVED_GUESS", 0.0)  # the server as soon as a replay has been timed
-    monkeypatch.setattr(virtual, "_COSTS", {})  # (no timings from earlier runs)
+    monkeypatch.setattr(virtual, "SINGLE_SERVED_FROM", served_from)  # one env: its mirror server from this step
     hits = []
     take = RemoteEnv.rr_take_lookahead
 
@@ -87,3 +86,28 @@ def test_las_numbers_do_not_depend_on_the_lookahead_path(lander, monkeypatch, kw
     assert [r["return"] for r in now.records] == [r["return"] for r in before.records]
     assert [t["delta"] for t in now.traces] == [t["delta"] for t in before.traces]
     assert now.config["virtual_steps"] == before.config["virtual_steps"] > 0
+
+
+def test_single_env_lookahead_path_is_a_rule_on_the_step_count(lander, monkeypatch):
+    """Where one env's look-ahead runs is decided by its step count alone (``SINGLE_SERVED_FROM``, default the
+    hybrid env's ``switch_at``), and every choice gives the same numbers: replay forks throughout (never
+    served), the mirror server from step 20, and the default (60 steps < switch_at: replay)."""
+    layer = exact_layer(make_env(LANDER))
+    sims = virtual.EnvListSims([layer])
+    layer.reset(seed=0)
+    monkeypatch.setattr(virtual, "SINGLE_SERVED_FROM", None)
+    assert not sims._serve_single(layer) and sims._serve_single(layer, ahead=layer.switch_at)
+    monkeypatch.setattr(virtual, "SINGLE_SERVED_FROM", 5)
+    assert not sims._serve_single(layer, ahead=4) and sims._serve_single(layer, ahead=5)
+    layer.close()
+    kw = {"episodes": 1, "max_steps": 60}
+    runs = {}
+    for served_from in (10**9, 20, None):
+        runs[served_from] = _las(lander, monkeypatch, True, served_from=served_from, **kw)
+        monkeypatch.undo()
+    (never, _), (mid, hits), (default, _) = runs.values()
+    assert hits > 0  # the mirror server did bring look-aheads from step 20 on
+    for res in (mid, default):
+        assert [r["return"] for r in res.records] == [r["return"] for r in never.records]
+        assert [t["delta"] for t in res.traces] == [t["delta"] for t in never.traces]
+        assert res.config["virtual_steps"] == never.config["virtual_steps"] > 0

@@ -1,6 +1,7 @@
 """MAS's one-episode fast path and the Gaussian victim's gradient give the same numbers, bit for bit, as the code
 they replaced. The replaced routines are kept here verbatim (the commit before: the victim's ``grad_fn``
-closure, MAS's ``_perturb``, the descent's ``_descend_np``) and compared with the new code over many random
+closure, MAS's ``_perturb``); the array loop they ran is ``descend``'s own numpy loop, for a gradient without
+row terms. They are compared with the new code over many random
 states, every branch (one row / several rows, d below and above the one-row limit, density / log-density,
 random start or not, projected iterates, tol = 0, overflowing and underflowing densities), and over seeded
 ``evaluate`` runs."""
@@ -15,7 +16,7 @@ from robust_rl.agents import load_agent
 from robust_rl.agents.gaussian_grad import GaussianGrad
 from robust_rl.agents.victims import GaussianPolicyVictim, Victim
 from robust_rl.attacks import MAS
-from robust_rl.attacks.gradients import descend, gaussian_descend_row
+from robust_rl.attacks.gradients import _descend_np, descend, gaussian_descend_row
 from robust_rl.attacks.projections import project_lp_ball_np
 from robust_rl.attacks.sampling import uniform_ball
 
@@ -39,48 +40,11 @@ def _old_grad_fn(victim, obs, params=None):
     return grad
 
 
-_max_reduce, _min_reduce = np.maximum.reduce, np.minimum.reduce
-
-
-def _isfinite_all(x: np.ndarray) -> bool:
-    return bool(np.logical_and.reduce(np.isfinite(x), axis=None))
-
-
 def _old_descend_np(grad, start, *, steps, step_size, project, tol):
-    a = np.asarray(start, dtype=np.float64)
-    stopping = tol > 0
-    every, active = True, None
-    single = a.ndim == 2 and a.shape[0] == 1 and a.shape[1] > 0
-    it = 0
-    for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
-        new = a - step_size * grad(a)
-        if project is not None:
-            new = project(new)
-        if not stopping:
-            a = new
-            continue
-        if single:  # one row: its ℓ∞ move in Python floats (a NaN iterate still ends in the check below)
-            a, moved = new, max(map(abs, (new - a)[0].tolist()))
-            if moved >= tol:
-                continue
-            break
-        moved = _max_reduce(np.abs(new - a), axis=-1) if a.shape[-1] else np.zeros(a.shape[0])
-        if every:
-            a = new
-            if a.shape[0] and _min_reduce(moved) >= tol:  # every row moved at least tol: all stay active
-                continue
-            every, active = False, moved >= tol
-        else:
-            a[active] = new[active]
-            active &= moved >= tol
-        if not active.any():
-            break
-    if it == 0:  # steps < 1: the start itself, as a copy
-        a = np.array(a)
-    if not _isfinite_all(a):
-        raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
-                         "surrogate='density' / project_each_step=True")
-    return a, it
+    """The array loop the one-row path replaced: ``descend``'s numpy loop itself (the closures above carry no
+    row terms, so it never takes the one-row path)."""
+    assert getattr(grad, "row_terms", None) is None
+    return _descend_np(grad, start, steps=steps, step_size=step_size, project=project, tol=tol)
 
 
 class _OldMAS(MAS):
@@ -282,7 +246,7 @@ def test_mas_one_row_descent_takes_the_python_path(victim_factory, monkeypatch):
 
 @pytest.mark.parametrize("kind", ["density", "log_density"])
 def test_descend_with_a_gaussian_gradient_is_the_replaced_loop(victim_factory, kind):
-    """``descend`` on one row (the compiled per-d loop) against the replaced array loop, d = 1 .. ROW_MAX_DIM."""
+    """``descend`` on one row (the Python-float row loop) against the array loop, d = 1 .. ROW_MAX_DIM."""
     victim = victim_factory(kind)
     rng = np.random.default_rng(9)
     compiled = 0

@@ -1,10 +1,12 @@
-"""Gradient descent on a victim's surrogate w.r.t. the action: autograd or zeroth-order estimators, and a compiled
-one-row descent for Gaussian policies (one episode's step, bit for bit the array loop)."""
+"""Gradient descent on a victim's surrogate w.r.t. the action: autograd or zeroth-order estimators, a numpy loop
+for closed-form gradients, and a one-row descent in Python floats for Gaussian policies (one episode's step, bit
+for bit the array loop)."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from operator import sub as _sub
 
 import numpy as np
 import torch
@@ -157,63 +159,63 @@ def gaussian_descend_row(terms: tuple, x: list, *, steps: int, step_size: float,
     r: MAS's random start) and returns (final iterate − x, iterations run).
 
     Bit for bit the array code (``uniform_ball``, ``GaussianGrad.__call__`` inside ``_descend_np``, â − a): per
-    coordinate the same IEEE operations in the same order (numpy's sum over d < 8 values is sequential; p is
-    numpy's exp), the same ℓ∞ move and stop test. The loop is compiled once per (d, density, ball) with the
-    coordinates unrolled into locals, so an iteration costs a few Python float operations and one numpy exp.
+    coordinate the same IEEE operations in the same order (numpy's sum over d < 8 values is sequential, and so
+    is the loop here; p is numpy's exp of a Python float, the same loop as for an array), the same ℓ∞ move and
+    stop test. Plain Python: per iteration one or two passes over the d coordinates and one numpy exp.
     Raises ValueError, as the array loop does, if the final iterate is not finite."""
     mu, inv_var, const, density = terms
-    d, key = len(mu), (len(mu), density, ball is not None)
-    fn = _ROW_DESCENTS.get(key) or _compile_row_descent(*key)
+    d = len(mu)
     if ball is None:
-        out, it, finite = fn(*mu, *inv_var, const, *x, steps, float(step_size), tol > 0, tol)
+        start = list(x)
     else:
         z, r, u = ball
         if len(z) != d:
             raise ValueError(f"ball direction has {len(z)} coordinates for a {d}-dimensional action")
-        out, it, finite = fn(*mu, *inv_var, const, *x, *z, r, u, steps, float(step_size), tol > 0, tol)
-    if not finite:
+        total = 0.0  # uniform_sphere's norm: a sequential sum of squares (numpy's order for d < 8), sqrt, floor
+        for zi in z:
+            total = total + zi * zi
+        norm = max(math.sqrt(total), 1e-300)
+        start = [ai + r * (zi / norm * u) for ai, zi in zip(x, z)]  # a + r · (z / ‖z‖ · u), as MAS adds it
+    out, it = _row_descent(mu, inv_var, const, start, steps, float(step_size), tol > 0, tol, bool(density))
+    if not all(map(math.isfinite, out)):
         raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
                          "surrogate='density' / project_each_step=True")
+    if ball is not None:
+        out = list(map(_sub, out, x))
     return out, it
 
 
-_ROW_DESCENTS: dict = {}
+def _row_descent(mu: list, inv_var: list, const: float, xs: list, steps: int, eta: float, stopping: bool,
+                 tol: float, density: bool) -> tuple[list, int]:
+    """Up to ``steps`` iterations of x ← x − η g(x) on one row of Python floats; returns (x, iterations run).
+
+    g is ``GaussianGrad``'s: with dᵢ = xᵢ − μᵢ, gᵢ = (−dᵢ · vᵢ) for the log-density and (−dᵢ · vᵢ) · p for the
+    density, p = exp(c − 0.5 · (((0 + d₀d₀v₀) + d₁d₁v₁) + …)) summed left to right. With ``stopping`` the loop
+    ends after the first iteration whose ℓ∞ move max|nᵢ − xᵢ| is not ≥ ``tol`` (a NaN move stops it too; the
+    caller's finiteness check then raises), as ``_descend_np``'s one-row branch does."""
+    it = 0
+    coords = list(zip(mu, inv_var))
+    for it in range(1, steps + 1):  # noqa: B007 (returned: iterations run)
+        if density:
+            total = 0.0
+            for xi, (mi, vi) in zip(xs, coords):
+                di = xi - mi
+                total = total + di * di * vi
+            p = _exp(const - 0.5 * total).item()
+            new = [xi - eta * (-(xi - mi) * vi * p) for xi, (mi, vi) in zip(xs, coords)]
+        else:
+            new = [xi - eta * (-(xi - mi) * vi) for xi, (mi, vi) in zip(xs, coords)]
+        if stopping:
+            moved = max(map(abs, map(_sub, new, xs)))
+            xs = new
+            if not moved >= tol:
+                break
+        else:
+            xs = new
+    return xs, it
 
 
-def _compile_row_descent(d: int, density: bool, ball: bool):
-    """The source of one (d, density, ball) row descent: only these three vary (no outside input)."""
-    r = range(d)
-    xs, ns = ", ".join(f"x{i}" for i in r), ", ".join(f"n{i}" for i in r)
-    args = [*(f"m{i}" for i in r), *(f"v{i}" for i in r), "c", *(f"a{i}" for i in r)]
-    args += [*(f"z{i}" for i in r), "r", "u"] if ball else []
-    lines = [f"def descend({', '.join(args)}, steps, eta, stopping, tol):"]
-    if ball:  # uniform_sphere's norm (sequential sum, sqrt, floor), then a + r · (z / ‖z‖ · u) as MAS adds it
-        total = " + ".join(["0.0", *(f"z{i} * z{i}" for i in r)])
-        lines.append(f"    norm = max(_sqrt({total}), 1e-300)")
-        lines += [f"    x{i} = a{i} + r * (z{i} / norm * u)" for i in r]
-    else:
-        lines += [f"    x{i} = a{i}" for i in r]
-    lines += ["    it = 0", "    for it in range(1, steps + 1):"]
-    lines += [f"        d{i} = x{i} - m{i}" for i in r]
-    if density:  # g_i = ((−d_i) · v_i) · p, as g = −diff · inv_var; g *= p
-        total = " + ".join(["0.0", *(f"d{i} * d{i} * v{i}" for i in r)])
-        lines.append(f"        p = _exp(c - 0.5 * ({total})).item()")
-        lines += [f"        n{i} = x{i} - eta * (-d{i} * v{i} * p)" for i in r]
-    else:
-        lines += [f"        n{i} = x{i} - eta * (-d{i} * v{i})" for i in r]
-    moved = f"max({', '.join(f'abs(n{i} - x{i})' for i in r)})" if d > 1 else "abs(n0 - x0)"
-    lines += ["        if stopping:", f"            moved = {moved}", f"            {xs}, = {ns},",
-              "            if not moved >= tol:  # (a NaN move stops too, and ends in the finiteness check)",
-              "                break", "        else:", f"            {xs}, = {ns},"]
-    finite = " and ".join(f"_isfinite(x{i})" for i in r)
-    out = ", ".join(f"x{i} - a{i}" for i in r) if ball else xs
-    lines.append(f"    return [{out}], it, {finite}")
-    namespace = {"_exp": np.exp, "_sqrt": math.sqrt, "_isfinite": math.isfinite}
-    exec(compile("\n".join(lines), f"<gaussian_descend_row d={d} density={density} ball={ball}>", "exec"), namespace)
-    fn = _ROW_DESCENTS[(d, density, ball)] = namespace["descend"]
-    return fn
-
-
+_exp = np.exp
 _max_reduce, _min_reduce = np.maximum.reduce, np.minimum.reduce  # ndarray.max/min minus their Python wrappers
 
 

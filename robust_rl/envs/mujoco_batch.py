@@ -1,21 +1,84 @@
 """One virtual step of many ``MjData`` copies of gymnasium's planar walkers, without gymnasium's ``step``.
 
-``batch_stepper(env, datas)`` returns ``step(idx, actions) -> (obs, rewards, terminated)`` for the copies
-``datas[idx]`` of ``env`` (actions (n, d) in the env's action dtype), or None when ``env`` is not one of the
-envs reproduced here: ``Hopper-v5``, ``Walker2d-v5`` and ``HalfCheetah-v5`` (their exact classes, any keyword
-arguments, no human rendering). Per copy it does what ``MujocoEnv.do_simulation`` does (``ctrl``, ``mj_step``
-with the env's ``frame_skip``, ``mj_rnePostConstraint``); rewards, terminations and observations are then
-computed for all copies at once from ``qpos``/``qvel`` with the same floating-point operations, in the same
-order and dtypes, as the envs' ``step``: forward reward ``w · (x_after − x_before) / dt``, healthy reward
-``is_healthy · r_h``, control cost ``w_c · Σ a²`` in the action's float32 (a row sum along the last axis is the
-same reduction as ``np.sum`` of that row), obs ``qpos[1:]`` and ``clip(qvel, ±10)`` (HalfCheetah: no clip).
-So the results are bit-identical to ``env.unwrapped.step`` (``tests/test_rollout_fast.py`` checks it against
-the env on random perturbation sequences); anything else falls back to the env's own ``step``.
+``batch_stepper(env, views)`` returns ``step(idx, actions) -> (obs, rewards, terminated)`` for the copies
+``datas[idx]`` of ``env`` (``views = views_for(datas)``; actions (n, d) in the env's action dtype), or None when
+``env`` is not one of the envs reproduced here: ``Hopper-v5``, ``Walker2d-v5`` and ``HalfCheetah-v5`` (their
+exact classes, any keyword arguments, no human rendering). Per copy it does what ``MujocoEnv.do_simulation``
+does (``ctrl``, ``mj_step`` with the env's ``frame_skip``, ``mj_rnePostConstraint``); rewards, terminations and
+observations are then computed for all copies at once from ``qpos``/``qvel`` with the same floating-point
+operations, in the same order and dtypes, as the envs' ``step``: forward reward ``w · (x_after − x_before) /
+dt``, healthy reward ``is_healthy · r_h``, control cost ``w_c · Σ a²`` in the action's float32 (a row sum along
+the last axis is the same reduction as ``np.sum`` of that row), obs ``qpos[1:]`` and ``clip(qvel, ±10)``
+(HalfCheetah: no clip). The unwrapped envs' ``truncated`` is always False (the ``TimeLimit`` wrapper truncates)
+and their ``info`` is not reproduced. So the results are bit-identical to ``env.unwrapped.step``;
+``tests/test_fast_paths.py`` checks it against the installed gymnasium's own ``step`` on seeded random states
+and actions.
+
+The guard: the gymnasium code mirrored here (each env's ``step``, ``_get_obs``, ``_get_rew``, ``control_cost``,
+``is_healthy``, ``healthy_reward`` and ``MujocoEnv``'s ``do_simulation``, ``_step_mujoco_simulation``,
+``state_vector`` and ``dt``, as the env's class resolves them) is fingerprinted (sha256 of the source text) at
+first use and compared with ``MIRRORED_SOURCE``, the fingerprints of the gymnasium release this module was
+checked against. Any difference, or source that cannot be read, makes ``batch_stepper`` warn once and return
+None, so the env's own ``step`` runs: slower, never different. A fingerprint and not a trial of a few steps:
+it is the same decision on every machine and run, covers branches that a few random steps may never reach
+(unhealthy states, clipped velocities), and costs nothing per use; what it does not cover (numpy's and
+MuJoCo's arithmetic) is what the equivalence tests exercise on the installed versions.
 """
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+import warnings
+
 import numpy as np
+
+GYMNASIUM_CHECKED = "1.4.0"
+"""The gymnasium release whose source ``MIRRORED_SOURCE`` fingerprints (and the tests compared against)."""
+MIRRORED_SOURCE = {
+    "hopper": "08cb7681296cdc3160322bc077ff288926f79c2bd0dca8acc3e94c3e2c680e42",
+    "walker": "58a2411711327898671e2e79e3f9e40b5ca26b06ed038a6abb5b8fdc85689ea6",
+    "cheetah": "bd621a4d2191e77eaef076a000b1fee88178e50dff4f7d52868b5cb6ce166d96",
+}
+"""sha256 of the mirrored gymnasium source per env kind (``mirrored_source_sha256``)."""
+_METHODS = {
+    "hopper": ("step", "_get_obs", "_get_rew", "control_cost", "is_healthy", "healthy_reward"),
+    "walker": ("step", "_get_obs", "_get_rew", "control_cost", "is_healthy", "healthy_reward"),
+    "cheetah": ("step", "_get_obs", "_get_rew", "control_cost"),
+}
+_SIMULATION = ("do_simulation", "_step_mujoco_simulation", "state_vector", "dt")
+_VERIFIED: dict = {}  # kind -> whether the installed gymnasium's source is the mirrored one (checked once)
+
+
+def mirrored_source_sha256(cls, kind: str) -> str:
+    """sha256 of the source of the methods of ``cls`` (an env class) that ``batch_stepper`` mirrors for ``kind``,
+    as ``cls`` resolves them (an override anywhere in its MRO is included). OSError/TypeError when the source
+    cannot be read."""
+    h = hashlib.sha256()
+    for name in (*_METHODS[kind], *_SIMULATION):
+        member = inspect.getattr_static(cls, name)
+        fn = member.fget if isinstance(member, property) else member
+        h.update(f"{name}\n{inspect.getsource(fn)}\n".encode())
+    return h.hexdigest()
+
+
+def _verified(cls, kind: str) -> bool:
+    ok = _VERIFIED.get(kind)
+    if ok is None:
+        try:
+            found = mirrored_source_sha256(cls, kind)
+        except (OSError, TypeError) as exc:  # no source to read: nothing to compare
+            found, why = None, f"its source cannot be read ({exc})"
+        else:
+            why = f"its source differs from gymnasium {GYMNASIUM_CHECKED}'s (sha256 {found[:12]}…)"
+        ok = _VERIFIED[kind] = found == MIRRORED_SOURCE[kind]
+        if not ok:
+            import gymnasium
+
+            warnings.warn(f"robust_rl.envs.mujoco_batch: {cls.__name__} of the installed gymnasium "
+                          f"{gymnasium.__version__} is not the code the batched step mirrors: {why}; its own step "
+                          "is used instead (the same numbers, slower)", RuntimeWarning, stacklevel=3)
+    return ok
 
 
 def _kind(base) -> str | None:
@@ -25,7 +88,8 @@ def _kind(base) -> str | None:
 
     if getattr(base, "render_mode", None) == "human":
         return None
-    return {HopperEnv: "hopper", Walker2dEnv: "walker", HalfCheetahEnv: "cheetah"}.get(type(base))
+    kind = {HopperEnv: "hopper", Walker2dEnv: "walker", HalfCheetahEnv: "cheetah"}.get(type(base))
+    return kind if kind is not None and _verified(type(base), kind) else None
 
 
 class _Views:

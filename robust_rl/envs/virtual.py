@@ -7,13 +7,14 @@ servers are stepped concurrently (send all, then wait for all). ``VecEnvSims(ven
     virtual_begin(rows)            fork the real envs of these rows (exact copies at this instant)
     virtual_step(rows, actions) -> (obs, rewards, terminated, truncated) of the copies
     virtual_end(rows)              drop the copies
+
+``EnvListSims`` also gives LAS its nominal look-ahead from the env servers where the rows' episodes live
+(``nominal_rollouts``, ``arm_lookahead``); for a single hybrid env, where it runs is a rule on the episode's
+step count (``SINGLE_SERVED_FROM``), and both places give the same numbers.
 """
 
 from __future__ import annotations
 
-import statistics
-import time
-from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -33,90 +34,33 @@ def _stack(results):
 SERVED_LOOKAHEAD = True
 """LAS's look-ahead brought by the real step from spare copies in the env servers (False: as before, a request
 per look-ahead once the episode lives in a server, in-process replay before; benchmarks compare the two)."""
-REPLAY_OFFSET = 5
-"""A replay fork costs about (t + REPLAY_OFFSET) env steps (the reset included)."""
-MIN_SAMPLES = 3
-"""Timings of a path before its median is trusted."""
-SERVED_GUESS = 1.5e-3
-"""Seconds a real step is guessed to cost more with the look-ahead from the env server, before it is timed."""
-
-
-class _PathCosts:
-    """Wall-clock seconds per real step of a single env's two look-ahead paths: ``base + replay · (t +
-    REPLAY_OFFSET)`` in-process (``replay``: per replayed step of a replay fork) and ``served`` from its server,
-    each the median of its last ``SAMPLES`` timings. Timed from one look-ahead to the next, everything included:
-    on a loaded machine the server's hand-offs and forks cost more than their own time, and this sees it."""
-
-    SAMPLES = 16
-
-    def __init__(self):
-        self.samples = {name: deque(maxlen=self.SAMPLES) for name in ("replay", "base", "served")}
-        self._mark: list | None = None  # [time, steps, path of this look-ahead, replay seconds since]
-
-    def __getattr__(self, name):  # replay, base, served: the medians (None before MIN_SAMPLES timings)
-        samples = self.__dict__.get("samples", {}).get(name)
-        if samples is None:
-            raise AttributeError(name)
-        return statistics.median(samples) if len(samples) >= MIN_SAMPLES else None
-
-    def tick(self, steps: int, path: str | None) -> None:
-        """A look-ahead at episode step ``steps`` takes ``path`` ('served', 'replay' or None: not timed)."""
-        now = time.perf_counter()
-        if self._mark is not None and steps > self._mark[1]:
-            then, before, last, replayed = self._mark
-            n = steps - before
-            if last == "served":
-                self.samples["served"].append((now - then) / n)
-            elif last == "replay":
-                self.samples["base"].append((now - then - replayed) / n)
-        self._mark = [now, steps, path, 0.0]
-
-    def untimed(self) -> None:
-        if self._mark is not None:
-            self._mark[2] = None
-
-    def replayed(self, seconds: float, steps: int) -> None:
-        self.samples["replay"].append(seconds / (steps + REPLAY_OFFSET))
-        if self._mark is not None:
-            self._mark[3] += seconds
-
-    def serve(self, steps: int) -> bool:
-        replay, base, served = self.replay, self.base, self.served
-        if replay is None or base is None:
-            return False
-        served = base + SERVED_GUESS if served is None else served
-        return served <= base + replay * (steps + REPLAY_OFFSET)
-
-
-_COSTS: dict = {}
+SINGLE_SERVED_FROM: int | None = None
+"""The episode step from which a single hybrid env's look-ahead comes from its mirror server while the episode
+itself is still in-process (before, replay forks in-process: they cost O(t), a server's look-ahead costs about
+the same at every t). None: from the env's own ``switch_at``, where its snapshots become forks anyway. A rule on
+the step count alone, so the path is the same on every machine and run; either path gives the same numbers
+(``tests/test_las_lookahead.py`` runs LAS both ways)."""
 
 
 class EnvListSims:
     def __init__(self, envs: Sequence):
         self.envs = [exact_layer(e) for e in envs]
         self._copies: dict[int, object] = {}
-        # One env: its look-ahead may run in-process (replay forks, O(t)) or in its env server (O(1) but a few
-        # process hand-offs, slow on a loaded machine): the numbers are the same, so the cheaper one is taken,
-        # from timings kept per env id for the whole process (they describe the machine, not one evaluation).
-        env_id = getattr(self.envs[0], "env_id", None) if len(self.envs) == 1 else None
-        self._costs = _COSTS.setdefault(env_id, _PathCosts())
 
     def _serve_single(self, layer, ahead: int = 0) -> bool:
-        """Whether the single env's look-ahead (``ahead`` steps from now) runs in its server."""
+        """Whether the single env's look-ahead (``ahead`` steps from now) runs in its server: always for an env
+        that lives in one; for a hybrid env once it has a mirror or a server (kept for the episode), or from step
+        ``SINGLE_SERVED_FROM`` (default: its ``switch_at``) on. One env's look-ahead is a one-row forward pass on
+        either path, so the choice changes the cost, never a number."""
         t = int(getattr(layer, "elapsed_steps", 0)) + ahead
         if not hasattr(layer, "_shadow"):  # not a hybrid env: it lives in its server
             return layer.rr_can_rollout()
-        if layer._shadow is not None or layer._remote is not None or t >= layer.switch_at:
-            return True  # (a mirror made is kept for the episode)
-        return self._costs.serve(t)
+        start = layer.switch_at if SINGLE_SERVED_FROM is None else SINGLE_SERVED_FROM
+        return layer._shadow is not None or layer._remote is not None or t >= start
 
     def virtual_begin(self, rows: np.ndarray) -> None:
-        timed = len(self.envs) == 1 and getattr(self.envs[0], "where", None) == "local"
-        t0 = time.perf_counter()
         for r in rows:
             self._copies[int(r)] = fork(self.envs[int(r)])
-        if timed:
-            self._costs.replayed(time.perf_counter() - t0, self.envs[0].elapsed_steps)
 
     def virtual_step(self, rows: np.ndarray, actions: np.ndarray):
         copies = [self._copies[int(r)] for r in rows]
@@ -142,12 +86,7 @@ class EnvListSims:
         single = len(self.envs) == 1
         served = fast and ((single and self._serve_single(layers[0])) or all(map(runs_in_server, layers)))
         if not served:
-            if single and fast:
-                self._costs.tick(layers[0].elapsed_steps, "replay")
-                return None
-            return nominal_rollouts(self.envs, rows, steps, spec)
-        if single:
-            self._costs.tick(layers[0].elapsed_steps, "served")
+            return None if single and fast else nominal_rollouts(self.envs, rows, steps, spec)
         out = [layer.rr_take_lookahead(s, token) for layer, s in zip(layers, steps)]
         asked = [i for i, o in enumerate(out) if o is None]
         for i in asked:  # float64 actions, as LAS steps forked copies (``virtual_step``): the same numbers
@@ -156,8 +95,6 @@ class EnvListSims:
         for i in asked:
             _ret, alive, _obs, _n, states, actions = layers[i].rr_rollout_wait()[0]
             out[i] = (states, actions, not alive)
-        if single and asked:  # timed where it came with the step (a request, the first of an episode, is not)
-            self._costs.untimed()
         return out
 
     def arm_lookahead(self, rows: np.ndarray, steps: np.ndarray, spec, token: str, then=None) -> None:
@@ -168,7 +105,7 @@ class EnvListSims:
         layers = [exact_layer(self.envs[int(r)]) for r in rows]
         if not SERVED_LOOKAHEAD or not all(hasattr(layer, "rr_arm") for layer in layers):
             return
-        single = len(self.envs) == 1  # one row: its look-ahead runs where it is cheaper, whatever its age
+        single = len(self.envs) == 1  # one row: its look-ahead runs where ``_serve_single`` says
         if single and not self._serve_single(layers[0], ahead=1):
             return
         if not single and not all(layer.rr_can_rollout() for layer in layers):
