@@ -59,6 +59,9 @@ SETTINGS = {
     "k=2,K=8": {"replan_every": 2, "candidates": 8},
     "k=2,warm": {"replan_every": 2, "warm_mean": True},
     "warm,K=2,iter=2": {"warm_mean": True, "candidates": 2, "iterations": 2},
+    "k=5,warm": {"replan_every": 5, "warm_mean": True},
+    "k=5,tail=15,warm": {"replan_every": 5, "tail": 15, "warm_mean": True},
+    "k=5,K=8": {"replan_every": 5, "candidates": 8},
 }
 
 
@@ -178,6 +181,9 @@ def main():
                 cell["rows"][name] = row
                 print(f"{key} {name}: mean {row['mean']} cpu {row['cpu_s']} s x{row['x_nominal_cpu']:.1f} "
                       f"virtual/step {row['virtual_per_step']:.0f}", flush=True)
+                out["runs"][key] = cell
+                if path:  # after every row: a long cell can be cut short without losing the rows already run
+                    path.write_text(json.dumps(out, indent=1) + "\n")
             ref = cell["rows"].get("defaults")
             for row in cell["rows"].values():
                 if ref is not None and len(ref["returns"]) == len(row["returns"]):
