@@ -46,8 +46,8 @@ def test_budget_cells_carry_the_threat_files_digest_so_an_edit_invalidates_the_c
     cells = [c for c in _cells(tmp_path, quick=True) if c["kind"] == "budget"]
     assert {c["threat_sha256"] for c in cells} == {sha256_file(shipped)}
     edited = tmp_path / "action-l2l2-h5.yaml"
-    edited.write_text(shipped.read_text().replace("plan: {candidates: 4, iterations: 1}",
-                                                  "plan: {candidates: 6, iterations: 1}"))
+    edited.write_text(shipped.read_text().replace("plan: {candidates: 4, iterations: 1, replan_every: 5}",
+                                                  "plan: {candidates: 6, iterations: 1, replan_every: 5}"))
     other = [c for c in _cells(tmp_path, quick=True, threat=edited) if c["kind"] == "budget"]
     assert {c["threat_sha256"] for c in other} == {sha256_file(edited)} != {sha256_file(shipped)}
 

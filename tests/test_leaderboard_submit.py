@@ -195,7 +195,7 @@ def test_verify_refuses_a_changed_track_or_another_model(tmp_path: Path, monkeyp
     path = write_entry(e, tmp_path)
     shipped = V.known_threat(e["threat"])
     changed = dataclasses.replace(shipped, budgets={**shipped.budgets, e["env"]: (0.5, 1.0)})
-    monkeypatch.setattr(V, "known_threat", lambda name: changed)
+    monkeypatch.setattr(V, "known_threat", lambda name, version=None: changed)
     with pytest.raises(ValueError, match="changed since this entry"):
         verify(path, model=ZOO_LLC)
 

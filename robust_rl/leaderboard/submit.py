@@ -454,7 +454,7 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
     entry_path = Path(entry_path)
     pre = read_entry(entry_path)  # schema and arithmetic; the threat file is not read yet
     try:
-        current = V.known_threat(pre["threat"])
+        current = V.known_threat(pre["threat"], pre.get("protocol_version"))
     except UserError:
         current = None
     tm = recorded_threat(pre, step_budget=current.step_budget if current is not None else None)

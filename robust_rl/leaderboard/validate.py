@@ -26,6 +26,7 @@ Each refusal is one line: ``<where>: <field>: <problem>; <fix>`` (a :class:`~rob
 from __future__ import annotations
 
 import math
+from pathlib import Path
 import re
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -50,22 +51,51 @@ def protocol_attacks(threat) -> list[str]:
     return [n for n in (threat.suite or {}) if n != "learned"] + ["learned"]
 
 
-def known_threat(name: Any):
-    """The shipped threat model ``attacks/<name>.yaml`` (UserError when there is none of that name)."""
+HISTORY = Path(__file__).with_name("history")
+"""Frozen copies of threat files as older protocols ran them: ``<name>.protocol-<v>.yaml`` holds the track as
+every protocol up to v had it (the shipped file holds the current protocol's)."""
+
+
+def _history_file(name: str, version: Any) -> Path | None:
+    """The frozen threat file of track ``name`` for protocol ``version``, or None (the shipped one applies)."""
+    try:
+        v = int(str(version))
+    except ValueError:
+        return None
+    from robust_rl.leaderboard.protocol import PROTOCOL_VERSION
+
+    if v >= int(PROTOCOL_VERSION):
+        return None
+    best = None
+    for path in HISTORY.glob(f"{name}.protocol-*.yaml"):
+        try:
+            upto = int(path.stem.rsplit("-", 1)[1])
+        except ValueError:
+            continue
+        if upto >= v and (best is None or upto < best[0]):
+            best = (upto, path)
+    return None if best is None else best[1]
+
+
+def known_threat(name: Any, version: Any = None):
+    """The threat model of track ``name`` as protocol ``version`` ran it: the shipped ``attacks/<name>.yaml`` for
+    the current protocol (or ``version`` None), the frozen copy in ``history/`` for an older one whose grids or
+    suite the current protocol changed. UserError when there is no threat model of that name."""
     from robust_rl.attacks.threat import default_folder, load_threat
 
     known = sorted(p.stem for p in default_folder().glob("*.yaml"))
     if not isinstance(name, str) or not _THREAT_RE.match(name) or name not in known:
         raise UserError(f"unknown threat model {short(name)}: a track's threat is one of {', '.join(known)} "
                         "(attacks/<name>.yaml)")
-    path = default_folder() / f"{name}.yaml"
+    path = _history_file(name, version) if version is not None else None
+    path = path or default_folder() / f"{name}.yaml"
     st = path.stat()
-    key = (name, st.st_mtime_ns, st.st_size)
+    key = (str(path), st.st_mtime_ns, st.st_size)
     threat = _THREATS.get(key)
     if threat is None:
         threat = _THREATS[key] = load_threat(path)
     if threat.name != name:
-        raise UserError(f"threat file attacks/{name}.yaml names itself {short(threat.name)}: fix its 'name'")
+        raise UserError(f"threat file {path.name} names itself {short(threat.name)}: fix its 'name'")
     return threat
 
 
@@ -336,7 +366,7 @@ def check_entry_consistency(entry: Mapping[str, Any], *, threat=None, where: str
                         "constants in robust_rl/leaderboard/constants.json)") from None
     if threat is None:
         try:
-            threat = known_threat(entry["threat"])
+            threat = known_threat(entry["threat"], entry.get("protocol_version"))
         except UserError as exc:
             raise UserError(f"{where}: threat: {exc}") from None
     elif threat.name != entry["threat"]:
