@@ -115,10 +115,11 @@ def _allowed_options(attack: str) -> set[str] | None:
         from robust_rl.attacks.universal import UniversalAttack
 
         classes["universal"] = UniversalAttack
-    elif attack in ("plan", "learned"):
+    elif attack in ("plan", "plan_universal", "learned"):
         import importlib
 
-        module, cls = {"plan": ("plan", "PlanAttack"), "learned": ("learned", "LearnedAttack")}[attack]
+        module, cls = {"plan": ("plan", "PlanAttack"), "plan_universal": ("plan", "PlanAttack"),
+                       "learned": ("learned", "LearnedAttack")}[attack]
         try:
             classes[attack] = getattr(importlib.import_module(f"robust_rl.attacks.{module}"), cls)
         except (ImportError, AttributeError):
