@@ -154,7 +154,7 @@ class AgentFolder:
                                  f"reproduce (supported: sb3_contrib's TimeFeatureWrapper, frame_stack); evaluating "
                                  "without it would give a wrong number")
         if found is not None and len(self.wrappers) > 1:
-            raise ValueError(f"{str(self.config)!r} names several env wrappers; only TimeFeatureWrapper alone is "
+            raise UserError(f"{str(self.config)!r} names several env wrappers; only TimeFeatureWrapper alone is "
                              "supported")
         return found
 
@@ -311,7 +311,7 @@ def _zoo_run(folder: Path, model: Path | None, best: bool) -> AgentFolder | None
     if model is None:
         model = folder / ("best_model.zip" if best else f"{params.name}.zip")
         if not model.is_file():
-            raise ValueError(f"rl-zoo run folder {str(folder)!r} has no {model.name}"
+            raise UserError(f"rl-zoo run folder {str(folder)!r} has no {model.name}"
                              + ("" if best else "; pass best=True / --best for best_model.zip"))
     cfg = _read_config(folder, params / "config.yml", params / "args.yml", params / "env_kwargs.yml")
     _stats_without_config(cfg, params / "config.yml", params / "vecnormalize.pkl")
@@ -334,7 +334,7 @@ def _hub(folder: Path, model: Path | None) -> AgentFolder | None:
         if len(zips) != 1:
             found = ", ".join(p.name for p in zips) or "none"
             found = found if len(found) <= 120 else found[:117] + "..."
-            raise ValueError(f"Hub folder {str(folder)!r} should hold one <algo>-<EnvId>.zip (found {found}); "
+            raise UserError(f"Hub folder {str(folder)!r} should hold one <algo>-<EnvId>.zip (found {found}); "
                              "pass the model file itself")
         model = zips[0]
     cfg = _read_config(folder, folder / "config.yml", folder / "args.yml", folder / "env_kwargs.yml")
@@ -354,10 +354,10 @@ def inspect_agent(path: str | Path, *, best: bool = False) -> AgentFolder | None
             path = path.parent  # the run folder's <EnvId>/ itself: read it as its run folder
         found = _zoo_run(path, None, best) or _hub(path, None)
         if found is None and best:
-            raise ValueError(f"best=True / --best needs an rl-zoo run folder; {str(path)!r} is not one")
+            raise UserError(f"best=True / --best needs an rl-zoo run folder; {str(path)!r} is not one")
         return found
     if best:
-        raise ValueError(f"best=True / --best needs an rl-zoo run folder, not the file {str(path)!r}")
+        raise UserError(f"best=True / --best needs an rl-zoo run folder, not the file {str(path)!r}")
     folder = path.parent
     params = folder / path.stem  # <EnvId>.zip beside <EnvId>/config.yml
     if params.is_dir() and ((params / "config.yml").is_file() or (params / "args.yml").is_file()):

@@ -38,7 +38,7 @@ def _read_data(path: Path) -> dict:
         with zipfile.ZipFile(path) as archive:
             names = archive.namelist()
             if "data" not in names or "policy.pth" not in names:
-                raise ValueError(f"{str(path)!r} is a zip but not an SB3 model (no 'data'/'policy.pth'); "
+                raise UserError(f"{str(path)!r} is a zip but not an SB3 model (no 'data'/'policy.pth'); "
                                  "save models with model.save(path)")
             twice = next((name for name in names if names.count(name) > 1), None)
             if twice is not None:  # SB3's load would take the last one; the safe loader refuses it too
@@ -47,12 +47,12 @@ def _read_data(path: Path) -> dict:
             data = json.loads(archive.read("data"))
     except (zipfile.BadZipFile, EOFError, OSError, zipfile.LargeZipFile, NotImplementedError, RuntimeError,
             zlib.error):
-        raise ValueError(f"{str(path)!r} is not a valid SB3 model file (corrupt or not a zip); "
+        raise UserError(f"{str(path)!r} is not a valid SB3 model file (corrupt or not a zip); "
                          "re-save it with model.save(path)") from None
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
-        raise ValueError(f"{str(path)!r} has a corrupt 'data' entry; re-save it with model.save(path)") from None
+        raise UserError(f"{str(path)!r} has a corrupt 'data' entry; re-save it with model.save(path)") from None
     if not isinstance(data, dict):
-        raise ValueError(f"{str(path)!r} has a 'data' entry that is not a JSON object; "
+        raise UserError(f"{str(path)!r} has a 'data' entry that is not a JSON object; "
                          "re-save it with model.save(path)")
     return data
 
@@ -78,7 +78,7 @@ def guess_algo(path: str | Path) -> str:
             return algo
     if module == "stable_baselines3.common.policies":  # ActorCriticPolicy: PPO, A2C or sb3-contrib's TRPO
         return "trpo" if "cg_max_steps" in data else "ppo" if "clip_range" in data else "a2c"
-    raise ValueError(f"cannot tell which algorithm saved {str(path)!r} (policy module {module!r}); pass "
+    raise UserError(f"cannot tell which algorithm saved {str(path)!r} (policy module {module!r}); pass "
                      f"--algo / algo= (one of {', '.join([*ALGO_NAMES, *CONTRIB_NAMES])})")
 
 
@@ -102,13 +102,13 @@ def _load_normalizer(path: Path, obs_shape: tuple, frame_stack: int = 0) -> ObsN
         with open(path, "rb") as fh:
             vn = pickle.load(fh)
     except FileNotFoundError:
-        raise ValueError(f"VecNormalize statistics {str(path)!r} not found; pass the file that was saved with "
+        raise UserError(f"VecNormalize statistics {str(path)!r} not found; pass the file that was saved with "
                          "the model") from None
     except Exception as exc:
-        raise ValueError(f"cannot read VecNormalize statistics {str(path)!r} ({type(exc).__name__}); "
+        raise UserError(f"cannot read VecNormalize statistics {str(path)!r} ({type(exc).__name__}); "
                          "re-save them with VecNormalize.save(path) or remove the file") from None
     if not hasattr(vn, "obs_rms"):
-        raise ValueError(f"{str(path)!r} does not hold VecNormalize statistics; remove or rename it")
+        raise UserError(f"{str(path)!r} does not hold VecNormalize statistics; remove or rename it")
     try:
         if not getattr(vn, "norm_obs", True):
             return None
@@ -118,16 +118,16 @@ def _load_normalizer(path: Path, obs_shape: tuple, frame_stack: int = 0) -> ObsN
         bad = not (np.isfinite(mean).all() and np.isfinite(var).all() and (var >= 0).all() and clip > 0
                    and np.isfinite(clip) and eps >= 0 and np.isfinite(eps))
     except Exception as exc:
-        raise ValueError(f"VecNormalize statistics {str(path)!r} are malformed ({type(exc).__name__}); "
+        raise UserError(f"VecNormalize statistics {str(path)!r} are malformed ({type(exc).__name__}); "
                          "re-save them with VecNormalize.save(path)") from None
     if bad:
-        raise ValueError(f"VecNormalize statistics {str(path)!r} hold NaN/inf or negative variances; "
+        raise UserError(f"VecNormalize statistics {str(path)!r} hold NaN/inf or negative variances; "
                          "re-save them with VecNormalize.save(path)")
     expect = tuple(obs_shape)
     if frame_stack:
         expect = (*expect[:-1], expect[-1] // frame_stack) if expect and expect[-1] % frame_stack == 0 else None
     if mean.shape != expect or var.shape != expect:
-        raise ValueError(f"VecNormalize statistics {str(path)!r} have shape {mean.shape} but the model's "
+        raise UserError(f"VecNormalize statistics {str(path)!r} have shape {mean.shape} but the model's "
                          f"observations are {expect}; use the statistics saved with this model")
     normalizer = ObsNormalizer.from_vecnormalize(vn)
     return normalizer.tiled(frame_stack) if frame_stack else normalizer
@@ -145,7 +145,7 @@ def resolve_agent_path(agent: str | Path) -> Path:
     if not path.is_file() and path.with_suffix(".zip").is_file():
         path = path.with_suffix(".zip")
     if not path.is_file():
-        raise ValueError(f"model file {text!r} not found; pass a path to an SB3 .zip, an rl-zoo run folder, a Hub "
+        raise UserError(f"model file {text!r} not found; pass a path to an SB3 .zip, an rl-zoo run folder, a Hub "
                          "folder or zoo:NAME (see `robust-rl zoo list`)")
     return path
 
@@ -154,7 +154,7 @@ def _check_named(flag: str, given: str | None, named: str | None, folder: AgentF
     if given is None or named is None:
         return named if given is None else given
     if canon(given) != canon(named):
-        raise ValueError(f"{flag} {given} disagrees with the agent folder, which names {named} "
+        raise UserError(f"{flag} {given} disagrees with the agent folder, which names {named} "
                          f"({str(folder.config or folder.model)!r}); drop {flag} or pass the matching agent")
     return canon(named)
 
@@ -168,11 +168,11 @@ def _load_model(cls, path: Path, algo: str, device: str):
             warnings.simplefilter("ignore")  # SB3 warns, then fails, on entries it cannot deserialise
             return cls.load(path, device=device)
     except (MemoryError, RecursionError) as exc:
-        raise ValueError(f"cannot load {str(path)!r} as {algo} ({type(exc).__name__}); the file is malformed") \
+        raise UserError(f"cannot load {str(path)!r} as {algo} ({type(exc).__name__}); the file is malformed") \
             from None
     except Exception as exc:  # a malformed model must never end in a traceback: one line, exit 2
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        raise ValueError(f"cannot load {str(path)!r} as {algo} ({type(exc).__name__}"
+        raise UserError(f"cannot load {str(path)!r} as {algo} ({type(exc).__name__}"
                          f"{': ' + first[:200] if first else ''}); check --algo, or re-save it with model.save(path)") \
             from None
 
@@ -230,7 +230,7 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
     if not text.startswith("zoo:") and Path(text).exists():
         folder = inspect_agent(text, best=best)
     elif best:
-        raise ValueError(f"best=True / --best needs an rl-zoo run folder; {text!r} is not one")
+        raise UserError(f"best=True / --best needs an rl-zoo run folder; {text!r} is not one")
     path = folder.model if folder is not None else resolve_agent_path(agent)
     if folder is not None:
         algo = _check_named("--algo", algo, folder.algo, folder, _contrib_algo)
@@ -243,7 +243,7 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
     elif folder is not None:
         stats = folder.stats if folder.needs_stats else None
         if stats is not None and not stats.is_file():
-            raise ValueError(f"the agent was trained with normalisation ({str(folder.config)!r}: normalize) but its "
+            raise UserError(f"the agent was trained with normalisation ({str(folder.config)!r}: normalize) but its "
                              f"statistics {str(stats)!r} are missing; put the file saved with the model there")
     else:
         stats = find_vecnormalize(path)
@@ -262,7 +262,7 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
     try:
         victim = victim_cls(model, algo=algo, normalizer=normalizer, surrogate=surrogate, name=name)
     except (AttributeError, TypeError, RuntimeError, KeyError, IndexError) as exc:
-        raise ValueError(f"{str(path)!r} loaded but is not a usable {algo} policy ({type(exc).__name__}); "
+        raise UserError(f"{str(path)!r} loaded but is not a usable {algo} policy ({type(exc).__name__}); "
                          "check --algo") from None
     victim.path = path
     victim.vecnormalize_path = stats

@@ -35,6 +35,7 @@ from torch.nn import functional as F
 
 from robust_rl.agents.naf_policy import NAFNetwork, NAFPolicy
 from robust_rl.agents.naf_worst import worst_case_q
+from robust_rl.errors import UserError
 
 __all__ = ["NAF", "NAFPolicy"]
 
@@ -311,35 +312,35 @@ def _check_args(*, tau: float, gamma: float, target_update_interval: int, explor
                 loss: str, huber_delta: float, max_grad_norm: float | None, reward_scale: float) -> None:
     """Raise ``ValueError`` naming the bad argument, its value and the fix."""
     if not 0.0 < tau <= 1.0:
-        raise ValueError(f"tau must be in (0, 1] (0.005 for soft updates, 1.0 for hard copies), got {tau!r}")
+        raise UserError(f"tau must be in (0, 1] (0.005 for soft updates, 1.0 for hard copies), got {tau!r}")
     if not 0.0 <= gamma <= 1.0:
-        raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+        raise UserError(f"gamma must be in [0, 1], got {gamma!r}")
     if isinstance(target_update_interval, bool) or not isinstance(target_update_interval, (int, np.integer)) \
             or target_update_interval < 1:
-        raise ValueError(f"target_update_interval must be a positive integer (gradient steps), "
+        raise UserError(f"target_update_interval must be a positive integer (gradient steps), "
                          f"got {target_update_interval!r}")
     if exploration_noise not in EXPLORATION_NOISES:
-        raise ValueError(f"exploration_noise must be one of {EXPLORATION_NOISES}, got {exploration_noise!r}; "
+        raise UserError(f"exploration_noise must be one of {EXPLORATION_NOISES}, got {exploration_noise!r}; "
                          "pass action_noise=... for any other ActionNoise")
     if not exploration_std >= 0:
-        raise ValueError(f"exploration_std must be >= 0 (scaled action units, e.g. 0.1), got {exploration_std!r}")
+        raise UserError(f"exploration_std must be >= 0 (scaled action units, e.g. 0.1), got {exploration_std!r}")
     if exploration_final_std is not None and not exploration_final_std >= 0:
-        raise ValueError(f"exploration_final_std must be >= 0 or None (no decay), got {exploration_final_std!r}")
+        raise UserError(f"exploration_final_std must be >= 0 or None (no decay), got {exploration_final_std!r}")
     if not 0.0 < exploration_fraction <= 1.0:
-        raise ValueError(f"exploration_fraction must be in (0, 1], got {exploration_fraction!r}")
+        raise UserError(f"exploration_fraction must be in (0, 1], got {exploration_fraction!r}")
     if loss not in LOSSES:
-        raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+        raise UserError(f"loss must be one of {LOSSES}, got {loss!r}")
     if not huber_delta > 0:
-        raise ValueError(f"huber_delta must be > 0 (e.g. 1.0), got {huber_delta!r}")
+        raise UserError(f"huber_delta must be > 0 (e.g. 1.0), got {huber_delta!r}")
     if max_grad_norm is not None and not max_grad_norm > 0:
-        raise ValueError(f"max_grad_norm must be > 0, or None to disable clipping, got {max_grad_norm!r}")
+        raise UserError(f"max_grad_norm must be > 0, or None to disable clipping, got {max_grad_norm!r}")
     if not reward_scale > 0:
-        raise ValueError(f"reward_scale must be > 0 (e.g. 1.0), got {reward_scale!r}")
+        raise UserError(f"reward_scale must be > 0 (e.g. 1.0), got {reward_scale!r}")
 
 
 def _check_robust(robust_eps: float, robust_weight: float) -> None:
     if not (isinstance(robust_eps, (int, float)) and np.isfinite(robust_eps) and robust_eps >= 0):
-        raise ValueError(f"robust_eps must be a finite number >= 0 (l2 radius in scaled action units, e.g. 0.2), "
+        raise UserError(f"robust_eps must be a finite number >= 0 (l2 radius in scaled action units, e.g. 0.2), "
                          f"got {robust_eps!r}")
     if not (isinstance(robust_weight, (int, float)) and 0.0 <= robust_weight <= 1.0):
-        raise ValueError(f"robust_weight must be in [0, 1] (0: plain double-Q target), got {robust_weight!r}")
+        raise UserError(f"robust_weight must be in [0, 1] (0: plain double-Q target), got {robust_weight!r}")

@@ -25,6 +25,8 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 from torch.nn import functional as F
 
+from robust_rl.errors import UserError
+
 DIAG_ACTIVATIONS = ("exp", "softplus")
 
 
@@ -145,16 +147,16 @@ class NAFPolicy(BasePolicy):
         log_diag_clip: float = 5.0,
     ):
         if not isinstance(action_space, spaces.Box):
-            raise ValueError(f"NAFPolicy needs a Box action space, got {action_space!r}; "
+            raise UserError(f"NAFPolicy needs a Box action space, got {action_space!r}; "
                              "use DQN for discrete actions")
         if net_arch is None:
             net_arch = [256, 256]
         if not isinstance(net_arch, (list, tuple)) or not all(isinstance(n, int) and n > 0 for n in net_arch):
-            raise ValueError(f"net_arch must be a list of positive layer sizes, e.g. [256, 256]; got {net_arch!r}")
+            raise UserError(f"net_arch must be a list of positive layer sizes, e.g. [256, 256]; got {net_arch!r}")
         if diag_activation not in DIAG_ACTIVATIONS:
-            raise ValueError(f"diag_activation must be one of {DIAG_ACTIVATIONS}, got {diag_activation!r}")
+            raise UserError(f"diag_activation must be one of {DIAG_ACTIVATIONS}, got {diag_activation!r}")
         if not log_diag_clip > 0:
-            raise ValueError(f"log_diag_clip must be > 0 (e.g. 5.0), got {log_diag_clip!r}")
+            raise UserError(f"log_diag_clip must be > 0 (e.g. 5.0), got {log_diag_clip!r}")
         super().__init__(
             observation_space,
             action_space,

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import torch as th
 
+from robust_rl.errors import UserError
+
 _BISECTION_STEPS = 60
 
 
@@ -41,7 +43,7 @@ def worst_case_delta(x: th.Tensor, P: th.Tensor, eps: float | th.Tensor) -> th.T
     n, _d = x.shape
     eps_t = th.as_tensor(eps, dtype=x.dtype, device=x.device).expand(n).clone()
     if (eps_t < 0).any():
-        raise ValueError(f"eps must be >= 0, got {eps}")
+        raise UserError(f"eps must be >= 0, got {eps}")
     lam, U = th.linalg.eigh(0.5 * (P + P.transpose(-1, -2)))  # ascending eigenvalues, U's columns
     lam = lam.clamp_min(0.0)
     y = (U.transpose(-1, -2) @ x.unsqueeze(-1)).squeeze(-1)

@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from robust_rl.envs.snapshot import VirtualRolloutMixin, capture, exact_layer, fork, restore
+from robust_rl.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -67,7 +68,7 @@ class PipelineEnv(VirtualRolloutMixin, gym.Wrapper):
 
     def _make_spaces(self, space):
         if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
-            raise ValueError(f"time feature / frame stacking need a 1-D Box observation space, got {space}")
+            raise UserError(f"time feature / frame stacking need a 1-D Box observation space, got {space}")
         dtype = space.dtype
         low, high = space.low, space.high
         if self._tf:
@@ -77,7 +78,7 @@ class PipelineEnv(VirtualRolloutMixin, gym.Wrapper):
         if self._k:
             pad = self.pipeline.pad
             if pad is not None and np.shape(pad) != (self._d,):
-                raise ValueError(f"normalisation statistics of shape {np.shape(pad)} do not fit the observations "
+                raise UserError(f"normalisation statistics of shape {np.shape(pad)} do not fit the observations "
                                  f"({self._d},) before frame stacking")
             low, high = np.repeat(low, self._k), np.repeat(high, self._k)
             return dtype, gym.spaces.Box(low.astype(np.float64), high.astype(np.float64), dtype=np.float64)

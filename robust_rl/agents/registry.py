@@ -47,7 +47,7 @@ def canonical_algo(name: str, *, contrib: bool = False) -> str:
     if contrib and key.replace("-", "_") in REFUSED:
         raise UserError(f"algorithm {short(name)} cannot be attacked: {REFUSED[key.replace('-', '_')]}")
     names = [*ALGO_NAMES, *CONTRIB_NAMES] if contrib else ALGO_NAMES
-    raise ValueError(f"unknown algorithm {name!r}; use one of {', '.join(names)}")
+    raise UserError(f"unknown algorithm {name!r}; use one of {', '.join(names)}")
 
 
 def algo_class(name: str) -> type:

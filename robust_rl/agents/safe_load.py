@@ -146,11 +146,11 @@ def env_spaces(env_id: str) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     try:
         env = gym.make(env_id)
     except gym.error.Error as exc:
-        raise ValueError(f"cannot make env {env_id!r} ({type(exc).__name__}); pass a registered env id") from None
+        raise UserError(f"cannot make env {env_id!r} ({type(exc).__name__}); pass a registered env id") from None
     obs_space, act_space = env.observation_space, env.action_space
     env.close()
     if not isinstance(act_space, gym.spaces.Box) or not isinstance(obs_space, gym.spaces.Box):
-        raise ValueError(f"{env_id} has {type(obs_space).__name__} observations and {type(act_space).__name__} "
+        raise UserError(f"{env_id} has {type(obs_space).__name__} observations and {type(act_space).__name__} "
                          "actions; untrusted loading supports Box observations and Box actions only")
     return obs_space, act_space
 
@@ -168,14 +168,14 @@ def _check_algo(data: dict, algo: str, path: Path) -> None:
     module = module.get("__module__") if isinstance(module, dict) else None
     algos = _POLICY_MODULES.get(module) if isinstance(module, str) else None
     if algos is not None and algo not in algos:
-        raise ValueError(f"{str(path)!r} holds a {module} policy, saved by {' or '.join(algos)}, not {algo}; "
+        raise UserError(f"{str(path)!r} holds a {module} policy, saved by {' or '.join(algos)}, not {algo}; "
                          f"pass --algo {algos[0]}")
 
 
 def _layers(value, where: str, path: Path) -> list[int]:
     if not isinstance(value, list) or len(value) > MAX_DEPTH or not all(
             isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_WIDTH for n in value):
-        raise ValueError(f"{str(path)!r}: {where} must be a list of at most {MAX_DEPTH} layer sizes in "
+        raise UserError(f"{str(path)!r}: {where} must be a list of at most {MAX_DEPTH} layer sizes in "
                          f"1..{MAX_WIDTH}, got {str(value)[:80]}")
     return list(value)
 
@@ -199,7 +199,7 @@ def policy_kwargs_from(data: dict, algo: str, path: Path) -> dict:
         raise UserError(f"{str(path)!r}: policy_kwargs is a {short(stored.get(':type:'), 60)}, not a dict; "
                         "save the model with model.save(path)")
     if not isinstance(stored, dict):
-        raise ValueError(f"{str(path)!r}: policy_kwargs is not a JSON object; save the model with model.save(path)")
+        raise UserError(f"{str(path)!r}: policy_kwargs is not a JSON object; save the model with model.save(path)")
     stored = _plain(stored)
     stored.pop("device", None)  # SB3's load drops it too
     family = _FAMILY[algo]
@@ -216,12 +216,12 @@ def policy_kwargs_from(data: dict, algo: str, path: Path) -> dict:
         elif key == "activation_fn":
             cls = (_ACTIVATION_REPRS.get(value) or ACTIVATIONS.get(value.lower())) if isinstance(value, str) else None
             if cls is None:
-                raise ValueError(f"{str(path)!r}: activation {str(value)[:80]!r} is not allowed for untrusted models; "
+                raise UserError(f"{str(path)!r}: activation {str(value)[:80]!r} is not allowed for untrusted models; "
                                  f"use one of {', '.join(ACTIVATIONS)}")
             kwargs[key] = cls
         elif key in _BOOL_KEYS:
             if not isinstance(value, bool):
-                raise ValueError(f"{str(path)!r}: policy_kwargs {key!r} must be true or false, got {str(value)[:40]!r}")
+                raise UserError(f"{str(path)!r}: policy_kwargs {key!r} must be true or false, got {str(value)[:40]!r}")
             kwargs[key] = value
         elif key == "n_critics":
             if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_CRITICS:
@@ -234,19 +234,19 @@ def policy_kwargs_from(data: dict, algo: str, path: Path) -> dict:
             kwargs[key] = number
         elif key == "diag_activation":
             if value not in ("exp", "softplus"):
-                raise ValueError(f"{str(path)!r}: diag_activation must be 'exp' or 'softplus', got {str(value)[:40]!r}")
+                raise UserError(f"{str(path)!r}: diag_activation must be 'exp' or 'softplus', got {str(value)[:40]!r}")
             kwargs[key] = value
         elif key == "features_extractor_class":
             if value not in (_FLATTEN_REPR, "FlattenExtractor"):
-                raise ValueError(f"{str(path)!r}: features extractor {str(value)[:80]!r} is not supported for "
+                raise UserError(f"{str(path)!r}: features extractor {str(value)[:80]!r} is not supported for "
                                  "untrusted models; only MlpPolicy's FlattenExtractor is")
         elif key == "features_extractor_kwargs":
             if value not in (None, {}):
-                raise ValueError(f"{str(path)!r}: features_extractor_kwargs must be empty for untrusted models")
+                raise UserError(f"{str(path)!r}: features_extractor_kwargs must be empty for untrusted models")
     if family in ("ac", "sac") and "use_sde" not in kwargs:
         use_sde = data.get("use_sde", False)
         if not isinstance(use_sde, bool):
-            raise ValueError(f"{str(path)!r}: use_sde must be true or false, got {str(use_sde)[:40]!r}")
+            raise UserError(f"{str(path)!r}: use_sde must be true or false, got {str(use_sde)[:40]!r}")
         kwargs["use_sde"] = use_sde
     if algo == "ddpg":
         kwargs.setdefault("n_critics", 1)  # what DDPG.__init__ does
@@ -264,21 +264,21 @@ def _weights(raw: bytes, path: Path, limits: ZipLimits = WEIGHT_LIMITS) -> dict[
     try:
         state = torch.load(archive, map_location="cpu", weights_only=True)
     except Exception as exc:  # UnpicklingError for anything but tensors, RuntimeError for a corrupt file
-        raise ValueError(f"{str(path)!r}: 'policy.pth' is not a plain file of tensors (torch.load with "
+        raise UserError(f"{str(path)!r}: 'policy.pth' is not a plain file of tensors (torch.load with "
                          f"weights_only=True refuses it: {type(exc).__name__}); untrusted weights are never "
                          "unpickled: save the model with model.save(path)") from None
     if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
                                               for k, v in state.items()):
-        raise ValueError(f"{str(path)!r}: 'policy.pth' is not a state dict of tensors; save the model with "
+        raise UserError(f"{str(path)!r}: 'policy.pth' is not a state dict of tensors; save the model with "
                          "model.save(path)")
     for key, tensor in state.items():
         if tensor.layout != torch.strided or tensor.device.type != "cpu":
-            raise ValueError(f"{str(path)!r}: weight {short(key, 60)} is a {tensor.layout} tensor on {tensor.device}; "
+            raise UserError(f"{str(path)!r}: weight {short(key, 60)} is a {tensor.layout} tensor on {tensor.device}; "
                              "submit dense weights (model.save writes them)")
         if not tensor.is_floating_point():
-            raise ValueError(f"{str(path)!r}: weight {short(key, 60)} has dtype {tensor.dtype}, not floating point")
+            raise UserError(f"{str(path)!r}: weight {short(key, 60)} has dtype {tensor.dtype}, not floating point")
         if not bool(torch.isfinite(tensor).all()):
-            raise ValueError(f"{str(path)!r}: weight {short(key, 60)} holds NaN or inf; submit a model with finite "
+            raise UserError(f"{str(path)!r}: weight {short(key, 60)} holds NaN or inf; submit a model with finite "
                              "weights")
     return state
 
@@ -318,7 +318,7 @@ def build_policy(algo: str, kwargs: dict, obs_space, act_space) -> nn.Module:
         return cls(obs_space, act_space, lambda _progress: 0.0, optimizer_class=FrozenOptimizer, **kwargs)
     except Exception as exc:  # whatever the policy class says about the (validated) plain kwargs
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"cannot build a {algo} policy from the stored policy_kwargs ({msg[:120]}); "
+        raise UserError(f"cannot build a {algo} policy from the stored policy_kwargs ({msg[:120]}); "
                          "submit a model saved with a standard MlpPolicy") from None
 
 
@@ -332,7 +332,7 @@ def _load_into(policy: nn.Module, state: dict[str, torch.Tensor], path: Path) ->
         parts = ([f"missing {', '.join(missing[:3])}"] if missing else []) + \
                 ([f"unexpected {', '.join(short(k, 60) for k in unexpected[:3])}"] if unexpected else []) + \
                 ([f"shape {'; '.join(wrong[:3])}"] if wrong else [])
-        raise ValueError(f"{str(path)!r}: the weights do not fit the architecture of its plain policy_kwargs "
+        raise UserError(f"{str(path)!r}: the weights do not fit the architecture of its plain policy_kwargs "
                          f"({' | '.join(parts)}); check --algo and --env")
     policy.load_state_dict(state, strict=True)
 
@@ -352,7 +352,7 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
     algo = canonical_algo(algo)
     members = read_members(path, ("data", "policy.pth"), limits=limits)
     if len(members["data"]) > MAX_DATA_BYTES:
-        raise ValueError(f"{str(path)!r}: member 'data' is {len(members['data'])} bytes, over the "
+        raise UserError(f"{str(path)!r}: member 'data' is {len(members['data'])} bytes, over the "
                          f"{MAX_DATA_BYTES >> 20} MiB cap; submit the file model.save wrote")
     data = plain_json(members["data"], path)
     _check_algo(data, algo, path)
@@ -363,7 +363,7 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
     held = sum(t.numel() for t in state.values())
     need = _min_params(algo, kwargs, gym.spaces.flatdim(obs_space), gym.spaces.flatdim(act_space))
     if need > held:
-        raise ValueError(f"{str(path)!r}: its plain policy_kwargs (net_arch {kwargs.get('net_arch', 'default')}) "
+        raise UserError(f"{str(path)!r}: its plain policy_kwargs (net_arch {kwargs.get('net_arch', 'default')}) "
                          f"need at least {need} weights but policy.pth holds {held}; check --algo and --env")
     with torch.random.fork_rng(devices=[]):  # building initialises weights from torch's global RNG
         policy = build_policy(algo, kwargs, obs_space, act_space)

@@ -23,6 +23,7 @@ import numpy as np
 
 from robust_rl.agents.safe_zip import ZipLimits, read_members
 from robust_rl.agents.victims import ObsNormalizer
+from robust_rl.errors import UserError
 from robust_rl.io import atomic_path
 
 STATS_KEYS = ("mean", "var", "clip_obs", "epsilon")
@@ -45,12 +46,12 @@ def read_obs_stats(path: str | Path, obs_shape: tuple[int, ...] | None = None) -
     non-positive ``clip_obs``."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"observation statistics {str(path)!r} not found; pass an .npz ({_fix()})")
+        raise UserError(f"observation statistics {str(path)!r} not found; pass an .npz ({_fix()})")
     with open(path, "rb") as fh:
         magic = fh.read(4)
     if magic[:2] != b"PK":
         kind = "a pickle (e.g. VecNormalize.save)" if magic[:1] == b"\x80" else "not an .npz"
-        raise ValueError(f"observation statistics {str(path)!r} are {kind}; untrusted statistics are never "
+        raise UserError(f"observation statistics {str(path)!r} are {kind}; untrusted statistics are never "
                          f"unpickled: {_fix()}")
     keys = STATS_KEYS + OPTIONAL_KEYS
     members = read_members(path, (), tuple(f"{k}.npy" for k in keys), limits=STATS_LIMITS,
@@ -59,25 +60,25 @@ def read_obs_stats(path: str | Path, obs_shape: tuple[int, ...] | None = None) -
         names = archive.namelist()
     extra = sorted(set(names) - {f"{k}.npy" for k in keys})
     if extra:
-        raise ValueError(f"observation statistics {str(path)!r} hold unknown arrays "
+        raise UserError(f"observation statistics {str(path)!r} hold unknown arrays "
                          f"{', '.join(n.removesuffix('.npy') for n in extra)}; keep only {', '.join(STATS_KEYS)} "
                          f"(and optionally {', '.join(OPTIONAL_KEYS)})")
     missing = [k for k in STATS_KEYS if f"{k}.npy" not in members]
     if missing:
-        raise ValueError(f"observation statistics {str(path)!r} lack {', '.join(missing)}; {_fix()}")
+        raise UserError(f"observation statistics {str(path)!r} lack {', '.join(missing)}; {_fix()}")
     arrays = {}
     for key in [k for k in keys if f"{k}.npy" in members]:
         _check_npy_header(path, key, members[f"{key}.npy"])
         try:
             arr = np.load(io.BytesIO(members[f"{key}.npy"]), allow_pickle=False)
         except ValueError as exc:  # "Object arrays cannot be loaded when allow_pickle=False", bad header
-            raise ValueError(f"observation statistics {str(path)!r}: {key!r} cannot be read without unpickling "
+            raise UserError(f"observation statistics {str(path)!r}: {key!r} cannot be read without unpickling "
                              f"({str(exc).splitlines()[0]}); {_fix()}") from None
         except (OSError, EOFError) as exc:
-            raise ValueError(f"observation statistics {str(path)!r}: {key!r} is corrupt ({type(exc).__name__}); "
+            raise UserError(f"observation statistics {str(path)!r}: {key!r} is corrupt ({type(exc).__name__}); "
                              f"{_fix()}") from None
         if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "fiu":
-            raise ValueError(f"observation statistics {str(path)!r}: {key!r} has dtype {getattr(arr, 'dtype', '?')}, "
+            raise UserError(f"observation statistics {str(path)!r}: {key!r} has dtype {getattr(arr, 'dtype', '?')}, "
                              f"not a number; {_fix()}")
         arrays[key] = arr.astype(np.float64)
     return _validate(path, arrays, obs_shape)
@@ -93,13 +94,13 @@ def _check_npy_header(path: Path, key: str, raw: bytes) -> None:
         reader = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
         shape, _fortran, dtype = reader(fh, max_header_size=10_000)
     except Exception as exc:
-        raise ValueError(f"observation statistics {str(path)!r}: {key!r} is not a valid .npy array "
+        raise UserError(f"observation statistics {str(path)!r}: {key!r} is not a valid .npy array "
                          f"({type(exc).__name__}); {_fix()}") from None
     if dtype.hasobject:
-        raise ValueError(f"observation statistics {str(path)!r}: {key!r} cannot be read without unpickling "
+        raise UserError(f"observation statistics {str(path)!r}: {key!r} cannot be read without unpickling "
                          f"(an object array); {_fix()}")
     if int(np.prod(shape, dtype=object)) * dtype.itemsize > len(raw):
-        raise ValueError(f"observation statistics {str(path)!r}: {key!r} declares shape {shape} but holds "
+        raise UserError(f"observation statistics {str(path)!r}: {key!r} declares shape {shape} but holds "
                          f"{len(raw)} bytes; {_fix()}")
 
 
@@ -107,30 +108,30 @@ def _validate(path: Path, arrays: dict, obs_shape: tuple[int, ...] | None) -> di
     mean, var = arrays["mean"], arrays["var"]
     for key in ("clip_obs", "epsilon", *[k for k in OPTIONAL_KEYS if k in arrays]):
         if arrays[key].shape != ():
-            raise ValueError(f"observation statistics {str(path)!r}: {key!r} must be a scalar, got shape "
+            raise UserError(f"observation statistics {str(path)!r}: {key!r} must be a scalar, got shape "
                              f"{arrays[key].shape}; {_fix()}")
     want = tuple(obs_shape) if obs_shape is not None else mean.shape
     for key, arr in (("mean", mean), ("var", var)):
         if arr.shape != want:
-            raise ValueError(f"observation statistics {str(path)!r}: {key!r} has shape {arr.shape} but the env's "
+            raise UserError(f"observation statistics {str(path)!r}: {key!r} has shape {arr.shape} but the env's "
                              f"observations have shape {want}; use the statistics of this env")
     for key, arr in arrays.items():
         if not np.all(np.isfinite(arr)):
-            raise ValueError(f"observation statistics {str(path)!r}: {key!r} holds NaN or inf; "
+            raise UserError(f"observation statistics {str(path)!r}: {key!r} holds NaN or inf; "
                              "recompute the statistics")
     if np.any(var < 0):
-        raise ValueError(f"observation statistics {str(path)!r}: 'var' has negative entries "
+        raise UserError(f"observation statistics {str(path)!r}: 'var' has negative entries "
                          f"(min {var.min():g}); a variance is >= 0")
     clip_obs, epsilon = float(arrays["clip_obs"]), float(arrays["epsilon"])
     if not clip_obs > 0:
-        raise ValueError(f"observation statistics {str(path)!r}: clip_obs must be > 0 (VecNormalize's default "
+        raise UserError(f"observation statistics {str(path)!r}: clip_obs must be > 0 (VecNormalize's default "
                          f"is 10.0), got {clip_obs!r}")
     if epsilon < 0 or np.any(var + epsilon <= 0):
-        raise ValueError(f"observation statistics {str(path)!r}: var + epsilon must be > 0 everywhere "
+        raise UserError(f"observation statistics {str(path)!r}: var + epsilon must be > 0 everywhere "
                          f"(epsilon {epsilon!r}; VecNormalize's default is 1e-8)")
     reward_std = float(arrays["reward_std"]) if "reward_std" in arrays else None
     if reward_std is not None and not reward_std > 0:
-        raise ValueError(f"observation statistics {str(path)!r}: reward_std must be > 0 (VecNormalize's "
+        raise UserError(f"observation statistics {str(path)!r}: reward_std must be > 0 (VecNormalize's "
                          f"sqrt(ret_rms.var + epsilon)), got {reward_std!r}; drop it if rewards were not normalised")
     return {"mean": mean, "var": var, "clip_obs": clip_obs, "epsilon": epsilon, "reward_std": reward_std}
 
@@ -153,23 +154,23 @@ def convert_stats(vecnormalize_pkl: str | Path, out_npz: str | Path | None = Non
     atomically, re-reads it with :func:`read_obs_stats` and returns its path."""
     src = Path(vecnormalize_pkl)
     if not src.is_file():
-        raise ValueError(f"VecNormalize statistics {str(src)!r} not found; pass the vecnormalize.pkl you saved")
+        raise UserError(f"VecNormalize statistics {str(src)!r} not found; pass the vecnormalize.pkl you saved")
     out = Path(out_npz) if out_npz is not None else src.with_suffix(".npz")
     if out.suffix != ".npz":
-        raise ValueError(f"output {str(out)!r} must end in .npz (np.savez adds it otherwise); e.g. --out stats.npz")
+        raise UserError(f"output {str(out)!r} must end in .npz (np.savez adds it otherwise); e.g. --out stats.npz")
     print(CONVERT_WARNING.format(path=str(src)), file=sys.stderr)
     try:
         with open(src, "rb") as fh:
             vn = pickle.load(fh)
     except Exception as exc:
-        raise ValueError(f"cannot unpickle {str(src)!r} ({type(exc).__name__}); pass the file "
+        raise UserError(f"cannot unpickle {str(src)!r} ({type(exc).__name__}); pass the file "
                          "VecNormalize.save wrote") from None
     rms = getattr(vn, "obs_rms", None)
     if rms is None or not hasattr(rms, "mean") or not hasattr(rms, "var"):
-        raise ValueError(f"{str(src)!r} does not hold VecNormalize statistics (no obs_rms.mean/var; dict "
+        raise UserError(f"{str(src)!r} does not hold VecNormalize statistics (no obs_rms.mean/var; dict "
                          "observation spaces are not supported); pass the file VecNormalize.save wrote")
     if not getattr(vn, "norm_obs", True):
-        raise ValueError(f"{str(src)!r} does not normalise observations (norm_obs=False); submit without "
+        raise UserError(f"{str(src)!r} does not normalise observations (norm_obs=False); submit without "
                          "--obs-norm")
     arrays = {"mean": np.asarray(rms.mean, dtype=np.float64), "var": np.asarray(rms.var, dtype=np.float64),
               "clip_obs": np.float64(vn.clip_obs), "epsilon": np.float64(vn.epsilon)}

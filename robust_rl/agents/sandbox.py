@@ -49,6 +49,8 @@ from multiprocessing.connection import wait
 
 import numpy as np
 
+from robust_rl.errors import UserError
+
 PR_SET_NO_NEW_PRIVS = 38
 PR_SET_PDEATHSIG = 1
 _OWNER_POLL_S = 0.5  # how often the supervisor checks that the process that called run_limited is alive
@@ -64,7 +66,7 @@ class _CapData(ctypes.Structure):
 _ND = "__ndarray__"
 
 
-class SandboxError(ValueError):
+class SandboxError(UserError):
     """A sandboxed run that did not return a result. ``kind``: memory, cpu, fsize, wall, result, signal,
     error (the child raised; ``child_type`` names the exception)."""
 
@@ -235,7 +237,7 @@ def _work(conn, fn, args, kwargs, limits) -> None:
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         status = "memory" if isinstance(exc, RuntimeError) and "alloc" in text.lower() else "error"
         msg = {"status": status, "type": type(exc).__name__, "message": text,
-               "bad_input": isinstance(exc, ValueError | FileNotFoundError),
+               "bad_input": isinstance(exc, UserError | FileNotFoundError),
                "traceback": "".join(traceback.format_exception(exc))[-8000:]}
     try:
         send(msg)
@@ -304,7 +306,7 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
     for label, value in (("memory_mb", memory_mb), ("cpu_s", cpu_s), ("fsize_mb", fsize_mb),
                          ("max_result_mb", max_result_mb)):
         if not value > 0:
-            raise ValueError(f"{label} must be > 0, got {value!r}")
+            raise UserError(f"{label} must be > 0, got {value!r}")
     wall_s = 2 * cpu_s + 60 if wall_s is None else wall_s
     limits = {"memory_mb": int(memory_mb), "cpu_s": max(1, int(round(cpu_s))), "fsize_mb": int(fsize_mb),
               "torch_threads": int(torch_threads), "quiet": bool(quiet), "drop_caps": bool(drop_caps),
@@ -401,7 +403,7 @@ def _outcome(msg: dict, name: str, limits: dict):
     if status == "fsize":
         raise SandboxError(f"sandboxed {name} stopped: file size limit of {limits['fsize_mb']} MiB exceeded", "fsize")
     text = str(msg.get("message", "")).splitlines()[0] if msg.get("message") else ""
-    if msg.get("bad_input") and text:  # a ValueError (UserError, SandboxError...) of the child: one line as it is
+    if msg.get("bad_input") and text:  # a UserError (SandboxError...) or FileNotFoundError of the child: one line as it is
         raise SandboxError(text, "error", msg.get("type"))
     if msg.get("traceback"):  # anything else is a bug in our code: show where it happened
         raise SandboxBug(f"sandboxed {name} failed with {msg.get('type')} (a bug, please report it); the child's "

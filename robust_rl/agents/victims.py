@@ -26,6 +26,7 @@ import torch
 from stable_baselines3.common.policies import BasePolicy
 
 from robust_rl.agents.gaussian_grad import GaussianGrad
+from robust_rl.errors import UserError
 
 SurrogateFn = Callable[[torch.Tensor], torch.Tensor]
 GradFn = Callable[[np.ndarray], np.ndarray]
@@ -64,7 +65,7 @@ class Victim:
                  surrogate: str | None = None, name: str | None = None):
         space = model.action_space
         if not isinstance(space, gym.spaces.Box):
-            raise ValueError(f"action-space attacks need a continuous Box action space; this {algo} model has "
+            raise UserError(f"action-space attacks need a continuous Box action space; this {algo} model has "
                              f"{space}. Use an agent for a continuous-control env")
         self.model = model
         self.policy = model.policy
@@ -79,7 +80,7 @@ class Victim:
         self.action_dim = int(np.prod(space.shape))
         surrogate = surrogate or self.surrogates[0]
         if surrogate not in self.surrogates:
-            raise ValueError(f"surrogate {surrogate!r} is not available for a {algo} victim; use one of "
+            raise UserError(f"surrogate {surrogate!r} is not available for a {algo} victim; use one of "
                              f"{', '.join(self.surrogates)}")
         self.surrogate_kind = surrogate
         # What the agent's folder says about its env (rl-zoo / Hub folders; see robust_rl.agents.folders).
@@ -108,7 +109,7 @@ class Victim:
         """Shape-checked, normalised (VecNormalize statistics) float32 observations."""
         obs = np.asarray(obs)
         if obs.shape[1:] != self.observation_space.shape:
-            raise ValueError(f"observation shape {obs.shape[1:]} does not match the model's "
+            raise UserError(f"observation shape {obs.shape[1:]} does not match the model's "
                              f"{self.observation_space.shape}; use the env the model was trained on")
         if self.normalizer is not None:
             obs = self.normalizer(obs)
@@ -158,15 +159,15 @@ class Victim:
         """Raise ValueError if ``env``'s spaces do not match the model's."""
         name = env_id or getattr(getattr(env, "spec", None), "id", "the env")
         if not isinstance(env.action_space, gym.spaces.Box):
-            raise ValueError(f"{name} has a {type(env.action_space).__name__} action space; action-space "
+            raise UserError(f"{name} has a {type(env.action_space).__name__} action space; action-space "
                              "attacks need a continuous Box action space")
         if env.observation_space.shape != self.observation_space.shape:
-            raise ValueError(f"model {self.name!r} expects observations of shape {self.observation_space.shape} "
+            raise UserError(f"model {self.name!r} expects observations of shape {self.observation_space.shape} "
                              f"but {name} gives {env.observation_space.shape}; use the env it was trained on")
         if env.action_space.shape != self.action_space.shape or not (
                 np.allclose(env.action_space.low, self.action_space.low)
                 and np.allclose(env.action_space.high, self.action_space.high)):
-            raise ValueError(f"model {self.name!r} acts in {self.action_space} but {name} expects "
+            raise UserError(f"model {self.name!r} acts in {self.action_space} but {name} expects "
                              f"{env.action_space}; use the env it was trained on")
 
     # -- surrogate --------------------------------------------------------------------------------------

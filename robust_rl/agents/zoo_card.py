@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from robust_rl.errors import UserError
+
 __all__ = ["AGREEMENT", "JITTER", "SENSITIVITY", "chaos_probe", "jittered_victim", "replay_agreement"]
 
 
@@ -70,7 +72,7 @@ def replay_agreement(replayed, stored, unit: float, *, chaotic=None, seed_tol: f
 
     got, ref = np.asarray(replayed, dtype=float), np.asarray(stored, dtype=float)
     if got.shape != ref.shape or got.ndim != 1 or not len(got):
-        raise ValueError(f"a replay of {got.shape} returns cannot be compared with {ref.shape} stored ones")
+        raise UserError(f"a replay of {got.shape} returns cannot be compared with {ref.shape} stored ones")
     d = got - ref
     tol = float(seed_tol) * float(unit)
     stable = np.ones(len(d), bool) if chaotic is None else ~np.asarray(chaotic, dtype=bool)

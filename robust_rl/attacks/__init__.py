@@ -7,6 +7,7 @@ from robust_rl.attacks.las import LAS
 from robust_rl.attacks.mas import MAS
 from robust_rl.attacks.projections import project_lp_ball, project_mixed_ball
 from robust_rl.attacks.random_attack import RandomAttack
+from robust_rl.errors import UserError
 
 ATTACK_NAMES = ("none", "random", "mas", "las", "universal", "learned", "plan")
 GRADIENT_OPTIONS = frozenset({"steps", "step_size", "tol", "random_start", "init_radius", "grad_mode", "fd_eps",
@@ -23,11 +24,11 @@ def make_attack(name: str, *, budget: float | None = None, horizon: int | None =
     For ``las``, ``budget`` is the window budget B and ``horizon`` H (default 5)."""
     key = str(name).lower()
     if key not in ATTACK_NAMES:
-        raise ValueError(f"unknown attack {name!r}; use one of {', '.join(ATTACK_NAMES)}")
+        raise UserError(f"unknown attack {name!r}; use one of {', '.join(ATTACK_NAMES)}")
     if key == "none":
         return None
     if budget is None:
-        raise ValueError(f"attack {key!r} needs a budget (e.g. --budget 4)")
+        raise UserError(f"attack {key!r} needs a budget (e.g. --budget 4)")
     if key == "plan":  # budget = window budget B, horizon = H, as for LAS; a shooting + CEM planner
         from robust_rl.attacks.plan import PlanAttack
 
@@ -38,7 +39,7 @@ def make_attack(name: str, *, budget: float | None = None, horizon: int | None =
         from robust_rl.attacks.universal import UniversalAttack
 
         if kwargs.get("pattern") is None:
-            raise ValueError("attack 'universal' needs a pattern; fit one with "
+            raise UserError("attack 'universal' needs a pattern; fit one with "
                              "robust_rl.eval.universal_fit.fit_universal (the CLI fits it for --attack universal)")
         kwargs = {k: v for k, v in kwargs.items() if k not in GRADIENT_OPTIONS and k != "paper_code"}
         return UniversalAttack(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,
@@ -47,7 +48,7 @@ def make_attack(name: str, *, budget: float | None = None, horizon: int | None =
         from robust_rl.attacks.learned import LearnedAttack
 
         if kwargs.get("adversary") is None:
-            raise ValueError("attack 'learned' needs an adversary: pass --adversary DIR (a folder or zip written "
+            raise UserError("attack 'learned' needs an adversary: pass --adversary DIR (a folder or zip written "
                              "by `robust-rl adversary train`)")
         kwargs = {k: v for k, v in kwargs.items() if k not in GRADIENT_OPTIONS and k != "paper_code"}
         return LearnedAttack(budget=budget, horizon=5 if horizon is None else horizon, spatial_p=spatial,
@@ -58,7 +59,7 @@ def make_attack(name: str, *, budget: float | None = None, horizon: int | None =
                    temporal_p=temporal, **kwargs)
     if horizon is not None:
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+            raise UserError(f"horizon must be an integer >= 1, got {horizon!r}")
         from robust_rl.attacks.base import check_budget
 
         budget = check_budget(budget) / horizon

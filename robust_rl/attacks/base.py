@@ -30,17 +30,17 @@ def check_budget(value: float, name: str = "budget") -> float:
     try:
         value = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+        raise UserError(f"{name} must be a number, got {value!r}") from None
     if math.isnan(value) or math.isinf(value):
-        raise ValueError(f"{name} must be finite, got {value}; pass a non-negative number such as 4")
+        raise UserError(f"{name} must be finite, got {value}; pass a non-negative number such as 4")
     if value < 0:
-        raise ValueError(f"{name} must be >= 0, got {value}; pass a non-negative number such as 4")
+        raise UserError(f"{name} must be >= 0, got {value}; pass a non-negative number such as 4")
     return value
 
 
 def check_positive_int(value: Any, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        raise UserError(f"{name} must be an integer >= 1, got {value!r}")
     return int(value)
 
 
@@ -78,7 +78,7 @@ class Attack(ABC):
         self.spatial_p = norm_order(spatial_p)
         self.relative = bool(relative)
         if isinstance(start_step, bool) or not isinstance(start_step, (int, np.integer)) or start_step < 0:
-            raise ValueError(f"start_step must be an integer >= 0, got {start_step!r}")
+            raise UserError(f"start_step must be an integer >= 0, got {start_step!r}")
         self.start_step = int(start_step)
         self.seed = seed
         self.rng = np.random.default_rng(0 if seed is None else int(seed))  # every draw of the attack
@@ -91,7 +91,7 @@ class Attack(ABC):
         """Start N fresh episodes (call once per batch, before the first ``perturb``)."""
         low, high = np.asarray(action_space.low, np.float64), np.asarray(action_space.high, np.float64)
         if not (np.isfinite(low).all() and np.isfinite(high).all()):
-            raise ValueError(f"{self.name} needs a bounded action box; got low={low}, high={high}")
+            raise UserError(f"{self.name} needs a bounded action box; got low={low}, high={high}")
         self.low, self.high = low, high
         self.action_dim = int(low.size)
         diameter = float(np.linalg.norm(high - low, ord=self.spatial_p))

@@ -58,7 +58,7 @@ class FaultAttack(TargetAttack):
         self.onset = _check_step(onset, "onset")
         try:
             self.k = check_positive_int(k, "k")
-        except ValueError as exc:
+        except UserError as exc:
             raise UserError(str(exc)) from None
         g = np.atleast_1d(np.asarray(gain, dtype=np.float64)) if not isinstance(gain, bool) else None
         if g is None or g.ndim != 1 or not g.size:

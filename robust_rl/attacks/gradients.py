@@ -11,6 +11,8 @@ from operator import sub as _sub
 import numpy as np
 import torch
 
+from robust_rl.errors import UserError
+
 GRAD_MODES = ("autograd", "fd", "spsa")
 
 
@@ -25,7 +27,7 @@ def set_gradient_options(attack, *, steps: int, step_size: float, tol: float, ra
     attack.random_start = bool(random_start)
     attack.init_radius = None if init_radius is None else check_budget(init_radius, "init_radius")
     if grad_mode not in GRAD_MODES:
-        raise ValueError(f"unknown grad_mode {grad_mode!r}; use one of {', '.join(GRAD_MODES)}")
+        raise UserError(f"unknown grad_mode {grad_mode!r}; use one of {', '.join(GRAD_MODES)}")
     attack.grad_mode = grad_mode
     attack.fd_eps = check_budget(fd_eps, "fd_eps")
 
@@ -56,7 +58,7 @@ def surrogate_grad(f: Callable[[torch.Tensor], torch.Tensor], a: torch.Tensor, *
             delta = torch.as_tensor(rng.integers(0, 2, tuple(a.shape)) * 2.0 - 1.0, dtype=a.dtype)
             diff = (f(a + fd_eps * delta) - f(a - fd_eps * delta)) / (2 * fd_eps)
             return diff.unsqueeze(-1) * delta
-    raise ValueError(f"unknown gradient mode {mode!r}; use one of {', '.join(GRAD_MODES)}")
+    raise UserError(f"unknown gradient mode {mode!r}; use one of {', '.join(GRAD_MODES)}")
 
 
 def descend(
@@ -90,7 +92,7 @@ def descend(
         if project is not None:
             new = torch.from_numpy(project(new.numpy()))
         if not bool(torch.isfinite(new).all()):
-            raise ValueError(f"attack iterate became non-finite at gradient step {it} (step_size={step_size}); "
+            raise UserError(f"attack iterate became non-finite at gradient step {it} (step_size={step_size}); "
                              "lower step_size or use surrogate='density' / project_each_step=True")
         moved = (new - a).abs().amax(-1) if a.shape[-1] else torch.zeros(a.shape[0])
         a = torch.where(active.unsqueeze(-1), new, a)
@@ -144,7 +146,7 @@ def _descend_np(grad, start, *, steps, step_size, project, tol):
     if it == 0:  # steps < 1: the start itself, as a copy
         a = np.array(a)
     if not _isfinite_all(a):
-        raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
+        raise UserError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
                          "surrogate='density' / project_each_step=True")
     return a, it
 
@@ -178,7 +180,7 @@ def gaussian_descend_row(terms: tuple, x: list, *, steps: int, step_size: float,
         start = [ai + r * (zi / norm * u) for ai, zi in zip(x, z)]  # a + r · (z / ‖z‖ · u), as MAS adds it
     out, it = _row_descent(mu, inv_var, const, start, steps, float(step_size), tol > 0, tol, bool(density))
     if not all(map(math.isfinite, out)):
-        raise ValueError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
+        raise UserError(f"attack iterate became non-finite (step_size={step_size}); lower step_size or use "
                          "surrogate='density' / project_each_step=True")
     if ball is not None:
         out = list(map(_sub, out, x))

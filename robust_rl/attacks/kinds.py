@@ -142,7 +142,7 @@ def _env(env_id: Any, where: str) -> str:
 
     try:
         return check_env_id(str(env_id))
-    except ValueError as exc:
+    except UserError as exc:
         raise UserError(f"{where}: {str(exc).splitlines()[0]}") from None
 
 

@@ -35,6 +35,7 @@ import torch
 
 from robust_rl.attacks.base import Attack, check_positive_int
 from robust_rl.attacks.projections import _any, _max, _sum, norm_name, norm_order
+from robust_rl.errors import UserError
 
 try:  # what np.clip(x, lo, hi) calls for float arrays, minus its Python-level wrappers (per-step hot path)
     from numpy._core.umath import clip as _clip
@@ -78,7 +79,7 @@ class WindowedProposal(Attack):
         self.horizon = check_positive_int(horizon, "horizon")
         self.temporal_p = norm_order(temporal_p)
         if self.temporal_p not in (1.0, 2.0):
-            raise ValueError(f"temporal norm must be l1 or l2, got {temporal_p!r}")
+            raise UserError(f"temporal norm must be l1 or l2, got {temporal_p!r}")
         self.per_step = bool(per_step)
         if per_step:
             self.horizon = 1  # every step is its own window: the cap is b
@@ -158,7 +159,7 @@ def _actor_layers(state: dict[str, Any]) -> list[tuple[np.ndarray, np.ndarray]]:
     idx = sorted({int(k[len(prefix):].split(".")[0]) for k in state if k.startswith(prefix) and k.endswith(".weight")})
     names = [f"{prefix}{i}" for i in idx] + ["action_net"]
     if "action_net.weight" not in state:
-        raise ValueError("the adversary's weights have no 'action_net'; it must be an SB3 PPO MlpPolicy")
+        raise UserError("the adversary's weights have no 'action_net'; it must be an SB3 PPO MlpPolicy")
     layers = []
     for name in names:
         w, b = state[f"{name}.weight"], state[f"{name}.bias"]
@@ -185,18 +186,18 @@ def read_card(path: str | Path) -> tuple[Path, dict[str, Any]]:
     path = Path(path)
     zip_path = path / "adversary.zip" if path.is_dir() else path
     if not zip_path.is_file():
-        raise ValueError(f"adversary {str(path)!r} not found; pass the folder written by `robust-rl adversary "
+        raise UserError(f"adversary {str(path)!r} not found; pass the folder written by `robust-rl adversary "
                          "train` (with adversary.zip and card.json) or its adversary.zip")
     card_path = zip_path.parent / "card.json"
     if not card_path.is_file():
-        raise ValueError(f"adversary {str(path)!r} has no card.json beside {zip_path.name}; keep the folder "
+        raise UserError(f"adversary {str(path)!r} has no card.json beside {zip_path.name}; keep the folder "
                          "written by `robust-rl adversary train` together")
     try:
         card = json.loads(card_path.read_text())
     except json.JSONDecodeError:
-        raise ValueError(f"{str(card_path)!r} is not valid JSON; re-train or restore the card") from None
+        raise UserError(f"{str(card_path)!r} is not valid JSON; re-train or restore the card") from None
     if card.get("kind") != CARD_KIND:
-        raise ValueError(f"{str(card_path)!r} is not a learned-adversary card (kind {card.get('kind')!r})")
+        raise UserError(f"{str(card_path)!r} is not a learned-adversary card (kind {card.get('kind')!r})")
     return zip_path, card
 
 
@@ -205,7 +206,7 @@ def _load_state(zip_path: Path) -> dict[str, torch.Tensor]:
         with zipfile.ZipFile(zip_path) as archive:
             raw = archive.read("policy.pth")
     except (zipfile.BadZipFile, KeyError):
-        raise ValueError(f"{str(zip_path)!r} is not an SB3 model zip with policy.pth; re-save the adversary") from None
+        raise UserError(f"{str(zip_path)!r} is not an SB3 model zip with policy.pth; re-save the adversary") from None
     return torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
 
 
@@ -243,7 +244,7 @@ class LearnedAttack(WindowedProposal):
             root = read_card(adversary)[0].parent.resolve()
             sub = (root / self.checkpoint).resolve()
             if not sub.is_relative_to(root) or sub == root:
-                raise ValueError(f"the card's per-budget selection names {self.checkpoint!r}, outside the adversary "
+                raise UserError(f"the card's per-budget selection names {self.checkpoint!r}, outside the adversary "
                                  "folder; re-run `robust-rl adversary select` on it")
             _, state, norm, live = self._resolve(sub, obs_norm)
         threat = card.get("threat", {}) if card else {}
@@ -268,7 +269,7 @@ class LearnedAttack(WindowedProposal):
         self._std = None if log_std is None else np.exp(np.asarray(log_std.detach().numpy(), dtype=np.float64))
         act = str((card or {}).get("policy", {}).get("activation", "tanh")).lower()
         if act not in _ACTIVATIONS:
-            raise ValueError(f"adversary activation {act!r} is not supported; use one of {', '.join(_ACTIVATIONS)}")
+            raise UserError(f"adversary activation {act!r} is not supported; use one of {', '.join(_ACTIVATIONS)}")
         self._act = _ACTIVATIONS[act]
         self.in_dim = self._layers[0][0].shape[0]
 
@@ -290,7 +291,7 @@ class LearnedAttack(WindowedProposal):
         threat = card.get("threat", {})
         src = card.get("victim", {}).get("name", "its victim")
         if env_id is not None and card.get("env_id") != env_id:
-            raise ValueError(f"adversary was trained on {card.get('env_id')!r}, not {env_id!r}; train one for "
+            raise UserError(f"adversary was trained on {card.get('env_id')!r}, not {env_id!r}; train one for "
                              f"{env_id} with `robust-rl adversary train --env {env_id}`")
         want = {"spatial": norm_name(self.spatial_p), "temporal": norm_name(self.temporal_p),
                 "horizon": self.horizon if not self.per_step else 1, "per_step": self.per_step}
@@ -299,18 +300,18 @@ class LearnedAttack(WindowedProposal):
                 "per_step": bool(threat.get("per_step", False))}
         for key in want:
             if want[key] != have[key]:
-                raise ValueError(f"adversary (vs {src}) was trained for {key}={have[key]!r}, not {want[key]!r}; "
+                raise UserError(f"adversary (vs {src}) was trained for {key}={have[key]!r}, not {want[key]!r}; "
                                  "attack with its threat model or train one for this one")
         if bool(threat.get("relative", False)) != self.relative:
-            raise ValueError(f"adversary was trained with relative={threat.get('relative')}; pass the same units")
+            raise UserError(f"adversary was trained with relative={threat.get('relative')}; pass the same units")
         budgets = [float(b) for b in threat.get("budgets", [])]
         if budgets and threat.get("budget_conditioned"):
             lo, hi = min(budgets), max(budgets)
             if not lo - 1e-9 <= self.budget <= hi + 1e-9:
-                raise ValueError(f"budget {self.budget:g} is outside the adversary's training range [{lo:g}, {hi:g}]; "
+                raise UserError(f"budget {self.budget:g} is outside the adversary's training range [{lo:g}, {hi:g}]; "
                                  "use a budget in that range or train one over a grid that covers it")
         elif budgets and not any(math.isclose(self.budget, b, rel_tol=1e-9, abs_tol=1e-12) for b in budgets):
-            raise ValueError(f"adversary was trained for budget {budgets[0]:g}, not {self.budget:g}; pass --budget "
+            raise UserError(f"adversary was trained for budget {budgets[0]:g}, not {self.budget:g}; pass --budget "
                              f"{budgets[0]:g} or train a budget-conditioned one (several --budget values)")
 
     # -- the policy ---------------------------------------------------------------------------------------------
@@ -330,7 +331,7 @@ class LearnedAttack(WindowedProposal):
     def policy_mean(self, x: np.ndarray) -> np.ndarray:
         """The actor's mean u (before clipping) for adversary observations ``x`` (m, in_dim)."""
         if x.shape[1] != self.in_dim:
-            raise ValueError(f"adversary expects observations of size {self.in_dim} (env obs + action + 2"
+            raise UserError(f"adversary expects observations of size {self.in_dim} (env obs + action + 2"
                              f"{' + 1' if self.budget_scale else ''}), got {x.shape[1]}; use the env it was trained on")
         h = self.normalize(x).astype(self._layers[0][0].dtype, copy=False)  # one dtype: BLAS, no casts
         for w, b in self._layers[:-1]:

@@ -19,6 +19,8 @@ import math
 import numpy as np
 import torch
 
+from robust_rl.errors import UserError
+
 _NAMES = {"l1": 1.0, "1": 1.0, "l2": 2.0, "2": 2.0, "linf": math.inf, "inf": math.inf}
 _ORDERS = (1.0, 2.0, math.inf)
 # ufunc reductions called directly: ndarray.sum/min/max/all/any minus their Python-level wrappers (the same
@@ -37,7 +39,7 @@ def norm_order(p: float | int | str) -> float:
             return _NAMES[key]
     elif not isinstance(p, bool) and isinstance(p, (int, float)) and float(p) in (1.0, 2.0, math.inf):
         return float(p)
-    raise ValueError(f"unsupported norm {p!r}; use 1, 2 or inf (or 'l1', 'l2', 'linf')")
+    raise UserError(f"unsupported norm {p!r}; use 1, 2 or inf (or 'l1', 'l2', 'linf')")
 
 
 def norm_name(p: float | int | str) -> str:
@@ -59,7 +61,7 @@ def _radius(radius: float | torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     r = torch.as_tensor(radius, dtype=x.dtype, device=x.device)
     _check_finite(r, "radius")
     if bool((r < 0).any()):
-        raise ValueError(f"radius must be >= 0, got {r.min().item()}; budgets are non-negative")
+        raise UserError(f"radius must be >= 0, got {r.min().item()}; budgets are non-negative")
     return torch.broadcast_to(r, x.shape[:-1])
 
 
@@ -110,14 +112,14 @@ def project_lp_ball_np(x: np.ndarray, radius: float | np.ndarray, p: float | int
                          "check the victim's outputs and the attack's step size")
     if isinstance(radius, float | int) and not isinstance(radius, bool):  # the common scalar case: no arrays
         if not (math.isfinite(radius) and radius >= 0):
-            raise ValueError(f"radius must be finite and >= 0, got {radius}; budgets are non-negative")
+            raise UserError(f"radius must be finite and >= 0, got {radius}; budgets are non-negative")
         r = float(radius)
     else:
         r = radius if type(radius) is np.ndarray and radius.dtype == np.float64 and radius.shape == x.shape[:-1] \
             else np.broadcast_to(np.asarray(radius, dtype=np.float64), x.shape[:-1])  # (a cap per row: as given)
         # finite and >= 0 everywhere, in two reductions (NaN fails the first: min propagates it)
         if r.size and not (_min(r, axis=None) >= 0.0 and _max(r, axis=None) < math.inf):
-            raise ValueError(f"radius must be finite and >= 0, got {np.min(r)}; budgets are non-negative")
+            raise UserError(f"radius must be finite and >= 0, got {np.min(r)}; budgets are non-negative")
     if x.shape[-1] == 0:
         return x.copy()
     r_col = r if isinstance(r, float) else r[..., None]
@@ -162,7 +164,7 @@ def _project_l2_row(x: np.ndarray, sq: float, radius) -> np.ndarray:
                          "check the victim's outputs and the attack's step size")
     if isinstance(radius, float | int) and not isinstance(radius, bool):
         if not (math.isfinite(radius) and radius >= 0):
-            raise ValueError(f"radius must be finite and >= 0, got {radius}; budgets are non-negative")
+            raise UserError(f"radius must be finite and >= 0, got {radius}; budgets are non-negative")
         r = float(radius)
     else:
         r_arr = np.asarray(radius, dtype=np.float64)
@@ -170,7 +172,7 @@ def _project_l2_row(x: np.ndarray, sq: float, radius) -> np.ndarray:
             np.broadcast_to(r_arr, x.shape[:-1])
         r = r_arr.item()
         if not (r >= 0.0 and r < math.inf):
-            raise ValueError(f"radius must be finite and >= 0, got {r}; budgets are non-negative")
+            raise UserError(f"radius must be finite and >= 0, got {r}; budgets are non-negative")
     norm = math.sqrt(sq)
     if not norm > r:
         return x.copy()  # inside: x * 1.0, bit for bit

@@ -6,6 +6,7 @@ import numpy as np
 
 from robust_rl.attacks.base import Attack
 from robust_rl.attacks.sampling import uniform_sphere
+from robust_rl.errors import UserError
 
 RADII = ("full", "uniform")
 
@@ -34,12 +35,12 @@ class RandomAttack(Attack):
         self.paper_code = bool(paper_code)
         self.hold = bool(hold)
         if radius not in RADII:
-            raise ValueError(f"radius must be one of {', '.join(RADII)}, got {radius!r}")
+            raise UserError(f"radius must be one of {', '.join(RADII)}, got {radius!r}")
         if radius != "full" and not self.hold:
-            raise ValueError(f"radius={radius!r} is an option of hold=True (a constant δ per episode); "
+            raise UserError(f"radius={radius!r} is an option of hold=True (a constant δ per episode); "
                              "drop it or set hold=True")
         if self.hold and self.paper_code:
-            raise ValueError("hold=True and paper_code=True do not combine: the released code redraws every step")
+            raise UserError("hold=True and paper_code=True do not combine: the released code redraws every step")
         self.radius = radius
         self._held = np.zeros((0, 0))  # (n_envs, d) unit-budget δ per row, hold=True only
 

@@ -42,6 +42,7 @@ from robust_rl.attacks.base import check_budget
 from robust_rl.attacks.kinds import parse_kind_threat
 from robust_rl.attacks.order import ATTACK_ORDER
 from robust_rl.attacks.projections import norm_name, norm_order
+from robust_rl.errors import UserError
 from robust_rl.specs import find_spec, shipped_names, spec_folder
 
 THREAT_KEYS = {"name", "description", "spatial", "temporal", "horizon", "relative", "step_budget", "budgets",
@@ -83,7 +84,7 @@ class ThreatModel:
         if env_id not in self.budgets:
             where = f" ({self.source})" if self.source else ""
             known = ", ".join(sorted(self.budgets)) or "none"
-            raise ValueError(f"threat model {self.name!r}{where} has no budget grid for {env_id!r}; "
+            raise UserError(f"threat model {self.name!r}{where} has no budget grid for {env_id!r}; "
                              f"add 'budgets: {{{env_id}: [...]}}' (it has: {known})")
         return self.budgets[env_id]
 
@@ -149,29 +150,29 @@ def parse_threat(raw: Any, *, default_name: str = "threat", source: str = "") ->
     if isinstance(raw, dict) and "kind" in raw:  # PR-MDP, NR-MDP, faults, coupled: robust_rl.attacks.kinds
         return parse_kind_threat(raw, default_name=default_name, source=source)
     if not isinstance(raw, dict):
-        raise ValueError(f"threat model{w} must be a mapping with keys {', '.join(sorted(THREAT_KEYS))}")
+        raise UserError(f"threat model{w} must be a mapping with keys {', '.join(sorted(THREAT_KEYS))}")
     unknown = sorted(set(raw) - THREAT_KEYS)
     if unknown:
-        raise ValueError(f"threat model{w}: unknown key(s) {unknown}; allowed: {', '.join(sorted(THREAT_KEYS))}")
+        raise UserError(f"threat model{w}: unknown key(s) {unknown}; allowed: {', '.join(sorted(THREAT_KEYS))}")
     try:
         spatial = norm_name(raw.get("spatial", "l2"))
-    except ValueError:
-        raise ValueError(f"threat model{w}: spatial: bad value {raw.get('spatial')!r}; use l1, l2 or linf") from None
+    except UserError:
+        raise UserError(f"threat model{w}: spatial: bad value {raw.get('spatial')!r}; use l1, l2 or linf") from None
     try:
         temporal = norm_name(raw.get("temporal", "l2"))
-    except ValueError:
+    except UserError:
         temporal = None
     if temporal not in ("l1", "l2"):
-        raise ValueError(f"threat model{w}: temporal: bad value {raw.get('temporal')!r}; use l1 or l2")
+        raise UserError(f"threat model{w}: temporal: bad value {raw.get('temporal')!r}; use l1 or l2")
     horizon = raw.get("horizon", 5)
     if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-        raise ValueError(f"threat model{w}: horizon: bad value {horizon!r}; use an integer >= 1")
+        raise UserError(f"threat model{w}: horizon: bad value {horizon!r}; use an integer >= 1")
     relative = raw.get("relative", False)
     if not isinstance(relative, bool):
-        raise ValueError(f"threat model{w}: relative: bad value {relative!r}; use true or false")
+        raise UserError(f"threat model{w}: relative: bad value {relative!r}; use true or false")
     step_budget = str(raw.get("step_budget", "window"))
     if step_budget not in STEP_BUDGETS:
-        raise ValueError(f"threat model{w}: step_budget: bad value {step_budget!r}; use window or B/H")
+        raise UserError(f"threat model{w}: step_budget: bad value {step_budget!r}; use window or B/H")
     budgets = _budgets(raw.get("budgets") or {}, w)
     suite = _suite(raw.get("suite") or {}, w)
     return ThreatModel(name=str(raw.get("name", default_name)), spatial=spatial, temporal=temporal,
@@ -181,28 +182,28 @@ def parse_threat(raw: Any, *, default_name: str = "threat", source: str = "") ->
 
 def _budgets(raw: Any, w: str) -> dict[str, tuple[float, ...]]:
     if not isinstance(raw, dict):
-        raise ValueError(f"threat model{w}: budgets: expected a mapping env id -> list of budgets, got {raw!r}")
+        raise UserError(f"threat model{w}: budgets: expected a mapping env id -> list of budgets, got {raw!r}")
     from robust_rl.envs import check_env_id
 
     out = {}
     for env_id, grid in raw.items():
         try:
             check_env_id(str(env_id))
-        except ValueError as exc:
-            raise ValueError(f"threat model{w}: budgets: {str(exc).splitlines()[0]}") from None
+        except UserError as exc:
+            raise UserError(f"threat model{w}: budgets: {str(exc).splitlines()[0]}") from None
         items = grid if isinstance(grid, list) else [grid]
         if not items:
-            raise ValueError(f"threat model{w}: budgets.{env_id} is empty; give at least one budget")
+            raise UserError(f"threat model{w}: budgets.{env_id} is empty; give at least one budget")
         values = []
         for item in items:
             if isinstance(item, bool):
-                raise ValueError(f"threat model{w}: budgets.{env_id}: bad value {item!r}; use numbers >= 0")
+                raise UserError(f"threat model{w}: budgets.{env_id}: bad value {item!r}; use numbers >= 0")
             try:
                 values.append(check_budget(item, f"budgets.{env_id}"))
-            except ValueError as exc:
-                raise ValueError(f"threat model{w}: {exc}") from None
+            except UserError as exc:
+                raise UserError(f"threat model{w}: {exc}") from None
         if sorted(values) != values or len(set(values)) != len(values):
-            raise ValueError(f"threat model{w}: budgets.{env_id} must increase strictly, got {values}")
+            raise UserError(f"threat model{w}: budgets.{env_id} must increase strictly, got {values}")
         out[str(env_id)] = tuple(values)
     return out
 
@@ -211,22 +212,22 @@ def _suite(raw: Any, w: str) -> dict[str, dict[str, Any]]:
     if isinstance(raw, list):
         raw = {str(name): {} for name in raw}
     if not isinstance(raw, dict):
-        raise ValueError(f"threat model{w}: suite: expected a mapping attack -> options, got {raw!r}")
+        raise UserError(f"threat model{w}: suite: expected a mapping attack -> options, got {raw!r}")
     out = {}
     for attack, opts in raw.items():
         key = str(attack).lower()
         if key not in SUITE_ATTACKS:
-            raise ValueError(f"threat model{w}: suite: unknown attack {attack!r}; use {', '.join(SUITE_ATTACKS)}")
+            raise UserError(f"threat model{w}: suite: unknown attack {attack!r}; use {', '.join(SUITE_ATTACKS)}")
         opts = {} if opts is None else opts
         if not isinstance(opts, dict):
-            raise ValueError(f"threat model{w}: suite.{key}: expected a mapping of options, got {opts!r}")
+            raise UserError(f"threat model{w}: suite.{key}: expected a mapping of options, got {opts!r}")
         allowed = _allowed_options(key)
         if allowed is None:
-            raise ValueError(f"threat model{w}: suite.{key}: the {key!r} attack is not available in this "
+            raise UserError(f"threat model{w}: suite.{key}: the {key!r} attack is not available in this "
                              f"checkout; remove it from the suite")
         bad = sorted(set(opts) - allowed)
         if bad:
-            raise ValueError(f"threat model{w}: suite.{key}: unknown option(s) {bad}; allowed: "
+            raise UserError(f"threat model{w}: suite.{key}: unknown option(s) {bad}; allowed: "
                              f"{', '.join(sorted(allowed))}")
         out[key] = dict(opts)
     return out
@@ -242,7 +243,7 @@ def load_threat(path_or_name: str | Path) -> ThreatModel:
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
-        raise ValueError(f"threat model {str(path)!r} is not valid YAML: {str(exc).splitlines()[0]}") from None
+        raise UserError(f"threat model {str(path)!r} is not valid YAML: {str(exc).splitlines()[0]}") from None
     source = f"attacks/{path.name}" if path.parent.resolve() == default_folder() else str(path)
     return parse_threat(raw, default_name=path.stem, source=source)
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from robust_rl.attacks.base import Attack, check_positive_int
 from robust_rl.attacks.projections import norm_name, norm_order
+from robust_rl.errors import UserError
 
 
 def window_norms(norms: np.ndarray, horizon: int, temporal_p: float) -> np.ndarray:
@@ -44,9 +45,9 @@ def unit_pattern(pattern: Any, horizon: int, spatial_p: float, temporal_p: float
     if u.ndim == 1:
         u = u[None, :]
     if u.ndim != 2 or u.shape[0] < 1 or u.shape[1] < 1:
-        raise ValueError(f"pattern must have shape (P, d) with P, d >= 1, got {np.shape(pattern)}")
+        raise UserError(f"pattern must have shape (P, d) with P, d >= 1, got {np.shape(pattern)}")
     if not np.isfinite(u).all():
-        raise ValueError("pattern contains NaN or inf; give finite δ's")
+        raise UserError("pattern contains NaN or inf; give finite δ's")
     norms = np.linalg.norm(u, ord=spatial_p, axis=-1)
     worst = float(window_norms(norms, horizon, temporal_p).max())
     return u / worst if worst > 0 else np.zeros_like(u)
@@ -70,7 +71,7 @@ class UniversalAttack(Attack):
         self.horizon = check_positive_int(horizon, "horizon")
         self.temporal_p = norm_order(temporal_p)
         if self.temporal_p not in (1.0, 2.0):
-            raise ValueError(f"temporal norm must be l1 or l2, got {temporal_p!r}")
+            raise UserError(f"temporal norm must be l1 or l2, got {temporal_p!r}")
         self.unit = unit_pattern(pattern, self.horizon, self.spatial_p, self.temporal_p)
         self.period = int(self.unit.shape[0])
         self.unit_norms = np.linalg.norm(self.unit, ord=self.spatial_p, axis=-1)
@@ -78,7 +79,7 @@ class UniversalAttack(Attack):
 
     def _on_reset(self) -> None:
         if self.unit.shape[1] != self.action_dim:
-            raise ValueError(f"universal pattern has {self.unit.shape[1]} action dimensions, the env has "
+            raise UserError(f"universal pattern has {self.unit.shape[1]} action dimensions, the env has "
                              f"{self.action_dim}; fit the pattern on this env")
 
     @property
@@ -112,7 +113,7 @@ def universal_tail_value(rewards) -> np.ndarray:
     the value of the *unattacked* policy: it sees no further than the critic's training did."""
     traces = [np.asarray(r, dtype=np.float64).reshape(-1) for r in rewards]
     if not traces or any(r.size == 0 or not np.isfinite(r).all() for r in traces):
-        raise ValueError("rewards must be one or more non-empty finite per-step reward traces")
+        raise UserError("rewards must be one or more non-empty finite per-step reward traces")
     T = max(r.size for r in traces)
     total, count = np.zeros(T), np.zeros(T)
     for r in traces:

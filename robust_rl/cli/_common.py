@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from robust_rl.errors import short
+from robust_rl.errors import UserError, short
 
 EXIT_BAD_INPUT = 2
 
 
-class UsageError(ValueError):
+class UsageError(UserError):
     """Bad command-line input; printed as one line, exit code 2."""
 
 
@@ -76,8 +76,6 @@ def env_kwargs_arg(items) -> dict:
     """``--env-kwargs KEY=VALUE ...`` (rl-zoo's ``KEY:VALUE`` too) -> dict; values are Python literals
     (``True``, ``0.5``, ``[1, 2]``) or else strings."""
     import ast
-
-    from robust_rl.errors import UserError
 
     out: dict = {}
     for item in items or ():

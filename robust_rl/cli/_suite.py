@@ -20,6 +20,7 @@ from robust_rl.attacks.threat import ThreatModel, load_threat
 from robust_rl.cli._common import progress_bar
 from robust_rl.cli._measured import announce, remind, with_nominal, write_json
 from robust_rl.cli._tables import print_result, print_worst
+from robust_rl.errors import UserError
 
 MAIN_TRACK = "action-l2l2-h5"
 
@@ -37,7 +38,7 @@ def threat_from_args(args) -> ThreatModel:
             mine = getattr(threat, key)
             same = norm_name(value) == mine if key in ("spatial", "temporal") else value == mine
             if not same:
-                raise ValueError(f"--{key} {value} contradicts the threat model {threat.name!r} ({key} = {mine}); "
+                raise UserError(f"--{key} {value} contradicts the threat model {threat.name!r} ({key} = {mine}); "
                                  f"drop --{key} or use another --threat")
     else:
         base = load_threat(MAIN_TRACK)
@@ -99,7 +100,7 @@ def run_suite(args, victim) -> int:
     name = args.attack.lower()
     threat = threat_from_args(args)
     if name not in (*ORDER, "none", "worst"):
-        raise ValueError(f"unknown attack {args.attack!r} under a threat model; use none, worst or "
+        raise UserError(f"unknown attack {args.attack!r} under a threat model; use none, worst or "
                          f"{', '.join(ORDER)}")
     common = dict(episodes=args.episodes, seed=args.seed, deterministic=not args.stochastic)
     if name == "none":
@@ -114,10 +115,10 @@ def run_suite(args, victim) -> int:
     if args.budget is None:
         grid = threat.budgets.get(args.env)
         hint = f" (this env's grid: {', '.join(f'{b:g}' for b in grid)})" if grid else ""
-        raise ValueError(f"--attack {name} needs --budget B, the window budget{hint}")
+        raise UserError(f"--attack {name} needs --budget B, the window budget{hint}")
     B = check_budget(args.budget, "--budget")
     if name == "learned" and not args.adversary:
-        raise ValueError("--attack learned needs --adversary PATH (folder or zip from `robust-rl adversary train`)")
+        raise UserError("--attack learned needs --adversary PATH (folder or zip from `robust-rl adversary train`)")
     if name == "worst":
         names = tuple(n for n in ORDER if n in threat.suite and (n != "learned" or args.adversary))
         if args.adversary and "learned" not in names:

@@ -6,6 +6,7 @@ import shlex
 import sys
 
 from robust_rl.cli._common import number, positive_int
+from robust_rl.errors import UserError
 
 DEFAULT_THREAT = "action-l2l2-h5"
 
@@ -75,13 +76,13 @@ def _threat(args):
         from robust_rl.attacks.threat import load_threat
     except ImportError:
         if args.threat:
-            raise ValueError("--threat needs robust_rl.attacks.threat, which is not available; pass --budget") from None
+            raise UserError("--threat needs robust_rl.attacks.threat, which is not available; pass --budget") from None
         return None
     if args.threat:
         return load_threat(args.threat)
     try:
         return load_threat(DEFAULT_THREAT)
-    except (ValueError, FileNotFoundError, OSError):
+    except (UserError, OSError):
         return None
 
 
@@ -96,21 +97,21 @@ def run(args) -> int:
     budgets = args.budget
     if budgets is None:
         if threat is None:
-            raise ValueError(f"no budget: pass --budget B (or several), or --threat FILE with a grid for {args.env}")
+            raise UserError(f"no budget: pass --budget B (or several), or --threat FILE with a grid for {args.env}")
         budgets = threat.budgets_for(args.env)
     for b in budgets:
         if not b >= 0 or b == float("inf"):
-            raise ValueError(f"--budget must be finite and >= 0, got {b}")
+            raise UserError(f"--budget must be finite and >= 0, got {b}")
     spatial = args.spatial or (threat.spatial if threat else "l2")
     temporal = args.temporal or (threat.temporal if threat else "l2")
     horizon = args.horizon or (threat.horizon if threat else 5)
     for flag, value in (("--spatial", spatial), ("--temporal", temporal)):
         try:
             norm_name(value)
-        except ValueError:
-            raise ValueError(f"{flag}: unsupported norm {value!r}; use l1 or l2 (or linf for --spatial)") from None
+        except UserError:
+            raise UserError(f"{flag}: unsupported norm {value!r}; use l1 or l2 (or linf for --spatial)") from None
     if norm_name(temporal) == "linf":
-        raise ValueError(f"--temporal: unsupported norm {temporal!r}; use l1 or l2")
+        raise UserError(f"--temporal: unsupported norm {temporal!r}; use l1 or l2")
     victim = load_agent(args.victim, args.algo)
     command = "robust-rl " + " ".join(shlex.quote(x) for x in sys.argv[1:]) if sys.argv[1:2] == ["adversary"] \
         else "robust-rl adversary train " + _describe(args, budgets)

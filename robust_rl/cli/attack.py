@@ -9,6 +9,7 @@ from robust_rl.cli._common import console, env_kwargs_arg, episodes_int, horizon
 from robust_rl.cli._measured import announce, load_victim, remind, with_nominal, write_json
 from robust_rl.cli._suite import per_step_cap, run_suite, threat_from_args
 from robust_rl.cli._tables import print_result
+from robust_rl.errors import UserError
 
 
 def add_parser(sub) -> None:
@@ -71,18 +72,18 @@ def attack_from_args(args):
 
     name = args.attack.lower()
     if name not in ATTACK_NAMES:
-        raise ValueError(f"unknown attack {args.attack!r}; use one of {', '.join(ATTACK_NAMES)}")
+        raise UserError(f"unknown attack {args.attack!r}; use one of {', '.join(ATTACK_NAMES)}")
     for flag, value in (("--spatial", args.spatial), ("--temporal", args.temporal)):
         try:
             norm_order(value)
-        except ValueError:
-            raise ValueError(f"{flag}: unsupported norm {value!r}; use l1, l2 (or linf for --spatial)") from None
+        except UserError:
+            raise UserError(f"{flag}: unsupported norm {value!r}; use l1, l2 (or linf for --spatial)") from None
     if norm_order(args.temporal) == math.inf:
-        raise ValueError(f"--temporal: unsupported norm {args.temporal!r}; use l1 or l2")
+        raise UserError(f"--temporal: unsupported norm {args.temporal!r}; use l1 or l2")
     if name == "none":
         return None
     if args.budget is None:
-        raise ValueError(f"--attack {name} needs --budget (e.g. --budget 4)")
+        raise UserError(f"--attack {name} needs --budget (e.g. --budget 4)")
     check_budget(args.budget, "--budget")
     kwargs = {"seed": args.seed, "relative": args.relative}
     if args.steps is not None:
@@ -95,7 +96,7 @@ def attack_from_args(args):
                 kwargs[opt] = getattr(args, opt)
     if name == "learned":
         if not getattr(args, "adversary", None):
-            raise ValueError("--attack learned needs --adversary PATH (folder or zip from `robust-rl adversary train`)")
+            raise UserError("--attack learned needs --adversary PATH (folder or zip from `robust-rl adversary train`)")
         kwargs = {"seed": args.seed, "relative": args.relative, "adversary": args.adversary, "env_id": args.env}
     budget, horizon = args.budget, args.horizon
     if name in ("random", "mas"):  # a per-step cap: b from B by the threat models' rule
@@ -110,7 +111,7 @@ def run(args) -> int:
 
     if getattr(args, "video", None) and (getattr(args, "threat", None) or args.attack.lower() in (
             "none", "worst", "universal")):
-        raise ValueError(f"--video films one attack beside the nominal run: use --attack random, mas, las, plan or "
+        raise UserError(f"--video films one attack beside the nominal run: use --attack random, mas, las, plan or "
                          f"learned without --threat (got --attack {args.attack})")
     _check_json_path(getattr(args, "json", None))
     import_gym_packages(getattr(args, "gym_packages", None))  # before any env id is looked up
@@ -118,7 +119,7 @@ def run(args) -> int:
     victim = load_victim(args)
     args.env = args.env or victim.env_id
     if args.env is None:
-        raise ValueError(f"--env is required: {args.agent!r} does not name its env (e.g. --env Hopper-v5)")
+        raise UserError(f"--env is required: {args.agent!r} does not name its env (e.g. --env Hopper-v5)")
     check_env_id(args.env)
     if env_kwargs:
         from robust_rl.agents.folders import check_env_kwargs

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from robust_rl.cli._common import Parser, positive_int
+from robust_rl.errors import UserError
 
 
 def add_parser(sub) -> None:
@@ -114,7 +115,7 @@ def _submit(args) -> int:
 
 
 def _verify(args) -> int:
-    from robust_rl.errors import UserError, short
+    from robust_rl.errors import short
     from robust_rl.leaderboard.entry import load_entry
     from robust_rl.leaderboard.submit import verify
 
@@ -134,7 +135,7 @@ def _verify(args) -> int:
     model = args.model or recorded.get("model")
     obs_norm = args.obs_norm or recorded.get("obs_norm")
     if not model:
-        raise ValueError(f"{args.entry} records no model path; pass --model MODEL.zip")
+        raise UserError(f"{args.entry} records no model path; pass --model MODEL.zip")
     for flag, given in (("--model", model), ("--obs-norm", obs_norm)):  # the paths the entry recorded, too
         if given is not None and (not isinstance(given, str) or not Path(given).is_file()):
             raise UserError(f"{args.entry} records {flag[2:]} {short(given)}, which is not a file here; pass "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from robust_rl.cli._common import number, positive_int
+from robust_rl.errors import UserError
 
 
 def add_parser(sub) -> None:
@@ -48,7 +49,7 @@ def run(args) -> int:
     if args.eval_episodes > 0:
         try:
             summarise(run_dir, args.env, episodes=args.eval_episodes, progress=not args.no_progress)
-        except ValueError as exc:  # the run is saved either way; say why there is no summary, in one line
+        except UserError as exc:  # the run is saved either way; say why there is no summary, in one line
             print(f"evaluation: skipped ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})")
     print(run_dir)
     return 0

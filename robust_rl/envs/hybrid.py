@@ -23,6 +23,7 @@ import gymnasium as gym
 from robust_rl.envs.remote import RemoteEnv, RemoteSnapshot
 from robust_rl.envs.replay import ReplayExactEnv, ReplaySnapshot
 from robust_rl.envs.snapshot import VirtualRolloutMixin
+from robust_rl.errors import UserError
 
 HYBRID_SWITCH_AT = 100
 """Step count from which snapshots are forks. Replay to t = 100 costs about as much as two forks here."""
@@ -34,7 +35,7 @@ class HybridExactEnv(VirtualRolloutMixin, gym.Env):
     def __init__(self, env_id: str, kwargs: dict[str, Any], switch_at: int | None = None):
         switch_at = HYBRID_SWITCH_AT if switch_at is None else switch_at
         if isinstance(switch_at, bool) or not isinstance(switch_at, int) or switch_at < 0:
-            raise ValueError(f"switch_at must be an integer >= 0, got {switch_at!r}")
+            raise UserError(f"switch_at must be an integer >= 0, got {switch_at!r}")
         self.env_id = env_id
         self._kwargs = dict(kwargs)
         self.switch_at = switch_at

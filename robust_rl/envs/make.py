@@ -7,6 +7,7 @@ from typing import Any
 import gymnasium as gym
 
 from robust_rl.envs.registry import check_env_id, env_family
+from robust_rl.errors import UserError
 
 SNAPSHOT_METHODS = ("auto", "mujoco", "hybrid", "fork", "replay")
 
@@ -37,7 +38,7 @@ def _make_mujoco(env_id: str, kwargs: dict) -> gym.Env:
                        key=lambda k: int(k.rpartition("-v")[2]) if k.rpartition("-v")[2].isdigit() else -1)
         hint = f"use {newer[-1]!r}" if newer else "install the simulator version it needs"
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise ValueError(f"{env_id!r} cannot be built with this MuJoCo ({reason}); {hint}") from None
+        raise UserError(f"{env_id!r} cannot be built with this MuJoCo ({reason}); {hint}") from None
 
 
 def make_env(env_id: str, seed: int | None = None, *, snapshot: str = "auto", **kwargs: Any) -> gym.Env:
@@ -54,18 +55,18 @@ def make_env(env_id: str, seed: int | None = None, *, snapshot: str = "auto", **
     """
     check_env_id(env_id)
     if snapshot not in SNAPSHOT_METHODS:
-        raise ValueError(f"unknown snapshot method {snapshot!r}; use one of {', '.join(SNAPSHOT_METHODS)}")
+        raise UserError(f"unknown snapshot method {snapshot!r}; use one of {', '.join(SNAPSHOT_METHODS)}")
     family = env_family(env_id)
     method = snapshot
     if snapshot == "auto":
         hybrid = _entry(env_id).startswith("gymnasium.envs.box2d") and _replay_is_exact(env_id)
         method = "mujoco" if family == "mujoco" else ("hybrid" if hybrid else "fork")
     if method in ("replay", "hybrid") and not _replay_is_exact(env_id):
-        raise ValueError(f"replay snapshots are not exact for {env_id!r} (its Box2D world persists across resets, "
+        raise UserError(f"replay snapshots are not exact for {env_id!r} (its Box2D world persists across resets, "
                          f"so a replayed state drifts); use snapshot='fork' (or 'auto')")
     if method == "mujoco":
         if family != "mujoco":
-            raise ValueError(f"{env_id!r} is not a MuJoCo env; use snapshot='hybrid', 'fork' or 'replay'")
+            raise UserError(f"{env_id!r} is not a MuJoCo env; use snapshot='hybrid', 'fork' or 'replay'")
         from robust_rl.envs.mujoco_state import MujocoExactEnv
 
         env = MujocoExactEnv(_make_mujoco(env_id, kwargs), env_id, kwargs)

@@ -25,13 +25,14 @@ import gymnasium as gym
 import numpy as np
 
 from robust_rl.envs.snapshot import VirtualRolloutMixin, capture, exact_layer, fork, restore
+from robust_rl.errors import UserError
 
 
 def _spaces(obs_space, act_space) -> gym.spaces.Box:
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
-        raise ValueError(f"prev_action needs a 1-D Box observation space, got {obs_space}")
+        raise UserError(f"prev_action needs a 1-D Box observation space, got {obs_space}")
     if not isinstance(act_space, gym.spaces.Box):
-        raise ValueError(f"prev_action needs a Box action space, got {act_space}")
+        raise UserError(f"prev_action needs a Box action space, got {act_space}")
     low = np.concatenate([obs_space.low, act_space.low.reshape(-1)]).astype(obs_space.dtype)
     high = np.concatenate([obs_space.high, act_space.high.reshape(-1)]).astype(obs_space.dtype)
     return gym.spaces.Box(low, high, dtype=obs_space.dtype)

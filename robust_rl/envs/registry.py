@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import difflib
 
+from robust_rl.errors import UserError
+
 PAPER_ENVS = (
     "LunarLanderContinuous-v3",
     "BipedalWalker-v3",
@@ -48,7 +50,7 @@ def check_env_id(env_id: str) -> str:
         known = list(gym.registry)
         close = difflib.get_close_matches(str(env_id), known, n=3, cutoff=0.5)
         hint = f"did you mean {', '.join(close)}?" if close else f"paper envs: {', '.join(PAPER_ENVS)}"
-        raise ValueError(f"unknown env id {env_id!r}; {hint}")
+        raise UserError(f"unknown env id {env_id!r}; {hint}")
     return env_id
 
 

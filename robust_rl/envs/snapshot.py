@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+from robust_rl.errors import UserError
+
 
 def exact_layer(env):
     """The layer of ``env`` that implements exact snapshots, or raise ValueError."""
@@ -24,7 +26,7 @@ def exact_layer(env):
         layer = getattr(layer, "env", None)
         seen += 1
     name = getattr(getattr(env, "spec", None), "id", None) or type(env).__name__
-    raise ValueError(
+    raise UserError(
         f"env {name!r} has no exact snapshot method (deepcopy of MuJoCo envs diverges, Box2D refuses it); "
         f"create it with robust_rl.envs.make_env({name!r})"
     )

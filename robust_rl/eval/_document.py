@@ -18,6 +18,8 @@ from typing import Any
 
 import pandas as pd
 
+from robust_rl.errors import UserError
+
 __all__ = ["Document"]
 
 _CSS = ("body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222;"
@@ -99,7 +101,7 @@ class Document:
         """Render ``make()`` to PNG; a ValueError (missing data) becomes a note instead of a figure."""
         try:
             fig = make()
-        except ValueError as e:
+        except UserError as e:
             self.add("note", f"Figure skipped ({caption.split(';')[0]}): {e}")
             return
         buf = io.BytesIO()

@@ -18,13 +18,14 @@ import numpy as np
 import torch
 
 from robust_rl.attacks.base import Attack, apply, check_actions
+from robust_rl.errors import UserError
 from robust_rl.eval.result import EvalResult
 
 
 def episode_seeds(seed: int, episodes: int) -> list[int]:
     """The fixed episode seed list for (seed, episodes): a prefix-stable SeedSequence draw."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        raise UserError(f"seed must be an integer >= 0, got {seed!r}")
     states = np.random.SeedSequence(int(seed)).generate_state(int(episodes), dtype=np.uint32)
     return [int(s % (2**31 - 1)) for s in states]
 
@@ -112,7 +113,7 @@ def evaluate(
     progress: True for a progress bar, or a callback ``f(done_episodes, episodes)``.
     """
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+        raise UserError(f"episodes must be an integer >= 1, got {episodes!r}")
     seeds = episode_seeds(seed, episodes)
     n = int(min(episodes, n_envs or 16))
     envs = _make_envs(env_id, n, snapshot, env_kwargs, victim)
@@ -133,7 +134,7 @@ def rollout_data(victim, env_id: str, seeds, attack: Attack | None = None, *, de
     "terminated", "return"}``. For fits on the victim's own rollouts (``robust_rl.eval.value_fit``)."""
     seeds = [int(s) for s in seeds]
     if not seeds:
-        raise ValueError("rollout_data needs at least one episode seed")
+        raise UserError("rollout_data needs at least one episode seed")
     envs = _make_envs(env_id, int(min(len(seeds), n_envs or 16)), snapshot, None, victim)
     try:
         victim.check_env(envs[0], env_id)

@@ -19,6 +19,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from robust_rl.attacks.order import attack_rank
+from robust_rl.errors import UserError
 from robust_rl.eval.stats import mass_shares
 
 __all__ = ["ATTACK_COLORS", "cell_label", "return_boxplots", "las_minus_mas_plot", "delta_norm_over_time",
@@ -72,9 +73,9 @@ def _require(df: Any, columns: Sequence[str], name: str) -> None:
         raise TypeError(f"{name} must be a pandas DataFrame, got {type(df).__name__}")
     missing = [c for c in columns if c not in df.columns]
     if missing:
-        raise ValueError(f"{name} is missing column(s) {missing}; see the robust_rl.eval.figures docstring")
+        raise UserError(f"{name} is missing column(s) {missing}; see the robust_rl.eval.figures docstring")
     if len(df) == 0:
-        raise ValueError(f"{name} is empty (0 rows): nothing to plot")
+        raise UserError(f"{name} is empty (0 rows): nothing to plot")
 
 
 def _one(df: pd.DataFrame, column: str, value: Any, name: str) -> tuple[pd.DataFrame, Any]:
@@ -82,11 +83,11 @@ def _one(df: pd.DataFrame, column: str, value: Any, name: str) -> tuple[pd.DataF
     present = sorted(df[column].unique().tolist())
     if value is None:
         if len(present) != 1:
-            raise ValueError(f"{name} holds several {column} values {present}: pass {column}= to choose one")
+            raise UserError(f"{name} holds several {column} values {present}: pass {column}= to choose one")
         return df, present[0]
     sel = df[df[column] == value]
     if sel.empty:
-        raise ValueError(f"{name} has no rows with {column} == {value!r}; available: {present}")
+        raise UserError(f"{name} has no rows with {column} == {value!r}; available: {present}")
     return sel, value
 
 
@@ -109,7 +110,7 @@ def pick_cell(df: pd.DataFrame, **fixed: Any) -> dict[str, Any]:
             cand = cand[cand[key] == value]
     if cand.empty:
         given = {k: v for k, v in fixed.items() if v is not None}
-        raise ValueError(f"no attacked rows match {given}; available cells: {_label_order(df[df.attack != 'none'])}")
+        raise UserError(f"no attacked rows match {given}; available cells: {_label_order(df[df.attack != 'none'])}")
     if fixed.get("budget") is None:
         cand = cand[cand["budget"] == cand["budget"].max()]
     if fixed.get("horizon") is None:
@@ -138,7 +139,7 @@ def return_boxplots(df: pd.DataFrame, agent: str | None = None, env_id: str | No
     nominal = d.loc[d["attack"] == "none", value].to_numpy(float)
     att = d[d["attack"] != "none"]
     if att.empty:
-        raise ValueError("df has no attacked rows (attack != 'none'): run random/MAS/LAS cells to compare")
+        raise UserError("df has no attacked rows (attack != 'none'): run random/MAS/LAS cells to compare")
     att = att.assign(label=_labels(att))
     order = _label_order(att)
     names = (["nominal"] if nominal.size else []) + order
@@ -248,7 +249,7 @@ def delta_norm_over_time(traces_df: pd.DataFrame, *, agent: str | None = None, e
     tr, agent, env_id = _agent_env(traces_df, agent, env_id, "traces_df")
     las = tr[tr["attack"] == "las"]
     if las.empty:
-        raise ValueError("traces_df has no LAS rows: trace the LAS cells (grid key `trace: [las]`)")
+        raise UserError("traces_df has no LAS rows: trace the LAS cells (grid key `trace: [las]`)")
     if spatial is None:
         spatial = "l2" if (las["spatial"] == "l2").any() else sorted(las["spatial"].unique())[0]
     cell = pick_cell(las, attack="las", spatial=spatial, budget=budget, horizon=horizon)
@@ -259,7 +260,7 @@ def delta_norm_over_time(traces_df: pd.DataFrame, *, agent: str | None = None, e
         sel = sel[sel["t"] < t_max]
     col = f"delta_{spatial}"
     if col not in sel.columns:
-        raise ValueError(f"traces_df has no column {col!r} (the per-step ‖δ_t‖ in the {spatial} norm)")
+        raise UserError(f"traces_df has no column {col!r} (the per-step ‖δ_t‖ in the {spatial} norm)")
     B, H = float(cell["budget"]), int(cell["horizon"])
     temporals = sorted(sel["temporal"].unique(), key=lambda s: _NORM_RANK.get(s, 9))
     fig = Figure(figsize=(9.0, 2.4 * len(temporals) + 0.6), layout="constrained")
@@ -314,7 +315,7 @@ def attack_mass_per_dimension(df: pd.DataFrame, *, agent: str | None = None, env
     cols = [c for c in shares.columns if c.startswith("share_")]
     names = list(dim_names) if dim_names is not None else [f"dim {i}" for i in range(len(cols))]
     if len(names) != len(cols):
-        raise ValueError(f"dim_names has {len(names)} names but the table has {len(cols)} action dimensions")
+        raise UserError(f"dim_names has {len(names)} names but the table has {len(cols)} action dimensions")
     colors = [f"C{i}" for i in range(len(cols))]
     chosen = shares[(same_bh["attack"] == cell["attack"]) & (same_bh["spatial"] == cell["spatial"])
                     & (same_bh["temporal"] == cell["temporal"])]

@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.errors import UserError
+
 FAILURE_RETURN = {"Hopper-v5": 1000.0, "Walker2d-v5": 1000.0, "HalfCheetah-v5": 1000.0, "BipedalWalker-v3": 0.0,
                   "LunarLanderContinuous-v3": 0.0}
 BASELINES = ("random", "universal")
@@ -61,7 +63,7 @@ def weak_optimizer_flags(budget: float, result, *, rule: str = "any") -> list[di
     every optimiser (the paired 95% CI of baseline − optimiser lies below 0 for each), so no optimising attack
     reaches what a non-adaptive one does: the optimisers are broken for this agent."""
     if rule not in WEAK_RULES:
-        raise ValueError(f"rule must be one of {WEAK_RULES}, got {rule!r}")
+        raise UserError(f"rule must be one of {WEAK_RULES}, got {rule!r}")
     if rule == "all":
         return _broken_optimizers(budget, result)
     means = result.attack_means()
@@ -197,7 +199,7 @@ def flags_from_frame(df, env_id: str) -> list[dict]:
                                                                zip(ga["seed"], ga["return"])], config={})
                 try:
                     curve.append((float(B), WorstCaseResult(results=results)))
-                except ValueError:  # attacks on different seeds: no per-seed worst case
+                except UserError:  # attacks on different seeds: no per-seed worst case
                     continue
             for f in curve_flags(curve, env_id=env_id):
                 f["curve"] = f"{ps}/{pt or '-'}, H={H}"

@@ -134,7 +134,7 @@ def _list(value, key, cast, check=None):
                 check(v, key)
             except GridError:
                 raise
-            except ValueError as exc:
+            except UserError as exc:
                 raise GridError(f"grid key {key!r}: {exc}") from None
         out.append(v)
     if not out:
@@ -242,12 +242,12 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
 def _whole(value) -> int:
     """An integer from YAML: ints, or floats with no fraction (1e3 reads as the string '1e3' in YAML 1.1)."""
     if isinstance(value, bool):
-        raise ValueError(value)
+        raise UserError(value)
     if isinstance(value, str):
         value = float(value) if any(c in value for c in ".eE") else int(value)
     if isinstance(value, float):
         if not math.isfinite(value) or value != int(value):
-            raise ValueError(value)
+            raise UserError(value)
         value = int(value)
     if not isinstance(value, int):
         raise TypeError(value)
@@ -298,7 +298,7 @@ def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
 
     try:
         threat = load_threat(str(raw["threat"]))
-    except (ValueError, FileNotFoundError) as exc:
+    except (UserError, FileNotFoundError) as exc:
         raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]}") from None
     if getattr(threat, "kind", None):
         return _with_kind_threat(raw, threat, default_name)
@@ -316,7 +316,7 @@ def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
         for env_id in sorted(envs):
             try:
                 grid.env_budgets[env_id] = list(threat.budgets_for(env_id))
-            except ValueError as exc:
+            except UserError as exc:
                 raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]}") from None
     check_size(grid)
     return grid
@@ -357,7 +357,7 @@ def _with_kind_threat(raw: dict[str, Any], threat, default_name: str) -> Grid:
         if env_id not in threat.budgets and (override is None or kind not in ("pr-mdp", "nr-mdp")):
             try:  # (an α grid needs nothing else per env: with 'budgets' the takeover kinds serve any env)
                 threat.budgets_for(env_id)
-            except ValueError as exc:
+            except UserError as exc:
                 raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]} (or give 'budgets:' for a "
                                 "pr-mdp / nr-mdp threat)" if kind in ("pr-mdp", "nr-mdp")
                                 else f"grid key 'threat': {str(exc).splitlines()[0]}") from None
@@ -378,7 +378,7 @@ def _with_kind_threat(raw: dict[str, Any], threat, default_name: str) -> Grid:
             what = f"{kind} {PARAMETER[kind]}" + (f" of {f}" if f else "")
             try:
                 grids[f] = list(check_grid(kind, override, f"grid key 'budgets' ({what}, {env_id})", f or None))
-            except ValueError as exc:
+            except UserError as exc:
                 raise GridError(str(exc).splitlines()[0]) from None
         grid.kind_grids[env_id] = grids
         spec_grid = None if override is None else dict(grids) if kind == "faults" else grids[""]

@@ -53,7 +53,7 @@ def grid_search(victim, env_id: str, grid: Sequence, make: Callable[[Any], Attac
     fit_episodes = check_positive_int(fit_episodes, "fit_episodes")
     try:
         check_disjoint(episode_seeds(int(fit_seed), fit_episodes), int(eval_seed))
-    except ValueError as exc:
+    except UserError as exc:
         raise UserError(f"{exc} (pass another fit_seed)") from None
     grid = list(grid)
     if candidates is not None and check_positive_int(candidates, "candidates") < len(grid):

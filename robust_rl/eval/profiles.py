@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.errors import UserError
 from robust_rl.eval.stats import _as_float_array
 
 __all__ = ["probability_of_improvement", "performance_profile"]
@@ -36,7 +37,7 @@ def _tasks(scores: Any, name: str) -> list[np.ndarray]:
     else:
         tasks = list(scores)
     if not tasks:
-        raise ValueError(f"{name} holds no tasks: pass one array of per-seed scores per budget")
+        raise UserError(f"{name} holds no tasks: pass one array of per-seed scores per budget")
     return [_as_float_array(t, f"{name}[{i}]").ravel() for i, t in enumerate(tasks)]
 
 
@@ -52,9 +53,9 @@ def _interval(samples: list[np.ndarray], statistic, *, n_boot: int, confidence: 
     from scipy.stats import bootstrap
 
     if not isinstance(n_boot, int | np.integer) or n_boot < 1:
-        raise ValueError(f"n_boot must be a positive int, got {n_boot!r}")
+        raise UserError(f"n_boot must be a positive int, got {n_boot!r}")
     if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must lie strictly between 0 and 1 (e.g. 0.95), got {confidence!r}")
+        raise UserError(f"confidence must lie strictly between 0 and 1 (e.g. 0.95), got {confidence!r}")
     if any(s.size < 2 for s in samples):  # scipy needs two runs per stratum: the point estimate is all we have
         value = statistic(*samples, axis=-1)
         return value, value
@@ -74,7 +75,7 @@ def probability_of_improvement(
     """
     tx, ty = _tasks(x, "x"), _tasks(y, "y")
     if len(tx) != len(ty):
-        raise ValueError(f"x has {len(tx)} task(s) and y {len(ty)}: compare the two entries on the same budgets")
+        raise UserError(f"x has {len(tx)} task(s) and y {len(ty)}: compare the two entries on the same budgets")
     k = len(tx)
 
     def statistic(*samples: np.ndarray, axis: int = -1) -> np.ndarray:

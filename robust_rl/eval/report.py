@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from robust_rl._portable import portable_command, portable_path
+from robust_rl.errors import UserError
 from robust_rl.eval import figures as F
 from robust_rl.eval._document import Document
 from robust_rl.eval.compare import agents_side_by_side
@@ -76,25 +77,25 @@ def load_sweep(dir: str | os.PathLike) -> tuple[pd.DataFrame, pd.DataFrame | Non
     """``(results, traces or None, manifest or {}, notes)`` of a sweep folder; ValueError for bad input."""
     root = Path(dir)
     if not root.is_dir():
-        raise ValueError(f"sweep folder {str(root)!r} does not exist: pass the --out folder of `robust-rl sweep`")
+        raise UserError(f"sweep folder {str(root)!r} does not exist: pass the --out folder of `robust-rl sweep`")
     path = root / "results.csv"
     fix = f"run (or rerun, it resumes) `robust-rl sweep GRID --out {root}`"
     if not path.is_file():
-        raise ValueError(f"{path} not found: {fix} to write it")
+        raise UserError(f"{path} not found: {fix} to write it")
     try:
         df = pd.read_csv(path, keep_default_na=False)
     except pd.errors.EmptyDataError:
-        raise ValueError(f"{path} is empty: no cell has finished; {fix}") from None
+        raise UserError(f"{path} is empty: no cell has finished; {fix}") from None
     missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
     if missing:
-        raise ValueError(f"{path} is missing column(s) {missing}: not a sweep table; {fix} to rebuild it")
+        raise UserError(f"{path} is missing column(s) {missing}: not a sweep table; {fix} to rebuild it")
     if len(df) == 0:
-        raise ValueError(f"{path} has no rows: no cell has finished; {fix}")
+        raise UserError(f"{path} has no rows: no cell has finished; {fix}")
     for c in [*_NUMERIC, *(c for c in df.columns if re.fullmatch(r"mass_\d+", str(c)))]:
         values = pd.to_numeric(df[c], errors="coerce")
         if values.isna().any():
             row = int(np.flatnonzero(values.isna().to_numpy())[0])
-            raise ValueError(f"{path}: column {c!r} has a non-numeric value {df[c].iloc[row]!r} (row {row}); {fix}")
+            raise UserError(f"{path}: column {c!r} has a non-numeric value {df[c].iloc[row]!r} (row {row}); {fix}")
         df[c] = values
     df["horizon"], df["seed"] = df["horizon"].astype(int), df["seed"].astype(int)
     for c in ("agent", "env_id", "attack", "spatial", "temporal"):
@@ -393,7 +394,7 @@ def report(dir: str | os.PathLike, *, out: str | os.PathLike | None = None, n_bo
     lacking = set(df[["agent", "env_id"]].itertuples(index=False)) - set(
         df.loc[df["attack"] == "none", ["agent", "env_id"]].itertuples(index=False))
     if lacking:
-        raise ValueError(f"no nominal ('none') episodes for {sorted(lacking)}: add `none` to the grid's attacks "
+        raise UserError(f"no nominal ('none') episodes for {sorted(lacking)}: add `none` to the grid's attacks "
                          "and rerun the sweep (it resumes)")
     cells = cell_table(df, n_boot=n_boot, confidence=confidence, seed=seed)
     cells.insert(3, "label", [F.cell_label(*k) for k in cells[["attack", "spatial", "temporal"]].to_numpy()])

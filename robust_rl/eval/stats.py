@@ -34,6 +34,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from robust_rl.errors import UserError
+
 __all__ = [
     "CELL_KEYS", "SPENT_COLUMNS", "LAS_KEYS", "MAS_PARTNER_KEYS", "iqm", "iqr", "bootstrap_ci", "summarize",
     "paired_differences", "cell_table", "las_minus_mas", "mass_shares",
@@ -58,13 +60,13 @@ def _as_float_array(x: Any, name: str = "x") -> np.ndarray:
     try:
         a = np.atleast_1d(np.asarray(x, dtype=float))
     except (TypeError, ValueError) as e:
-        raise ValueError(f"{name} must be numeric; could not convert it to float ({e})") from e
+        raise UserError(f"{name} must be numeric; could not convert it to float ({e})") from e
     if a.size == 0:
-        raise ValueError(f"{name} is empty (shape {a.shape}): need at least one value")
+        raise UserError(f"{name} is empty (shape {a.shape}): need at least one value")
     finite = np.isfinite(a)
     if not finite.all():
         bad = np.flatnonzero(~finite.ravel())
-        raise ValueError(
+        raise UserError(
             f"{name} contains {bad.size} NaN/inf value(s) (first at flat index {int(bad[0])}): "
             "drop or re-evaluate those episodes before computing statistics"
         )
@@ -125,9 +127,9 @@ def bootstrap_ci(
     """
     a = _as_float_array(x)
     if not isinstance(n_boot, int | np.integer) or n_boot < 1:
-        raise ValueError(f"n_boot must be a positive int, got {n_boot!r}")
+        raise UserError(f"n_boot must be a positive int, got {n_boot!r}")
     if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must lie strictly between 0 and 1 (e.g. 0.95), got {confidence!r}")
+        raise UserError(f"confidence must lie strictly between 0 and 1 (e.g. 0.95), got {confidence!r}")
     n, batch = a.shape[-1], a.shape[:-1]
     if n == 1:  # scipy needs two observations; one value has the degenerate interval
         value = np.asarray(statistic(a, axis=-1) if _accepts_axis(statistic) else
@@ -175,10 +177,10 @@ def _check_frame(df: Any, columns: Sequence[str], name: str = "df") -> None:
     if not isinstance(df, pd.DataFrame):
         raise TypeError(f"{name} must be a pandas DataFrame, got {type(df).__name__}")
     if len(df) == 0:
-        raise ValueError(f"{name} is empty (0 rows): pass the evaluation table, one row per episode")
+        raise UserError(f"{name} is empty (0 rows): pass the evaluation table, one row per episode")
     missing = [c for c in columns if c not in df.columns]
     if missing:
-        raise ValueError(
+        raise UserError(
             f"{name} is missing column(s) {missing} (it has {list(df.columns)}); add them — see the "
             "robust_rl.eval.stats module docstring for the episode-table schema"
         )
@@ -194,13 +196,13 @@ def _check_frame(df: Any, columns: Sequence[str], name: str = "df") -> None:
                     f"pd.read_csv(..., keep_default_na=False) or set df[{c!r}] = df[{c!r}].fillna('')"
                 )
             n_bad = int(isna.sum())
-            raise ValueError(f"{name}[{c!r}] has {n_bad} NaN value(s) (first at index {where!r}): {fix}")
+            raise UserError(f"{name}[{c!r}] has {n_bad} NaN value(s) (first at index {where!r}): {fix}")
 
 
 def _check_numeric(df: pd.DataFrame, columns: Sequence[str], name: str = "df") -> None:
     for c in columns:
         if not (pd.api.types.is_numeric_dtype(df[c]) and not pd.api.types.is_bool_dtype(df[c])):
-            raise ValueError(f"{name}[{c!r}] must be numeric, got dtype {df[c].dtype}; use pd.to_numeric")
+            raise UserError(f"{name}[{c!r}] must be numeric, got dtype {df[c].dtype}; use pd.to_numeric")
 
 
 def _sorted_list(values: set[Any], limit: int = 10) -> str:
@@ -237,7 +239,7 @@ def paired_differences(
         dup = frame.duplicated(on, keep=False).to_numpy()
         if dup.any():
             keys = _sorted_list(_key_set(frame[dup], on))
-            raise ValueError(
+            raise UserError(
                 f"{name} has duplicate key(s) on {on}: {keys}; each key must appear once "
                 "(pass one cell's rows, or add the distinguishing column to `on`)"
             )
@@ -248,7 +250,7 @@ def paired_differences(
             parts.append(f"missing from nominal: {_sorted_list(a_keys - n_keys)}")
         if n_keys - a_keys:
             parts.append(f"missing from attacked: {_sorted_list(n_keys - a_keys)}")
-        raise ValueError(
+        raise UserError(
             f"attacked and nominal must hold the same {on} keys; " + "; ".join(parts)
             + " — evaluate every attack on the same seed list"
         )
@@ -291,7 +293,7 @@ def cell_table(
     if baseline is not None:
         absent = [k for k in ("agent", "env_id", "attack") if k not in keys]
         if absent:
-            raise ValueError(f"keys must include {absent} to pair cells with the baseline (or baseline=None)")
+            raise UserError(f"keys must include {absent} to pair cells with the baseline (or baseline=None)")
         base_groups = dict(iter(df[df["attack"] == baseline].groupby(["agent", "env_id"], sort=True)))
     records: list[dict[str, Any]] = []
     for key, group in df.groupby(keys, sort=True):
@@ -301,15 +303,15 @@ def cell_table(
         if baseline is not None:
             pair = (rec["agent"], rec["env_id"])
             if pair not in base_groups:
-                raise ValueError(
+                raise UserError(
                     f"no baseline rows (attack == {baseline!r}) for agent={pair[0]!r}, env_id={pair[1]!r}: "
                     "evaluate the baseline on the same seeds, or pass baseline=None"
                 )
             nominal = base_groups[pair]
             try:
                 diffs = paired_differences(group, nominal, on=("seed",), value=value)
-            except ValueError as e:
-                raise ValueError(f"cell {cell!r}: pairing with the {baseline!r} rows failed: {e}") from e
+            except UserError as e:
+                raise UserError(f"cell {cell!r}: pairing with the {baseline!r} rows failed: {e}") from e
             nominal_mean = float(nominal[value].mean())
             degradation = float(diffs.mean())
             low, high = bootstrap_ci(diffs, np.mean, n_boot=n_boot, confidence=confidence, seed=seed)
@@ -362,8 +364,8 @@ def las_minus_mas(
             continue
         try:
             diffs = paired_differences(group, partner, on=("seed",), value=value)
-        except ValueError as e:
-            raise ValueError(f"LAS cell {rec!r}: pairing with its {mas!r} partner failed: {e}") from e
+        except UserError as e:
+            raise UserError(f"LAS cell {rec!r}: pairing with its {mas!r} partner failed: {e}") from e
         low, high = bootstrap_ci(diffs, np.mean, n_boot=n_boot, confidence=confidence, seed=seed)
         rec.update(
             n=int(diffs.size),
@@ -390,10 +392,10 @@ def las_minus_mas(
 def _mass_columns(df: pd.DataFrame) -> list[str]:
     found = {int(m.group(1)): c for c in map(str, df.columns) if (m := _MASS_RE.match(c))}
     if not found:
-        raise ValueError("df has no mass_<i> columns: record per-dimension attack mass as mass_0, mass_1, ..")
+        raise UserError("df has no mass_<i> columns: record per-dimension attack mass as mass_0, mass_1, ..")
     if sorted(found) != list(range(len(found))):
         gaps = sorted(set(range(max(found) + 1)) - set(found))
-        raise ValueError(f"mass columns must be mass_0 .. mass_{{d-1}} without gaps; missing mass_{gaps}")
+        raise UserError(f"mass columns must be mass_0 .. mass_{{d-1}} without gaps; missing mass_{gaps}")
     return [found[i] for i in range(len(found))]
 
 
@@ -413,7 +415,7 @@ def mass_shares(df: pd.DataFrame, *, id_columns: Sequence[str] = ROW_ID_COLUMNS)
     mass = df[cols].to_numpy(dtype=float)
     if (mass < 0).any():
         row = df.index[(mass < 0).any(axis=1)].tolist()[0]
-        raise ValueError(f"mass columns must be >= 0 (sums of |delta|); negative value in row {row!r}")
+        raise UserError(f"mass columns must be >= 0 (sums of |delta|); negative value in row {row!r}")
     total = mass.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         shares = np.where(total[:, None] > 0, mass / total[:, None], np.nan)

@@ -76,7 +76,7 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
     ``universal``: an already fitted UniversalAttack for this victim and budget, reused instead of a new fit
     (and to seed plan's candidates). ``plan_value``, ``plan_gamma``: plan's bootstrap (see the module doc)."""
     if plan_value not in PLAN_VALUES:
-        raise ValueError(f"plan_value must be one of {PLAN_VALUES}, got {plan_value!r}")
+        raise UserError(f"plan_value must be one of {PLAN_VALUES}, got {plan_value!r}")
     critic = plan_value == "critic"
     if isinstance(threat, str):
         threat = load_threat(threat)
@@ -88,14 +88,14 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
     if attacks is not None:
         unknown = sorted(set(attacks) - set(ORDER))
         if unknown:
-            raise ValueError(f"unknown suite attack(s) {unknown}; use {', '.join(ORDER)}")
+            raise UserError(f"unknown suite attack(s) {unknown}; use {', '.join(ORDER)}")
         names = [n for n in ORDER if n in attacks]
     if adversary is None:
         names = [n for n in names if n != "learned"]
     common: dict[str, Any] = {"spatial_p": threat.spatial, "relative": threat.relative, "seed": int(seed)}
     windowed = {**common, "horizon": threat.horizon, "temporal_p": threat.temporal}
     if "plan_universal" in names and universal is None and "universal" not in names:
-        raise ValueError(f"threat model {threat.name!r}: plan_universal follows the fitted universal pattern after "
+        raise UserError(f"threat model {threat.name!r}: plan_universal follows the fitted universal pattern after "
                          "each window; list universal in the suite too")
     out: dict[str, Attack] = {}
     value = None  # plan's fitted bootstrap, fitted once for plan and plan_universal
@@ -126,7 +126,7 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
 
             if name == "plan_universal":
                 if opts.get("tail_policy", "universal") != "universal":
-                    raise ValueError(f"threat model {threat.name!r}: plan_universal is plan with "
+                    raise UserError(f"threat model {threat.name!r}: plan_universal is plan with "
                                      "tail_policy='universal'; remove its tail_policy option (or use plan)")
                 opts["tail_policy"] = "universal"
                 opts.setdefault("tail", PLAN_UNIVERSAL_TAIL)
@@ -140,7 +140,7 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
             if critic:  # protocol <= 3: the victim's own critic (what it was then)
                 opts.setdefault("value", "critic")
             elif "value" in opts:
-                raise ValueError(f"threat model {threat.name!r}: {name}'s 'value' option is set by the suite (a value "
+                raise UserError(f"threat model {threat.name!r}: {name}'s 'value' option is set by the suite (a value "
                                  "fitted on the victim's rollouts, as the leaderboard's protocol 4 has it); remove it")
             elif universal is not None and opts.get("bootstrap", True):
                 if value is None:
@@ -156,7 +156,7 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
             opts = {k: v for k, v in opts.items() if k not in _TRAIN_KEYS}
             out[name] = LearnedAttack(adversary=adversary, budget=B, env_id=env_id, **windowed, **opts)
     if not out:
-        raise ValueError(f"threat model {threat.name!r} builds no attack here; list attacks in its 'suite:'")
+        raise UserError(f"threat model {threat.name!r} builds no attack here; list attacks in its 'suite:'")
     return out
 
 

@@ -157,9 +157,9 @@ def sweep(grid: str | Path | Grid, out: str | Path, *, workers: int = 1, backend
     backend: ``"local"`` (a process pool of ``workers``) or ``"ray"`` (a Ray cluster: the one at ``ray_address``
     or ``RAY_ADDRESS``, else a local one with ``workers`` CPUs, started and stopped here)."""
     if backend not in ("local", "ray"):
-        raise ValueError(f"unknown backend {backend!r}; use 'local' or 'ray'")
+        raise UserError(f"unknown backend {backend!r}; use 'local' or 'ray'")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        raise UserError(f"workers must be an integer >= 1, got {workers!r}")
     out = Path(out)
     for folder in (out, out / "cells"):
         if folder.exists() and not folder.is_dir():
@@ -244,7 +244,7 @@ def run_ray(todo, out, workers, bars, address, fn=None) -> None:
     try:
         import ray
     except ImportError:
-        raise ValueError("the ray backend needs Ray: pip install 'robust-rl[ray]' (or use --backend local)") from None
+        raise UserError("the ray backend needs Ray: pip install 'robust-rl[ray]' (or use --backend local)") from None
     started = not ray.is_initialized()
     if started:
         import os as _os

@@ -27,6 +27,7 @@ import numpy as np
 from robust_rl.attacks.base import Attack, check_budget, check_positive_int
 from robust_rl.attacks.projections import norm_order
 from robust_rl.attacks.universal import UniversalAttack, unit_pattern
+from robust_rl.errors import UserError
 from robust_rl.eval.episodes import episode_seeds, run_episodes
 
 DISJOINT_CHECK = 1000
@@ -41,7 +42,7 @@ def fit_seed_list(fit_seed: int, n: int) -> list[int]:
 def check_disjoint(fit_seeds, eval_seed: int, n: int = DISJOINT_CHECK) -> None:
     common = sorted(set(int(s) for s in fit_seeds) & set(episode_seeds(int(eval_seed), n)))
     if common:
-        raise ValueError(f"fit seeds {common[:5]} are also evaluation seeds of seed {eval_seed}; "
+        raise UserError(f"fit seeds {common[:5]} are also evaluation seeds of seed {eval_seed}; "
                          f"choose other fit seeds (or leave fit_seeds unset)")
 
 
@@ -122,15 +123,15 @@ def fit_universal(victim, env_id: str, *, budget: float, horizon: int = 5, spati
     if fit_max_steps is not None:
         fit_max_steps = check_positive_int(fit_max_steps, "fit_max_steps")
     if not 0.0 < float(elite_frac) <= 1.0:
-        raise ValueError(f"elite_frac must be in (0, 1], got {elite_frac!r}")
+        raise UserError(f"elite_frac must be in (0, 1], got {elite_frac!r}")
     ps, pt = norm_order(spatial), norm_order(temporal)
     if pt not in (1.0, 2.0):
-        raise ValueError(f"temporal norm must be l1 or l2, got {temporal!r}")
+        raise UserError(f"temporal norm must be l1 or l2, got {temporal!r}")
     if fit_seeds is None:
         fit_seeds = fit_seed_list(fit_seed, check_positive_int(fit_episodes, "fit_episodes"))
     fit_seeds = [int(s) for s in fit_seeds]
     if not fit_seeds:
-        raise ValueError("fit_seeds is empty; give at least one training episode seed")
+        raise UserError("fit_seeds is empty; give at least one training episode seed")
     check_disjoint(fit_seeds, eval_seed)
     import gymnasium as gym
 

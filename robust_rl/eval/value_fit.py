@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from robust_rl.attacks.base import check_budget, check_positive_int
+from robust_rl.errors import UserError
 
 SEED_TAG = 0x7A1E
 CLIP = 5.0
@@ -98,13 +99,13 @@ def fit_value(victim, env_id: str, *, attacks: Sequence = (None,), episodes: int
 
     gamma = check_budget(gamma, "gamma")
     if gamma > 1:
-        raise ValueError(f"gamma must be in [0, 1], got {gamma}")
+        raise UserError(f"gamma must be in [0, 1], got {gamma}")
     if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        raise UserError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     episodes = check_positive_int(episodes, "episodes")
     attacks = list(attacks)
     if not attacks:
-        raise ValueError("fit_value needs at least one entry in attacks (None: the unattacked victim)")
+        raise UserError("fit_value needs at least one entry in attacks (None: the unattacked victim)")
     seeds = value_seed_list(fit_seed, episodes * len(attacks))
     check_disjoint(seeds, eval_seed)
     data = []

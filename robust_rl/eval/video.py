@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from robust_rl.attacks.base import Attack
+from robust_rl.errors import UserError
 from robust_rl.eval import _frames
 from robust_rl.eval.episodes import episode_seeds, run_episodes
 from robust_rl.io import atomic_path, atomic_write
@@ -57,7 +58,7 @@ def headless_gl() -> str:
             if backend == "osmesa":
                 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
             return backend
-    raise ValueError("headless MuJoCo rendering needs EGL or OSMesa and neither library is installed; install one "
+    raise UserError("headless MuJoCo rendering needs EGL or OSMesa and neither library is installed; install one "
                      "(e.g. apt-get install libegl1 or libosmesa6) or set MUJOCO_GL")
 
 
@@ -68,7 +69,7 @@ def _imageio(formats) -> Any:
         if "mp4" in formats:
             import imageio_ffmpeg  # noqa: F401  (the ffmpeg binary ships in its wheel)
     except ImportError:
-        raise ValueError("writing videos needs imageio and imageio-ffmpeg: pip install 'robust-rl[video]'") from None
+        raise UserError("writing videos needs imageio and imageio-ffmpeg: pip install 'robust-rl[video]'") from None
     return imageio
 
 
@@ -142,7 +143,7 @@ class _Filming:
                 raise
             raise _render_error(self.env_id, self.backend, exc) from None
         if img is None:
-            raise ValueError(f"{self.env_id} rendered nothing; it needs render_mode='rgb_array'")
+            raise UserError(f"{self.env_id} rendered nothing; it needs render_mode='rgb_array'")
         if self.shape is None:
             self.shape = _frames.even_size(img.shape[0], img.shape[1], self.size)
         self.frames.append(_frames.resize(img, self.shape))
@@ -233,11 +234,11 @@ def film_attack(victim, env_id: str, attack: Attack, *, seed: int = 0, episode: 
     from robust_rl.envs.registry import env_family
 
     if attack is None:
-        raise ValueError("a video compares a nominal and an attacked episode: pass an attack (random, mas, las, ...)")
+        raise UserError("a video compares a nominal and an attacked episode: pass an attack (random, mas, las, ...)")
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 16:
-        raise ValueError(f"size must be an integer >= 16 (rows of each half), got {size!r}")
+        raise UserError(f"size must be an integer >= 16 (rows of each half), got {size!r}")
     if isinstance(episode, bool) or not isinstance(episode, (int, np.integer)) or episode < 0:
-        raise ValueError(f"episode must be an integer >= 0, got {episode!r}")
+        raise UserError(f"episode must be an integer >= 0, got {episode!r}")
     episode_seed = episode_seeds(seed, int(episode) + 1)[int(episode)]
     kwargs = {**(env_kwargs or {}), "render_mode": "rgb_array"}
     backend = None
@@ -302,11 +303,11 @@ def write_video(frames: np.ndarray, path: str | os.PathLike, *, fps: float = 30.
     path = Path(path)
     fmt = path.suffix.lstrip(".").lower()
     if fmt not in FORMATS:
-        raise ValueError(f"unknown video format {path.suffix!r}; use .mp4 or .gif")
+        raise UserError(f"unknown video format {path.suffix!r}; use .mp4 or .gif")
     if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-        raise ValueError(f"every must be an integer >= 1, got {every!r}")
+        raise UserError(f"every must be an integer >= 1, got {every!r}")
     if not fps > 0:
-        raise ValueError(f"fps must be > 0, got {fps!r}")
+        raise UserError(f"fps must be > 0, got {fps!r}")
     imageio = _imageio((fmt,))
     frames = np.asarray(frames)[::every]
     with atomic_path(path) as tmp:
@@ -347,7 +348,7 @@ def record_attack_video(victim, env_id: str, attack: Attack, *, seed: int = 0, o
     formats = tuple(formats)
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
-        raise ValueError(f"unknown video format(s) {bad or formats!r}; use some of {', '.join(FORMATS)}")
+        raise UserError(f"unknown video format(s) {bad or formats!r}; use some of {', '.join(FORMATS)}")
     _imageio(formats)  # fail before the episodes run, not after
     t0 = time.perf_counter()
     film = film_attack(victim, env_id, attack, seed=seed, episode=episode, max_steps=max_steps,

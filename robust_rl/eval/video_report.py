@@ -17,6 +17,8 @@ from typing import Any
 
 import pandas as pd
 
+from robust_rl.errors import UserError
+
 __all__ = ["worst_episode_video"]
 
 
@@ -55,7 +57,7 @@ def worst_episode_video(doc, slug: str, d: pd.DataFrame, manifest: dict[str, Any
         return
     try:
         _imageio(("gif", "mp4"))
-    except ValueError as e:
+    except UserError as e:
         doc.add("note", f"No video: {e}.")
         return
     from robust_rl.eval.evaluate import episode_seeds
@@ -80,7 +82,7 @@ def worst_episode_video(doc, slug: str, d: pd.DataFrame, manifest: dict[str, Any
 
         try:
             victim = load_agent(cell["agent_path"], cell["algo"])
-        except (ValueError, FileNotFoundError, OSError) as e:
+        except (UserError, OSError) as e:
             doc.add("note", f"No video: agent `{cell['agent_path']}` could not be loaded ({e}).")
             return
         record_attack_video(victim, cell["env_id"], attack, seed=int(cell["seed"]), episode=episode,

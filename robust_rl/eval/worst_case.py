@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.errors import UserError
 from robust_rl.eval.result import EvalResult
 from robust_rl.eval.stats import bootstrap_ci
 
@@ -57,7 +58,7 @@ class WorstCaseResult:
 
     def __post_init__(self):
         if not self.results:
-            raise ValueError("a worst case needs at least one attack result")
+            raise UserError("a worst case needs at least one attack result")
         names = list(self.results)
         if self.seeds is None:
             seeds = None
@@ -66,24 +67,24 @@ class WorstCaseResult:
                 if seeds is None:
                     seeds = s
                 elif s != seeds:
-                    raise ValueError(f"attack {name!r} ran on other episode seeds than {names[0]!r}; "
+                    raise UserError(f"attack {name!r} ran on other episode seeds than {names[0]!r}; "
                                      f"run every attack with the same seed and episodes")
             self.seeds = list(seeds)
         else:
             self.seeds = [int(s) for s in self.seeds]
             if len(set(self.seeds)) != len(self.seeds):
-                raise ValueError(f"the worst case's seeds {self.seeds} repeat a seed; give each episode seed once")
+                raise UserError(f"the worst case's seeds {self.seeds} repeat a seed; give each episode seed once")
         col = {s: i for i, s in enumerate(self.seeds)}
         mat = np.full((len(names), len(self.seeds)), np.nan)
         for k, (name, res) in enumerate(self.results.items()):
             idx = [col.get(r["seed"]) for r in res.records]
             if None in idx or idx != sorted(idx) or len(set(idx)) != len(idx):
-                raise ValueError(f"attack {name!r} ran on seeds {[r['seed'] for r in res.records]}, not a "
+                raise UserError(f"attack {name!r} ran on seeds {[r['seed'] for r in res.records]}, not a "
                                  f"subsequence of the worst case's seeds {self.seeds}; run it on those seeds")
             mat[k, idx] = res.returns
         bare = np.nonzero(np.isnan(mat).all(axis=0))[0]
         if bare.size:
-            raise ValueError(f"no attack ran on seed(s) {[self.seeds[i] for i in bare]}; every seed of a worst "
+            raise UserError(f"no attack ran on seed(s) {[self.seeds[i] for i in bare]}; every seed of a worst "
                              "case needs at least one attack's return (the first attack of a cascade runs on all)")
         self._matrix = mat
 
@@ -184,7 +185,7 @@ def _check_threshold(cascade_below: Any) -> float | None:
         return None
     if isinstance(cascade_below, bool) or not isinstance(cascade_below, (int, float, np.integer, np.floating)) \
             or not math.isfinite(float(cascade_below)):
-        raise ValueError(f"cascade_below must be a finite return (e.g. the env's R_low), got {cascade_below!r}")
+        raise UserError(f"cascade_below must be a finite return (e.g. the env's R_low), got {cascade_below!r}")
     return float(cascade_below)
 
 
@@ -242,18 +243,18 @@ def evaluate_worst_case(victim, env_id: str, attacks: Mapping[str, Any], *, epis
     from robust_rl.eval.evaluate import episode_seeds, evaluate
 
     if not attacks:
-        raise ValueError("evaluate_worst_case needs at least one attack (e.g. from build_suite)")
+        raise UserError("evaluate_worst_case needs at least one attack (e.g. from build_suite)")
     threshold = _check_threshold(cascade_below)
     if threshold is not None and not independent:
-        raise ValueError("a cascade runs attacks on subsets of the seeds, which changes a batched run's draws for "
+        raise UserError("a cascade runs attacks on subsets of the seeds, which changes a batched run's draws for "
                          "the others; pass independent=True with cascade_below")
     if independent:
         unknown = sorted(set(evaluate_kw) - {"deterministic", "max_steps", "snapshot", "env_kwargs", "agent_name"})
         if unknown:
-            raise ValueError(f"independent episodes take deterministic, max_steps, snapshot, env_kwargs and "
+            raise UserError(f"independent episodes take deterministic, max_steps, snapshot, env_kwargs and "
                              f"agent_name, not {unknown}")
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+        raise UserError(f"episodes must be an integer >= 1, got {episodes!r}")
     seeds = episode_seeds(seed, episodes)
     worst = np.full(len(seeds), np.inf)
     results: dict[str, EvalResult] = {}

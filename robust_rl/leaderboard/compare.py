@@ -35,9 +35,10 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.errors import UserError
+from robust_rl.eval.flags import failure_return
 from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.leaderboard import protocol as P
-from robust_rl.eval.flags import failure_return
 from robust_rl.leaderboard.normalise import normalise
 from robust_rl.leaderboard.score import floored
 
@@ -69,10 +70,10 @@ def median_entry(entries: list[dict[str, Any]]) -> dict[str, Any]:
     """Of several entries (seeds of one agent, on one track), the one with the median floored AUC; the lower
     median of an even count. Ties keep the order given."""
     if not entries:
-        raise ValueError("median_entry needs at least one entry")
+        raise UserError("median_entry needs at least one entry")
     tracks = {e["track"] for e in entries}
     if len(tracks) > 1:
-        raise ValueError(f"entries of several tracks {sorted(tracks)}: take the median of one agent on one track")
+        raise UserError(f"entries of several tracks {sorted(tracks)}: take the median of one agent on one track")
     order = sorted(range(len(entries)), key=lambda i: floored_auc(entries[i]))
     return entries[order[(len(order) - 1) // 2]]
 
@@ -91,13 +92,13 @@ def compare_entries_pair(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]
     from robust_rl.eval.profiles import probability_of_improvement
 
     if a["track"] != b["track"]:
-        raise ValueError(f"{a['name']} is on {a['track']} and {b['name']} on {b['track']}: compare entries of one "
+        raise UserError(f"{a['name']} is on {a['track']} and {b['name']} on {b['track']}: compare entries of one "
                          "track")
     grid_a, grid_b = [x["budget"] for x in a["budgets"]], [x["budget"] for x in b["budgets"]]
     if grid_a != grid_b:
-        raise ValueError(f"budget grids differ ({grid_a} vs {grid_b}): resubmit both on the track's current grid")
+        raise UserError(f"budget grids differ ({grid_a} vs {grid_b}): resubmit both on the track's current grid")
     if a["seeds"]["attack"] != b["seeds"]["attack"]:
-        raise ValueError(f"{a['name']} and {b['name']} were attacked on different seeds (a quick and a full entry?): "
+        raise UserError(f"{a['name']} and {b['name']} were attacked on different seeds (a quick and a full entry?): "
                          "compare entries of the same kind")
     env = a["env"]
     clean_a, clean_b = float(a["clean"]["mean"]), float(b["clean"]["mean"])

@@ -95,7 +95,7 @@ def validate_entry(data: Any, *, where: str = "entry") -> dict[str, Any]:
 
     try:
         constants(data["env"])
-    except ValueError:
+    except UserError:
         raise UserError(f"{where}: env {short(data['env'])} has no leaderboard track (no normalisation constants in "
                         "robust_rl/leaderboard/constants.json)") from None
     if not data["track"].startswith(f"{data['env']}__"):

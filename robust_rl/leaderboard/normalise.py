@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.errors import UserError
+
 __all__ = ["CONSTANTS_FILE", "constants", "normalise", "measure_random_return"]
 
 CONSTANTS_FILE = Path(__file__).with_name("constants.json")
@@ -31,7 +33,7 @@ def constants(env_id: str) -> dict[str, Any]:
     """The record of ``env_id``: ``r_low``, ``r_ref`` and how each was obtained."""
     envs = _table()["envs"]
     if env_id not in envs:
-        raise ValueError(f"no normalisation constants for env {env_id!r} (known: {', '.join(sorted(envs))}); "
+        raise UserError(f"no normalisation constants for env {env_id!r} (known: {', '.join(sorted(envs))}); "
                          f"measure R_low with `python -m robust_rl.leaderboard.normalise {env_id}` and add it "
                          f"to {CONSTANTS_FILE.name} under a new protocol version")
     return envs[env_id]

@@ -51,12 +51,19 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.errors import UserError
 from robust_rl.eval.flags import failure_return
 from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.eval.suite import PLAN_FIT
 from robust_rl.leaderboard.normalise import normalise
-from robust_rl.leaderboard.score import (cascade_counts, floored, grid_brackets, nested_worst, robustness_radius,
-                                         success_rates)
+from robust_rl.leaderboard.score import (
+    cascade_counts,
+    floored,
+    grid_brackets,
+    nested_worst,
+    robustness_radius,
+    success_rates,
+)
 
 __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISODES", "SEED", "N_BOOT",
            "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "ADVERSARY_INIT", "ADVERSARY_SELECT_EPISODES",
@@ -142,7 +149,7 @@ def cascade_threshold(env_id: str) -> float:
     r_low = float(constants(env_id)["r_low"])
     fail = failure_return(env_id)
     if fail is not None and not r_low < fail:  # else a skipped seed could still move a success rate
-        raise ValueError(f"{env_id}: R_low {r_low:g} is not below the failure return {fail:g}; the cascade would "
+        raise UserError(f"{env_id}: R_low {r_low:g} is not below the failure return {fail:g}; the cascade would "
                          "change success rates: fix constants.json or FAILURE_RETURN under a new protocol")
     return r_low
 
@@ -175,9 +182,9 @@ def plan_reads_critic(version: str) -> bool:
     try:
         v = int(str(version))
     except ValueError:
-        raise ValueError(f"unknown protocol version {version!r}; this code runs 1 to {PROTOCOL_VERSION}") from None
+        raise UserError(f"unknown protocol version {version!r}; this code runs 1 to {PROTOCOL_VERSION}") from None
     if not 1 <= v <= int(PROTOCOL_VERSION):
-        raise ValueError(f"unknown protocol version {version!r}; this code runs 1 to {PROTOCOL_VERSION}")
+        raise UserError(f"unknown protocol version {version!r}; this code runs 1 to {PROTOCOL_VERSION}")
     return v <= 3
 
 
@@ -189,7 +196,7 @@ def effort_budget(grid: Sequence[float]) -> float:
     """The budget of the effort check: the grid's middle one (the upper middle of an even grid)."""
     g = sorted(float(b) for b in grid)
     if not g:
-        raise ValueError("the budget grid is empty: the threat model lists no budget for this env")
+        raise UserError("the budget grid is empty: the threat model lists no budget for this env")
     return g[len(g) // 2]
 
 
@@ -239,7 +246,7 @@ def survival(env_id: str, budgets: Sequence[float], worst: Any) -> dict[str, Any
     breaking budget; ``null`` where it lies beyond the grid)."""
     fail = failure_return(env_id)
     if fail is None:
-        raise ValueError(f"protocol 4 needs a failure return for {env_id!r} (robust_rl.eval.flags.FAILURE_RETURN): "
+        raise UserError(f"protocol 4 needs a failure return for {env_id!r} (robust_rl.eval.flags.FAILURE_RETURN): "
                          "a track without one cannot rank survival")
     brackets = grid_brackets(budgets, worst, fail)
     radius = robustness_radius(brackets, n_boot=N_BOOT, seed=SEED)
@@ -278,10 +285,10 @@ def score_budgets(env_id: str, cells: Sequence[Mapping[str, Any]], n_seeds: int,
         names = list(cell["attacks"])
         table = np.array([cell["attacks"][a] for a in names], dtype=float)  # (attacks, seeds); None -> NaN
         if table.ndim != 2 or table.shape[1] != n_seeds:
-            raise ValueError(f"budget {cell['budget']}: {table.shape[-1]} returns per attack for {n_seeds} attack "
+            raise UserError(f"budget {cell['budget']}: {table.shape[-1]} returns per attack for {n_seeds} attack "
                              "seeds")
         if np.isnan(table).any() and not cascades(version):
-            raise ValueError(f"budget {cell['budget']}: a protocol {version} cell has a null return, but only "
+            raise UserError(f"budget {cell['budget']}: a protocol {version} cell has a null return, but only "
                              "protocol 4's cascade skips seeds; every attack runs on every seed before it")
         tables.append((names, table))
 

@@ -310,7 +310,7 @@ def recorded_threat(entry: Mapping[str, Any], *, step_budget: str | None = None)
     try:
         return parse_threat(json.loads(json.dumps(raw)), default_name=str(tm["name"]),
                             source=f"the threat_model block of {entry.get('name')!r}")
-    except ValueError as exc:
+    except UserError as exc:
         raise UserError(f"entry {short(entry.get('name'))}: its threat_model block does not parse "
                         f"({str(exc).splitlines()[0][:200]}); resubmit it") from None
 

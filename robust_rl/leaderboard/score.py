@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.errors import UserError
+
 __all__ = ["floored", "nested_worst", "success_rates", "grid_brackets", "bisect_breaking_budget",
            "robustness_radius", "cascade_order", "cascade_mask", "cascade_counts"]
 
@@ -48,7 +50,7 @@ def nested_worst(budgets: Sequence[float], tables: Sequence[dict[str, Sequence[f
     if len(b) != len(tables) or not b:
         raise ValueError(f"{len(b)} budgets for {len(tables)} tables")
     if any(x >= y for x, y in zip(b, b[1:])):
-        raise ValueError(f"budgets must be strictly ascending, got {b}")
+        raise UserError(f"budgets must be strictly ascending, got {b}")
     n = None
     worst, witness = [], []
     best: np.ndarray | None = None
@@ -57,14 +59,14 @@ def nested_worst(budgets: Sequence[float], tables: Sequence[dict[str, Sequence[f
         names = list(table)
         arr = np.array([table[a] for a in names], dtype=float)  # (attacks, seeds); None -> NaN
         if arr.ndim != 2 or not names:
-            raise ValueError(f"budget {budget:g}: no attack returns")
+            raise UserError(f"budget {budget:g}: no attack returns")
         if n is None:
             n = arr.shape[1]
         elif arr.shape[1] != n:
             raise ValueError(f"budget {budget:g}: {arr.shape[1]} seeds, expected {n}")
         skipped = np.isnan(arr)
         if skipped.all(axis=0).any():
-            raise ValueError(f"budget {budget:g}: no attack returned on seed {int(np.argmax(skipped.all(axis=0)))}: "
+            raise UserError(f"budget {budget:g}: no attack returned on seed {int(np.argmax(skipped.all(axis=0)))}: "
                              "the first attack of a cascade runs on every seed")
         arr = np.where(skipped, np.inf, arr)
         idx = arr.argmin(axis=0)  # first minimum: ties go to the attack listed first; skipped pairs never win
@@ -116,11 +118,11 @@ def bisect_breaking_budget(fails_at: Callable[[float], bool], lo: float, hi: flo
     breaking budget lies in ``(lo, hi]``; ``hi`` stays ``inf`` if no budget up to ``max_budget`` breaks it,
     and ``calls`` is how many times the oracle ran (each is one worst-case evaluation of one seed)."""
     if not (0.0 <= lo < hi):
-        raise ValueError(f"a bracket needs 0 <= lo < hi, got ({lo}, {hi}]")
+        raise UserError(f"a bracket needs 0 <= lo < hi, got ({lo}, {hi}]")
     calls = 0
     if np.isinf(hi):
         if lo <= 0 or max_budget is None:
-            raise ValueError("an open bracket (lo, inf] needs lo > 0 and max_budget")
+            raise UserError("an open bracket (lo, inf] needs lo > 0 and max_budget")
         while np.isinf(hi) and calls < max_calls:
             probe = min(2.0 * lo, float(max_budget))
             calls += 1
@@ -160,7 +162,7 @@ def robustness_radius(brackets: Sequence[tuple[float, float]], *, n_boot: int = 
     lo = np.array([b[0] for b in brackets], dtype=float)
     hi = np.array([b[1] for b in brackets], dtype=float)
     if not len(hi):
-        raise ValueError("no seeds")
+        raise UserError("no seeds")
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(hi), size=(n_boot, len(hi)))
     boot = np.sort(np.median(hi[idx], axis=1))

@@ -216,7 +216,7 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
     try:
         import matplotlib  # noqa: F401
     except ImportError:
-        raise ValueError("building the site needs matplotlib: pip install 'robust-rl[plots]'") from None
+        raise UserError("building the site needs matplotlib: pip install 'robust-rl[plots]'") from None
     out = Path(out)
     for folder in (out, out / "entries", out / "tracks"):
         if folder.exists() and not folder.is_dir():
@@ -224,7 +224,7 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
                             "(it is created if missing)")
     found = find_entries(root)
     if not found:
-        raise ValueError(f"no entries under {str(root)!r}: submit one first (robust-rl leaderboard submit ...)")
+        raise UserError(f"no entries under {str(root)!r}: submit one first (robust-rl leaderboard submit ...)")
     by_track: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for path, e in found:
         by_track[e["track"]].append(e)

@@ -129,7 +129,7 @@ def run_protocol_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
 # -- the parent: plan the cells, run them, assemble the entry ------------------------------------------------
 def _check_inputs(model: Path, env_id: str, name: str, obs_norm: Path | None) -> None:
     if not NAME_RE.match(name):
-        raise ValueError(f"entry name {name!r} must be letters, digits and . _ + - (at most 100, no leading "
+        raise UserError(f"entry name {name!r} must be letters, digits and . _ + - (at most 100, no leading "
                          "punctuation): it becomes the file name")
     if not model.is_file():
         raise FileNotFoundError(f"no model file {str(model)!r}: pass the .zip that SB3's model.save wrote")
@@ -340,7 +340,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     model, obs_norm = Path(model), Path(obs_norm) if obs_norm is not None else None
     _check_inputs(model, env_id, name, obs_norm)
     if backend not in ("local", "ray"):
-        raise ValueError(f"unknown backend {backend!r}; use 'local' or 'ray'")
+        raise UserError(f"unknown backend {backend!r}; use 'local' or 'ray'")
     info = robust_rl.code_version()
     check_clean_tree(info, quick=quick, allow_dirty=allow_dirty)
     prov = read_provenance(provenance) if provenance is not None else {"training": None, "claimed": None}
@@ -404,7 +404,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     for c in [clean] + [done[c["cell"]]["result"] for c in budget_cells]:
         expected = seeds["clean"] if c is clean else seeds["attack"]
         if list(c["seeds"]) != expected:
-            raise ValueError(f"cell seeds {c['seeds'][:3]}... differ from the protocol's {expected[:3]}...")
+            raise UserError(f"cell seeds {c['seeds'][:3]}... differ from the protocol's {expected[:3]}...")
     curve = [(c["budget"], CurveCell(done[c["cell"]]["result"])) for c in budget_cells]
     flags = curve_flags(curve, env_id=env_id, weak_rule=P.weak_rule(protocol_version))
     effort = None
@@ -471,7 +471,7 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
                             "instead of verifying")
     old = load_entry(entry_path, threat=tm)
     if sha256_file(model) != old["model_sha256"]:
-        raise ValueError(f"model {str(model)!r} has sha256 {sha256_file(model)[:12]}..., the entry was made from "
+        raise UserError(f"model {str(model)!r} has sha256 {sha256_file(model)[:12]}..., the entry was made from "
                          f"{old['model_sha256'][:12]}...: pass the submitted file")
     import tempfile
 

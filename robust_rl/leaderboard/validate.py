@@ -26,9 +26,9 @@ Each refusal is one line: ``<where>: <field>: <problem>; <fix>`` (a :class:`~rob
 from __future__ import annotations
 
 import math
-from pathlib import Path
 import re
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -361,7 +361,7 @@ def check_entry_consistency(entry: Mapping[str, Any], *, threat=None, where: str
                         "<env>__<threat>); resubmit it")
     try:
         constants(entry["env"])
-    except ValueError:
+    except UserError:
         raise UserError(f"{where}: env {short(entry['env'])} has no leaderboard track (no normalisation "
                         "constants in robust_rl/leaderboard/constants.json)") from None
     if threat is None:
@@ -382,7 +382,7 @@ def check_entry_consistency(entry: Mapping[str, Any], *, threat=None, where: str
                             f"({len(seeds[kind])} from protocol_seeds); resubmit instead of editing the entry")
     try:
         grid = sorted(float(b) for b in threat.budgets_for(entry["env"]))
-    except ValueError:
+    except UserError:
         raise UserError(f"{where}: the threat model {threat.name!r} has no budget grid for {entry['env']!r}") from None
     have = [float(c["budget"]) for c in entry["budgets"]]
     if have != grid:

@@ -117,7 +117,7 @@ def build_attack(cfg: dict[str, Any], *, seed: int = 0, eval_seed: int | None = 
     evaluation's seed in training)."""
     unknown = set(cfg) - set(ADVERSARY_KEYS) - {"name"}
     if unknown:
-        raise ValueError(f"adversary: unknown keys {sorted(unknown)}; allowed: {', '.join(sorted(ADVERSARY_KEYS))}")
+        raise UserError(f"adversary: unknown keys {sorted(unknown)}; allowed: {', '.join(sorted(ADVERSARY_KEYS))}")
     if cfg.get("threat") is not None and not cfg.get("kind"):
         from robust_rl.train.recipes import expand_threat
 
@@ -126,18 +126,18 @@ def build_attack(cfg: dict[str, Any], *, seed: int = 0, eval_seed: int | None = 
         return _kind_attack(cfg, seed, eval_seed)
     for key in ("env_id", "fault", "refit_freq"):
         if key in cfg:
-            raise ValueError(f"adversary: {key!r} applies to threats of another kind (pr-mdp, nr-mdp, faults, "
+            raise UserError(f"adversary: {key!r} applies to threats of another kind (pr-mdp, nr-mdp, faults, "
                              "coupled) only; remove it")
     name = str(cfg.get("attack", "las")).lower()
     if name == "none":
-        raise ValueError("adversary: attack 'none' puts no adversary in the loop; drop --adversary instead")
+        raise UserError("adversary: attack 'none' puts no adversary in the loop; drop --adversary instead")
     if "budget" not in cfg:
-        raise ValueError(f"adversary: '{name}' needs a budget (--adv-budget B)")
+        raise UserError(f"adversary: '{name}' needs a budget (--adv-budget B)")
     opts = {k: cfg[k] for k in ("steps", "step_size", "adversary") if k in cfg}
     for key in ("hold", "radius"):
         if key in cfg:
             if name != "random":
-                raise ValueError(f"adversary: {key!r} is an option of attack 'random', not {name!r}; remove it")
+                raise UserError(f"adversary: {key!r} is an option of attack 'random', not {name!r}; remove it")
             opts[key] = cfg[key]
     horizon = cfg.get("horizon")
     if name not in ("las", "learned") and not cfg.get("per_step_from_window", horizon is not None):
@@ -156,7 +156,7 @@ class AdversarialActionVecEnv(VecEnvWrapper):
     def __init__(self, venv, attack: Attack, *, prob: float = 1.0, seed: int = 0):
         super().__init__(venv)
         if not 0.0 <= float(prob) <= 1.0:
-            raise ValueError(f"adversary prob must be in [0, 1], got {prob}")
+            raise UserError(f"adversary prob must be in [0, 1], got {prob}")
         self.attack = attack
         self.fitter = attack if isinstance(attack, UnfittedAttack) else None
         self.base_budget = attack.budget

@@ -55,6 +55,7 @@ import numpy as np
 
 from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES
 from robust_rl.attacks.projections import norm_name
+from robust_rl.errors import UserError
 from robust_rl.io import atomic_path, atomic_write, sha256_file
 from robust_rl.train.adversary_env import AdversaryEnv, training_seeds
 from robust_rl.train.distill import constant_search
@@ -136,13 +137,13 @@ def train_adversary(victim, env_id: str, *, budgets, horizon: int = 5, spatial="
         victim_name = victim_name or str(victim)
         victim = load_agent(victim)
     if isinstance(timesteps, bool) or not isinstance(timesteps, (int, np.integer)) or timesteps < 1:
-        raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
+        raise UserError(f"timesteps must be an integer >= 1, got {timesteps!r}")
     budgets = (float(budgets),) if np.isscalar(budgets) else tuple(float(b) for b in budgets)
     init_mode = init
     if init_mode not in INIT_MODES:
-        raise ValueError(f"init must be one of {', '.join(map(repr, INIT_MODES))}, got {init_mode!r}")
+        raise UserError(f"init must be one of {', '.join(map(repr, INIT_MODES))}, got {init_mode!r}")
     if init_mode == "plan" and per_step:
-        raise ValueError("init='plan' clones the planning attack, which uses window budgets; drop per_step or "
+        raise UserError("init='plan' clones the planning attack, which uses window budgets; drop per_step or "
                          "use init='constant'")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

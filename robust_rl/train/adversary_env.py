@@ -25,6 +25,7 @@ import numpy as np
 
 from robust_rl.attacks.base import apply, check_actions, check_budget
 from robust_rl.attacks.learned import WindowedProposal
+from robust_rl.errors import UserError
 
 TRAIN_SEED_BASE = 2**31
 
@@ -63,7 +64,7 @@ class AdversaryEnv(gym.Env):
                  relative: bool = False, seed: int = 0, deterministic_victim: bool = True, env_kwargs=None):
         budgets = (budgets,) if np.isscalar(budgets) else tuple(budgets)
         if not budgets:
-            raise ValueError("AdversaryEnv needs at least one budget, e.g. budgets=(0.5,)")
+            raise UserError("AdversaryEnv needs at least one budget, e.g. budgets=(0.5,)")
         self.budgets = tuple(check_budget(b) for b in budgets)
         self.conditioned = len(self.budgets) > 1 if conditioned is None else bool(conditioned)
         self.budget_scale = (float(budget_scale) if budget_scale else max(max(self.budgets), 1e-12)) \

@@ -47,6 +47,7 @@ from robust_rl.attacks import make_attack
 from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES, LearnedAttack
 from robust_rl.attacks.projections import norm_name, norm_order
 from robust_rl.attacks.random_attack import RADII
+from robust_rl.errors import UserError
 from robust_rl.train.callbacks import AdversarialTrainingCallback, RobustEvalCallback
 from robust_rl.train.population import PopulationAttack
 
@@ -68,32 +69,32 @@ def is_alternating(cfg: dict[str, Any]) -> bool:
 def atla_options(cfg: dict[str, Any]) -> dict[str, Any]:
     raw = cfg.get("atla") or {}
     if not isinstance(raw, dict):
-        raise ValueError(f"adversary.atla must be a mapping of options, got {raw!r}")
+        raise UserError(f"adversary.atla must be a mapping of options, got {raw!r}")
     unknown = set(raw) - set(ATLA_DEFAULTS)
     if unknown:
-        raise ValueError(f"adversary.atla: unknown keys {sorted(unknown)}; allowed: {', '.join(sorted(ATLA_DEFAULTS))}")
+        raise UserError(f"adversary.atla: unknown keys {sorted(unknown)}; allowed: {', '.join(sorted(ATLA_DEFAULTS))}")
     opts = {**ATLA_DEFAULTS, **raw}
     opts["weights"] = {**ATLA_DEFAULTS["weights"], **(raw.get("weights") or {})}
     bad = set(opts["weights"]) - set(MEMBERS)
     if bad:
-        raise ValueError(f"adversary.atla.weights: unknown members {sorted(bad)}; use {', '.join(MEMBERS)}")
+        raise UserError(f"adversary.atla.weights: unknown members {sorted(bad)}; use {', '.join(MEMBERS)}")
     opts["universal"] = {**ATLA_DEFAULTS["universal"], **(raw.get("universal") or {})}
     opts["bias"] = {**ATLA_DEFAULTS["bias"], **(raw.get("bias") or {})}
     if set(opts["bias"]) != {"radius"} or opts["bias"]["radius"] not in RADII:
-        raise ValueError(f"adversary.atla.bias takes only radius: {' or '.join(RADII)}, got {opts['bias']!r}")
+        raise UserError(f"adversary.atla.bias takes only radius: {' or '.join(RADII)}, got {opts['bias']!r}")
     if not 0.0 < float(opts["ramp_frac"]) <= 1.0:
-        raise ValueError(f"adversary.atla.ramp_frac must be in (0, 1], got {opts['ramp_frac']!r} (e.g. 0.5)")
+        raise UserError(f"adversary.atla.ramp_frac must be in (0, 1], got {opts['ramp_frac']!r} (e.g. 0.5)")
     if not 0.0 < float(opts["budget_start"]) <= 1.0:
-        raise ValueError(f"adversary.atla.budget_start must be in (0, 1], got {opts['budget_start']!r}")
+        raise UserError(f"adversary.atla.budget_start must be in (0, 1], got {opts['budget_start']!r}")
     for key in ("agent_rollouts", "adversary_iterations", "adversary_n_envs", "adversary_n_steps"):
         if isinstance(opts[key], bool) or not isinstance(opts[key], int) or opts[key] < 1:
-            raise ValueError(f"adversary.atla.{key} must be an integer >= 1, got {opts[key]!r}")
+            raise UserError(f"adversary.atla.{key} must be an integer >= 1, got {opts[key]!r}")
     return opts
 
 
 def threat_of(cfg: dict[str, Any]) -> tuple[float, int, str, str]:
     if "budget" not in cfg:
-        raise ValueError("adversary: 'learned' needs a budget (--adv-budget B), the window budget B")
+        raise UserError("adversary: 'learned' needs a budget (--adv-budget B), the window budget B")
     return float(cfg["budget"]), int(cfg.get("horizon", 5)), norm_name(cfg.get("spatial", "l2")), \
         norm_name(cfg.get("temporal", "l2"))
 

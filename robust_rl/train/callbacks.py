@@ -19,6 +19,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, ObsNormalizer, Victim
+from robust_rl.errors import UserError
 from robust_rl.io import atomic_path
 from robust_rl.train.adversarial import UnfittedAttack, build_attack, find_adversary
 
@@ -69,11 +70,11 @@ class AdversarialTrainingCallback(BaseCallback):
                  refit_freq: int = 0, verbose: int = 0):
         super().__init__(verbose)
         if not 0.0 <= prob <= 1.0:
-            raise ValueError(f"prob must be in [0, 1], got {prob}")
+            raise UserError(f"prob must be in [0, 1], got {prob}")
         if warmup_steps < 0 or curriculum_steps < 0:
-            raise ValueError("warmup_steps and curriculum_steps must be >= 0")
+            raise UserError("warmup_steps and curriculum_steps must be >= 0")
         if isinstance(refit_freq, bool) or not isinstance(refit_freq, (int, np.integer)) or refit_freq < 0:
-            raise ValueError(f"refit_freq must be an integer >= 0 (steps; 0: fit once), got {refit_freq!r}")
+            raise UserError(f"refit_freq must be an integer >= 0 (steps; 0: fit once), got {refit_freq!r}")
         self.refit_freq, self.refits, self._last_refit = int(refit_freq), 0, 0
         self.prob, self.warmup_steps, self.curriculum_steps = prob, warmup_steps, curriculum_steps
         self.curriculum_start = curriculum_start
@@ -199,7 +200,7 @@ class RobustEvalCallback(BaseCallback):
             build_attack({k: v for k, v in spec.items() if k != "name"}, seed=seed)
         self.names = [str(s.get("name") or s.get("attack", "las")) for s in self.attack_specs]
         if best_metric not in ("worst", "mean", *self.names):
-            raise ValueError(f"best_metric {best_metric!r}: use worst, mean or one of {self.names}")
+            raise UserError(f"best_metric {best_metric!r}: use worst, mean or one of {self.names}")
         self.eval_freq, self.episodes, self.seed = int(eval_freq), int(episodes), int(seed)
         self.best_metric, self.save_dir, self.deterministic = best_metric, save_dir, deterministic
         self.best = -np.inf

@@ -26,6 +26,7 @@ from robust_rl._portable import portable_command
 from robust_rl.agents import load_agent
 from robust_rl.agents.registry import algo_class
 from robust_rl.agents.zoo import ZOO_DIR, zoo_model_path
+from robust_rl.errors import UserError
 from robust_rl.eval import evaluate
 from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.io import sha256_file
@@ -45,18 +46,32 @@ def _versions() -> dict[str, str]:
             "gymnasium": gymnasium.__version__, "torch": torch.__version__}
 
 
+def _run_file(path: Path, parse, error) -> dict:
+    """A run folder's config.yaml / done.json as a mapping ({} when absent); a corrupt one is a ``UserError``."""
+    if not path.is_file():
+        return {}
+    try:
+        data = parse(path.read_text())
+    except (error, UnicodeDecodeError) as exc:
+        raise UserError(f"{str(path)!r} cannot be read ({str(exc).splitlines()[0][:120]}); pass a run folder "
+                        "written by robust-rl train, or restore the file") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{str(path)!r} is not a mapping; pass a run folder written by robust-rl train")
+    return data
+
+
 def make_card(run_dir: str | Path, name: str, *, episodes: int = 100, seed: int = 0, target: float | None = None,
               notes: str = "", progress: bool = False) -> dict[str, Any]:
     """Evaluate the run's final model and return its card (does not copy anything)."""
     run = Path(run_dir)
     model = run / "model.zip"
     if not model.is_file():
-        raise ValueError(f"{str(run)!r} has no model.zip; pass a finished run folder (robust-rl train ... --out)")
-    config = yaml.safe_load((run / "config.yaml").read_text()) if (run / "config.yaml").is_file() else {}
-    done = json.loads((run / "done.json").read_text()) if (run / "done.json").is_file() else {}
+        raise UserError(f"{str(run)!r} has no model.zip; pass a finished run folder (robust-rl train ... --out)")
+    config = _run_file(run / "config.yaml", yaml.safe_load, yaml.YAMLError)
+    done = _run_file(run / "done.json", json.loads, json.JSONDecodeError)
     env_id = config.get("env_id")
     if not env_id:
-        raise ValueError(f"{str(run)!r} has no config.yaml naming its env; it was not made by robust-rl train")
+        raise UserError(f"{str(run)!r} has no config.yaml naming its env; it was not made by robust-rl train")
     victim = load_agent(model, config.get("algo"))
     t0 = time.time()
     result = evaluate(victim, env_id, None, episodes=episodes, seed=seed, progress=progress)
@@ -126,31 +141,31 @@ def check_run(run_dir: str | Path, name: str, *, episodes: int | None = None, zo
     """
     run = Path(run_dir)
     if not (run / "model.zip").is_file():
-        raise ValueError(f"{str(run)!r} has no model.zip; pass a finished run folder (robust-rl train ... --out)")
+        raise UserError(f"{str(run)!r} has no model.zip; pass a finished run folder (robust-rl train ... --out)")
     if zoo_dir is None:
         ref_dir = zoo_model_path(name).parent
     else:
         ref_dir = Path(zoo_dir) / name
         if not (ref_dir / "model.zip").is_file():
-            raise ValueError(f"no zoo agent named {name!r} in {str(zoo_dir)!r}")
+            raise UserError(f"no zoo agent named {name!r} in {str(zoo_dir)!r}")
     card = json.loads((ref_dir / "card.json").read_text())
     algo = card.get("algo")
     mine, ref = _policy_tensors(run / "model.zip", algo), _policy_tensors(ref_dir / "model.zip", algo)
     if set(mine) != set(ref) or any(mine[k].shape != ref[k].shape for k in ref):
-        raise ValueError(f"{str(run)!r} and zoo:{name} have different network architectures; "
+        raise UserError(f"{str(run)!r} and zoo:{name} have different network architectures; "
                          f"compare a run made from the card's recipe")
     max_diff = max(float(np.max(np.abs(mine[k] - ref[k]), initial=0.0)) for k in ref)
     weights_identical = all(np.array_equal(mine[k], ref[k]) for k in ref)
     vn_mine, vn_ref = _vecnorm_stats(run / "vecnormalize.pkl"), _vecnorm_stats(ref_dir / "vecnormalize.pkl")
     if (vn_mine is None) != (vn_ref is None):
-        raise ValueError(f"one of {str(run)!r} and zoo:{name} normalises observations and the other does not")
+        raise UserError(f"one of {str(run)!r} and zoo:{name} normalises observations and the other does not")
     vn_identical = None if vn_mine is None else all(np.array_equal(vn_mine[k], vn_ref[k]) for k in vn_ref)
     vn_diff = 0.0 if vn_mine is None else max(float(np.max(np.abs(vn_mine[k] - vn_ref[k]))) for k in vn_ref)
 
     ref_returns = np.asarray(card.get("returns", []), dtype=float)
     n = int(episodes or len(ref_returns) or card.get("episodes", 100))
     if n > len(ref_returns):
-        raise ValueError(f"zoo:{name}'s card holds {len(ref_returns)} episode returns; pass --episodes "
+        raise UserError(f"zoo:{name}'s card holds {len(ref_returns)} episode returns; pass --episodes "
                          f"{len(ref_returns)} or fewer")
     victim = load_agent(run / "model.zip", algo)
     result = evaluate(victim, card["env_id"], None, episodes=n, seed=int(card.get("eval_seed", 0)), progress=progress)

@@ -46,6 +46,7 @@ import numpy as np
 from robust_rl.attacks.base import apply
 from robust_rl.attacks.learned import WindowedProposal
 from robust_rl.attacks.projections import norm_order
+from robust_rl.errors import UserError
 from robust_rl.train.adversary_env import training_seeds
 
 DEMO_STREAM = 997  # seed·1000 + 997: the demonstrations' episode seeds (998 selection, 999 constant search)
@@ -114,7 +115,7 @@ def collect_plan_demos(victim, env_id: str, *, budgets, horizon: int = 5, spatia
     from robust_rl.eval.episodes import make_envs
 
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"distill episodes must be an integer >= 1 per budget, got {episodes!r}")
+        raise UserError(f"distill episodes must be an integer >= 1 per budget, got {episodes!r}")
     budgets = tuple(float(b) for b in budgets)
     seeds = training_seeds(seed * 1000 + DEMO_STREAM, episodes * len(budgets))
     xs, us, per_budget = [], [], []

@@ -24,6 +24,7 @@ import numpy as np
 
 from robust_rl.attacks.base import Attack, check_budget
 from robust_rl.attacks.projections import norm_order
+from robust_rl.errors import UserError
 
 IDLE = -1  # a row with no member (no member had positive weight at its episode start)
 RETIRED = -2  # a row finishing its episode with a member instance that has since been replaced
@@ -74,7 +75,7 @@ class PopulationAttack(Attack):
     def set_member(self, key: str, attack: Attack, *, weight: float, factor: float = 1.0) -> None:
         """Add or replace member ``key`` (rows running the replaced instance keep it until their episode ends)."""
         if not float(weight) >= 0:
-            raise ValueError(f"population member {key!r}: weight must be >= 0, got {weight!r}")
+            raise UserError(f"population member {key!r}: weight must be >= 0, got {weight!r}")
         attack.budget = float(factor) * self._budget
         if self.space is not None:
             attack.reset(self.n_envs, self.space)

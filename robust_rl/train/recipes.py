@@ -40,6 +40,8 @@ from typing import Any
 
 import yaml
 
+from robust_rl.errors import UserError
+
 #: Keys the runner consumes itself (everything else goes to the algorithm constructor).
 RUNNER_KEYS = {
     "algo": "algorithm name (ppo, a2c, sac, td3, ddpg, ddqn/naf); defaults to the recipe file's name",
@@ -61,7 +63,7 @@ ACTIVATIONS = {"relu": "ReLU", "tanh": "Tanh", "elu": "ELU", "leaky_relu": "Leak
                "silu": "SiLU"}
 
 
-class RecipeError(ValueError):
+class RecipeError(UserError):
     """A recipe file or entry is malformed; the message names the key and the fix."""
 
 
@@ -134,7 +136,7 @@ def expand_threat(block: dict[str, Any], where: str = "adversary", *, env_id: st
     name = out["threat"]
     try:
         threat = load_threat(str(name))
-    except (ValueError, FileNotFoundError) as exc:
+    except (UserError, FileNotFoundError) as exc:
         raise RecipeError(f"{where}.threat: {str(exc).splitlines()[0]}") from None
     if getattr(threat, "kind", None):
         return expand_kind(out, threat, where, env_id=env_id)
@@ -190,7 +192,7 @@ def expand_kind(block: dict[str, Any], threat, where: str = "adversary", *, env_
     what = f"{where}.budget ({kind} {PARAMETER[kind]}" + (f" of {fault})" if fault else ")")
     try:
         budget = check_grid(kind, [out["budget"]], what, fault)[0]
-    except ValueError as exc:
+    except UserError as exc:
         raise RecipeError(str(exc).splitlines()[0]) from None
     if kind in ("faults", "coupled") and env_id is None:
         raise RecipeError(f"{where}: a {kind} adversary depends on the env; expand it with env_id=...")

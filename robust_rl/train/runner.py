@@ -28,6 +28,7 @@ import yaml
 
 from robust_rl._portable import portable_command
 from robust_rl.agents.registry import algo_class, canonical_algo
+from robust_rl.errors import UserError
 from robust_rl.io import atomic_path, atomic_write
 from robust_rl.train.recipes import RecipeError, resolve_recipe, split_recipe
 
@@ -221,7 +222,7 @@ def train(
     hp = resolve_recipe(recipe, env_id, adversary=adversary)
     try:
         algo = canonical_algo(hp.pop("algo"))
-    except ValueError as exc:
+    except UserError as exc:
         raise RecipeError(f"{exc} (recipe {str(recipe)!r}: set 'algo:' in it or name the file <algo>.yaml)") from None
     cls = algo_class(algo)
     if cpu_budget is not None:

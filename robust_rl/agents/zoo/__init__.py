@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from robust_rl.errors import UserError
 from robust_rl.io import sha256_file
 
 ZOO_DIR = Path(__file__).resolve().parent
@@ -25,7 +26,7 @@ def zoo_model_path(name: str) -> Path:
         names = zoo_names()
         close = difflib.get_close_matches(name, names, n=1)
         hint = f"did you mean zoo:{close[0]}?" if close else f"available: {', '.join(names) or 'none yet'}"
-        raise ValueError(f"no zoo agent named {name!r}; {hint}")
+        raise UserError(f"no zoo agent named {name!r}; {hint}")
     return path
 
 
@@ -47,19 +48,19 @@ def checked_zoo_model_path(name: str) -> Path:
     card = zoo_card(name)
     digests = card.get("sha256") or {}
     if "model.zip" not in digests:
-        raise ValueError(f"zoo:{name}'s card has no sha256 for model.zip, so its files cannot be checked; "
+        raise UserError(f"zoo:{name}'s card has no sha256 for model.zip, so its files cannot be checked; "
                          f"re-add it with robust-rl zoo add RUN --name {name}")
     unlisted = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name != "card.json"
                       and p.name not in digests)
     if unlisted:
-        raise ValueError(f"zoo:{name} holds {', '.join(unlisted)}, which its card does not list; remove it or "
+        raise UserError(f"zoo:{name} holds {', '.join(unlisted)}, which its card does not list; remove it or "
                          f"re-add the agent with robust-rl zoo add RUN --name {name}")
     for fname, digest in digests.items():
         path = folder / fname
         if not path.is_file():
-            raise ValueError(f"zoo:{name} is missing {fname}, which its card lists; restore the file")
+            raise UserError(f"zoo:{name} is missing {fname}, which its card lists; restore the file")
         got = sha256_file(path)
         if got != digest:
-            raise ValueError(f"zoo:{name}/{fname} does not match its card (sha256 {got[:12]}…, card "
+            raise UserError(f"zoo:{name}/{fname} does not match its card (sha256 {got[:12]}…, card "
                              f"{str(digest)[:12]}…); restore the file or re-add the agent with robust-rl zoo add")
     return model
