@@ -59,7 +59,14 @@ def sleep_forever() -> None:
 
 
 def refuse(message: str) -> None:
-    raise ValueError(message)
+    from robust_rl.errors import UserError
+
+    raise UserError(message)
+
+
+def raise_plain_value_error() -> None:
+    """A numpy-style ValueError of our code: a bug, not bad input."""
+    raise ValueError("operands could not be broadcast together with shapes (3,) (4,)")
 
 
 def start_grandchild() -> int:

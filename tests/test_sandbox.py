@@ -184,3 +184,6 @@ def test_bad_input_is_one_line_and_a_bug_keeps_its_traceback():
         run_limited(targets.raise_bug, memory_mb=4096, cpu_s=60)
     assert not isinstance(bug.value, ValueError)  # so the CLI does not print it as a user's mistake
     assert "KeyError" in str(bug.value) and "raise_bug" in str(bug.value) and "Traceback" in str(bug.value)
+    with pytest.raises(SandboxBug, match="broadcast") as bug:  # a plain ValueError is a bug too
+        run_limited(targets.raise_plain_value_error, memory_mb=4096, cpu_s=60)
+    assert "Traceback" in str(bug.value)
