@@ -179,7 +179,20 @@ def test_site_lists_every_entry_links_json_and_embeds_plots(tmp_path: Path) -> N
         assert f'data-entry="Hopper-v5__action-l2l2-h5/{name}"' in html and name in page
         assert f'href="../entries/Hopper-v5__action-l2l2-h5/{name}.json"' in page
         assert (tmp_path / "site" / "entries" / "Hopper-v5__action-l2l2-h5" / f"{name}.json").is_file()
-    assert page.count("<svg") == 2 and "http://" not in html.replace("http://www.w3.org", "")
+    # budget curves, performance profiles and (protocol 4 entries) the robust success rates
+    assert page.count("<svg") == 3 and "http://" not in html.replace("http://www.w3.org", "")
+    from robust_rl.leaderboard.site import survival_rows
+
+    vanilla = make_entry("vanilla", drop=300.0)
+    rows = {r["name"]: r for r in survival_rows([vanilla, hardened])}
+    seen = set()
+    for e in (vanilla, hardened):
+        w = np.array([b["worst"]["returns"] for b in e["budgets"]])
+        brute = [float(np.mean(np.minimum.accumulate(w, axis=0)[k] >= 1000.0)) for k in range(len(w))]  # Hopper
+        assert [x["text"] for x in rows[e["name"]]["success"]] == [f"{v:.2f}" for v in brute]
+        assert all(f"<td>{v:.2f}</td>" in page for v in brute)
+        seen |= set(brute)
+    assert len(seen) > 1 and "<h2>Survival</h2>" in page  # the fixtures do not all survive (or all fail)
     assert "quick (unranked)" in page and hardened["flags"][0]["flag"] in page
     assert "https://" not in page.split("<svg")[0]
     # probability of improvement: hardened beats vanilla under the worst case on every seed here

@@ -4,8 +4,10 @@
 
     out/index.html                 every track, and every entry of every track in one sortable table
     out/tracks/<track>.html        one track: the ranked table, the budget curves, the performance profiles,
-                                   the probability of improvement between its entries, and (when any entry
-                                   records them) each entry's training, claimed numbers and external evaluations
+                                   the probability of improvement between its entries, (protocol 4 entries)
+                                   their robust success rates per budget and robustness radius, and (when any
+                                   entry records them) each entry's training, claimed numbers and external
+                                   evaluations
     out/entries/<track>/<name>.json  a copy of each entry, linked from the tables
 
 Everything is relative links, inline SVG figures (matplotlib) and a few lines of inline JavaScript that sort a
@@ -28,7 +30,7 @@ from robust_rl.errors import UserError, short
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, find_entries, ranked, unranked_label
 from robust_rl.leaderboard.normalise import normalise
 
-__all__ = ["build_site", "track_rows", "poi_matrix", "markdown_tables"]
+__all__ = ["build_site", "track_rows", "poi_matrix", "markdown_tables", "survival_rows"]
 
 TEMPLATES = Path(__file__).with_name("templates")
 PROFILE_TAUS = np.linspace(-0.25, 1.25, 61)
@@ -72,7 +74,8 @@ def _provenance(e: dict[str, Any], low: dict[str, Any] | None) -> dict[str, Any]
         alone = lowest_score({**e, "external_evaluations": [ev]})
         evals.append({"by": ev["by"], "attack": ev["attack"], "date": ev["date"], "url": ev.get("url"),
                       "commit": ev.get("commit"), "budgets": ", ".join(f"{c['budget']:g}" for c in ev["budgets"]),
-                      "auc_text": _fmt(alone["robust_auc"]["mean"], 3), "won": low is not None and i in low["lowered_by"]})
+                      "auc_text": _fmt(alone["robust_auc"]["mean"], 3),
+                      "won": low is not None and i in low["lowered_by"]})
     return {"training": _training_text(e.get("training")),
             "selection": ((e.get("training") or {}).get("selection") or {}).get("how", ""),
             "source": (e.get("training") or {}).get("source", ""),
@@ -204,6 +207,50 @@ def _profiles_svg(track: str, entries: list[dict[str, Any]]) -> str:
     return _svg(fig)
 
 
+def survival_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per entry with a ``survival`` block (protocol 4), in board order: its robust success rate per budget and
+    its robustness radius (the median breaking budget with its CI; "beyond the grid" where it is past the top)."""
+    rows = []
+    for _, e in ranked(entries):
+        sv = e.get("survival")
+        if not sv:
+            continue
+        r = sv["radius"]
+        if r["median"] is None:
+            radius = f"> {e['budgets'][-1]['budget']:g} (beyond the grid)"
+        else:
+            hi = "beyond" if r["ci95"][1] is None else f"{r['ci95'][1]:g}"
+            lo = "–" if r["ci95"][0] is None else f"{r['ci95'][0]:g}"
+            radius = f"{r['median']:g} [{lo}, {hi}]"
+        rows.append({"name": e["name"], "quick": e["quick"], "failure_return": sv["failure_return"],
+                     "success": [{"budget": b["budget"], "text": f"{v:.2f}"}
+                                 for b, v in zip(e["budgets"], sv["success_rate"])],
+                     "radius": radius, "beyond": r["beyond_grid"], "seeds": len(sv["breaking_budget"])})
+    return rows
+
+
+def _success_svg(track: str, entries: list[dict[str, Any]]) -> str:
+    """Robust success rate against the budget, one line per protocol-4 entry ("" when there is none)."""
+    from matplotlib.figure import Figure
+
+    shown = [e for _, e in ranked(entries) if e.get("survival")]
+    if not shown:
+        return ""
+    fig = Figure(figsize=(7.0, 4.2))
+    ax = fig.add_subplot()
+    for e in shown:
+        budgets = [b["budget"] for b in e["budgets"]]
+        ax.plot(budgets, e["survival"]["success_rate"], marker="o", ls="--" if e["quick"] else "-",
+                label=e["name"] + (" (quick)" if e["quick"] else ""))
+    ax.set_xlabel("window budget B")
+    ax.set_ylabel("robust success rate")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_title(f"{track}: seeds whose worst case is at least the failure return "
+                 f"({shown[0]['survival']['failure_return']:g})", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    return _svg(fig)
+
+
 def _env():
     from jinja2 import Environment, FileSystemLoader, StrictUndefined, select_autoescape
 
@@ -248,7 +295,7 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
         page = env.get_template("track.html").render(
             title=f"{track} — robust_rl leaderboard", base="../", t=info,
             curves_svg=_curves_svg(track, entries), profiles_svg=_profiles_svg(track, entries),
-            poi=poi_matrix(entries))
+            poi=poi_matrix(entries), survival=survival_rows(entries), success_svg=_success_svg(track, entries))
         (out / "tracks").mkdir(parents=True, exist_ok=True)
         (out / "tracks" / f"{track}.html").write_text(page)
     index = env.get_template("index.html").render(title="robust_rl leaderboard", base="", tracks=tracks)
