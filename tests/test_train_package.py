@@ -35,8 +35,9 @@ def test_public_names():
 
 
 def test_no_import_circle():
-    # adversarial.py never imports callbacks; callbacks imports adversarial once, at the top (no lazy imports)
-    assert _train_imports(TRAIN / "adversarial.py") == []
+    # adversarial.py never imports callbacks (only recipes, the parser below it, at the top); callbacks imports
+    # adversarial once, at the top (no lazy imports)
+    assert _train_imports(TRAIN / "adversarial.py") == [("robust_rl.train.recipes", True)]
     assert _train_imports(TRAIN / "callbacks.py") == [("robust_rl.train.adversarial", True)]
     # and the package's import graph, lazy imports included, has no cycle at all (floors, not circles)
     graph = {p.stem: {m.rsplit(".", 1)[-1] for m, _top in _train_imports(p) if m != "robust_rl.train"}
@@ -105,6 +106,12 @@ def test_every_shipped_recipe_entry_resolves_and_validates(path, env_id):
     attack = build_attack({k: v for k, v in adv.items() if k not in (
         "prob", "warmup_steps", "curriculum_steps", "curriculum_start", "eval_attacks", "eval_freq",
         "eval_episodes", "best_metric")})
+    from robust_rl.train.adversarial import UnfittedAttack
+
+    if isinstance(attack, UnfittedAttack):  # a universal pattern of another threat kind: fitted when training starts
+        assert name == "universal" and "universal" in attack.config()["unfitted"]
+        assert attack.budget == pytest.approx(float(adv["budget"]))
+        return
     assert isinstance(attack, Attack) and attack.config()["attack"] == name
     if name == "las":  # the window budget B as given (random/MAS may take the per-step b = B / H)
         assert attack.budget == pytest.approx(float(adv["budget"]))

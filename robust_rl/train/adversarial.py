@@ -33,6 +33,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from robust_rl.attacks import make_attack
 from robust_rl.attacks.base import Attack, apply
 from robust_rl.errors import UserError
+from robust_rl.train.recipes import expand_threat
 
 ADVERSARY_KEYS = {
     "attack": "random | mas | las | learned",
@@ -119,8 +120,6 @@ def build_attack(cfg: dict[str, Any], *, seed: int = 0, eval_seed: int | None = 
     if unknown:
         raise UserError(f"adversary: unknown keys {sorted(unknown)}; allowed: {', '.join(sorted(ADVERSARY_KEYS))}")
     if cfg.get("threat") is not None and not cfg.get("kind"):
-        from robust_rl.train.recipes import expand_threat
-
         cfg = expand_threat(cfg, env_id=cfg.get("env_id"))
     if cfg.get("kind"):
         return _kind_attack(cfg, seed, eval_seed)
