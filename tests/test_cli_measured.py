@@ -229,6 +229,10 @@ def test_gym_packages_register_custom_envs_here_and_in_env_servers(tiny_models, 
         "gym.register('RrlCustomPendulum-v0', entry_point='gymnasium.envs.classic_control.pendulum:PendulumEnv', "
         "max_episode_steps=30)\n")
     monkeypatch.syspath_prepend(str(tmp_path))
+    from robust_rl.envs import registry
+
+    # the module is importable during this test only: leave no trace of it for the env servers of later tests
+    monkeypatch.setattr(registry, "GYM_PACKAGES", list(registry.GYM_PACKAGES))
     agent = tiny_models("ppo", "Pendulum-v1")
     out = tmp_path / "r.json"
     # a non-MuJoCo env id: its snapshots come from a forked env server, which must import the package too

@@ -112,11 +112,22 @@ def sb3_forward64(policy, obs: np.ndarray) -> np.ndarray:
 
 
 def sb3_mismatch(policy, forward, linears) -> str | None:
-    """Why ``forward`` is not SB3's forward of ``policy`` (float64, on seeded random observations), or None."""
+    """Why ``forward`` is not SB3's forward of ``policy`` (float64, on seeded random observations), or None.
+
+    A policy whose outputs are not finite (NaN weights, or finite ones that overflow) is not compared (None):
+    SB3's own forward cannot run on it (torch refuses a NaN mean), and either forward gives non-finite actions,
+    which the evaluation refuses in one line (``robust_rl.attacks.base.check_actions``)."""
+    if not all(np.isfinite(w).all() and np.isfinite(b).all() for w, b in linears):
+        return None
     obs = (np.random.default_rng(0).standard_normal((SB3_CHECK_ROWS, *policy.observation_space.shape))
            * 3).astype(np.float32)
-    want = sb3_forward64(policy, obs)
     got = forward(obs)
+    try:
+        want = sb3_forward64(policy, obs)
+    except ValueError:  # torch's Normal refuses a non-finite mean: SB3 cannot act on these observations either
+        if not np.isfinite(got).all():
+            return None  # both forwards are non-finite: the evaluation refuses such actions in one line
+        raise
     if got.shape != want.shape:
         return f"shape {got.shape} against SB3's {want.shape}"
     mag = np.abs(obs.reshape(len(obs), -1).astype(np.float64))  # a bound on |Σ wᵢxᵢ| through the layers

@@ -137,6 +137,7 @@ def _serve_env(sock: socket.socket, env, obs=None) -> None:
                 send_msg(sock, ("err", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
             except OSError:
                 break
+    _reap_exiting(EXIT_REAP_S)  # copies closed just before: wait for them, so their CPU goes up with ours
     os._exit(0)  # no env.close(): a forked copy must not tear down state it shares with its parent
 
 
@@ -191,6 +192,28 @@ def _reap(_signum=None, _frame=None) -> None:
             return
         if pid == 0:
             return
+
+
+EXIT_REAP_S = 1.0
+"""How long a server that is shutting down waits for its exiting forked copies (their CPU is lost otherwise:
+an orphan is reaped by init). Copies still serving a client after that are left to finish on their own."""
+
+
+def _reap_exiting(limit_s: float) -> None:
+    """Wait up to ``limit_s`` seconds for this process's children to exit, reaping each; returns at once when
+    it has none."""
+    import time
+
+    deadline = time.monotonic() + limit_s
+    while True:
+        try:
+            pid, _status = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            if time.monotonic() >= deadline:
+                return
+            time.sleep(0.002)
 
 
 def main() -> None:
