@@ -179,11 +179,7 @@ ALLOWED = {
 }
 
 #: Files another change is converting; their sites are listed in that change. Remove an entry when it lands.
-PENDING = {
-    "attacks/plan.py": "PlanAttack's option checks (tail, elite_frac, value, tail_policy, replan_every, warm_mean, "
-                       "universal/tail_value shapes) should be UserErrors",
-    "attacks/las.py": "LAS's temporal norm and warm_start checks should be UserErrors",
-}
+PENDING: dict[str, str] = {}  # modules whose bad-input sites are still to convert (none now)
 
 
 def _value_error_raises() -> list[tuple[str, str, int]]:

@@ -11,6 +11,7 @@ from robust_rl.attacks.base import Attack, check_positive_int
 from robust_rl.attacks.gradients import descend, set_gradient_options
 from robust_rl.attacks.projections import norm_name, norm_order, project_mixed_ball_np
 from robust_rl.attacks.sampling import uniform_ball
+from robust_rl.errors import UserError
 
 
 class LAS(Attack):
@@ -50,11 +51,11 @@ class LAS(Attack):
         self.horizon = check_positive_int(horizon, "horizon")
         self.temporal_p = norm_order(temporal_p)
         if self.temporal_p not in (1.0, 2.0):
-            raise ValueError(f"temporal norm must be l1 or l2, got {temporal_p!r}")
+            raise UserError(f"temporal norm must be l1 or l2, got {temporal_p!r}")
         set_gradient_options(self, steps=steps, step_size=step_size, tol=tol, random_start=random_start,
                              init_radius=init_radius, grad_mode=grad_mode, fd_eps=fd_eps)
         if not isinstance(warm_start, (bool, np.bool_)):
-            raise ValueError(f"warm_start must be True or False, got {warm_start!r}")
+            raise UserError(f"warm_start must be True or False, got {warm_start!r}")
         self.warm_start = bool(warm_start)
         self.warm_steps = self.steps if warm_steps is None else check_positive_int(warm_steps, "warm_steps")
         self.deterministic = True

@@ -78,6 +78,7 @@ from robust_rl.attacks.las import LAS
 from robust_rl.attacks.policy_spec import policy_spec
 from robust_rl.attacks.projections import project_lp_ball_np, project_mixed_ball_np
 from robust_rl.attacks.sampling import uniform_sphere
+from robust_rl.errors import UserError
 
 SEEDS = ("las", "shifted", "universal")
 STEP_COUNTS = ("real_steps", "replans", "las", "window", "tail", "seeded", "random", "cem", "clipped")
@@ -159,38 +160,38 @@ class PlanAttack(LAS):
         self.iterations = check_positive_int(iterations, "iterations")
         tail = DEFAULT_TAIL if tail is None else tail
         if isinstance(tail, bool) or not isinstance(tail, (int, np.integer)) or tail < 0:
-            raise ValueError(f"tail must be an integer >= 0 (steps after the window), got {tail!r}")
+            raise UserError(f"tail must be an integer >= 0 (steps after the window), got {tail!r}")
         self.tail = int(tail)
         elite_frac = check_budget(elite_frac, "elite_frac")
         if not 0 < elite_frac <= 1:
-            raise ValueError(f"elite_frac must be in (0, 1], got {elite_frac}")
+            raise UserError(f"elite_frac must be in (0, 1], got {elite_frac}")
         self.elite_frac = elite_frac
         self.noise = check_budget(noise, "noise")
         self.bootstrap = bool(bootstrap)
         if value is not None and value != "critic" and not callable(value):
-            raise ValueError(f"value must be None (no bootstrap), 'critic' (the victim's own critic: trusted agents "
+            raise UserError(f"value must be None (no bootstrap), 'critic' (the victim's own critic: trusted agents "
                              f"only) or a callable V(obs, episode_steps) such as fit_value's, got {value!r}")
         self.value = value
         self.value_scale = None if value_scale is None else check_budget(value_scale, "value_scale")
         self.gamma = None if gamma is None else check_budget(gamma, "gamma")
         self.universal = _pattern(universal)
         if tail_policy not in TAIL_POLICIES:
-            raise ValueError(f"tail_policy must be one of {', '.join(TAIL_POLICIES)}, got {tail_policy!r}")
+            raise UserError(f"tail_policy must be one of {', '.join(TAIL_POLICIES)}, got {tail_policy!r}")
         if tail_policy == "universal" and self.universal is None:
-            raise ValueError("tail_policy='universal' continues every candidate with the universal pattern: pass "
+            raise UserError("tail_policy='universal' continues every candidate with the universal pattern: pass "
                              "universal= (a fitted pattern), or use tail_policy='candidate'")
         self.tail_policy = tail_policy
         self.tail_value = _tail_value(tail_value)
         if self.tail_value is not None and tail_policy != "universal":
-            raise ValueError("tail_value is the universal pattern's return-to-go: it needs tail_policy='universal' "
+            raise UserError("tail_value is the universal pattern's return-to-go: it needs tail_policy='universal' "
                              "(candidates that follow the pattern after the window)")
         if isinstance(replan_every, (bool, np.bool_)) or not isinstance(replan_every, (int, np.integer)) \
                 or not 1 <= int(replan_every) <= self.horizon:
-            raise ValueError(f"replan_every must be an integer from 1 to the horizon {self.horizon} (real steps "
+            raise UserError(f"replan_every must be an integer from 1 to the horizon {self.horizon} (real steps "
                              f"between plans), got {replan_every!r}")
         self.replan_every = int(replan_every)
         if not isinstance(warm_mean, (bool, np.bool_)):
-            raise ValueError(f"warm_mean must be True or False, got {warm_mean!r}")
+            raise UserError(f"warm_mean must be True or False, got {warm_mean!r}")
         self.warm_mean = bool(warm_mean)
         self.last_scores: dict[str, np.ndarray] = {}
         self.last_candidates: np.ndarray | None = None
@@ -210,7 +211,7 @@ class PlanAttack(LAS):
     def _on_episode_start(self, rows: np.ndarray) -> None:
         super()._on_episode_start(rows)
         if self.universal is not None and self.universal.shape[1] != self.action_dim:
-            raise ValueError(f"universal pattern has {self.universal.shape[1]} action dims but the env has "
+            raise UserError(f"universal pattern has {self.universal.shape[1]} action dims but the env has "
                              f"{self.action_dim}; fit it on this env")
         if self._hist.shape[-1] != self.action_dim:
             self._hist = np.zeros((self.n_envs, self.horizon, self.action_dim))
@@ -322,7 +323,7 @@ class PlanAttack(LAS):
 
         envs = getattr(sims, "envs", None)
         if envs is None:
-            raise ValueError("the plan attack needs in-process access to the envs (sims=EnvListSims(envs), as "
+            raise UserError("the plan attack needs in-process access to the envs (sims=EnvListSims(envs), as "
                              "evaluate() passes); SubprocVecEnv workers are not supported")
 
         if self._critic_cache is None or self._critic_cache[0] is not victim:
@@ -525,7 +526,7 @@ def _tail_value(value) -> np.ndarray | None:
         return None
     v = np.asarray(value, dtype=np.float64)
     if v.ndim != 1 or v.size < 1 or not np.isfinite(v).all():
-        raise ValueError(f"tail_value must be a finite 1-D array (return-to-go by episode step), got shape "
+        raise UserError(f"tail_value must be a finite 1-D array (return-to-go by episode step), got shape "
                          f"{v.shape}; build it with universal.universal_tail_value(reward_traces)")
     return v
 
@@ -538,7 +539,7 @@ def _pattern(universal) -> np.ndarray | None:
     if pattern.ndim == 1:
         pattern = pattern[None]
     if pattern.ndim != 2 or pattern.shape[0] < 1 or not np.isfinite(pattern).all():
-        raise ValueError(f"universal must be a finite (P, action_dim) array of δ's, got shape {pattern.shape}")
+        raise UserError(f"universal must be a finite (P, action_dim) array of δ's, got shape {pattern.shape}")
     return pattern
 
 
