@@ -25,6 +25,7 @@ import socket
 import sys
 import traceback
 
+from robust_rl.envs._children import reap_children
 from robust_rl.envs._lookahead import Spares
 from robust_rl.envs._numpy_loop import closed_loop_rollout
 from robust_rl.envs._wire import recv_msg, send_fd, send_msg
@@ -137,7 +138,7 @@ def _serve_env(sock: socket.socket, env, obs=None) -> None:
                 send_msg(sock, ("err", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
             except OSError:
                 break
-    _reap_exiting(EXIT_REAP_S)  # copies closed just before: wait for them, so their CPU goes up with ours
+    reap_children(EXIT_REAP_S)  # copies closed just before: wait for them, so their CPU goes up with ours
     os._exit(0)  # no env.close(): a forked copy must not tear down state it shares with its parent
 
 
@@ -180,40 +181,16 @@ def _zygote(sock: socket.socket) -> None:
 
 
 def _reap(_signum=None, _frame=None) -> None:
-    """Wait for every child that has exited (the SIGCHLD handler of the zygote, the env servers and their forked
-    copies, which inherit it). A waited child's CPU time adds to this process's ``RUSAGE_CHILDREN``, and when
-    this process is waited in turn, to its parent's: so the process that started the env servers can count
-    their CPU (``robust_rl.envs.remote.env_server_cpu``). Children ignored with SIG_IGN would be reaped by the
-    kernel and their CPU lost."""
-    while True:
-        try:
-            pid, _status = os.waitpid(-1, os.WNOHANG)
-        except ChildProcessError:
-            return
-        if pid == 0:
-            return
+    """The SIGCHLD handler of the zygote, the env servers and their forked copies (inherited through fork): wait
+    for every exited child, so its CPU time adds to this process's ``RUSAGE_CHILDREN`` and, when this process is
+    waited in turn, to its parent's, up to the process that started the env servers
+    (``robust_rl.envs.remote.env_server_cpu``)."""
+    reap_children()
 
 
 EXIT_REAP_S = 1.0
 """How long a server that is shutting down waits for its exiting forked copies (their CPU is lost otherwise:
 an orphan is reaped by init). Copies still serving a client after that are left to finish on their own."""
-
-
-def _reap_exiting(limit_s: float) -> None:
-    """Wait up to ``limit_s`` seconds for this process's children to exit, reaping each; returns at once when
-    it has none."""
-    import time
-
-    deadline = time.monotonic() + limit_s
-    while True:
-        try:
-            pid, _status = os.waitpid(-1, os.WNOHANG)
-        except ChildProcessError:
-            return
-        if pid == 0:
-            if time.monotonic() >= deadline:
-                return
-            time.sleep(0.002)
 
 
 def main() -> None:

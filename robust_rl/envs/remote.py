@@ -115,19 +115,15 @@ def env_server_cpu() -> float:
     import gc
     import resource
 
+    from robust_rl.envs._children import reap_children
+
     gc.collect()  # closes env servers whose env objects are gone
     with _Zygote._lock:
         inst = _Zygote._instance
         if inst is not None and inst.pid == os.getpid():
             inst.close()
             _Zygote._instance = None
-    while True:
-        try:
-            pid, _status = os.waitpid(-1, os.WNOHANG)
-        except ChildProcessError:
-            break
-        if pid == 0:
-            break
+    reap_children()
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     return float(ru.ru_utime + ru.ru_stime)
 
