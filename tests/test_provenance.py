@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import yaml
 from entry_fixtures import protocol_entry
+from test_board_integrity import one_line_exit_2
 
 from robust_rl.cli import main
 from robust_rl.errors import UserError
@@ -40,14 +41,6 @@ GRID = list(known_threat("action-l2l2-h5").budgets_for(LLC))
 N = len(P.protocol_seeds()["attack"])
 
 
-def one_line_exit_2(argv, capsys, match: str | None = None) -> str:
-    code = main(argv)
-    err = capsys.readouterr().err.strip()
-    assert code == 2, (code, err)
-    assert len(err.splitlines()) == 1 and "Traceback" not in err and len(err) < 600, err
-    if match is not None:
-        assert match in err, err
-    return err
 
 
 def _worst(k: int, i: int) -> float:
@@ -225,7 +218,7 @@ def test_add_evaluation_writes_atomically(tmp_path, monkeypatch) -> None:
     assert sorted(p.name for p in path.parent.iterdir()) == [path.name]
 
 
-# -- the lowest score the board ranks by: known answers ------------------------------------------------------------------
+# -- the lowest score the board ranks by: known answers ----------------------------------------------------------------
 def test_one_seed_lower_at_the_top_budget_lowers_the_floored_auc_by_exactly_its_share() -> None:
     e = _entry()
     assert e["robust_auc"].get("floored")
