@@ -31,7 +31,6 @@ Validation names the unknown key or the bad value (ValueError, one line).
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,9 +38,11 @@ from typing import Any
 import yaml
 
 from robust_rl.attacks.base import check_budget
+from robust_rl.attacks.budget import step_budget
 from robust_rl.attacks.kinds import parse_kind_threat
 from robust_rl.attacks.order import ATTACK_ORDER
 from robust_rl.attacks.projections import norm_name, norm_order
+from robust_rl.attacks.registry import REGISTRY
 from robust_rl.errors import UserError
 from robust_rl.specs import find_spec, shipped_names, spec_folder
 
@@ -49,12 +50,6 @@ THREAT_KEYS = {"name", "description", "spatial", "temporal", "horizon", "relativ
                "suite"}
 STEP_BUDGETS = ("window", "B/H")
 SUITE_ATTACKS = ATTACK_ORDER[1:]  # every attack but the nominal run, in the order they are listed
-#: Options the suite may give each attack besides those of its constructor (fit or training settings).
-_EXTRA_OPTIONS = {
-    "universal": {"period", "population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps",
-                  "fit_seed"},
-    "learned": {"timesteps", "train_seed"},
-}
 #: Constructor arguments a suite never sets: the threat model and the evaluation own them.
 _OWNED = {"self", "budget", "horizon", "spatial_p", "temporal_p", "relative", "seed", "pattern", "adversary", "fit",
           "env_id", "universal", "per_step"}
@@ -88,12 +83,15 @@ class ThreatModel:
                              f"add 'budgets: {{{env_id}: [...]}}' (it has: {known})")
         return self.budgets[env_id]
 
+    @property
+    def step_temporal(self) -> float:
+        """The temporal norm p_t of the per-step rule b = B / H^{1/p_t} (``budget.step_budget``): the threat's
+        own temporal norm under ``step_budget: window``, 1 (b = B / H) under ``B/H``."""
+        return 1.0 if self.step_budget == "B/H" else norm_order(self.temporal)
+
     def step_cap(self, budget: float) -> float:
         """Per-step cap b of the per-step attacks (random, MAS) for window budget B."""
-        B = check_budget(budget)
-        if self.step_budget == "B/H":
-            return B / self.horizon
-        return B / self.horizon ** (1.0 / norm_order(self.temporal))
+        return step_budget(check_budget(budget), self.horizon, self.step_temporal)
 
     def options(self, attack: str) -> dict[str, Any]:
         return dict(self.suite.get(attack, {}))
@@ -107,37 +105,12 @@ class ThreatModel:
 
 def _allowed_options(attack: str) -> set[str] | None:
     """Constructor keywords of the attack class (plus fit/training settings); None if it is not built."""
-    from robust_rl.attacks.las import LAS
-    from robust_rl.attacks.mas import MAS
-    from robust_rl.attacks.random_attack import RandomAttack
-
-    classes: dict[str, Any] = {"random": RandomAttack, "mas": MAS, "las": LAS}
-    if attack == "universal":
-        from robust_rl.attacks.universal import UniversalAttack
-
-        classes["universal"] = UniversalAttack
-    elif attack in ("plan", "plan_universal", "learned"):
-        import importlib
-
-        module, cls = {"plan": ("plan", "PlanAttack"), "plan_universal": ("plan", "PlanAttack"),
-                       "learned": ("learned", "LearnedAttack")}[attack]
-        try:
-            classes[attack] = getattr(importlib.import_module(f"robust_rl.attacks.{module}"), cls)
-        except (ImportError, AttributeError):
-            return None
-    return _keywords(classes[attack]) - _OWNED | _EXTRA_OPTIONS.get(attack, set())
-
-
-def _keywords(cls) -> set[str]:
-    """Named constructor arguments; a ``**kwargs`` passed on to a base class adds the base's names."""
-    params = inspect.signature(cls.__init__).parameters
-    names = {n for n, p in params.items() if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)}
-    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
-        for base in cls.__mro__[1:]:
-            if "__init__" in vars(base) and base.__name__ != "Attack":
-                names |= _keywords(base)
-                break
-    return names
+    spec = REGISTRY["plan" if attack == "plan_universal" else attack]
+    try:
+        keywords = spec.keywords()
+    except (ImportError, AttributeError):
+        return None
+    return keywords - _OWNED | spec.fit_options
 
 
 def _where(source: str) -> str:

@@ -66,7 +66,7 @@ def per_step_cap(threat: ThreatModel, budget: float) -> dict:
     B = check_budget(budget, "--budget")
     if getattr(threat, "kind", None):  # PR-MDP, NR-MDP, coupled: --budget is the kind's own parameter (α, ε)
         return {"B": B, "H": None, "rule": f"{threat.kind}: --budget is its parameter", "b": None}
-    rule = "B/H" if threat.step_budget == "B/H" or threat.temporal == "l1" else "B/√H"
+    rule = "B/H" if threat.step_temporal == 1 else "B/√H"
     return {"B": B, "H": threat.horizon, "rule": rule, "b": threat.step_cap(B)}
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from robust_rl.attacks.projections import norm_order
+from robust_rl.attacks.registry import is_windowed
 from robust_rl.cli._common import console, env_kwargs_arg, episodes_int, horizon_int, number, positive_int
 from robust_rl.cli._measured import announce, load_victim, remind, with_nominal, write_json
 from robust_rl.cli._suite import per_step_cap, run_suite, threat_from_args
@@ -98,10 +99,12 @@ def attack_from_args(args):
         if not getattr(args, "adversary", None):
             raise UserError("--attack learned needs --adversary PATH (folder or zip from `robust-rl adversary train`)")
         kwargs = {"seed": args.seed, "relative": args.relative, "adversary": args.adversary, "env_id": args.env}
-    budget, horizon = args.budget, args.horizon
-    if name in ("random", "mas"):  # a per-step cap: b from B by the threat models' rule
-        budget, horizon = per_step_cap(threat_from_args(args), args.budget)["b"], None
-    return make_attack(name, budget=budget, horizon=horizon, spatial=args.spatial, temporal=args.temporal, **kwargs)
+    horizon, step_temporal = args.horizon, 1
+    if not is_windowed(name):  # random, MAS: a per-step cap b from B by the threat models' rule (ThreatModel.step_cap)
+        threat = threat_from_args(args)
+        horizon, step_temporal = threat.horizon, threat.step_temporal
+    return make_attack(name, budget=args.budget, horizon=horizon, spatial=args.spatial, temporal=args.temporal,
+                       step_temporal=step_temporal, **kwargs)
 
 
 def run(args) -> int:
@@ -129,7 +132,7 @@ def run(args) -> int:
         return run_suite(args, victim)
     args.spatial, args.temporal = args.spatial or "l2", args.temporal or "l2"
     attack = attack_from_args(args)
-    per_step = per_step_cap(threat_from_args(args), args.budget) if args.attack.lower() in ("random", "mas") else None
+    per_step = None if attack is None or is_windowed(args.attack) else per_step_cap(threat_from_args(args), args.budget)
     announce(victim, args)
     common = dict(episodes=args.episodes, seed=args.seed, deterministic=not args.stochastic,
                   progress=not args.no_progress, agent_name=str(args.agent))

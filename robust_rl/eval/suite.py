@@ -26,9 +26,10 @@ Every attack is held to the threat model's windows (per window of H steps: the �
 - ``learned``: LearnedAttack(B, H) from ``adversary`` (a trained adversary's folder or zip), only when given.
 
 Options come from the threat file's ``suite:`` block (only the attacks listed there are built, in the
-order random, mas, las, universal, plan, plan_universal, learned). ``quick`` shrinks the searches (universal: population ≤ 8,
-iterations ≤ 2, fit_max_steps ≤ 200; plan: iterations 1) for smoke tests. ``effort`` multiplies the
-search effort — gradient steps of MAS/LAS, the universal fit's population, plan's candidates — which the
+order random, mas, las, universal, plan, plan_universal, learned), and every attack is built by name through
+``robust_rl.attacks.registry.make_attack``. ``quick`` shrinks the searches (universal: population ≤ 8,
+iterations ≤ 2, fit_max_steps ≤ 200; plan: iterations 1) for smoke tests. ``effort`` multiplies the search
+effort — gradient steps of MAS/LAS, the universal fit's population, plan's candidates — which the
 effort flag (``robust_rl.eval.flags.effort_flag``) uses with effort 2.
 """
 
@@ -40,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from robust_rl.attacks.base import Attack, check_budget, check_positive_int
+from robust_rl.attacks.registry import REGISTRY, make_attack
 from robust_rl.attacks.threat import ThreatModel, load_threat
 from robust_rl.errors import UserError
 
@@ -50,8 +52,6 @@ LunarLander (20 seeds) 49.6-114.8 below the pattern at B = 0.5-2 (results/attack
 PLAN_VALUES = ("fit", "critic")
 PLAN_FIT = {"scales": (0.5, 1.0, 1.5, 2.0), "episodes": 2, "method": "mlp"}
 """The fitted bootstrap's rollouts: ``episodes`` of the victim per scale s under the universal pattern at s × B."""
-_FIT_KEYS = {"period", "population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps", "fit_seed"}
-_TRAIN_KEYS = {"timesteps", "train_seed"}
 
 
 def _box_scale(env_id: str, spatial: str) -> float:
@@ -92,8 +92,11 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
         names = [n for n in ORDER if n in attacks]
     if adversary is None:
         names = [n for n in names if n != "learned"]
-    common: dict[str, Any] = {"spatial_p": threat.spatial, "relative": threat.relative, "seed": int(seed)}
-    windowed = {**common, "horizon": threat.horizon, "temporal_p": threat.temporal}
+    # every attack gets (B, H, the norms): the registry reads B as the window budget of LAS, plan and learned and
+    # derives the per-step cap b of random and MAS from it by the threat's rule (``ThreatModel.step_cap``)
+    common: dict[str, Any] = {"budget": B, "horizon": threat.horizon, "spatial": threat.spatial,
+                              "temporal": threat.temporal, "step_temporal": threat.step_temporal,
+                              "relative": threat.relative, "seed": int(seed)}
     if "plan_universal" in names and universal is None and "universal" not in names:
         raise UserError(f"threat model {threat.name!r}: plan_universal follows the fitted universal pattern after "
                          "each window; list universal in the suite too")
@@ -103,27 +106,15 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
         if progress is not None:
             progress(name)
         opts = threat.options(name)
-        if name in ("random", "mas"):
-            from robust_rl.attacks.mas import MAS
-            from robust_rl.attacks.random_attack import RandomAttack
-
-            if name == "mas" and effort > 1:
+        if name in ("random", "mas", "las"):
+            if name != "random" and effort > 1:
                 opts["steps"] = int(opts.get("steps", 25)) * effort
-            cls = RandomAttack if name == "random" else MAS
-            out[name] = cls(budget=threat.step_cap(B), **common, **opts)
-        elif name == "las":
-            from robust_rl.attacks.las import LAS
-
-            if effort > 1:
-                opts["steps"] = int(opts.get("steps", 25)) * effort
-            out[name] = LAS(budget=B, **windowed, **opts)
+            out[name] = make_attack(name, **common, **opts)
         elif name == "universal":
             if universal is None:
                 universal = _fit(threat, env_id, B, victim, opts, seed=seed, quick=quick, effort=effort)
             out[name] = universal
         elif name in ("plan", "plan_universal"):
-            from robust_rl.attacks.plan import PlanAttack
-
             if name == "plan_universal":
                 if opts.get("tail_policy", "universal") != "universal":
                     raise UserError(f"threat model {threat.name!r}: plan_universal is plan with "
@@ -146,15 +137,13 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
                 if value is None:
                     value = _plan_value(victim, env_id, universal, seed=seed, gamma=plan_gamma)
                 opts["value"] = value
-            attack = PlanAttack(budget=B, **windowed, **opts)
+            attack = make_attack("plan", **common, **opts)
             if name == "plan_universal":
                 attack.name = "plan_universal"  # its results and config carry the suite's name
             out[name] = attack
         elif name == "learned":
-            from robust_rl.attacks.learned import LearnedAttack
-
-            opts = {k: v for k, v in opts.items() if k not in _TRAIN_KEYS}
-            out[name] = LearnedAttack(adversary=adversary, budget=B, env_id=env_id, **windowed, **opts)
+            opts = {k: v for k, v in opts.items() if k not in REGISTRY["learned"].fit_options}
+            out[name] = make_attack("learned", adversary=adversary, env_id=env_id, **common, **opts)
     if not out:
         raise UserError(f"threat model {threat.name!r} builds no attack here; list attacks in its 'suite:'")
     return out
@@ -187,8 +176,9 @@ def _plan_value(victim, env_id, universal, *, seed, gamma):
 def _fit(threat, env_id, B, victim, opts, *, seed, quick, effort):
     from robust_rl.eval.universal_fit import fit_universal
 
-    fit = {k: v for k, v in opts.items() if k in _FIT_KEYS}
-    attack_opts = {k: v for k, v in opts.items() if k not in _FIT_KEYS}
+    fit_keys = REGISTRY["universal"].fit_options
+    fit = {k: v for k, v in opts.items() if k in fit_keys}
+    attack_opts = {k: v for k, v in opts.items() if k not in fit_keys}
     if quick:
         fit["population"] = min(int(fit.get("population", 24)), 8)
         fit["iterations"] = min(int(fit.get("iterations", 4)), 2)

@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from robust_rl.attacks.registry import ATTACK_NAMES, is_windowed
 from robust_rl.errors import UserError, short
 from robust_rl.eval.grid import Grid, expand, load_grid
 from robust_rl.io import atomic_path, atomic_write
@@ -46,7 +47,8 @@ def _victim(cell):
     return _VICTIMS[key]
 
 
-WINDOWED_ATTACKS = ("las", "plan")
+WINDOWED_ATTACKS = tuple(name for name in ATTACK_NAMES if is_windowed(name))
+"""Attacks whose cell budget is the window budget B over H steps (the registry's); the others get the cell's b."""
 
 
 def _attack(cell):
@@ -69,7 +71,7 @@ def _attack(cell):
                                  eval_seed=cell["seed"], **fit)
     opts = dict(cell["options"])
     common = {"seed": cell["seed"], "relative": cell["relative"], **opts}
-    if cell["attack"] in WINDOWED_ATTACKS:  # the window budget B over H steps, not the per-step b
+    if is_windowed(cell["attack"]):  # the window budget B over H steps, not the per-step b
         return make_attack(cell["attack"], budget=cell["budget"], horizon=cell["horizon"], spatial=cell["spatial"],
                            temporal=cell["temporal"], **common)
     return make_attack(cell["attack"], budget=cell["step_budget"], spatial=cell["spatial"], **common)

@@ -43,9 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from robust_rl.attacks import make_attack
-from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES, LearnedAttack
-from robust_rl.attacks.projections import norm_name, norm_order
+from robust_rl.attacks import make_attack, step_budget
+from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES
+from robust_rl.attacks.projections import norm_name
 from robust_rl.attacks.random_attack import RADII
 from robust_rl.errors import UserError
 from robust_rl.train.callbacks import AdversarialTrainingCallback, RobustEvalCallback
@@ -109,7 +109,7 @@ def population_for(cfg: dict[str, Any], *, seed: int = 0) -> PopulationAttack:
     if w["las"] > 0:
         pop.set_member("las", make_attack("las", budget=budget, horizon=horizon, spatial=spatial, temporal=temporal,
                                           seed=seed, **opts["las"]), weight=w["las"])
-    factor = 1.0 / horizon ** (1.0 / norm_order(temporal))  # the per-step cap b = B / H^{1/p_t}
+    factor = step_budget(1.0, horizon, temporal)  # the per-step cap b = factor · B = B / H^{1/p_t}, as a fraction
     if w["random"] > 0:
         pop.set_member("random", make_attack("random", budget=budget * factor, spatial=spatial, seed=seed),
                        weight=w["random"], factor=factor)
@@ -252,9 +252,9 @@ class AlternatingCallback(AdversarialTrainingCallback):
 
     def _set_learned(self) -> None:
         w = self.opts["weights"]["learned"]
-        self.pop.set_member("learned", LearnedAttack(
-            adversary=self.adv_model, budget=self.pop.budget, horizon=self.horizon, spatial_p=self.spatial,
-            temporal_p=self.temporal, env_id=self.env_id, seed=self.seed), weight=w)
+        self.pop.set_member("learned", make_attack(
+            "learned", adversary=self.adv_model, budget=self.pop.budget, horizon=self.horizon, spatial=self.spatial,
+            temporal=self.temporal, env_id=self.env_id, seed=self.seed), weight=w)
 
     # -- alternation --------------------------------------------------------------------------------------------
     def _on_rollout_end(self) -> None:
@@ -301,11 +301,9 @@ class AlternatingCallback(AdversarialTrainingCallback):
         return fitted.unit
 
     def _set_universal(self, pattern) -> None:
-        from robust_rl.attacks.universal import UniversalAttack
-
-        self.pop.set_member("universal", UniversalAttack(
-            budget=self.pop.budget, pattern=pattern, horizon=self.horizon, spatial_p=self.spatial,
-            temporal_p=self.temporal, seed=self.seed), weight=self.opts["weights"]["universal"])
+        self.pop.set_member("universal", make_attack(
+            "universal", budget=self.pop.budget, pattern=pattern, horizon=self.horizon, spatial=self.spatial,
+            temporal=self.temporal, seed=self.seed), weight=self.opts["weights"]["universal"])
 
     def _refresh_snapshots(self) -> None:
         keep = int(self.opts["snapshots"])
@@ -318,9 +316,9 @@ class AlternatingCallback(AdversarialTrainingCallback):
         for p in chosen:
             key = f"snapshot-{p.name}"
             if key not in self.pop.names or self.pop._members[key][1] == 0.0:
-                self.pop.set_member(key, LearnedAttack(
-                    adversary=p, budget=self.pop.budget, horizon=self.horizon, spatial_p=self.spatial,
-                    temporal_p=self.temporal, env_id=self.env_id, seed=self.seed), weight=w / len(chosen))
+                self.pop.set_member(key, make_attack(
+                    "learned", adversary=p, budget=self.pop.budget, horizon=self.horizon, spatial=self.spatial,
+                    temporal=self.temporal, env_id=self.env_id, seed=self.seed), weight=w / len(chosen))
             else:
                 self.pop.set_weight(key, w / len(chosen))
 
