@@ -308,6 +308,7 @@ def test_plan_cells_cascade_from_protocol_4_only(tmp_path, tiny_models):
 def test_cell_body_runs_protocol_3_batched_and_protocol_4_as_the_cascade(tmp_path, tiny_models, monkeypatch):
     from pathlib import Path
 
+    import robust_rl.leaderboard.cells as C
     import robust_rl.leaderboard.submit as S
     from robust_rl.eval.suite import build_suite
 
@@ -324,7 +325,7 @@ def test_cell_body_runs_protocol_3_batched_and_protocol_4_as_the_cascade(tmp_pat
         cell = {**cell, "attacks": [a for a in cell["attacks"] if a != "learned"], "adversary": None}
         if version == "4":
             cell["cascade_below"] = -150.0  # a threshold the untrained lander crosses on some seeds
-        out = S._cell_body(cell)
+        out = C._cell_body(cell)
         attacks = build_suite(tm, ENV, 2.0, victim=victim, seed=P.SEED, quick=True, attacks=("random", "mas"),
                               **P.plan_bootstrap(version, ENV))
         if version == "3":  # exactly the batched worst case, no cascade

@@ -1,9 +1,10 @@
-"""``submit``: run the protocol on one submitted model and write its entry; ``verify``: re-run and compare.
+"""``submit``: plan a submission's cells, run them (resuming) and write its entry; ``verify``: re-run and compare.
 
-The submission is untrusted. Every cell loads it with ``robust_rl.agents.safe_load.load_untrusted`` (plain-JSON
-``data``, ``weights_only`` weights, our own policy class, ``.npz`` statistics: nothing is unpickled) inside a
-child process under resource limits (``robust_rl.agents.sandbox.run_limited``: address space, CPU time, file
-size, no new privileges). Nothing of the submission runs in the submitting process.
+What one cell does lives in ``robust_rl.leaderboard.cells``. The submission is untrusted. Every cell loads it
+with ``robust_rl.agents.safe_load.load_untrusted`` (plain-JSON ``data``, ``weights_only`` weights, our own policy
+class, ``.npz`` statistics: nothing is unpickled) inside a child process under resource limits
+(``robust_rl.agents.sandbox.run_limited``: address space, CPU time, file size, no new privileges).
+Nothing of the submission runs in the submitting process.
 
 Cells (each cached as ``<work>/cells/<id>.json`` when it finishes, so a killed submit resumes). A cached cell
 is reused only when its whole configuration matches, and that configuration is keyed on content: the model's
@@ -32,6 +33,7 @@ from typing import Any
 from robust_rl.errors import UserError, short
 from robust_rl.io import atomic_write, sha256_file
 from robust_rl.leaderboard import protocol as P
+from robust_rl.leaderboard.cells import SANDBOX_LIMITS, check_cell_seeds, cost_block, run_protocol_cell
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, load_entry, validate_entry, write_entry
 from robust_rl.leaderboard.reproduce import DETERMINISTIC_FIELDS, compare_entries, reproduction  # noqa: F401
 from robust_rl.leaderboard.validate import CurveCell, effort_flag_dict, protocol_attacks
@@ -40,90 +42,6 @@ from robust_rl.platform_info import platform_record
 __all__ = ["submit", "verify", "run_protocol_cell", "SANDBOX_LIMITS", "compare_entries"]
 
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,99}$")
-#: Limits of each cell's child process (memory in MiB, CPU seconds, largest file in MiB).
-SANDBOX_LIMITS = {"memory_mb": 8192, "cpu_s": 3 * 3600, "fsize_mb": 64}
-
-
-# -- what runs in the sandboxed child ------------------------------------------------------------------------
-def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
-    """One cell, in the limited child: load the submission safely and evaluate. Returns plain JSON data."""
-    from robust_rl.agents.safe_load import load_untrusted
-
-    victim = load_untrusted(cell["model"], env_id=cell["env_id"], algo=cell["algo"], obs_norm=cell["obs_norm"],
-                            name=cell["name"])
-    if not P.plan_reads_critic(cell.get("protocol_version", P.PROTOCOL_VERSION)):  # 4+: actions only
-        getattr(victim, "unit_scale_surrogate", lambda: None)()
-    for key in ("model_sha256", "obs_norm_sha256"):  # the cell is cached under these: it must run on that content
-        if key in cell and getattr(victim, key) != cell[key]:
-            raise UserError(f"{key[:-7].replace('_', ' ')} file changed during the submit (sha256 "
-                            f"{str(getattr(victim, key))[:12]}..., planned {str(cell[key])[:12]}...); leave the "
-                            "submitted files alone while it runs, then rerun")
-    from robust_rl.envs.remote import adopt_orphans, env_server_cpu
-
-    adopt_orphans()  # env servers orphaned by their parent come back to this process, to be counted
-    t0, c0, e0 = time.perf_counter(), time.process_time(), _children_cpu()
-    if cell["kind"] == "adversary":
-        from robust_rl.train.adversary import train_adversary
-
-        how = P.adversary_settings(cell.get("protocol_version", P.PROTOCOL_VERSION))
-        out = train_adversary(victim, cell["env_id"], budgets=cell["budgets"], horizon=cell["horizon"],
-                              spatial=cell["spatial"], temporal=cell["temporal"], timesteps=cell["timesteps"],
-                              seed=cell["seed"], out=cell["adversary"], victim_sha256=victim.model_sha256,
-                              victim_name=cell["name"], init=how["init"], select_episodes=how["select_episodes"],
-                              select_per_budget=how["select_per_budget"])
-        return {"adversary": str(out), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
-                "env_server_cpu_s": env_server_cpu() - e0}
-    if cell["kind"] == "clean":
-        from robust_rl.eval.evaluate import evaluate
-
-        res = evaluate(victim, cell["env_id"], None, episodes=cell["episodes"], seed=cell["seed"], deterministic=True)
-        return {"seeds": [r["seed"] for r in res.records], "returns": [float(r["return"]) for r in res.records],
-                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
-                "env_server_cpu_s": env_server_cpu() - e0}
-    from robust_rl.eval.suite import build_suite
-    from robust_rl.eval.worst_case import evaluate_worst_case
-
-    attacks = build_suite(cell["threat"], cell["env_id"], cell["budget"], victim=victim,
-                          adversary=cell["adversary"], seed=cell["seed"], quick=cell["quick"],
-                          attacks=tuple(cell["attacks"]), effort=int(cell.get("factor", 1)),
-                          **P.plan_bootstrap(cell.get("protocol_version", P.PROTOCOL_VERSION), cell["env_id"]))
-    t_suite, c_suite = time.perf_counter() - t0, time.process_time() - c0
-    if "cascade_below" not in cell:  # protocol <= 3: every attack on every seed, one batched run each
-        wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
-                                 deterministic=True)
-        per_seed = {n: [float(r["return"]) for r in res.records] for n, res in wc.results.items()}
-        cascade = {}
-    else:  # protocol 4+: the cascade, in the cell's order (CASCADE_ORDER), on independent episodes
-        attacks = {n: attacks[n] for n in cell["attacks"] if n in attacks}
-        wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
-                                 deterministic=True, independent=True, cascade_below=float(cell["cascade_below"]))
-        per_seed = {n: [rec["returns"][n] for rec in wc.records] for n in wc.names}  # None: skipped
-        cascade = {"cascade": wc.cascade()}
-    return {"seeds": list(wc.seeds), "attacks": per_seed, **cascade,
-            "configs": {n: res.config.get("attack", {}) for n, res in wc.results.items()},
-            "suite_wall_s": t_suite, "attack_wall_s": {n: res.config.get("wall_s") for n, res in wc.results.items()},
-            "suite_cpu_s": c_suite, "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0,
-            "env_server_cpu_s": env_server_cpu() - e0}
-
-
-def _children_cpu() -> float:
-    """CPU seconds (user + system) of this process's waited-for children so far (the baseline of
-    ``env_server_cpu``)."""
-    import resource
-
-    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return float(ru.ru_utime + ru.ru_stime)
-
-
-def run_protocol_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
-    """Run ``cell`` in the limited child and write ``<out_dir>/cells/<id>.json`` (the sweep backends call this)."""
-    from robust_rl.agents.sandbox import run_limited
-
-    t0 = time.perf_counter()
-    result = run_limited(_cell_body, cell, **SANDBOX_LIMITS)
-    data = {"config": cell, "result": result, "wall_s": time.perf_counter() - t0}
-    atomic_write(Path(out_dir) / "cells" / f"{cell['cell']}.json", json.dumps(data, default=float), mkdir=True)
-    return {"cell": cell["cell"], "wall_s": data["wall_s"]}
 
 
 # -- the parent: plan the cells, run them, assemble the entry ------------------------------------------------
@@ -300,21 +218,6 @@ def _threat_file(tm, work: Path) -> Path:
     return path
 
 
-def _cost(done: dict[str, Any], t0: float, backend: str, workers: int) -> dict[str, Any]:
-    """The entry's ``cost`` block: per cell, wall seconds and CPU seconds, the latter with the env servers' CPU
-    added where the cell reports it (``env_server_cpu_s``: the CPU of the children the cell's process reaped)."""
-    wall = {k: round(v["wall_s"], 1) for k, v in done.items()}
-    env = {}
-    for k, v in done.items():
-        x = v["result"].get("env_server_cpu_s")
-        env[k] = float(x) if isinstance(x, int | float) and not isinstance(x, bool) else None
-    cpu = {k: round(float(v["result"].get("cpu_s", 0.0)) + (env[k] or 0.0), 1) for k, v in done.items()}
-    return {"cell_wall_s": wall, "cell_cpu_s": cpu, "cpu_s": round(sum(cpu.values()), 1),
-            "cell_env_server_cpu_s": {k: None if x is None else round(x, 1) for k, x in env.items()},
-            "env_servers_included": all(x is not None for x in env.values()),
-            "submit_wall_s": round(time.perf_counter() - t0, 1), "backend": backend, "workers": workers}
-
-
 def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: str | Path | None = None,
            threat=P.DEFAULT_THREAT, quick: bool = False, out: str | Path = DEFAULT_ROOT,
            backend: str = "local", workers: int = 1, work_dir: str | Path | None = None,
@@ -401,10 +304,8 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     clean = done["clean"]["result"]
     budget_cells = [c for c in cells if c["kind"] == "budget"]
     effort_cells = [c for c in cells if c["kind"] == "effort"]
-    for c in [clean] + [done[c["cell"]]["result"] for c in budget_cells]:
-        expected = seeds["clean"] if c is clean else seeds["attack"]
-        if list(c["seeds"]) != expected:
-            raise UserError(f"cell seeds {c['seeds'][:3]}... differ from the protocol's {expected[:3]}...")
+    check_cell_seeds([clean] + [done[c["cell"]]["result"] for c in budget_cells],
+                     [seeds["clean"]] + [seeds["attack"]] * len(budget_cells))
     curve = [(c["budget"], CurveCell(done[c["cell"]]["result"])) for c in budget_cells]
     flags = curve_flags(curve, env_id=env_id, weak_rule=P.weak_rule(protocol_version))
     effort = None
@@ -430,7 +331,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
                "attack_configs": {f"{c['budget']:g}": _strip_paths(done[c["cell"]]["result"].get("configs", {}),
                                                                  work)
                                   for c in budget_cells},
-               "cost": _cost(done, t0, backend, workers),
+               "cost": cost_block(done, t0, backend, workers),
                "dirty": code.get("dirty"), "submission": {"model": _rel(model), "obs_norm": _rel(obs_norm)},
                "platform": platform_record(),
                "training": training, "claimed": prov["claimed"], "external_evaluations": []})
