@@ -171,8 +171,7 @@ def _list(args) -> int:
     from collections import defaultdict
 
     from robust_rl.cli._common import console
-    from robust_rl.cli._tables import fit_table
-    from robust_rl.leaderboard.site import track_rows
+    from robust_rl.leaderboard.site import QUICK_TITLE, split_quick, track_rows
 
     by_track: dict[str, list] = defaultdict(list)
     for e in entries:
@@ -180,20 +179,30 @@ def _list(args) -> int:
     for track in sorted(by_track):  # the --markdown tables, fitted to the terminal (agent names never cut)
         rows = track_rows(by_track[track])
         budgets = sorted({w["budget"] for r in rows for w in r["worst"]})
-        worst = [{w["budget"]: w["text"] for w in r["worst"]} for r in rows]
-        columns = [("rank", [r["unranked"] if r["rank"] is None else str(r["rank"]) for r in rows]),
-                   ("agent", [r["name"] for r in rows], "whole"),
-                   ("algo", [r["algo"] for r in rows]),
-                   ("clean", [r["clean_text"] for r in rows]),
-                   ("robust AUC [95% CI]", [f"{r['auc_text']} {r['auc_ci']}" for r in rows]),
-                   *[(f"worst B={b:g}", [w.get(b, "–") for w in worst]) for b in budgets],
-                   ("flags", [r["flags"] or "—" for r in rows])]
-        table, cells = fit_table(track, "", columns, more="--markdown",
-                                 optional=("flags", *[f"worst B={b:g}" for b in reversed(budgets)], "algo"))
-        for row in zip(*cells):
-            table.add_row(*row)
-        console().print(table)
+        full, quick = split_quick(rows)
+        for title, group in ((track, full), (f"{track}: {QUICK_TITLE}", quick)):  # quick entries apart, after
+            if group:
+                console().print(_board_table(title, group, budgets))
     return 0
+
+
+def _board_table(title: str, rows: list[dict], budgets: list[float]):
+    """One table of ``leaderboard list``: a track's full entries, or (apart) its quick ones."""
+    from robust_rl.cli._tables import fit_table
+
+    worst = [{w["budget"]: w["text"] for w in r["worst"]} for r in rows]
+    columns = [("rank", [r["unranked"] if r["rank"] is None else str(r["rank"]) for r in rows]),
+               ("agent", [r["name"] for r in rows], "whole"),
+               ("algo", [r["algo"] for r in rows]),
+               ("clean", [r["clean_text"] for r in rows]),
+               ("robust AUC [95% CI]", [f"{r['auc_text']} {r['auc_ci']}" for r in rows]),
+               *[(f"worst B={b:g}", [w.get(b, "–") for w in worst]) for b in budgets],
+               ("flags", [r["flags"] or "—" for r in rows])]
+    table, cells = fit_table(title, "", columns, more="--markdown",
+                             optional=("flags", *[f"worst B={b:g}" for b in reversed(budgets)], "algo"))
+    for row in zip(*cells):
+        table.add_row(*row)
+    return table
 
 
 def _convert(args) -> int:

@@ -2,13 +2,19 @@
 
 ``build_site(root, out)`` writes::
 
-    out/index.html                 every track, and every entry of every track in one sortable table
-    out/tracks/<track>.html        one track: the ranked table, the budget curves, the performance profiles,
+    out/index.html                 every track, and every entry of every track: the full entries in one sortable
+                                   table, the quick ones in a second table below it
+    out/tracks/<track>.html        one track: the ranked table (and, apart, the quick entries), the budget curves
+                                   and the performance profiles (quick entries in a panel of their own),
                                    the probability of improvement between its entries, (protocol 4 entries)
                                    their robust success rates per budget and robustness radius, and (when any
                                    entry records them) each entry's training, claimed numbers and external
                                    evaluations
     out/entries/<track>/<name>.json  a copy of each entry, linked from the tables
+
+Quick entries (3 episodes a cell, a short adversary training) are smoke tests: they are listed in tables of their
+own, drawn in panels of their own and compared only with each other, so that no sort and no figure puts them
+above or beside the ranked (full) entries.
 
 Everything is relative links, inline SVG figures (matplotlib) and a few lines of inline JavaScript that sort a
 table by the clicked column: the folder works offline from ``file://``, with no CDN and no server.
@@ -30,7 +36,7 @@ from robust_rl.errors import UserError, short
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, find_entries, ranked, unranked_label
 from robust_rl.leaderboard.normalise import normalise
 
-__all__ = ["build_site", "track_rows", "poi_matrix", "markdown_tables", "survival_rows"]
+__all__ = ["build_site", "track_rows", "split_quick", "poi_matrix", "markdown_tables", "survival_rows"]
 
 TEMPLATES = Path(__file__).with_name("templates")
 PROFILE_TAUS = np.linspace(-0.25, 1.25, 61)
@@ -120,8 +126,19 @@ def track_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def split_quick(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """``track_rows`` (or ``survival_rows``) split into the full entries' rows and the quick entries' rows, each in
+    board order: the two are listed apart, the quick ones after (and never among) the full ones."""
+    return [r for r in rows if not r["quick"]], [r for r in rows if r["quick"]]
+
+
+#: The title of a track's second table (and panel): quick entries, listed apart from the ranked ones.
+QUICK_TITLE = "quick entries (smoke tests: 3 episodes a cell, never ranked)"
+
+
 def markdown_tables(entries: list[dict[str, Any]]) -> str:
-    """The board as Markdown, one table per track (the README's; ``robust-rl leaderboard list --markdown``)."""
+    """The board as Markdown, one table per track (the README's; ``robust-rl leaderboard list --markdown``), and
+    below it, apart, a table of the track's quick entries when it has any."""
     by_track: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for e in entries:
         by_track[e["track"]].append(e)
@@ -130,14 +147,17 @@ def markdown_tables(entries: list[dict[str, Any]]) -> str:
         rows = track_rows(by_track[track])
         budgets = sorted({w["budget"] for r in rows for w in r["worst"]})
         head = ["rank", "agent", "algo", "clean", "robust AUC [95% CI]", *[f"worst B={b:g}" for b in budgets], "flags"]
-        lines = [f"**{track}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        for r in rows:
-            worst = {w["budget"]: w["text"] for w in r["worst"]}
-            cells = [r["unranked"] if r["rank"] is None else str(r["rank"]), r["name"], r["algo"],
-                     r["clean_text"], f"{r['auc_text']} {r['auc_ci']}", *[worst.get(b, "–") for b in budgets],
-                     r["flags"] or "—"]
-            lines.append("| " + " | ".join(cells) + " |")
-        parts.append("\n".join(lines))
+        for title, group in zip((f"**{track}**", f"**{track}: {QUICK_TITLE}**"), split_quick(rows)):
+            if not group:
+                continue
+            lines = [title, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+            for r in group:
+                worst = {w["budget"]: w["text"] for w in r["worst"]}
+                cells = [r["unranked"] if r["rank"] is None else str(r["rank"]), r["name"], r["algo"],
+                         r["clean_text"], f"{r['auc_text']} {r['auc_ci']}", *[worst.get(b, "–") for b in budgets],
+                         r["flags"] or "—"]
+                lines.append("| " + " | ".join(cells) + " |")
+            parts.append("\n".join(lines))
     return "\n\n".join(parts) + "\n"
 
 
@@ -147,12 +167,13 @@ def _per_seed_norm(e: dict[str, Any]) -> np.ndarray:
 
 
 def poi_matrix(entries: list[dict[str, Any]], *, n_boot: int = 1000) -> list[dict[str, Any]]:
-    """Probability of improvement under the worst case for every ordered pair of entries with the same grid."""
+    """Probability of improvement under the worst case for every ordered pair of entries with the same grid, full
+    entries with full ones and quick entries with quick ones (a 3-seed smoke test is no rival of a ranked entry)."""
     from robust_rl.eval.profiles import probability_of_improvement
 
     out = []
     for a, b in itertools.permutations(entries, 2):
-        if [x["budget"] for x in a["budgets"]] != [x["budget"] for x in b["budgets"]]:
+        if [x["budget"] for x in a["budgets"]] != [x["budget"] for x in b["budgets"]] or a["quick"] != b["quick"]:
             continue
         r = probability_of_improvement(_per_seed_norm(a), _per_seed_norm(b), n_boot=n_boot, seed=0)
         out.append({"x": a["name"], "y": b["name"], **r})
@@ -166,44 +187,53 @@ def _svg(fig) -> str:
     return text[text.index("<svg"):]  # drop the XML prolog and doctype: the SVG sits inline in HTML
 
 
-def _curves_svg(track: str, entries: list[dict[str, Any]]) -> str:
+def _panels(entries: list[dict[str, Any]]):
+    """A figure with one panel for the full entries and, when there are quick ones, a second panel below it for
+    them: (figure, [(axes, entries in board order, "" or " (quick entries)"), ...]). A panel of quick entries
+    never holds a full one, and the full entries' panel always comes first."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7.0, 4.2))
-    ax = fig.add_subplot()
-    for _, e in ranked(entries):
-        budgets = [0.0] + [b["budget"] for b in e["budgets"]]
-        env = e["env"]
-        means = normalise(env, [e["clean"]["mean"]] + [b["worst"]["mean"] for b in e["budgets"]])
-        lows = normalise(env, [e["clean"]["ci95"][0]] + [b["worst"]["ci95"][0] for b in e["budgets"]])
-        highs = normalise(env, [e["clean"]["ci95"][1]] + [b["worst"]["ci95"][1] for b in e["budgets"]])
-        label = e["name"] + (" (quick)" if e["quick"] else "")
-        line = ax.plot(budgets, means, marker="o", ls="--" if e["quick"] else "-", label=label)[0]
-        ax.fill_between(budgets, lows, highs, color=line.get_color(), alpha=0.15, lw=0)
-    ax.set_xlabel("window budget B (0 = clean)")
-    ax.set_ylabel("normalised worst-case return")
-    ax.set_title(f"{track}: budget curves (bands: 95% bootstrap CI)")
-    ax.axhline(0.0, color="#999", lw=0.8)
-    ax.axhline(1.0, color="#999", lw=0.8, ls=":")
-    ax.legend(fontsize=7, loc="best")
+    board = [e for _, e in ranked(entries)]
+    groups = [(g, tag) for g, tag in (([e for e in board if not e["quick"]], ""),
+                                      ([e for e in board if e["quick"]], " (quick entries, never ranked)")) if g]
+    fig = Figure(figsize=(7.0, 4.2 if len(groups) == 1 else 7.8))
+    axes = fig.subplots(len(groups), 1, squeeze=False, sharex=True)[:, 0]
+    return fig, [(ax, g, tag) for ax, (g, tag) in zip(axes, groups)]
+
+
+def _curves_svg(track: str, entries: list[dict[str, Any]]) -> str:
+    fig, panels = _panels(entries)
+    for ax, group, tag in panels:
+        for e in group:
+            budgets = [0.0] + [b["budget"] for b in e["budgets"]]
+            env = e["env"]
+            means = normalise(env, [e["clean"]["mean"]] + [b["worst"]["mean"] for b in e["budgets"]])
+            lows = normalise(env, [e["clean"]["ci95"][0]] + [b["worst"]["ci95"][0] for b in e["budgets"]])
+            highs = normalise(env, [e["clean"]["ci95"][1]] + [b["worst"]["ci95"][1] for b in e["budgets"]])
+            line = ax.plot(budgets, means, marker="o", ls="--" if e["quick"] else "-", label=e["name"])[0]
+            ax.fill_between(budgets, lows, highs, color=line.get_color(), alpha=0.15, lw=0)
+        ax.set_ylabel("normalised worst-case return")
+        ax.set_title(f"{track}{tag}: budget curves (bands: 95% bootstrap CI)", fontsize=9)
+        ax.axhline(0.0, color="#999", lw=0.8)
+        ax.axhline(1.0, color="#999", lw=0.8, ls=":")
+        ax.legend(fontsize=7, loc="best")
+    panels[-1][0].set_xlabel("window budget B (0 = clean)")
     return _svg(fig)
 
 
 def _profiles_svg(track: str, entries: list[dict[str, Any]]) -> str:
-    from matplotlib.figure import Figure
-
     from robust_rl.eval.profiles import performance_profile
 
-    fig = Figure(figsize=(7.0, 4.2))
-    ax = fig.add_subplot()
-    for _, e in ranked(entries):
-        p = performance_profile(_per_seed_norm(e), PROFILE_TAUS, n_boot=500, seed=0)
-        line = ax.plot(p["tau"], p["profile"], ls="--" if e["quick"] else "-", label=e["name"])[0]
-        ax.fill_between(p["tau"], p["ci_low"], p["ci_high"], color=line.get_color(), alpha=0.15, lw=0)
-    ax.set_xlabel("normalised worst-case return τ")
-    ax.set_ylabel("fraction of (budget, seed) runs > τ")
-    ax.set_title(f"{track}: performance profiles over the budget grid")
-    ax.legend(fontsize=7, loc="best")
+    fig, panels = _panels(entries)
+    for ax, group, tag in panels:
+        for e in group:
+            p = performance_profile(_per_seed_norm(e), PROFILE_TAUS, n_boot=500, seed=0)
+            line = ax.plot(p["tau"], p["profile"], ls="--" if e["quick"] else "-", label=e["name"])[0]
+            ax.fill_between(p["tau"], p["ci_low"], p["ci_high"], color=line.get_color(), alpha=0.15, lw=0)
+        ax.set_ylabel("fraction of (budget, seed) runs > τ")
+        ax.set_title(f"{track}{tag}: performance profiles over the budget grid", fontsize=9)
+        ax.legend(fontsize=7, loc="best")
+    panels[-1][0].set_xlabel("normalised worst-case return τ")
     return _svg(fig)
 
 
@@ -230,24 +260,24 @@ def survival_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _success_svg(track: str, entries: list[dict[str, Any]]) -> str:
-    """Robust success rate against the budget, one line per protocol-4 entry ("" when there is none)."""
-    from matplotlib.figure import Figure
-
-    shown = [e for _, e in ranked(entries) if e.get("survival")]
+    """Robust success rate against the budget, one line per protocol-4 entry, the quick ones in a panel of their
+    own ("" when there is none)."""
+    shown = [e for e in entries if e.get("survival")]
     if not shown:
         return ""
-    fig = Figure(figsize=(7.0, 4.2))
-    ax = fig.add_subplot()
-    for e in shown:
-        budgets = [b["budget"] for b in e["budgets"]]
-        ax.plot(budgets, e["survival"]["success_rate"], marker="o", ls="--" if e["quick"] else "-",
-                label=e["name"] + (" (quick)" if e["quick"] else ""))
-    ax.set_xlabel("window budget B")
-    ax.set_ylabel("robust success rate")
-    ax.set_ylim(-0.03, 1.03)
-    ax.set_title(f"{track}: seeds whose worst case is at least the failure return "
-                 f"({shown[0]['survival']['failure_return']:g})", fontsize=9)
-    ax.legend(fontsize=7, loc="best")
+    fig, panels = _panels(shown)
+    failure = next(e for _, e in ranked(shown))["survival"]["failure_return"]
+    for ax, group, tag in panels:
+        for e in group:
+            budgets = [b["budget"] for b in e["budgets"]]
+            ax.plot(budgets, e["survival"]["success_rate"], marker="o", ls="--" if e["quick"] else "-",
+                    label=e["name"])
+        ax.set_ylabel("robust success rate")
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_title(f"{track}{tag}: seeds whose worst case is at least the failure return ({failure:g})",
+                     fontsize=9)
+        ax.legend(fontsize=7, loc="best")
+    panels[-1][0].set_xlabel("window budget B")
     return _svg(fig)
 
 
@@ -285,9 +315,12 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
         rows = track_rows(entries)
         first = entries[0]
         budgets = [b["budget"] for b in max(entries, key=lambda e: len(e["budgets"]))["budgets"]]
-        info = {"track": track, "env": first["env"], "threat": track.split("__", 1)[1], "rows": rows,
-                "budgets": budgets, "n_ranked": sum(r["rank"] is not None for r in rows),
-                "n_quick": sum(r["rank"] is None for r in rows), "page": f"tracks/{track}.html",
+        full, quick = split_quick(rows)
+        info = {"track": track, "env": first["env"], "threat": track.split("__", 1)[1], "rows": full,
+                "quick_rows": quick, "quick_title": QUICK_TITLE, "budgets": budgets,
+                "n_ranked": sum(r["rank"] is not None for r in rows),
+                "n_unranked": sum(r["rank"] is None for r in full), "n_quick": len(quick),
+                "page": f"tracks/{track}.html",
                 "protocol": sorted({e["protocol_version"] for e in entries}),
                 "any_provenance": any(r["provenance"]["training"] or r["provenance"]["claimed"]
                                       or r["provenance"]["evaluations"] for r in rows)}
@@ -295,7 +328,8 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
         page = env.get_template("track.html").render(
             title=f"{track} — robust_rl leaderboard", base="../", t=info,
             curves_svg=_curves_svg(track, entries), profiles_svg=_profiles_svg(track, entries),
-            poi=poi_matrix(entries), survival=survival_rows(entries), success_svg=_success_svg(track, entries))
+            poi=poi_matrix(entries), survival=split_quick(survival_rows(entries)),
+            success_svg=_success_svg(track, entries))
         (out / "tracks").mkdir(parents=True, exist_ok=True)
         (out / "tracks" / f"{track}.html").write_text(page)
     index = env.get_template("index.html").render(title="robust_rl leaderboard", base="", tracks=tracks)
