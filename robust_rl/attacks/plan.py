@@ -10,15 +10,10 @@ forked env servers otherwise) and scored by what the victim gets:
 
     J(X) = Σ_{k<L} γ^k r_{t+k} + γ^L V(s_{t+L}, t+L)      (V: the ``value`` option, 0 at a fall)
 
-with V (``value``): None, the default — no bootstrap, J is the rollout's own reward over the window and the
-tail, γ = 1 (or ``gamma``); a callable ``V(obs, episode_steps)`` in env reward units, such as the value
-``robust_rl.eval.value_fit.fit_value`` fits on the victim's own rollouts (what the leaderboard's suite uses since
-protocol 4: it reads only what the policy does), γ = its ``gamma``; or ``"critic"``, the victim's own critic, for
-trusted agents only: the PPO value net (in env reward units: VecNormalize's reward scale undone, observations
-normalised as the victim does) or NAF's V(s) / reward_scale, γ = the victim's discount (1 without a critic).
-A critic reads what the agent says about itself (its γ, value weights, reward scales), not only what it does:
-under protocol 3 the zoo PPO LunarLander zip with ``data.gamma`` = 1e-300 raised plan's worst case at B = 1
-from 104.9 to 217.5 without changing one action.
+with V and γ as ``robust_rl.attacks.plan_value`` describes: none by default (J is the rollout's own reward over
+the window and the tail), a callable fitted on the victim's own rollouts (``robust_rl.eval.value_fit.fit_value``,
+what the leaderboard's suite uses since protocol 4: it reads only what the policy does), or ``"critic"``, the
+victim's own critic, for trusted agents only.
 Candidates start strong and continue their pattern into the tail (the tail is where sustained pressure
 shows): the paper-LAS plan (``LAS._perturb``, with the window's executed δ's as the pattern it repeats), the
 previous step's best plan shifted by one, the universal pattern (``universal=``: a (P, d) array or an object
@@ -30,54 +25,58 @@ its J is never above any seeded candidate's; its first δ is executed, and the p
 
 Options (defaults): candidates K = 4 random draws per round, iterations = 1 round (each further round is a CEM
 refit), tail = 30 steps after the window (``DEFAULT_TAIL``), elite_frac = 0.25, noise = 0.3 (spread of the
-noisy LAS candidates and floor of the CEM spread, a fraction of the per-step budget B / H^{1/p_t}),
-bootstrap = True (False: no value whatever ``value`` says), value = None (see above), value_scale / gamma
-(override the critic's reward scale, and the rollouts' discount), tail_policy = "candidate" (after the window
-each candidate continues its own pattern) or "universal" (it follows the universal pattern: a rollout step over
-the universal attack; with a tail long enough to reach the fall it beats the pattern where the default does
-not — zoo PPO Walker2d B = 0.25, tail 120, 5 seeds: 298.5 against the pattern's 332.0 and the default plan's
-373.0 (with the critic), at about 5× the default's cost; benchmarks/plan_rollout.py), tail_value = None (with
-tail_policy "universal": the pattern's return-to-go by episode step, ``universal.universal_tail_value`` of its
-reward traces on fit episodes, in place of ``value`` at the end of the tail; the victim's critic values the
-unattacked policy, not the attacked one). The LAS options (steps, step_size, …) configure the LAS candidate.
-Across real steps the previous plan, shifted, carries the search on (a receding-horizon warm start), which is
-why one round suffices by default: on zoo PPO Hopper at B = 0.5 (ℓ2/ℓ2, H = 5, tail 5), K = 8 with 2 rounds
-scored the same as K = 4 with 1 round at 2.4× the cost (benchmarks/results/plan_strength_hopper.json).
+noisy LAS candidates and floor of the CEM spread, a fraction of the per-step budget B / H^{1/p_t},
+``budget.step_budget``), bootstrap = True (False: no value whatever ``value`` says), value = None (see above),
+value_scale / gamma (override the critic's reward scale, and the rollouts' discount), tail_policy = "candidate"
+(after the window each candidate continues its own pattern) or "universal" (it follows the universal pattern: a
+rollout step over the universal attack, which needs a tail long enough to reach the fall;
+benchmarks/plan_rollout.py), tail_value = None (with tail_policy "universal": the pattern's return-to-go by
+episode step, ``universal.universal_tail_value`` of its reward traces on fit episodes, in place of ``value`` at
+the end of the tail; the victim's critic values the unattacked policy, not the attacked one). The LAS options
+(steps, step_size, …) configure the LAS candidate. Across real steps the previous plan, shifted, carries the
+search on (a receding-horizon warm start), which is why one round suffices by default
+(benchmarks/results/plan_strength_hopper.json).
 Replanning interval ``replan_every`` = k (1 ≤ k ≤ H; default 1, which is the planner described above): a row
 plans at its first step and then every k real steps, and in between executes the stored best plan, one δ per
-step — or plans early when the plan's h + tail steps are used up. Each stored δ is checked at execution: the
-windows are refreshed as LAS does and δ is projected onto the current window's remaining budget (and again by
-``perturb``'s cap), a no-op up to rounding while the plan is followed, since its first h steps were projected under
-the remaining budget and every later window's steps, aligned with the windows, under B
-(``step_counts["clipped"]`` counts the δ's it changed). The next plan's "shifted" seed is the stored plan minus the
-steps executed since. LAS's candidate (and its look-ahead, where env servers run it) is computed only at the
-steps that plan. ``warm_mean`` (default False): the previous plan, shifted and projected into the current
-window like every candidate, centres the search — the noisy candidates are drawn around it instead of around
-LAS's plan (the "shifted" seed is LAS's plan where the row has no previous plan), and the first CEM refit
+step — or plans early when the plan's h + tail steps are used up (``robust_rl.attacks.plan_memory``). Each stored
+δ is checked at execution: the windows are refreshed as LAS does and δ is projected onto the current window's
+remaining budget (and again by ``perturb``'s cap), a no-op up to rounding while the plan is followed, since its
+first h steps were projected under the remaining budget and every later window's steps, aligned with the
+windows, under B (``step_counts["clipped"]`` counts the δ's it changed). The next plan's "shifted" seed is the
+stored plan minus the steps executed since. LAS's candidate (and its look-ahead, where env servers run it) is
+computed only at the steps that plan. ``warm_mean`` (default False): the previous plan, shifted and projected into
+the current window like every candidate, centres the search — the noisy candidates are drawn around it instead of
+around LAS's plan (the "shifted" seed is LAS's plan where the row has no previous plan), and the first CEM refit
 (``iterations`` ≥ 2) of a row with a previous plan uses it as the mean (with the elite spread, as before).
 ``step_counts`` (see ``STEP_COUNTS``) records where the virtual steps go: LAS's look-ahead, the current window and
 the tail, the seeded, random and CEM candidates.
 Cost per real step that plans: about (2 + K · iterations) · L virtual env steps (+ 1 with ``universal``) plus one
-LAS step; with ``replan_every`` = k, about 1/k of the steps plan. On zoo PPO Hopper (B = 0.5, one env;
-benchmarks/plan_cost.py, CPU time, 2 shared cores): the defaults run ≈ 200 virtual steps, 73–96× a nominal
-step over three runs (103–133× through gymnasium's ``step``, the reference path, in the same runs: 1.3–1.4×
-slower), of which ``mj_step`` alone is 46–73×, the floor while results stay bit-identical (the rollout policy is
-8–10×, LAS 3–4×); tail 5 ≈ 50 virtual steps, 28× (benchmarks/results/plan_cost_hopper.json).
+LAS step; with ``replan_every`` = k, about 1/k of the steps plan (measured by benchmarks/plan_cost.py,
+benchmarks/results/plan_cost_hopper.json).
 """
 
 from __future__ import annotations
 
 import math
-import pickle
 
 import numpy as np
-import torch
 
 from robust_rl.attacks.base import check_budget, check_positive_int
+from robust_rl.attacks.budget import step_budget
 from robust_rl.attacks.las import LAS
+from robust_rl.attacks.plan_candidates import as_pattern, continue_window, layout, project_candidates, random_candidates
+from robust_rl.attacks.plan_memory import PlanMemory
+from robust_rl.attacks.plan_value import (  # noqa: F401  (_critic, _reward_scale: read here by tests)
+    _critic,
+    _reward_scale,
+    add_terminal_value,
+    bootstrap_value,
+    check_value,
+    tail_value_array,
+    value_config,
+)
 from robust_rl.attacks.policy_spec import policy_spec
-from robust_rl.attacks.projections import project_lp_ball_np, project_mixed_ball_np
-from robust_rl.attacks.sampling import uniform_sphere
+from robust_rl.attacks.projections import project_lp_ball_np
 from robust_rl.errors import UserError
 
 SEEDS = ("las", "shifted", "universal")
@@ -98,47 +97,6 @@ DEFAULT_TAIL = 30
 see sustained pressure: on zoo PPO Hopper at B = 0.5 the plan seeded with the universal pattern scored 389
 with tail 5 or 15 and 354 with tail 30, below the universal pattern's own 366 (2 seeds); without the critic
 bootstrap, 575 (benchmarks/results/plan_strength_hopper_tail.json)."""
-
-
-def _critic(victim, value_scale, gamma):
-    """(V(obs) -> env reward units, γ) for a victim with a critic, else (None, 1.0)."""
-    policy = getattr(victim, "policy", None)
-    model = getattr(victim, "model", None)
-    g = float(getattr(model, "gamma", 0.99)) if gamma is None else float(gamma)
-    if policy is not None and hasattr(policy, "naf_terms"):
-        scale = 1.0 / float(getattr(model, "reward_scale", 1.0)) if value_scale is None else float(value_scale)
-
-        def v_naf(obs):
-            with torch.no_grad():
-                value = policy.naf_terms(victim.obs_tensor(obs))[0]
-            return value.to(torch.float64).reshape(-1).numpy() * scale
-
-        return v_naf, g
-    if policy is not None and hasattr(policy, "predict_values"):
-        scale = _reward_scale(victim) if value_scale is None else float(value_scale)
-
-        def v_ppo(obs):
-            with torch.no_grad():
-                value = policy.predict_values(victim.obs_tensor(obs))
-            return value.to(torch.float64).reshape(-1).numpy() * scale
-
-        return v_ppo, g
-    return None, 1.0
-
-
-def _reward_scale(victim) -> float:
-    """VecNormalize's return std, by which PPO's value net was trained on scaled rewards (1 if not)."""
-    scale = getattr(victim, "reward_scale", None)
-    if scale is not None:
-        return float(scale)
-    path = getattr(victim, "vecnormalize_path", None)
-    if not path:
-        return 1.0
-    with open(path, "rb") as fh:
-        vn = pickle.load(fh)  # the same statistics file the victim's loader already read
-    if not getattr(vn, "norm_reward", False):
-        return 1.0
-    return float(np.sqrt(vn.ret_rms.var + vn.epsilon))
 
 
 class PlanAttack(LAS):
@@ -168,20 +126,17 @@ class PlanAttack(LAS):
         self.elite_frac = elite_frac
         self.noise = check_budget(noise, "noise")
         self.bootstrap = bool(bootstrap)
-        if value is not None and value != "critic" and not callable(value):
-            raise UserError(f"value must be None (no bootstrap), 'critic' (the victim's own critic: trusted agents "
-                             f"only) or a callable V(obs, episode_steps) such as fit_value's, got {value!r}")
-        self.value = value
+        self.value = check_value(value)
         self.value_scale = None if value_scale is None else check_budget(value_scale, "value_scale")
         self.gamma = None if gamma is None else check_budget(gamma, "gamma")
-        self.universal = _pattern(universal)
+        self.universal = as_pattern(universal)
         if tail_policy not in TAIL_POLICIES:
             raise UserError(f"tail_policy must be one of {', '.join(TAIL_POLICIES)}, got {tail_policy!r}")
         if tail_policy == "universal" and self.universal is None:
             raise UserError("tail_policy='universal' continues every candidate with the universal pattern: pass "
                              "universal= (a fitted pattern), or use tail_policy='candidate'")
         self.tail_policy = tail_policy
-        self.tail_value = _tail_value(tail_value)
+        self.tail_value = tail_value_array(tail_value)
         if self.tail_value is not None and tail_policy != "universal":
             raise UserError("tail_value is the universal pattern's return-to-go: it needs tail_policy='universal' "
                              "(candidates that follow the pattern after the window)")
@@ -190,6 +145,7 @@ class PlanAttack(LAS):
             raise UserError(f"replan_every must be an integer from 1 to the horizon {self.horizon} (real steps "
                              f"between plans), got {replan_every!r}")
         self.replan_every = int(replan_every)
+        self._memory = PlanMemory(self.replan_every)
         if not isinstance(warm_mean, (bool, np.bool_)):
             raise UserError(f"warm_mean must be True or False, got {warm_mean!r}")
         self.warm_mean = bool(warm_mean)
@@ -203,8 +159,7 @@ class PlanAttack(LAS):
     def _on_reset(self) -> None:
         super()._on_reset()
         self._hist = np.zeros((self.n_envs, self.horizon, 0))
-        self._prev: list[np.ndarray | None] = [None] * self.n_envs
-        self._plan_t = np.zeros(self.n_envs, dtype=np.int64)  # episode step at which each row's plan was made
+        self._memory.reset(self.n_envs)
         self._critic_cache = None
         self._plan_spec = None
 
@@ -216,8 +171,12 @@ class PlanAttack(LAS):
         if self._hist.shape[-1] != self.action_dim:
             self._hist = np.zeros((self.n_envs, self.horizon, self.action_dim))
         self._hist[rows] = 0.0
-        for r in rows:
-            self._prev[int(r)] = None
+        self._memory.clear(rows)
+
+    @property
+    def _prev(self) -> list[np.ndarray | None]:
+        """Each row's stored plan (``PlanMemory.plans``)."""
+        return self._memory.plans
 
     def _refresh_windows(self, rows: np.ndarray) -> None:
         self._hist[rows[self.h[rows] <= 0]] = 0.0
@@ -228,78 +187,28 @@ class PlanAttack(LAS):
         super()._charge(rows, delta)
 
     # -- candidates ----------------------------------------------------------------------------------------
-    def _layout(self, hs):
-        """Per row and rollout step k: window block b (0 = the current window) and position p in it."""
-        L = int(hs.max()) + self.tail
-        k, h = np.arange(L)[None, :], hs[:, None]
-        block = np.where(k < h, 0, 1 + (k - h) // self.horizon)
-        pos = np.where(k < h, k, (k - h) % self.horizon)
-        return L, block, pos
-
     def project(self, X: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Project candidates X (m, C, L, d) of these rows onto their feasible set (see the module docstring)."""
-        hs = self.h[rows]
-        m, C, L, d = X.shape
-        _L, block, pos = self._layout(hs)
-        block, pos = block[:, :L], pos[:, :L]
-        nb = int(block.max()) + 1
-        Y = np.zeros((m, C, nb, self.horizon, d))
-        ii = np.arange(m)[:, None]
-        Y[ii, :, block, pos] = X.transpose(0, 2, 1, 3)
-        radius = np.full((m, 1, nb), self.effective_budget)
-        radius[:, 0, 0] = self.remaining[rows]
-        Y = project_mixed_ball_np(Y, radius, self.spatial_p, self.temporal_p)
-        return Y[ii, :, block, pos].transpose(0, 2, 1, 3)
+        return project_candidates(X, self.h[rows], self.remaining[rows], budget=self.effective_budget, tail=self.tail,
+                                  horizon=self.horizon, spatial_p=self.spatial_p, temporal_p=self.temporal_p)
 
     def _continue(self, first: np.ndarray, rows: np.ndarray, L: int) -> np.ndarray:
-        """(m, C, hmax, d) plans for the current window (row i: its first h_i steps) -> (m, C, L, d): the
-        window's pattern (the δ's executed in it so far, then the plan) repeated in every later window."""
-        hs = self.h[rows]
-        m, C, hmax, d = first.shape
-        window = np.broadcast_to(self._hist[rows][:, None], (m, C, self.horizon, d)).copy()
-        ri, ki = np.nonzero(np.arange(hmax)[None, :] < hs[:, None])
-        window[ri, :, self.horizon - hs[ri] + ki] = first[ri, :, ki]
-        _L, _block, pos = self._layout(hs)
-        ii = np.arange(m)[:, None]
-        tail = window[ii, :, pos[:, :L]].transpose(0, 2, 1, 3)
-        k = np.arange(L)[None, :]
-        head = first[ii, :, np.minimum(k, hmax - 1)].transpose(0, 2, 1, 3)
-        return np.where((k < hs[:, None])[:, None, :, None], head, tail)
+        """The rows' window plans continued to L steps (``plan_candidates.continue_window``)."""
+        return continue_window(first, self._hist[rows], self.h[rows], L, tail=self.tail, horizon=self.horizon)
 
     def _seeded(self, rows, las_plan, L) -> dict[str, np.ndarray]:
         m, hmax, d = las_plan.shape
         seeds = {"las": self._continue(las_plan[:, None], rows, L)[:, 0]}
-        shifted = seeds["las"].copy()
-        for i, r in enumerate(rows):
-            prev = self._prev[int(r)]
-            age = int(self.t[r] - self._plan_t[r])  # real steps since it was made (1 when replanning each step)
-            if prev is not None and prev.shape[0] > age:
-                ext = _extend_cyclic(prev[age:], L, self.horizon)
-                shifted[i] = ext
-        seeds["shifted"] = shifted
+        seeds["shifted"] = self._memory.shifted(rows, self.t[rows], seeds["las"], L, self.horizon)
         if self.universal is not None:
             seeds["universal"] = self._universal_at(rows, L)
         return seeds
 
-    def _random(self, rows, las_seed, L, n) -> np.ndarray:
-        hs = self.h[rows]
-        m, d = len(rows), self.action_dim
-        per_step = self.effective_budget / self.horizon ** (1.0 / self.temporal_p)
-        n_uni = n - 2 * (n // 3)
-        n_const = n // 3
-        n_noise = n // 3
-        hmax = int(hs.max())
-        # uniform directions in the current window's ball, the pattern continued into the tail
-        g = self.rng.standard_normal((m, n_uni, hmax, d))
-        norms = np.sqrt((g * g).sum((-1, -2), keepdims=True))
-        radius = self.remaining[rows][:, None, None, None] * self.rng.random((m, n_uni, 1, 1)) ** (1.0 / (hmax * d))
-        uni = self._continue(g / np.maximum(norms, 1e-300) * radius, rows, L)
-        # constant directions at the per-step budget that fits every window
-        dirs = uniform_sphere(m * n_const, d, self.spatial_p, self.rng).reshape(m, n_const, 1, d) * per_step
-        const = np.broadcast_to(dirs, (m, n_const, L, d))
-        # the LAS plan plus noise
-        noisy = las_seed[:, None] + self.noise * per_step * self.rng.standard_normal((m, n_noise, L, d))
-        return np.concatenate([uni, const, noisy], axis=1)
+    def _random(self, rows, center, L, n) -> np.ndarray:
+        per_step = step_budget(self.effective_budget, self.horizon, self.temporal_p)
+        return random_candidates(self.rng, n, hs=self.h[rows], remaining=self.remaining[rows], hist=self._hist[rows],
+                                 center=center, L=L, per_step=per_step, noise=self.noise, tail=self.tail,
+                                 horizon=self.horizon, spatial_p=self.spatial_p)
 
     def _base_tail(self, X: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """With ``tail_policy='universal'``: every candidate's steps after the current window replaced by the
@@ -339,42 +248,18 @@ class PlanAttack(LAS):
         self.virtual_steps += int(out.steps.sum())
         self._last_steps = out.steps
         J = out.returns.copy()
-        if self.tail_value is not None and out.alive.any():
-            live = out.alive
-            t_end = np.repeat(self.t[rows], X.shape[1]).reshape(J.shape) + out.steps  # episode step
-            V = self.tail_value
-            J[live] += np.where(t_end[live] < V.shape[0], V[np.minimum(t_end[live], V.shape[0] - 1)], 0.0)
-        elif value is not None and out.alive.any():
-            live = out.alive
-            t_end = np.repeat(self.t[rows], X.shape[1]).reshape(J.shape) + out.steps  # episode step
-            J[live] += gamma ** out.steps[live] * value(out.final_obs[live], t_end[live])
+        add_terminal_value(J, out, self.t[rows], value=value, gamma=gamma, tail_value=self.tail_value)
         return J
 
     def _bootstrap_value(self, victim):
         """(V(obs, episode_steps) in env reward units or None, γ of the rollouts) — see ``value``."""
-        if not self.bootstrap or self.tail_value is not None:
-            return None, 1.0
-        if self.value is None:
-            return None, 1.0 if self.gamma is None else self.gamma
-        if self.value == "critic":  # the victim's own critic: it reads what the agent says about itself
-            fn, g = _critic(victim, self.value_scale, self.gamma)
-            if fn is None:
-                return None, 1.0
-            return (lambda obs, _steps: fn(obs)), g
-        g = self.gamma if self.gamma is not None else float(getattr(self.value, "gamma", 1.0))
-        return self.value, g
+        return bootstrap_value(victim, bootstrap=self.bootstrap, value=self.value, tail_value=self.tail_value,
+                               value_scale=self.value_scale, gamma=self.gamma)
 
     # -- replanning every k steps ---------------------------------------------------------------------------
     def _due(self, rows: np.ndarray, ahead: int = 0) -> np.ndarray:
-        """Per row: whether the step ``ahead`` real steps from now plans anew (no plan yet, the plan ``k`` steps
-        old, or its steps used up) rather than executing the stored plan."""
-        due = np.ones(len(rows), dtype=bool)
-        for i, r in enumerate(rows):
-            prev = self._prev[int(r)]
-            if prev is not None:
-                age = int(self.t[r] - self._plan_t[r]) + ahead
-                due[i] = age >= self.replan_every or age >= prev.shape[0]
-        return due
+        """Per row: whether the step ``ahead`` real steps from now plans anew (``PlanMemory.due``)."""
+        return self._memory.due(rows, self.t[rows], ahead)
 
     def _follow(self, rows: np.ndarray) -> np.ndarray:
         """The stored plans' δ's for this step (rows not due to replan), each checked against the window: the
@@ -383,7 +268,7 @@ class PlanAttack(LAS):
         bookkeeping and the plan agree: the plan's first h steps were projected under the window's remaining
         budget, and the steps of every later window, aligned with the windows, under B)."""
         self._refresh_windows(rows)
-        planned = np.stack([self._prev[int(r)][int(self.t[r] - self._plan_t[r])] for r in rows])
+        planned = self._memory.stored(rows, self.t[rows])
         delta = project_lp_ball_np(planned, self.remaining[rows], self.spatial_p)
         self.step_counts["clipped"] += int((np.abs(delta - planned).max(-1) > 1e-9).sum())
         return delta
@@ -436,7 +321,7 @@ class PlanAttack(LAS):
         self.step_counts["las"] += self.virtual_steps - v0
         las_plan = self.last_plan
         hs = self.h[rows]
-        L, _block, _pos = self._layout(hs)
+        L = layout(hs, self.tail, self.horizon)[0]
         seeds = self._seeded(rows, las_plan, L)
         names = list(seeds)
         X = np.stack([seeds[k] for k in names], axis=1)
@@ -451,8 +336,7 @@ class PlanAttack(LAS):
         ii = np.arange(m)[:, None]
         warm = None
         if self.warm_mean:  # rows with a previous plan: the first refit is centred on it, shifted and projected
-            has_prev = np.array([self._prev[int(r)] is not None and self._prev[int(r)].shape[0] >
-                                 int(self.t[r] - self._plan_t[r]) for r in rows])
+            has_prev = self._memory.live(rows, self.t[rows])
             warm = (has_prev[:, None, None, None], X[:, names.index("shifted")][:, None])
         for it in range(self.iterations - 1):
             elite = np.argsort(J, axis=1, kind="stable")[:, :n_elite]
@@ -460,7 +344,7 @@ class PlanAttack(LAS):
             mean, std = E.mean(1, keepdims=True), E.std(1, keepdims=True)
             if warm is not None and it == 0:
                 mean = np.where(warm[0], warm[1], mean)
-            floor = 0.05 * self.noise * self.effective_budget / self.horizon ** (1.0 / self.temporal_p)
+            floor = step_budget(0.05 * self.noise * self.effective_budget, self.horizon, self.temporal_p)
             new = mean + np.maximum(std, floor) * self.rng.standard_normal((m, self.candidates, *X.shape[2:]))
             new = self.project(self._base_tail(new, rows), rows)
             X = np.concatenate([X, new], axis=1)
@@ -473,15 +357,13 @@ class PlanAttack(LAS):
         self.last_candidates = X
         self.last_lengths = hs + self.tail
         self.last_plan = chosen
-        for i, r in enumerate(rows):
-            self._prev[int(r)] = chosen[i, :hs[i] + self.tail].copy()
-        self._plan_t[rows] = self.t[rows]
+        self._memory.store(rows, self.t[rows], chosen, hs + self.tail)
         return chosen[:, 0]
 
     def config(self):
         return {**super().config(), "candidates": self.candidates, "iterations": self.iterations, "tail": self.tail,
                 "elite_frac": self.elite_frac, "noise": self.noise, "bootstrap": self.bootstrap,
-                "value": _value_config(self.value),
+                "value": value_config(self.value),
                 **({"tail_policy": self.tail_policy} if self.tail_policy != "candidate" else {}),
                 **({"tail_value": self.tail_value.tolist()} if self.tail_value is not None else {}),
                 **({"replan_every": self.replan_every} if self.replan_every != 1 else {}),
@@ -512,43 +394,3 @@ def _numpy_mean(victim):
     same = all(getattr(getattr(cls, name, None), "__qualname__", "") == f"GaussianPolicyVictim.{name}"
                for name in ("act_and_params", "_params_raw"))
     return getattr(victim, "_fast", None) if same else None
-
-
-def _value_config(value):
-    if value is None or isinstance(value, str):
-        return value
-    config = getattr(value, "config", None)
-    return config() if callable(config) else type(value).__name__
-
-
-def _tail_value(value) -> np.ndarray | None:
-    if value is None:
-        return None
-    v = np.asarray(value, dtype=np.float64)
-    if v.ndim != 1 or v.size < 1 or not np.isfinite(v).all():
-        raise UserError(f"tail_value must be a finite 1-D array (return-to-go by episode step), got shape "
-                         f"{v.shape}; build it with universal.universal_tail_value(reward_traces)")
-    return v
-
-
-def _pattern(universal) -> np.ndarray | None:
-    if universal is None:
-        return None
-    pattern = getattr(universal, "pattern", universal)
-    pattern = np.asarray(pattern, dtype=np.float64)
-    if pattern.ndim == 1:
-        pattern = pattern[None]
-    if pattern.ndim != 2 or pattern.shape[0] < 1 or not np.isfinite(pattern).all():
-        raise UserError(f"universal must be a finite (P, action_dim) array of δ's, got shape {pattern.shape}")
-    return pattern
-
-
-def _extend_cyclic(plan: np.ndarray, L: int, period: int) -> np.ndarray:
-    """plan (n, d) -> (L, d): truncated, or continued with period ``period`` (x_k = x_{k − period})."""
-    if plan.shape[0] >= L:
-        return plan[:L].copy()
-    out = np.zeros((L, plan.shape[1]))
-    out[:plan.shape[0]] = plan
-    for k in range(plan.shape[0], L):
-        out[k] = out[k - period] if k >= period else 0.0
-    return out
