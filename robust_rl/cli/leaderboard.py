@@ -14,12 +14,18 @@ def add_parser(sub) -> None:
     lsub = lb.add_subparsers(dest="leaderboard_command", required=True, parser_class=Parser)
     s = lsub.add_parser("submit", help="run the protocol on an SB3 model zip (loaded without unpickling, in a "
                                        "resource-limited child) and write its entry")
-    s.add_argument("model", help="the .zip SB3's model.save wrote (never unpickled)")
-    s.add_argument("--env", required=True, help="the track's env id, e.g. Hopper-v5")
-    s.add_argument("--algo", required=True, help="ppo, a2c, sac, td3, ddpg or ddqn")
-    s.add_argument("--name", required=True, help="entry name (its file name)")
+    s.add_argument("model", help="the .zip SB3's model.save wrote (never unpickled), or zoo:NAME, a shipped agent "
+                                 "(see `robust-rl zoo list`): its env, algo and observation statistics come from "
+                                 "its card, its files checked against the card's sha256")
+    s.add_argument("--env", default=None, help="the track's env id, e.g. Hopper-v5 (required unless zoo:NAME)")
+    s.add_argument("--algo", default=None, help="ppo, a2c, sac, td3, ddpg or ddqn (required unless zoo:NAME)")
+    s.add_argument("--name", default=None, help="entry name (its file name; required unless zoo:NAME, whose "
+                                                "default is NAME)")
     s.add_argument("--obs-norm", default=None, metavar="STATS.npz",
-                   help="observation statistics as .npz (mean, var, clip_obs, epsilon); see convert-stats")
+                   help="observation statistics as .npz (mean, var, clip_obs, epsilon); see convert-stats. For "
+                        "zoo:NAME, its vecnormalize.pkl converted (into --work-dir, or runs/leaderboard/zoo-stats/)")
+    s.add_argument("--dry-run", action="store_true",
+                   help="print what would be submitted (model, sha256, statistics, env, algo, name) and stop")
     s.add_argument("--threat", default="action-l2l2-h5", help="threat model of the track (attacks/<name>.yaml)")
     s.add_argument("--quick", action="store_true", help="3 episodes per cell and a short adversary training: a "
                                                          "smoke test, marked quick and never ranked")
@@ -99,10 +105,104 @@ def _compare(args) -> int:
     return 0
 
 
+ZOO_STATS_DIR = Path("runs") / "leaderboard" / "zoo-stats"
+
+
+def _zoo_name(name: str) -> str:
+    """``name`` if the zoo ships it; a one-line UserError listing the close names otherwise."""
+    import difflib
+
+    from robust_rl.agents.zoo import zoo_names
+
+    names = zoo_names()
+    if name in names:
+        return name
+    close = difflib.get_close_matches(name, names, n=3, cutoff=0.6)
+    if not close:  # a shorter name (ppo-Hopper for ppo-Hopper-v5) or another case
+        close = [n for n in names if name and name.lower() in n.lower()][:3]
+    hint = (f"close names: {', '.join('zoo:' + n for n in close)}" if close else
+            f"the zoo has {', '.join('zoo:' + n for n in names)}")
+    raise UserError(f"no zoo agent named {name!r}; {hint} (see `robust-rl zoo list`)")
+
+
+def resolve_submission(model: str, *, env: str | None, algo: str | None, name: str | None,
+                       obs_norm: str | None, stats_dir: str | Path | None = None) -> dict:
+    """What ``leaderboard submit`` submits: ``{"model": Path, "env", "algo", "name", "obs_norm": Path | None,
+    "convert": the zoo's vecnormalize.pkl to convert into ``obs_norm`` first, or None, "zoo": NAME or None}``.
+
+    ``model`` ``zoo:NAME``: the shipped agent's model.zip, after every file of it is checked against its card's
+    sha256; ``env``/``algo`` default to the card's (a different one is refused: that is another agent's track),
+    ``name`` to NAME, and, when the card lists a vecnormalize.pkl, ``obs_norm`` to its conversion
+    ``<stats_dir>/NAME.npz`` (the zoo's own file, so converting it unpickles nothing of a stranger's). Otherwise
+    ``env``, ``algo`` and ``name`` are required. Bad input: a one-line UserError naming the value and the fix."""
+    if not str(model).startswith("zoo:"):
+        missing = [flag for flag, v in (("--env", env), ("--algo", algo), ("--name", name)) if not v]
+        if missing:
+            raise UserError(f"leaderboard submit {model}: {', '.join(missing)} required for a model file (zoo:NAME "
+                            "reads them from its card)")
+        return {"model": Path(model), "env": env, "algo": algo, "name": name,
+                "obs_norm": Path(obs_norm) if obs_norm else None, "convert": None, "zoo": None}
+    from robust_rl.agents.registry import canonical_algo
+    from robust_rl.agents.zoo import checked_zoo_model_path, zoo_card
+
+    zoo = _zoo_name(str(model)[4:])
+    path = checked_zoo_model_path(zoo)
+    card = zoo_card(zoo)
+    card_env, card_algo = card.get("env_id"), card.get("algo")
+    if not card_env or not card_algo:
+        raise UserError(f"zoo:{zoo}'s card names no env_id/algo; pass --env and --algo")
+    if env is not None and env != card_env:
+        raise UserError(f"--env {env} disagrees with zoo:{zoo}, an agent of {card_env}; drop --env or pass "
+                        f"--env {card_env}")
+    if algo is not None and canonical_algo(algo) != canonical_algo(card_algo):
+        raise UserError(f"--algo {algo} disagrees with zoo:{zoo}, a {card_algo} agent; drop --algo or pass "
+                        f"--algo {card_algo}")
+    convert = None
+    if obs_norm:
+        stats = Path(obs_norm)
+    elif "vecnormalize.pkl" in (card.get("sha256") or {}):  # checked above, with the model
+        convert = path.parent / "vecnormalize.pkl"
+        stats = Path(stats_dir if stats_dir is not None else ZOO_STATS_DIR) / f"{zoo}.npz"
+    else:
+        stats = None
+    return {"model": path, "env": card_env, "algo": canonical_algo(card_algo), "name": name or zoo,
+            "obs_norm": stats, "convert": convert, "zoo": zoo}
+
+
+def _convert_zoo_stats(plan: dict) -> None:
+    """The zoo agent's vecnormalize.pkl (checked against its card) as the ``.npz`` the submission reads."""
+    import contextlib
+    import io
+
+    from robust_rl.agents.safe_stats import convert_stats
+
+    with contextlib.redirect_stderr(io.StringIO()):  # the warning is for strangers' files; this one is the zoo's
+        convert_stats(plan["convert"], plan["obs_norm"])
+    print(f"zoo:{plan['zoo']}: its vecnormalize.pkl (sha256 checked against its card) converted to {plan['obs_norm']}")
+
+
 def _submit(args) -> int:
     from robust_rl.leaderboard.submit import submit
 
-    path = submit(args.model, env_id=args.env, algo=args.algo, name=args.name, obs_norm=args.obs_norm,
+    stats_dir = Path(args.work_dir) / "zoo-stats" if args.work_dir else None
+    plan = resolve_submission(args.model, env=args.env, algo=args.algo, name=args.name, obs_norm=args.obs_norm,
+                              stats_dir=stats_dir)
+    if args.dry_run:
+        from robust_rl.io import sha256_file
+
+        model = plan["model"]
+        digest = sha256_file(model)[:12] + "…" if model.is_file() else "(no such file)"
+        if model.is_absolute() and model.is_relative_to(Path.cwd()):
+            model = model.relative_to(Path.cwd())
+        stats = ("none" if plan["obs_norm"] is None else
+                 f"{plan['obs_norm']} (converted from zoo:{plan['zoo']}/vecnormalize.pkl when submitted)"
+                 if plan["convert"] else str(plan["obs_norm"]))
+        print(f"would submit {model} (sha256 {digest}) as {plan['name']!r}: env {plan['env']}, algo {plan['algo']}, "
+              f"threat {args.threat}, {'quick' if args.quick else 'full'}; observation statistics: {stats}")
+        return 0
+    if plan["convert"] is not None:
+        _convert_zoo_stats(plan)
+    path = submit(plan["model"], env_id=plan["env"], algo=plan["algo"], name=plan["name"], obs_norm=plan["obs_norm"],
                   threat=args.threat, quick=args.quick, out=args.out, backend=args.backend, workers=args.workers,
                   work_dir=args.work_dir, progress=True, provenance=args.provenance, allow_dirty=args.allow_dirty)
     import json
