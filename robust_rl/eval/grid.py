@@ -26,15 +26,8 @@ then overrides the threat's per-env grids for every agent. Its ``step_budget: wi
 maps to the grid rule ``B/sqrt(H)`` for l2 temporal norms and ``B/H`` for l1.
 
 A threat of another kind (``threat: pr-mdp``, ``nr-mdp``, ``coupled``, ``faults``: ``robust_rl.attacks.kinds``)
-runs its own suite over its own per-env grid: α for the takeover kinds, ε for coupled, each fault's severity
-for faults. ``attacks`` then lists ``none`` and attacks of that kind's suite (default: ``none`` and the
-file's suite but ``learned``; ``universal`` is fitted inside its cell, on fit seeds disjoint from the
-evaluation's), ``budgets`` overrides the grid (checked against the kind's range: α in [0, 1]), and
-``spatial``, ``temporal``, ``horizons``, ``relative``, ``step_budget`` and ``attack_options`` are errors (the
-threat file's suite holds the options). A faults threat also takes ``faults: [drop, delay]``, which faults
-to sweep (default: every fault the file grids for the agent's env); each fault runs over its own severity
-grid. Every such cell carries the threat, cut down to its env (``KindThreat.env_spec``), in ``threat_spec``,
-and reports ``threat``, ``kind`` and ``fault`` besides the usual keys (budget = the grid value).
+runs its own suite over its own per-env grid (``robust_rl.eval.grid_kinds``); its cells report ``threat``,
+``kind`` and ``fault`` besides the usual keys (budget = the grid value).
 
 Every cell of an agent uses the same episode seed list, so attacks are compared on the same initial states.
 Unknown keys and bad values are errors that name the key. Sizes are capped, so a typo cannot ask for a run
@@ -47,7 +40,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -57,13 +49,14 @@ from robust_rl.attacks import ATTACK_NAMES, GRADIENT_OPTIONS
 from robust_rl.attacks.base import check_budget
 from robust_rl.attacks.projections import norm_name, norm_order
 from robust_rl.errors import UserError, short
+from robust_rl.eval.grid_base import THREAT_SETS, AgentSpec, Grid, GridError, as_list
+from robust_rl.eval.grid_kinds import KIND_KEYS, apply_kind_threat, check_kind_keys, count_kind_cells, expand_kind
 from robust_rl.specs import find_spec
 
 STEP_BUDGET_RULES = {"B/H": lambda B, H: B / H, "B/sqrt(H)": lambda B, H: B / math.sqrt(H), "B": lambda B, H: B}
 GRID_KEYS = {"name", "agents", "attacks", "spatial", "temporal", "budgets", "horizons", "step_budget", "episodes",
              "seed", "deterministic", "relative", "attack_options", "trace", "max_steps", "n_envs", "description",
              "threat", "faults"}
-THREAT_SETS = ("spatial", "temporal", "horizons", "relative", "step_budget")
 ATTACK_OPTION_KEYS = GRADIENT_OPTIONS | {"paper_code", "start_step"}
 #: Caps of a grid (also of ``robust-rl attack``'s --episodes and --horizon): far beyond any real benchmark
 #: (the shipped grids have at most 84 cells, 50 episodes and H = 10), far below what exhausts a machine.
@@ -71,75 +64,6 @@ MAX_EPISODES = 100_000
 MAX_HORIZON = 10_000
 MAX_N_ENVS = 4096
 MAX_CELLS = 10_000
-
-
-class GridError(UserError):
-    """A grid file is malformed; the message names the key and the fix."""
-
-
-@dataclass(frozen=True)
-class AgentSpec:
-    agent: str
-    env_id: str
-    algo: str | None = None
-    name: str | None = None
-
-    @property
-    def label(self) -> str:
-        return self.name or (self.agent[4:] if self.agent.startswith("zoo:") else Path(self.agent).stem)
-
-
-@dataclass
-class Grid:
-    name: str
-    agents: list[AgentSpec]
-    attacks: list[str]
-    spatial: list[str] = field(default_factory=lambda: ["l2"])
-    temporal: list[str] = field(default_factory=lambda: ["l2"])
-    budgets: list[float] = field(default_factory=lambda: [4.0])
-    horizons: list[int] = field(default_factory=lambda: [5])
-    step_budget: str = "B/H"
-    episodes: int = 10
-    seed: int = 0
-    deterministic: bool = True
-    relative: bool = False
-    attack_options: dict[str, Any] = field(default_factory=dict)
-    trace: list[str] = field(default_factory=list)
-    max_steps: int | None = None
-    n_envs: int | None = None
-    description: str = ""
-    threat: str | None = None
-    env_budgets: dict[str, list[float]] = field(default_factory=dict)  # per-env grids from the threat model
-    kind: str | None = None  # a threat of another kind (pr-mdp, nr-mdp, faults, coupled)
-    kind_grids: dict[str, dict[str, list[float]]] = field(default_factory=dict)  # env -> fault ("" if none) -> grid
-    threat_specs: dict[str, dict[str, Any]] = field(default_factory=dict)  # env -> KindThreat.env_spec
-
-    def budgets_for(self, env_id: str) -> list[float]:
-        return list(self.env_budgets.get(env_id, self.budgets))
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-def _list(value, key, cast, check=None):
-    items = value if isinstance(value, list) else [value]
-    out = []
-    for item in items:
-        try:
-            v = cast(item)
-        except (TypeError, ValueError):
-            raise GridError(f"grid key {key!r}: bad value {short(item)}") from None
-        if check is not None:
-            try:
-                check(v, key)
-            except GridError:
-                raise
-            except UserError as exc:
-                raise GridError(f"grid key {key!r}: {exc}") from None
-        out.append(v)
-    if not out:
-        raise GridError(f"grid key {key!r} is empty; give at least one value")
-    return out
 
 
 def _agent(entry, index) -> AgentSpec:
@@ -195,7 +119,7 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
     if not raw.get("agents"):
         raise GridError("grid key 'agents' is missing; list zoo:<name> entries or {agent: path, env: EnvId}")
     agents = [_agent(a, i) for i, a in enumerate(raw["agents"] if isinstance(raw["agents"], list) else [raw["agents"]])]
-    attacks = _list(raw.get("attacks", ["none", "random", "mas", "las"]), "attacks", lambda s: str(s).lower())
+    attacks = as_list(raw.get("attacks", ["none", "random", "mas", "las"]), "attacks", lambda s: str(s).lower())
     for a in attacks:
         if a not in ATTACK_NAMES:
             raise GridError(f"grid key 'attacks': unknown attack {short(a)}; use {', '.join(ATTACK_NAMES)}")
@@ -205,12 +129,12 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
         if a == "learned":  # trained per agent: a grid has no adversary to give it
             raise GridError("grid key 'attacks': 'learned' needs an adversary trained against each agent; run it "
                             "with `robust-rl attack --attack learned --adversary DIR` or benchmarks/attack_strength.py")
-    spatial = [norm_name(v) for v in _list(raw.get("spatial", ["l2"]), "spatial", str, _check_norm)]
-    temporal = [norm_name(v) for v in _list(raw.get("temporal", ["l2"]), "temporal", str, _check_norm)]
+    spatial = [norm_name(v) for v in as_list(raw.get("spatial", ["l2"]), "spatial", str, _check_norm)]
+    temporal = [norm_name(v) for v in as_list(raw.get("temporal", ["l2"]), "temporal", str, _check_norm)]
     if "linf" in temporal:
         raise GridError("grid key 'temporal': LAS temporal norms are l1 or l2")
-    budgets = _list(raw.get("budgets", [4.0]), "budgets", float, lambda v, k: check_budget(v, k))
-    horizons = _list(raw.get("horizons", [5]), "horizons", _whole)
+    budgets = as_list(raw.get("budgets", [4.0]), "budgets", float, lambda v, k: check_budget(v, k))
+    horizons = as_list(raw.get("horizons", [5]), "horizons", _whole)
     if any(h < 1 for h in horizons):
         raise GridError(f"grid key 'horizons': every H must be >= 1, got {short(horizons)}")
     if any(h > MAX_HORIZON for h in horizons):
@@ -227,7 +151,7 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
                         f"{sorted(ATTACK_OPTION_KEYS)}")
     trace = raw.get("trace", ["las"])
     trace = list(ATTACK_NAMES) if trace is True else [] if trace in (False, None, []) else \
-        _list(trace, "trace", lambda s: str(s).lower())
+        as_list(trace, "trace", lambda s: str(s).lower())
     max_steps = None if raw.get("max_steps") is None else _bounded(raw, "max_steps", None, 1, 10**9)
     n_envs = None if raw.get("n_envs") is None else _bounded(raw, "n_envs", None, 1, MAX_N_ENVS)
     grid = Grid(name=str(raw.get("name", default_name)), agents=agents, attacks=attacks, spatial=spatial,
@@ -267,12 +191,9 @@ def _bounded(raw: dict[str, Any], key: str, default, low: int, high: int) -> int
 
 def count_cells(grid: Grid) -> int:
     """How many cells ``expand(grid)`` gives, counted without building them."""
-    total = 0
     if grid.kind:
-        for spec in grid.agents:
-            per_attack = sum(len(v) for v in grid.kind_grids[spec.env_id].values())
-            total += sum(1 if a == "none" else per_attack for a in grid.attacks)
-        return total
+        return count_kind_cells(grid)
+    total = 0
     for spec in grid.agents:
         per_budget = len(grid.horizons) * len(grid.spatial)
         for attack in grid.attacks:
@@ -301,7 +222,12 @@ def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
     except (UserError, FileNotFoundError) as exc:
         raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]}") from None
     if getattr(threat, "kind", None):
-        return _with_kind_threat(raw, threat, default_name)
+        check_kind_keys(raw, threat)
+        grid = parse_grid({**{k: v for k, v in raw.items() if k not in KIND_KEYS}, "attacks": ["none"]},
+                          default_name)
+        apply_kind_threat(grid, raw, threat)
+        check_size(grid)
+        return grid
     clash = sorted(k for k in THREAT_SETS if k in raw)
     if clash:
         raise GridError(f"grid keys {clash} are set by 'threat: {raw['threat']}'; remove them from the grid")
@@ -322,102 +248,11 @@ def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
     return grid
 
 
-def _with_kind_threat(raw: dict[str, Any], threat, default_name: str) -> Grid:
-    """A grid over a threat of another kind (module doc): its suite over its per-env (per-fault) grids."""
-    from robust_rl.attacks.faults import FAULTS
-    from robust_rl.attacks.kinds import PARAMETER, SUITES, WHY_NOT, check_grid
-
-    kind, name = threat.kind, raw["threat"]
-    clash = sorted(k for k in (*THREAT_SETS, "attack_options") if k in raw)
-    if clash:
-        raise GridError(f"grid keys {clash} do not apply to 'threat: {name}' (a {kind} threat: its per-env grid "
-                        "and its suite's options set them); remove them")
-    rest = {k: v for k, v in raw.items() if k not in ("threat", "attacks", "budgets", "faults")}
-    grid = parse_grid({**rest, "attacks": ["none"]}, default_name)
-    default = ["none", *(a for a in threat.suite if a != "learned")]
-    attacks = _list(raw.get("attacks", default), "attacks", lambda v: str(v).lower())
-    for a in attacks:
-        if a == "learned":
-            raise GridError(f"grid key 'attacks': 'learned' needs an adversary trained against each agent, which a "
-                            f"grid cannot give; run it with `robust-rl attack --threat {name} --attack learned` or "
-                            "remove it")
-        if a != "none" and a not in SUITES[kind]:
-            raise GridError(f"grid key 'attacks': {a!r} does not apply to {kind} ({WHY_NOT[kind]}); use none, "
-                            f"{', '.join(x for x in SUITES[kind] if x != 'learned')}")
-    if len(set(attacks)) != len(attacks):
-        raise GridError(f"grid key 'attacks' lists an attack twice: {short(attacks)}")
-    if "faults" in raw and kind != "faults":
-        raise GridError(f"grid key 'faults' applies to a faults threat only, not 'threat: {name}' ({kind}); remove it")
-    given = None if raw.get("faults") is None else _list(raw["faults"], "faults", str)
-    for f in given or ():
-        if f not in FAULTS:
-            raise GridError(f"grid key 'faults': unknown fault {short(f)}; use {', '.join(FAULTS)}")
-    override = raw.get("budgets")
-    for env_id in sorted({a.env_id for a in grid.agents}):
-        if env_id not in threat.budgets and (override is None or kind not in ("pr-mdp", "nr-mdp")):
-            try:  # (an α grid needs nothing else per env: with 'budgets' the takeover kinds serve any env)
-                threat.budgets_for(env_id)
-            except UserError as exc:
-                raise GridError(f"grid key 'threat': {str(exc).splitlines()[0]} (or give 'budgets:' for a "
-                                "pr-mdp / nr-mdp threat)" if kind in ("pr-mdp", "nr-mdp")
-                                else f"grid key 'threat': {str(exc).splitlines()[0]}") from None
-        own = threat.budgets.get(env_id, ())
-        if kind == "faults":
-            faults = list(given) if given is not None else list(own)
-            missing = [f for f in faults if f not in own]
-            if missing:
-                raise GridError(f"grid key 'faults': threat {threat.name!r} has no {missing[0]!r} grid for {env_id} "
-                                f"(it has {', '.join(own)}); list only those, or add the grid to the threat file")
-        else:
-            faults = [""]
-        grids = {}
-        for f in faults:
-            if override is None:
-                grids[f] = list(own[f] if f else own)
-                continue
-            what = f"{kind} {PARAMETER[kind]}" + (f" of {f}" if f else "")
-            try:
-                grids[f] = list(check_grid(kind, override, f"grid key 'budgets' ({what}, {env_id})", f or None))
-            except UserError as exc:
-                raise GridError(str(exc).splitlines()[0]) from None
-        grid.kind_grids[env_id] = grids
-        spec_grid = None if override is None else dict(grids) if kind == "faults" else grids[""]
-        grid.threat_specs[env_id] = threat.env_spec(env_id, spec_grid)
-    grid.attacks, grid.threat, grid.kind = attacks, threat.name, kind
-    grid.budgets = [] if override is None else [float(x) for x in (override if isinstance(override, list)
-                                                                   else [override])]
-    check_size(grid)
-    return grid
-
-
-def _expand_kind(grid: Grid) -> list[dict[str, Any]]:
-    """The cells of a kind grid: per agent, ``none`` once and each attack at each (fault,) grid value."""
-    cells = []
-    for spec in grid.agents:
-        common = {"agent": spec.label, "agent_path": spec.agent, "algo": spec.algo, "env_id": spec.env_id,
-                  "episodes": grid.episodes, "seed": grid.seed, "deterministic": grid.deterministic,
-                  "relative": False, "max_steps": grid.max_steps, "n_envs": grid.n_envs,
-                  "budget_units": "absolute", "threat": grid.threat, "kind": grid.kind}
-        tspec = grid.threat_specs[spec.env_id]
-        for attack in grid.attacks:
-            trace = attack in grid.trace
-            if attack == "none":
-                cells.append({**common, "attack": "none", "spatial": "", "temporal": "", "budget": 0.0,
-                              "horizon": 0, "step_budget": 0.0, "options": {}, "trace": trace, "fault": ""})
-                continue
-            for fault, values in grid.kind_grids[spec.env_id].items():
-                for value in values:
-                    cells.append({**common, "attack": attack, "spatial": "", "temporal": "", "budget": float(value),
-                                  "horizon": 0, "step_budget": 0.0, "options": dict(tspec["suite"].get(attack, {})),
-                                  "trace": trace, "fault": fault, "threat_spec": tspec})
-    return cells
-
-
 def expand(grid: Grid) -> list[dict[str, Any]]:
     """One dict per cell: what to run and the tidy-table keys it reports under. Expensive cells first."""
     check_size(grid)
     if grid.kind:
-        cells = _expand_kind(grid)
+        cells = expand_kind(grid)
         order = {"universal": 0, "mas": 1, "random": 2, "none": 3}
         cells.sort(key=lambda c: order.get(c["attack"], 0))
         for c in cells:
