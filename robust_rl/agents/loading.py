@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robust_rl.agents.folders import AgentFolder
+from robust_rl.agents.folders import AgentFolder, is_zoo_logs, zoo_run_folder
 from robust_rl.agents.registry import ALGO_NAMES, CONTRIB_NAMES, algo_class, canonical_algo
 from robust_rl.agents.victims import (
     CriticVictim,
@@ -202,7 +202,8 @@ def _stats_warning(model, path: Path, env_id: str | None, folder: AgentFolder | 
 
 
 def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None = None, best: bool = False,
-               surrogate: str | None = None, vecnormalize: str | Path | None = None, device: str = "cpu") -> Victim:
+               surrogate: str | None = None, vecnormalize: str | Path | None = None, device: str = "cpu",
+               exp_id: int | None = None) -> Victim:
     """Load an SB3 model as a Victim. Loading unpickles (as SB3's ``load`` does): only load files you trust;
     for files from others use ``robust_rl.agents.safe_load`` (``robust-rl leaderboard submit``).
 
@@ -213,7 +214,9 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
       other policies this interface cannot attack are refused, one line saying why); read from the folder or
       guessed from the file when omitted; ValueError if it disagrees with the folder. env_id: likewise
       (``victim.env_id`` holds the folder's). best: an rl-zoo run folder's ``best_model.zip`` instead of
-      ``<EnvId>.zip``.
+      ``<EnvId>.zip``. An rl-zoo logs root (``logs/``, rl_zoo3's ``-f``; or ``logs/<algo>/``) with ``algo`` and
+      ``env_id`` picks the run ``logs/<algo>/<env_id>_<exp_id>/`` (``exp_id`` None or 0: the latest, as rl_zoo3's
+      ``enjoy`` does; ``folders.zoo_run_folder``).
     surrogate: the attack objective ("density"/"log_density" for PPO/A2C, "q" for Q-based agents).
     vecnormalize: VecNormalize statistics; by default the folder's (rl-zoo ``<EnvId>/vecnormalize.pkl``, Hub
       ``vec_normalize.pkl``; ValueError naming the file when the folder says it normalised and the file is
@@ -227,6 +230,12 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
 
     text = str(agent)
     folder = None
+    if exp_id is not None and (text.startswith("zoo:") or not Path(text).is_dir()):
+        raise UserError(f"--exp-id / exp_id picks a run in an rl-zoo logs folder; {short(text)} is not a folder "
+                        "(pass the logs folder rl_zoo3 trained into, with --algo and --env)")
+    if exp_id is not None or is_zoo_logs(text, algo):
+        text = str(zoo_run_folder(text, algo, env_id, exp_id or 0))
+        agent = text
     if not text.startswith("zoo:") and Path(text).exists():
         folder = inspect_agent(text, best=best)
     elif best:
