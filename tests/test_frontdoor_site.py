@@ -82,7 +82,8 @@ def test_probability_of_improvement_pairs_never_mix_quick_and_full() -> None:
 
     quick = {e["name"]: e["quick"] for e in _entries()}
     pairs = poi_matrix(_entries(), n_boot=50)
-    assert {(p["x"], p["y"]) for p in pairs} == {("alpha-vanilla", "bravo-hardened"), ("bravo-hardened", "alpha-vanilla"),
+    assert {(p["x"], p["y"]) for p in pairs} == {("alpha-vanilla", "bravo-hardened"),
+                                                 ("bravo-hardened", "alpha-vanilla"),
                                                  ("zulu-smoke", "aaa-smoke"), ("aaa-smoke", "zulu-smoke")}
     assert all(quick[p["x"]] == quick[p["y"]] for p in pairs)
 
