@@ -45,19 +45,18 @@ from typing import Any
 
 import yaml
 
-from robust_rl.attacks import ATTACK_NAMES, GRADIENT_OPTIONS
+from robust_rl.attacks import ATTACK_NAMES
 from robust_rl.attacks.base import check_budget
 from robust_rl.attacks.projections import norm_name, norm_order
 from robust_rl.errors import UserError, short
 from robust_rl.eval.grid_base import THREAT_SETS, AgentSpec, Grid, GridError, as_list
 from robust_rl.eval.grid_kinds import KIND_KEYS, apply_kind_threat, check_kind_keys, count_kind_cells, expand_kind
+from robust_rl.eval.grid_schema import ATTACK_OPTION_KEYS, GRID_KEYS, GRID_SCHEMA, STEP_BUDGET_NAMES  # noqa: F401
+from robust_rl.spec_schema import problem
 from robust_rl.specs import find_spec
 
 STEP_BUDGET_RULES = {"B/H": lambda B, H: B / H, "B/sqrt(H)": lambda B, H: B / math.sqrt(H), "B": lambda B, H: B}
-GRID_KEYS = {"name", "agents", "attacks", "spatial", "temporal", "budgets", "horizons", "step_budget", "episodes",
-             "seed", "deterministic", "relative", "attack_options", "trace", "max_steps", "n_envs", "description",
-             "threat", "faults"}
-ATTACK_OPTION_KEYS = GRADIENT_OPTIONS | {"paper_code", "start_step"}
+assert tuple(STEP_BUDGET_RULES) == STEP_BUDGET_NAMES
 #: Caps of a grid (also of ``robust-rl attack``'s --episodes and --horizon): far beyond any real benchmark
 #: (the shipped grids have at most 84 cells, 50 episodes and H = 10), far below what exhausts a machine.
 MAX_EPISODES = 100_000
@@ -67,14 +66,8 @@ MAX_CELLS = 10_000
 
 
 def _agent(entry, index) -> AgentSpec:
-    if isinstance(entry, str):
+    if isinstance(entry, str):  # the schema checked its shape: a name/path or {agent, algo, env, name}
         entry = {"agent": entry}
-    if not isinstance(entry, dict) or "agent" not in entry:
-        raise GridError(f"agents[{index}]: expected a zoo name/path or a mapping with 'agent', got {short(entry)}")
-    unknown = set(entry) - {"agent", "algo", "env", "name"}
-    if unknown:
-        raise GridError(f"agents[{index}]: unknown keys {short(sorted(map(str, unknown)))}; allowed: agent, algo, "
-                        "env, name")
     agent = str(entry["agent"])
     env_id = entry.get("env")
     if env_id is None and agent.startswith("zoo:"):
@@ -102,22 +95,29 @@ def load_grid(path: str | Path) -> Grid:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise GridError(f"grid file {str(path)!r} is not valid YAML: {str(exc).splitlines()[0]}") from None
-    if not isinstance(raw, dict):
-        raise GridError(f"grid file {str(path)!r} must be a mapping of keys ({', '.join(sorted(GRID_KEYS))})")
-    return parse_grid(raw, default_name=path.stem)
+    try:
+        return parse_grid(raw, default_name=path.stem)
+    except GridError as exc:
+        raise GridError(f"grid {_shown(path)}: {exc}") from None
+
+
+def _shown(path: Path) -> str:
+    """``path`` as the message shows it: relative to the working directory when below it."""
+    try:
+        return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
-    unknown = set(raw) - GRID_KEYS
-    if unknown:
-        raise GridError(f"unknown grid key(s) {short(sorted(map(str, unknown)))}; allowed: "
-                        f"{', '.join(sorted(GRID_KEYS))}")
+    """A grid from its mapping: the structure checked by ``GRID_SCHEMA``, then the values (ranges, names)."""
+    bad = problem(raw, GRID_SCHEMA, label="grid key")
+    if bad is not None:
+        raise GridError(bad)
     if raw.get("threat") is not None:
         return _with_threat(raw, default_name)
     if "faults" in raw:
         raise GridError("grid key 'faults' applies to a faults threat only; add 'threat: faults' or remove it")
-    if not raw.get("agents"):
-        raise GridError("grid key 'agents' is missing; list zoo:<name> entries or {agent: path, env: EnvId}")
     agents = [_agent(a, i) for i, a in enumerate(raw["agents"] if isinstance(raw["agents"], list) else [raw["agents"]])]
     attacks = as_list(raw.get("attacks", ["none", "random", "mas", "las"]), "attacks", lambda s: str(s).lower())
     for a in attacks:
@@ -140,15 +140,9 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
     if any(h > MAX_HORIZON for h in horizons):
         raise GridError(f"grid key 'horizons': H = {max(horizons)} is over the cap of {MAX_HORIZON} steps (an "
                         "episode is at most a few thousand steps); use a shorter window")
-    rule = str(raw.get("step_budget", "B/H"))
-    if rule not in STEP_BUDGET_RULES:
-        raise GridError(f"grid key 'step_budget': {short(rule)}; use one of {', '.join(STEP_BUDGET_RULES)}")
+    rule = raw.get("step_budget", "B/H")
     episodes = _bounded(raw, "episodes", 10, 1, MAX_EPISODES)
     options = dict(raw.get("attack_options") or {})
-    bad = set(options) - ATTACK_OPTION_KEYS
-    if bad:
-        raise GridError(f"grid key 'attack_options': unknown {short(sorted(map(str, bad)))}; allowed "
-                        f"{sorted(ATTACK_OPTION_KEYS)}")
     trace = raw.get("trace", ["las"])
     trace = list(ATTACK_NAMES) if trace is True else [] if trace in (False, None, []) else \
         as_list(trace, "trace", lambda s: str(s).lower())
@@ -156,8 +150,8 @@ def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
     n_envs = None if raw.get("n_envs") is None else _bounded(raw, "n_envs", None, 1, MAX_N_ENVS)
     grid = Grid(name=str(raw.get("name", default_name)), agents=agents, attacks=attacks, spatial=spatial,
                 temporal=temporal, budgets=budgets, horizons=horizons, step_budget=rule, episodes=episodes,
-                seed=_bounded(raw, "seed", 0, 0, 2**63 - 1), deterministic=bool(raw.get("deterministic", True)),
-                relative=bool(raw.get("relative", False)), attack_options=options, trace=trace,
+                seed=_bounded(raw, "seed", 0, 0, 2**63 - 1), deterministic=raw.get("deterministic", True),
+                relative=raw.get("relative", False), attack_options=options, trace=trace,
                 max_steps=max_steps, n_envs=n_envs, description=str(raw.get("description", "")))
     check_size(grid)
     return grid
