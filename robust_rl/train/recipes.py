@@ -25,9 +25,9 @@ here), and a faults block names its ``fault``. The block keeps ``threat`` and ga
 ``horizon``, ``spatial``, ``temporal``, ``per_step_from_window``, ``steps``, ``step_size``, ``hold``,
 ``radius`` and ``atla`` are errors there (the threat file's suite holds the options).
 
-Keys that are not the runner's own (below) must be keyword arguments of the algorithm's constructor;
-anything else is an error naming the key. Nothing is ``eval``-ed: activation functions are names from a
-fixed table, schedules are small mappings.
+Keys and types are checked by JSON Schemas (``recipe_schema``): keys that are not the runner's own must be
+keyword arguments of the algorithm's constructor; anything else is an error naming the key. Nothing is ``eval``-ed:
+activation functions are names from a fixed table, schedules are small mappings.
 """
 
 from __future__ import annotations
@@ -41,27 +41,11 @@ from typing import Any
 import yaml
 
 from robust_rl.errors import UserError
+from robust_rl.spec_schema import problem, shown
+from robust_rl.train.recipe_schema import ACTIVATIONS, RECIPE_FILE_SCHEMA, RUNNER_KEYS, entry_schema_for
 
-#: Keys the runner consumes itself (everything else goes to the algorithm constructor).
-RUNNER_KEYS = {
-    "algo": "algorithm name (ppo, a2c, sac, td3, ddpg, ddqn/naf); defaults to the recipe file's name",
-    "n_timesteps": "total environment steps",
-    "n_envs": "parallel training environments",
-    "normalize": "VecNormalize: true/false or {norm_obs: bool, norm_reward: bool, clip_obs: float, gamma: float}",
-    "eval_freq": "evaluate every this many total steps (default 25000)",
-    "eval_episodes": "episodes per evaluation (default 5)",
-    "checkpoint_freq": "checkpoint every this many total steps (default 50000)",
-    "env_kwargs": "keyword arguments for gymnasium.make",
-    "vec_env": "dummy or subproc",
-    "adversary": "in-loop adversary (see robust_rl.train.adversarial)",
-    "max_cpu_s": "stop training after this many CPU seconds of the training process (--cpu-budget)",
-    "init_from": "start from this model (path or zoo:NAME): fine-tuning, e.g. hardening a vanilla agent",
-    "prev_action": "append the last executed action to the observation (memory; robust_rl.envs.prev_action)",
-}
-
-ACTIVATIONS = {"relu": "ReLU", "tanh": "Tanh", "elu": "ELU", "leaky_relu": "LeakyReLU", "gelu": "GELU",
-               "silu": "SiLU"}
-
+__all__ = ["ACTIVATIONS", "RUNNER_KEYS", "LinearSchedule", "RecipeError", "expand_kind", "expand_threat",
+           "load_recipe_file", "policy_kwargs", "resolve_recipe", "schedule", "split_recipe"]
 
 class RecipeError(UserError):
     """A recipe file or entry is malformed; the message names the key and the fix."""
@@ -79,8 +63,9 @@ def load_recipe_file(path: str | Path) -> dict[str, Any]:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise RecipeError(f"recipe file {str(path)!r} is not valid YAML: {exc}".splitlines()[0]) from None
-    if not isinstance(data, dict):
-        raise RecipeError(f"recipe file {str(path)!r} must be a mapping of env id -> hyperparameters")
+    bad = problem(data, RECIPE_FILE_SCHEMA, label="key")
+    if bad is not None:
+        raise RecipeError(f"recipe {shown(path)}: {bad}")
     return data
 
 
@@ -230,33 +215,32 @@ class LinearSchedule:
 
 
 def policy_kwargs(raw: dict[str, Any] | None) -> dict[str, Any]:
+    """``policy_kwargs`` with ``activation_fn`` (a name of ``ACTIVATIONS``, checked by ``split_recipe``'s schema)
+    as its ``torch.nn`` class."""
     import torch.nn as nn
 
     out = dict(raw or {})
     act = out.get("activation_fn")
     if act is not None:
-        if act not in ACTIVATIONS:
-            raise RecipeError(f"policy_kwargs.activation_fn: unknown {act!r}; use one of {sorted(ACTIVATIONS)}")
         out["activation_fn"] = getattr(nn, ACTIVATIONS[act])
     return out
 
 
 def split_recipe(recipe: dict[str, Any], algo_cls: type) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Split a resolved recipe into (runner options, algorithm kwargs), validating every key."""
+    """Split a resolved recipe into (runner options, algorithm kwargs), every key and type checked by the entry
+    schema of ``algo_cls`` (``recipe_schema.entry_schema_for``: the runner's keys and the constructor's)."""
     allowed = set(inspect.signature(algo_cls.__init__).parameters) - {"self", "env", "policy_kwargs"}
+    bad = problem(recipe, entry_schema_for(allowed, algo_cls.__name__), label="recipe key")
+    if bad is not None:
+        raise RecipeError(bad)
     runner, algo_kwargs = {}, {}
     for key, value in recipe.items():
         if key in RUNNER_KEYS:
             runner[key] = value
         elif key == "policy_kwargs":
             algo_kwargs[key] = policy_kwargs(value)
-        elif key in allowed:
+        else:  # the schema admits only the constructor's own keys here
             if key in ("learning_rate", "clip_range", "clip_range_vf") and value is not None:
                 value = schedule(value, key)
             algo_kwargs[key] = value
-        else:
-            raise RecipeError(
-                f"recipe key {key!r} is neither a runner option ({', '.join(sorted(RUNNER_KEYS))}) "
-                f"nor an argument of {algo_cls.__name__}; remove or rename it"
-            )
     return runner, algo_kwargs
