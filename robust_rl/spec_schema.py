@@ -14,14 +14,23 @@ missing key, a value of the wrong type or outside an enumeration, each naming th
 from __future__ import annotations
 
 import difflib
+from pathlib import Path
 from typing import Any
 
 from robust_rl.errors import short
 
-__all__ = ["problem", "key_path"]
+__all__ = ["key_path", "problem", "shown"]
 
 _TYPES = {"string": "a string", "number": "a number", "integer": "a whole number", "boolean": "true or false",
           "object": "a mapping", "array": "a list", "null": "null"}
+
+
+def shown(path: str | Path) -> str:
+    """A spec file's path as a message shows it: relative to the working directory when below it."""
+    try:
+        return Path(path).resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def key_path(path) -> str:

@@ -52,7 +52,7 @@ from robust_rl.errors import UserError, short
 from robust_rl.eval.grid_base import THREAT_SETS, AgentSpec, Grid, GridError, as_list
 from robust_rl.eval.grid_kinds import KIND_KEYS, apply_kind_threat, check_kind_keys, count_kind_cells, expand_kind
 from robust_rl.eval.grid_schema import ATTACK_OPTION_KEYS, GRID_KEYS, GRID_SCHEMA, STEP_BUDGET_NAMES  # noqa: F401
-from robust_rl.spec_schema import problem
+from robust_rl.spec_schema import problem, shown
 from robust_rl.specs import find_spec
 
 STEP_BUDGET_RULES = {"B/H": lambda B, H: B / H, "B/sqrt(H)": lambda B, H: B / math.sqrt(H), "B": lambda B, H: B}
@@ -98,15 +98,7 @@ def load_grid(path: str | Path) -> Grid:
     try:
         return parse_grid(raw, default_name=path.stem)
     except GridError as exc:
-        raise GridError(f"grid {_shown(path)}: {exc}") from None
-
-
-def _shown(path: Path) -> str:
-    """``path`` as the message shows it: relative to the working directory when below it."""
-    try:
-        return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
-    except ValueError:
-        return str(path)
+        raise GridError(f"grid {shown(path)}: {exc}") from None
 
 
 def parse_grid(raw: dict[str, Any], default_name: str = "grid") -> Grid:
