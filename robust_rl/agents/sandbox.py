@@ -21,6 +21,10 @@ kills its whole process group (the worker and whatever the worker started); the 
 ``PR_SET_PDEATHSIG, SIGKILL`` towards the supervisor. Each checks, right after arming the signal, that its
 parent is still the one it was forked from (the parent may have died before), and exits if not.
 
+While it runs, the function may call :func:`report_progress` ``(done, total)``; when the parent passed
+``progress=`` to ``run_limited``, each report crosses the same pipe as a small JSON message before the result
+and the parent calls ``progress(done, total)`` with it (elsewhere a report does nothing).
+
 The parent also enforces a wall-clock limit (``wall_s``; a sleeping child uses no CPU) and kills the child
 when it passes. The result comes back as JSON over a pipe (``recv_bytes`` with a size cap), ndarrays as
 ``.npy`` bytes read with ``allow_pickle=False``: the parent never unpickles anything the child sends.
@@ -45,6 +49,7 @@ import resource
 import signal
 import sys
 import time
+from collections.abc import Callable
 from multiprocessing.connection import wait
 
 import numpy as np
@@ -54,6 +59,7 @@ from robust_rl.errors import UserError
 PR_SET_NO_NEW_PRIVS = 38
 PR_SET_PDEATHSIG = 1
 _OWNER_POLL_S = 0.5  # how often the supervisor checks that the process that called run_limited is alive
+_PROGRESS_CONN = None  # in a worker whose parent listens for progress: the pipe's sending end
 _LINUX_CAPABILITY_VERSION_3 = 0x20080522
 
 
@@ -209,8 +215,18 @@ def _child(conn, fn, args, kwargs, limits) -> None:
     os._exit(os.WEXITSTATUS(status) if os.WIFEXITED(status) else 1)
 
 
+def report_progress(done: int, total: int) -> None:
+    """Tell the parent of this sandboxed call that ``done`` of ``total`` units are finished (``run_limited``'s
+    ``progress``); outside a sandboxed worker, or when the parent does not listen, it does nothing."""
+    if _PROGRESS_CONN is not None:
+        _PROGRESS_CONN.send_bytes(json.dumps({"status": "progress", "done": int(done), "total": int(total)}).encode())
+
+
 def _work(conn, fn, args, kwargs, limits) -> None:
-    """The worker: set the limits, call the function, send its result (or what stopped it) as one message."""
+    """The worker: set the limits, call the function, send its result (or what stopped it) as one message,
+    after any progress messages the function sent (``report_progress``)."""
+    global _PROGRESS_CONN
+
     def send(msg: dict) -> None:
         conn.send_bytes(json.dumps(msg).encode("utf-8"))
 
@@ -224,6 +240,8 @@ def _work(conn, fn, args, kwargs, limits) -> None:
     except Exception as exc:
         send({"status": "error", "type": type(exc).__name__, "message": f"cannot set the limits: {exc}"})
         return
+    if limits.get("progress"):
+        _PROGRESS_CONN = conn
     try:
         msg = {"status": "ok", "result": encode_result(fn(*args, **kwargs))}
     except MemoryError:
@@ -293,7 +311,8 @@ def _context():
 
 def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cpu_s: float = 3600,
                 fsize_mb: int = 64, wall_s: float | None = None, max_result_mb: int = 64,
-                torch_threads: int = 1, quiet: bool = True, drop_caps: bool = True):
+                torch_threads: int = 1, quiet: bool = True, drop_caps: bool = True,
+                progress: Callable[[int, int], None] | None = None):
     """``fn(*args, **kwargs)`` in a child process under resource limits; its result (JSON values and
     numeric ndarrays) or a one-line :class:`SandboxError`.
 
@@ -302,6 +321,7 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
     (RLIMIT_FSIZE). wall_s: wall-clock cap enforced by the parent (default 2 cpu_s + 60). quiet: send the
     child's stdout/stderr to /dev/null (a log file over fsize_mb could not be written to anyway).
     drop_caps: as root, drop all capabilities in the child (files it must write should be root's).
+    progress: called ``progress(done, total)`` in this process for each :func:`report_progress` of the child.
     """
     for label, value in (("memory_mb", memory_mb), ("cpu_s", cpu_s), ("fsize_mb", fsize_mb),
                          ("max_result_mb", max_result_mb)):
@@ -310,7 +330,7 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
     wall_s = 2 * cpu_s + 60 if wall_s is None else wall_s
     limits = {"memory_mb": int(memory_mb), "cpu_s": max(1, int(round(cpu_s))), "fsize_mb": int(fsize_mb),
               "torch_threads": int(torch_threads), "quiet": bool(quiet), "drop_caps": bool(drop_caps),
-              "owner_pid": os.getpid()}
+              "owner_pid": os.getpid(), "progress": progress is not None}
     name = getattr(fn, "__qualname__", repr(fn))
     ctx = _context()
     server = _forkserver_pid()
@@ -327,7 +347,8 @@ def run_limited(fn, *args, kwargs: dict | None = None, memory_mb: int = 8192, cp
         sender.close()
     msg = None
     try:
-        msg = _receive(proc, receiver, time.monotonic() + wall_s, int(max_result_mb * (1 << 20)), name, wall_s)
+        msg = _receive(proc, receiver, time.monotonic() + wall_s, int(max_result_mb * (1 << 20)), name, wall_s,
+                       progress)
         if msg is None:  # the worker died without a result: let the supervisor exit as it did (the limit)
             proc.join(timeout=10)
     finally:  # on a limit, an error or Ctrl-C nothing is left to wait for; either way no straggler survives
@@ -363,7 +384,10 @@ def _kill_group(proc) -> None:
             pass
 
 
-def _receive(proc, receiver, deadline: float, max_bytes: int, name: str, wall_s: float) -> dict | None:
+def _receive(proc, receiver, deadline: float, max_bytes: int, name: str, wall_s: float,
+             progress: Callable[[int, int], None] | None = None) -> dict | None:
+    """The child's final message (None when it died without one); progress messages before it go to
+    ``progress``, counts read as integers and anything else in them ignored."""
     while True:
         remaining = deadline - time.monotonic()
         if remaining <= 0:
@@ -377,7 +401,13 @@ def _receive(proc, receiver, deadline: float, max_bytes: int, name: str, wall_s:
             except OSError:  # longer than max_bytes
                 raise SandboxError(f"sandboxed {name} stopped: its result is over {max_bytes >> 20} MiB",
                                    "result") from None
-            return json.loads(raw.decode("utf-8"))
+            msg = json.loads(raw.decode("utf-8"))
+            if isinstance(msg, dict) and msg.get("status") == "progress":
+                done, total = msg.get("done"), msg.get("total")
+                if progress is not None and all(isinstance(x, int) and not isinstance(x, bool) for x in (done, total)):
+                    progress(done, total)
+                continue
+            return msg
         if proc.sentinel in ready:
             return None
 
@@ -403,7 +433,7 @@ def _outcome(msg: dict, name: str, limits: dict):
     if status == "fsize":
         raise SandboxError(f"sandboxed {name} stopped: file size limit of {limits['fsize_mb']} MiB exceeded", "fsize")
     text = str(msg.get("message", "")).splitlines()[0] if msg.get("message") else ""
-    if msg.get("bad_input") and text:  # a UserError (SandboxError...) or FileNotFoundError of the child: one line as it is
+    if msg.get("bad_input") and text:  # the child's UserError (SandboxError...) or FileNotFoundError: one line as it is
         raise SandboxError(text, "error", msg.get("type"))
     if msg.get("traceback"):  # anything else is a bug in our code: show where it happened
         raise SandboxBug(f"sandboxed {name} failed with {msg.get('type')} (a bug, please report it); the child's "
@@ -425,4 +455,5 @@ def probe_untrusted(model_path: str, *, env_id: str, algo: str, obs_norm: str | 
     return out
 
 
-__all__ = ["SandboxBug", "SandboxError", "decode_result", "encode_result", "probe_untrusted", "run_limited"]
+__all__ = ["SandboxBug", "SandboxError", "decode_result", "encode_result", "probe_untrusted", "report_progress",
+           "run_limited"]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -11,16 +13,21 @@ from robust_rl.errors import UserError
 from robust_rl.io import atomic_write
 from robust_rl.leaderboard import protocol as P
 
-__all__ = ["SANDBOX_LIMITS", "check_cell_seeds", "cost_block", "run_protocol_cell"]
+__all__ = ["SANDBOX_LIMITS", "cell_episodes", "check_cell_seeds", "cost_block", "episode_bar", "progress_to",
+           "run_protocol_cell"]
 
 #: Limits of each cell's child process (memory in MiB, CPU seconds, largest file in MiB).
 SANDBOX_LIMITS = {"memory_mb": 8192, "cpu_s": 3 * 3600, "fsize_mb": 64}
+_LISTENER: Callable[[int, int], None] | None = None  # run_protocol_cell's progress when none is passed
 
 
 # -- what runs in the sandboxed child ------------------------------------------------------------------------
 def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
-    """One cell, in the limited child: load the submission safely and evaluate. Returns plain JSON data."""
+    """One cell, in the limited child: load the submission safely and evaluate. Returns plain JSON data.
+
+    Reports its progress in episodes (``cell_episodes``) to the parent as it goes (``report_progress``)."""
     from robust_rl.agents.safe_load import load_untrusted
+    from robust_rl.agents.sandbox import report_progress
 
     victim = load_untrusted(cell["model"], env_id=cell["env_id"], algo=cell["algo"], obs_norm=cell["obs_norm"],
                             name=cell["name"])
@@ -49,7 +56,8 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
     if cell["kind"] == "clean":
         from robust_rl.eval.evaluate import evaluate
 
-        res = evaluate(victim, cell["env_id"], None, episodes=cell["episodes"], seed=cell["seed"], deterministic=True)
+        res = evaluate(victim, cell["env_id"], None, episodes=cell["episodes"], seed=cell["seed"], deterministic=True,
+                       progress=report_progress)
         return {"seeds": [r["seed"] for r in res.records], "returns": [float(r["return"]) for r in res.records],
                 "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
                 "env_server_cpu_s": env_server_cpu() - e0}
@@ -61,15 +69,20 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
                           attacks=tuple(cell["attacks"]), effort=int(cell.get("factor", 1)),
                           **P.plan_bootstrap(cell.get("protocol_version", P.PROTOCOL_VERSION), cell["env_id"]))
     t_suite, c_suite = time.perf_counter() - t0, time.process_time() - c0
+    n = int(cell["episodes"])
+
+    def attack_done(_name: str, k: int, of: int) -> None:  # each attack runs on every seed (or skips it): n episodes
+        report_progress(k * n, of * n)
     if "cascade_below" not in cell:  # protocol <= 3: every attack on every seed, one batched run each
         wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
-                                 deterministic=True)
+                                 deterministic=True, progress=attack_done)
         per_seed = {n: [float(r["return"]) for r in res.records] for n, res in wc.results.items()}
         cascade = {}
     else:  # protocol 4+: the cascade, in the cell's order (CASCADE_ORDER), on independent episodes
         attacks = {n: attacks[n] for n in cell["attacks"] if n in attacks}
         wc = evaluate_worst_case(victim, cell["env_id"], attacks, episodes=cell["episodes"], seed=cell["seed"],
-                                 deterministic=True, independent=True, cascade_below=float(cell["cascade_below"]))
+                                 deterministic=True, independent=True, cascade_below=float(cell["cascade_below"]),
+                                 progress=attack_done)
         per_seed = {n: [rec["returns"][n] for rec in wc.records] for n in wc.names}  # None: skipped
         cascade = {"cascade": wc.cascade()}
     return {"seeds": list(wc.seeds), "attacks": per_seed, **cascade,
@@ -88,15 +101,57 @@ def _children_cpu() -> float:
     return float(ru.ru_utime + ru.ru_stime)
 
 
-def run_protocol_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
-    """Run ``cell`` in the limited child and write ``<out_dir>/cells/<id>.json`` (the sweep backends call this)."""
+def cell_episodes(cell: dict[str, Any]) -> int:
+    """The episodes a cell runs, the unit of its progress: the clean seeds, each attack on each attack seed (a
+    cascade's skipped seeds count as run), none for the adversary's training."""
+    if cell["kind"] == "clean":
+        return int(cell["episodes"])
+    if cell["kind"] in ("budget", "effort"):
+        return int(cell["episodes"]) * len(cell["attacks"])
+    return 0
+
+
+def run_protocol_cell(cell: dict[str, Any], out_dir: str,
+                      progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Run ``cell`` in the limited child and write ``<out_dir>/cells/<id>.json`` (the sweep backends call this).
+
+    ``progress``: called ``progress(episodes_done, episodes)`` here as the child reports them (increasing);
+    default: the one ``progress_to`` set, if any."""
     from robust_rl.agents.sandbox import run_limited
 
+    progress = progress if progress is not None else _LISTENER
     t0 = time.perf_counter()
-    result = run_limited(_cell_body, cell, **SANDBOX_LIMITS)
+    result = run_limited(_cell_body, cell, progress=progress, **SANDBOX_LIMITS)
     data = {"config": cell, "result": result, "wall_s": time.perf_counter() - t0}
     atomic_write(Path(out_dir) / "cells" / f"{cell['cell']}.json", json.dumps(data, default=float), mkdir=True)
     return {"cell": cell["cell"], "wall_s": data["wall_s"]}
+
+
+@contextmanager
+def progress_to(callback: Callable[[int, int], None] | None) -> Iterator[None]:
+    """Within the block, ``run_protocol_cell`` reports to ``callback`` when it is given no ``progress``."""
+    global _LISTENER
+    old, _LISTENER = _LISTENER, callback
+    try:
+        yield
+    finally:
+        _LISTENER = old
+
+
+def episode_bar(bars) -> Callable[[int, int], None] | None:
+    """A ``progress(done, total)`` callback for one cell that advances the episode bar of ``bars``
+    (``robust_rl.eval.sweep.ProgressBars``) by what is new; None when the bars are off."""
+    live = bars.live_queue()
+    if live is None:
+        return None
+    seen = [0]
+
+    def advance(done: int, _total: int) -> None:
+        if done > seen[0]:
+            live.put(done - seen[0])
+            seen[0] = done
+
+    return advance
 
 
 # -- the parent: what a finished cell holds ------------------------------------------------------------------

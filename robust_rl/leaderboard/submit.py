@@ -33,7 +33,15 @@ from typing import Any
 from robust_rl.errors import UserError, short
 from robust_rl.io import atomic_write, sha256_file
 from robust_rl.leaderboard import protocol as P
-from robust_rl.leaderboard.cells import SANDBOX_LIMITS, check_cell_seeds, cost_block, run_protocol_cell
+from robust_rl.leaderboard.cells import (
+    SANDBOX_LIMITS,
+    cell_episodes,
+    check_cell_seeds,
+    cost_block,
+    episode_bar,
+    progress_to,
+    run_protocol_cell,
+)
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, load_entry, validate_entry, write_entry
 from robust_rl.leaderboard.reproduce import DETERMINISTIC_FIELDS, compare_entries, reproduction  # noqa: F401
 from robust_rl.leaderboard.validate import CurveCell, effort_flag_dict, protocol_attacks
@@ -279,15 +287,16 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
         else:
             run_protocol_cell(adversary, str(work))
     todo = [c for c in cells if not cell_finished(work, c)]
-    bars = ProgressBars(progress, len(cells), len(cells) - len(todo), 0)
+    bars = ProgressBars(progress, len(cells), len(cells) - len(todo), sum(cell_episodes(c) for c in todo))
     try:
         if backend == "ray" and todo:
             run_ray(todo, work, workers, bars, ray_address, fn=run_protocol_cell)
         elif workers > 1 and todo:
             run_pool(todo, work, workers, bars, fn=run_protocol_cell)
         else:
-            for c in todo:
-                run_protocol_cell(c, str(work))
+            for c in todo:  # in-process: each cell's child advances the episode bar as it goes
+                with progress_to(episode_bar(bars)):
+                    run_protocol_cell(c, str(work))
                 bars.cell_done()
     finally:
         bars.close()
