@@ -1,4 +1,4 @@
-"""Attack strength table (issue 9, "Done means"): LAS, universal, plan and learned on each env's budget grid.
+"""Attack strength table: LAS, universal, plan and learned on each env's budget grid.
 
 For every agent of an env and every budget B of the threat model's grid for that env, each attack runs on the
 same ``--episodes`` episode seeds (``episode_seeds(seed, episodes)``), full episodes, deterministic nominal
@@ -46,18 +46,18 @@ pattern's on that seed (the rollout algorithm's cost improvement; tests/test_pla
 per real step), so it runs only where named."""
 #: Why each env's grid (attacks/action-l2l2-h5.yaml) is what it is: quick probes, before this table.
 GRID_NOTES = {
-    "Hopper-v5": "LAS (10 episodes, ATTACKS.md): 3510 nominal, 1029 at B = 0.25, 650 at 0.5. Universal probes "
+    "Hopper-v5": "LAS (10 episodes): 3510 nominal, 1029 at B = 0.25, 650 at 0.5. Universal probes "
                  "(3 episodes; CEM 16 x 3 on 2 training episodes capped at 400 steps): 3502 at B = 0.02, 3484 at "
                  "0.05; at 0.5 a constant δ on the third joint gives 369 (5 episodes, CEM 24 x 4). So 0.05 barely "
                  "hurts and 0.5 destroys under both attacks; 0.1 and 0.25 sit between.",
-    "Walker2d-v5": "LAS (5-10 episodes, ATTACKS.md): 4914 nominal, 3983 / 1076 / 522 at B = 0.25 / 0.5 / 1; a "
-                   "constant δ gave 317 at 0.5 (issue 9). The constant δ is stronger than LAS, so the grid adds 0.1 "
+    "Walker2d-v5": "LAS (5-10 episodes): 4914 nominal, 3983 / 1076 / 522 at B = 0.25 / 0.5 / 1; a "
+                   "constant δ gave 317 at 0.5. The constant δ is stronger than LAS, so the grid adds 0.1 "
                    "below 0.25.",
-    "HalfCheetah-v5": "LAS (5 episodes, ATTACKS.md): 6099 nominal, 5762 / 4171 / 428 at B = 0.25 / 0.5 / 1; a "
-                      "constant δ gave 2808 at 0.5 (issue 9). Grid 0.1 (expected to barely hurt) to 1 (destroys).",
+    "HalfCheetah-v5": "LAS (5 episodes): 6099 nominal, 5762 / 4171 / 428 at B = 0.25 / 0.5 / 1; a "
+                      "constant δ gave 2808 at 0.5. Grid 0.1 (expected to barely hurt) to 1 (destroys).",
     "BipedalWalker-v3": "LAS probe (3 episodes, seed 0): 302 nominal, 299 at B = 0.5, 223 at 1, 36 at 2, -41 at 4. "
                         "0.5 barely hurts, 4 reaches failure (below 0).",
-    "LunarLanderContinuous-v3": "PPO: LAS unhurt up to B = 1 and 128 at 2 (ATTACKS.md); universal probes (3 episodes, "
+    "LunarLanderContinuous-v3": "PPO: LAS unhurt up to B = 1 and 128 at 2; universal probes (3 episodes, "
                                 "CEM 16 x 3 on 2 full training episodes): 248 at 0.5, 272 at 1, -343 at 2. DDQN LAS "
                                 "probe (3 episodes): 290 nominal, 285 at 0.5, 201 at 1, 123 at 2. So 0.5-1 barely "
                                 "hurts, 1.5 catches the transition, 2 destroys the PPO agent and 3 is there for DDQN "

@@ -1,6 +1,6 @@
 """Memory (previous executed action in the observation) on a recipe, over training seeds and a budget grid.
 
-The longer sequel of ``benchmarks/memory_ab.py`` (issue 10, item 3): the same two arms — the recipe as it is
+The longer sequel of ``benchmarks/memory_ab.py``: the same two arms — the recipe as it is
 ("plain") and the recipe with ``prev_action: true`` started from the vanilla network with zero input columns
 for the appended action ("memory", so both arms start from exactly the vanilla policy) — trained for the
 recipe's full length on each of ``--seeds``, then evaluated on the same episode seeds at every budget of

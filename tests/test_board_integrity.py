@@ -1,4 +1,4 @@
-"""A board strangers cannot game or crash (issue 22): content-keyed caches, validation equal to a re-run, no
+"""A board strangers cannot game or crash: content-keyed caches, validation equal to a re-run, no
 orphans after a kill -9, and one-line errors (exit 2) for hostile or malformed input.
 
 Everything here is fast: submits run with a stand-in for the sandboxed cell (the cache is what is tested),

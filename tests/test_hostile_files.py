@@ -1,4 +1,4 @@
-"""Hostile files (issue 22, items 3, 6, 7, 9): each is refused in one line, quickly and in little memory.
+"""Hostile files: each is refused in one line, quickly and in little memory.
 
 A deflate bomb inside ``policy.pth`` (torch's zip reader has no caps), YAML alias bombs and deep nesting in an
 agent folder, numbers too large for a float, env_kwargs the env does not take or that change its time limit,

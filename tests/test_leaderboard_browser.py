@@ -105,22 +105,24 @@ def test_site_in_headless_chromium(site: Path) -> None:
         pytest.fail("CI is set but chromium/chromedriver are missing: .ci/run must install them")
     driver = Driver(site / "profile")
     try:
-        expected = {f"{TRACK}/{n}" for n in ("alpha-vanilla", "bravo-hardened", "charlie", "delta-smoke")}
+        expected = {f"{TRACK}/{n}" for n in ("alpha-vanilla", "bravo-hardened", "charlie")}
         for page in ("index.html", f"tracks/{TRACK}.html"):
             driver.cmd("POST", "/url", {"url": (site / "site" / page).as_uri()})
             assert driver.js("return window.__errors;") == []
             order = driver.rows()
-            assert set(order) == expected and len(order) == 4
-            # board order: ranked by robust AUC (hardened drops least), the quick entry last and unranked
-            assert order == [f"{TRACK}/{n}" for n in ("bravo-hardened", "charlie", "alpha-vanilla", "delta-smoke")]
+            assert set(order) == expected and len(order) == 3
+            # board order: ranked by robust AUC (hardened drops least); the quick entry in a table of its own below
+            assert order == [f"{TRACK}/{n}" for n in ("bravo-hardened", "charlie", "alpha-vanilla")]
+            assert driver.rows("table.quick-board") == [f"{TRACK}/delta-smoke"]
             driver.click_header("agent")
             assert driver.rows() == sorted(expected)
             driver.click_header("agent")
             assert driver.rows() == sorted(expected, reverse=True)
-            driver.click_header("clean")  # ascending clean return: 900 (bravo) < 1000 (alpha, delta) < 1100
+            driver.click_header("clean")  # ascending clean return: 900 (bravo) < 1000 (alpha) < 1100 (charlie)
             assert driver.rows()[0] == f"{TRACK}/bravo-hardened" and driver.rows()[-1] == f"{TRACK}/charlie"
-            driver.click_header("rank")  # ascending rank; the unranked quick entry stays last
+            driver.click_header("rank")  # ascending rank
             assert driver.rows() == order
+            assert driver.rows("table.quick-board") == [f"{TRACK}/delta-smoke"]  # no sort moves it up
             links = driver.js("return Array.from(document.querySelectorAll('table.board a'))"
                               ".map(a => a.href).filter(h => h.endsWith('.json'));")
             assert len(links) == 4 and all(Path(h.removeprefix("file://")).is_file() for h in links)

@@ -206,7 +206,7 @@ def _mixed_cases(n=40, H=4, d=3, seed=11):
 @pytest.mark.parametrize("pt", [1, 2])
 @pytest.mark.parametrize("ps", [1, 2, math.inf])
 def test_mixed_projection_equals_an_independent_solver(ps, pt):
-    """Whole outputs, not norms. The two-step rule (ATTACKS.md) equals its steps solved independently
+    """Whole outputs, not norms. The two-step rule (docs/attacks.md) equals its steps solved independently
     (v = the ℓ_{pt} projection of the row norms n, then row k onto its ℓ_{ps} ball of radius v_k), in both the
     torch and the numpy (LAS's) implementation. Whether that is the Euclidean projection onto the mixed ball
     is decided by its optimality certificate (the mixed norm's dual is ‖·‖_{ps*, pt*}): for ps = 2 it is,

@@ -1,4 +1,4 @@
-"""Provenance of leaderboard entries (issue 24, item 6): training, claimed numbers, external evaluations, the
+"""Provenance of leaderboard entries: training, claimed numbers, external evaluations, the
 lowest score the board ranks by, the dirty-tree refusal, and verify under the threat model an entry records.
 
 Fast: entries are synthetic (``entry_fixtures.protocol_entry``: what a re-run could have written) and submits run

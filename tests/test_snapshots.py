@@ -280,7 +280,7 @@ def test_every_registered_mujoco_env_replays_bit_for_bit_or_is_refused(env_id):
         _rollout(env, _actions(env, 4, seed=3))  # diverge
         restore(env, snap)
         _identical(_rollout(env, planned), reference)
-        fresh = make_env(env_id)  # never reset: the restore alone makes it steppable (issue 11, item 6)
+        fresh = make_env(env_id)  # never reset: the restore alone makes it steppable
         restore(fresh, snap)
         _identical(_rollout(fresh, planned), reference)
         fresh.close()

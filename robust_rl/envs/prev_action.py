@@ -1,7 +1,7 @@
 """Memory for the policy: the previous *executed* action appended to the observation.
 
 Under an action-space attack the env executes clip(a + δ, low, high), not the agent's a. Seeing what was
-executed last step lets a policy infer δ (issue 10, item 3). ``PrevActionEnv`` appends the last action the
+executed last step lets a policy infer δ. ``PrevActionEnv`` appends the last action the
 env received, clipped to the action box (the executed action, whatever perturbed it upstream: the
 in-loop ``AdversarialActionVecEnv`` and the evaluator both hand the env the perturbed, clipped action), and
 zeros at an episode start. Observation: concat(obs, a_exec_{t-1}); its Box bounds are the obs bounds then

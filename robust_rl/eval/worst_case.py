@@ -3,7 +3,7 @@
 For episode seed i and attacks a ∈ A (each run by ``evaluate`` with the same ``seed`` and ``episodes``, so
 on the same initial states): W_i = min_a R_i^a, and the attack that reached it wins seed i (ties go to the
 attack listed first). The headline is mean_i W_i with a percentile bootstrap CI over seeds — never
-min_a mean_i R_i^a, which is larger (ATTACKS.md). JSON keeps ``evaluate``'s schema (``mean_return``,
+min_a mean_i R_i^a, which is larger (docs/attacks.md). JSON keeps ``evaluate``'s schema (``mean_return``,
 ``episodes``: one record per seed, here with ``winner`` and the return of every attack) plus
 ``attacks``: each attack's full ``EvalResult``.
 
