@@ -24,16 +24,24 @@ def warn_loudly(message: str) -> None:
 
 
 def load_victim(args):
-    """``load_agent`` for the CLI: ``--vecnormalize``, and the normalisation warning kept for ``announce``."""
+    """``load_agent`` for the CLI: ``--best``, ``--vecnormalize``, ``--exp-id``, and the normalisation warning kept
+    for ``announce``. An rl-zoo logs folder in ``args.agent`` is replaced by the run folder it picked, so the
+    table and ``--json`` name the experiment evaluated."""
     import warnings
 
     from robust_rl.agents import load_agent
+    from robust_rl.agents.folders import is_zoo_logs
     from robust_rl.agents.norm_check import NormalisationWarning
 
+    exp_id = getattr(args, "exp_id", None)
+    picks_a_run = exp_id is not None or is_zoo_logs(args.agent, args.algo)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NormalisationWarning)  # printed by announce, loudly
-        return load_agent(args.agent, args.algo, env_id=args.env, best=getattr(args, "best", False),
-                          vecnormalize=getattr(args, "vecnormalize", None))
+        victim = load_agent(args.agent, args.algo, env_id=args.env, best=getattr(args, "best", False),
+                            vecnormalize=getattr(args, "vecnormalize", None), exp_id=exp_id)
+    if picks_a_run:
+        args.agent = str(victim.path.parent)  # logs/<algo>/<env>_<N>/, the model's folder
+    return victim
 
 
 def announce(victim, args) -> None:

@@ -30,6 +30,9 @@ def add_parser(sub) -> None:
     a.add_argument("--env", default=None, help="gymnasium env id, e.g. LunarLanderContinuous-v3 (required unless "
                    "the agent's folder names it)")
     a.add_argument("--best", action="store_true", help="rl-zoo run folder: attack best_model.zip instead of ENV.zip")
+    a.add_argument("--exp-id", type=int, default=None, metavar="N",
+                   help="--agent an rl-zoo logs folder (rl_zoo3's -f, with --algo and --env): attack the run "
+                   "logs/ALGO/ENV_N/ (0 or omitted: the latest experiment, as rl_zoo3.enjoy --exp-id)")
     a.add_argument("--attack", default="las", help="none | random | mas | las | universal | plan | learned | worst "
                    "(worst: every attack of the threat's suite on the same seeds, the per-seed minimum)")
     a.add_argument("--threat", default=None, metavar="FILE",
