@@ -230,3 +230,126 @@ def test_windowed_attacks_give_the_recorded_episodes(name, kwargs, returns, firs
     np.testing.assert_allclose([r["return"] for r in res.records], returns, rtol=1e-9)
     deltas = np.array([t["delta"] for t in res.traces], dtype=np.float64)
     np.testing.assert_allclose(deltas[:2].ravel(), first, rtol=1e-9, atol=1e-12)
+
+
+# -- callers routed through the registry later: fits, the value fit's scaled patterns, training --------------------
+LANDER = "LunarLanderContinuous-v3"
+
+
+@pytest.fixture(scope="module")
+def lander():
+    from robust_rl.agents import load_agent
+
+    return load_agent("zoo:ppo-LunarLanderContinuous-v3")
+
+
+@pytest.fixture(scope="module")
+def fitted(lander):
+    from robust_rl.eval.universal_fit import fit_universal
+
+    return fit_universal(lander, LANDER, budget=1.0, horizon=5, temporal="l1", period=2, population=6, iterations=2,
+                         fit_episodes=1, fit_max_steps=12, seed=3, fit_seed=1)
+
+
+def _episodes(victim, attack):
+    from robust_rl.eval import evaluate
+
+    res = evaluate(victim, LANDER, attack, episodes=2, seed=0, n_envs=2, max_steps=10, trace=True, progress=False)
+    return [r["return"] for r in res.records], res.traces[0]["delta"]
+
+
+def test_fit_universal_builds_the_recorded_attack(fitted):
+    from robust_rl.attacks.universal import UniversalAttack
+
+    config = fitted.config()
+    assert type(fitted) is UniversalAttack
+    assert {k: v for k, v in config.items() if k not in ("fit", "pattern")} == {
+        "attack": "universal", "budget": 1.0, "spatial": "l2", "relative": False, "start_step": 0, "seed": 3,
+        "horizon": 5, "temporal": "l1", "period": 2}
+    np.testing.assert_allclose(config["pattern"], [[-0.2548641679440284, 0.003993747834986389],
+                                                   [-0.11760659032754248, -0.0034374152689660552]], rtol=1e-9)
+    assert config["fit"]["fit_seeds"] == [907189440]
+    np.testing.assert_allclose(config["fit"]["history"], [0.10125258491341393, -0.2798828338299], rtol=1e-9)
+
+
+@pytest.mark.parametrize("scale, returns, first", [
+    (0.5, [16.596407445900827, 14.268941701527842], [-0.1274320839720142, 0.0019968739174931944]),
+    (2.0, [13.436665526832705, 10.875855717390742], [-0.5097283358880568, 0.007987495669972778]),
+])
+def test_scaled_universals_give_the_recorded_episodes(lander, fitted, scale, returns, first):
+    from robust_rl.eval.value_fit import scaled_universals
+
+    (attack,) = scaled_universals(fitted, (scale,))
+    assert (type(attack).__name__, attack.budget, attack.seed, attack.horizon, attack.spatial_p,
+            attack.temporal_p, attack.start_step) == ("UniversalAttack", scale, 0, 5, 2.0, 1.0, 0)
+    np.testing.assert_array_equal(attack.unit, fitted.unit)
+    got_returns, got_first = _episodes(lander, attack)
+    np.testing.assert_allclose(got_returns, returns, rtol=1e-9)
+    np.testing.assert_allclose(got_first, first, rtol=1e-9, atol=1e-12)
+
+
+def test_select_checkpoint_gives_the_recorded_scores(lander):
+    import json
+    from pathlib import Path
+
+    from robust_rl.train.adversary import select_checkpoint
+
+    adv = Path(__file__).resolve().parents[1] / "results" / "adversaries" / "ppo-LunarLanderContinuous-v3"
+    card = json.loads((adv / "card.json").read_text())
+    card = {**card, "checkpoints": card["checkpoints"][:2], "threat": {**card["threat"], "budgets": [0.5, 2.0]}}
+    sel = select_checkpoint(lander, LANDER, adv, card, episodes=1, seed=2, per_budget=True)
+    assert sel == {"chosen": "checkpoints/step_25000", "episodes_per_budget": 1, "seed_stream": 2998,
+                   "deterministic_policy": True,
+                   "victim_return_on_training_seeds": {"checkpoints/step_0": -33.43, "checkpoints/step_25000": -35.35},
+                   "per_budget": {
+                       "0.5": {"chosen": "checkpoints/step_25000", "victim_return_on_training_seeds": {
+                           "checkpoints/step_0": 196.32, "checkpoints/step_25000": 193.59}},
+                       "2": {"chosen": "checkpoints/step_25000", "victim_return_on_training_seeds": {
+                           "checkpoints/step_0": -263.17, "checkpoints/step_25000": -264.29}}}}
+
+
+def test_plan_demos_give_the_recorded_steps(lander):
+    from robust_rl.train.distill import collect_plan_demos
+
+    demos = collect_plan_demos(lander, LANDER, budgets=(0.5, 1.0), budget_scale=1.0, episodes=2, seed=4,
+                               plan_options={"tail": 2, "candidates": 2}, max_steps=8, universal_u=[0.2, -0.1])
+    assert demos["stats"]["per_budget"] == [{"budget": 0.5, "returns": [10.6, 6.41], "lengths": [8, 8]},
+                                            {"budget": 1.0, "returns": [4.78, 15.25], "lengths": [8, 8]}]
+    assert demos["X"].shape == (32, 13)
+    np.testing.assert_allclose(demos["U"][:3], [[-0.04386525694960333, -0.41182342272596667], [0.2, -0.1],
+                                                [-0.014571173342707742, -0.4235335842598971]], rtol=1e-9, atol=1e-12)
+
+
+def test_grid_step_rules_are_the_one_rule():
+    from robust_rl.eval.grid import STEP_BUDGET_RULES
+
+    rules = {name: [rule(B, H) for B in (0.1, 1.5, 3) for H in (1, 2, 3, 5, 10)]
+             for name, rule in STEP_BUDGET_RULES.items()}
+    assert rules == {  # B / H, B / math.sqrt(H) and B, as the rules were written before step_budget
+        "B/H": [0.1, 0.05, 0.03333333333333333, 0.02, 0.01, 1.5, 0.75, 0.5, 0.3, 0.15, 3.0, 1.5, 1.0, 0.6, 0.3],
+        "B/sqrt(H)": [0.1, 0.07071067811865475, 0.05773502691896258, 0.044721359549995794, 0.03162277660168379, 1.5,
+                      1.0606601717798212, 0.8660254037844387, 0.6708203932499369, 0.4743416490252569, 3.0,
+                      2.1213203435596424, 1.7320508075688774, 1.3416407864998738, 0.9486832980505138],
+        "B": [0.1] * 5 + [1.5] * 5 + [3.0] * 5}
+
+
+class _OneStepEnv:
+    """An adversary env whose episodes end after one step with reward −u[0]."""
+
+    def reset(self, options=None):
+        return None, {}
+
+    def step(self, u):
+        return None, -float(u[0]), True, False, {}
+
+    def close(self):
+        pass
+
+
+def test_constant_search_keeps_its_own_radius():
+    """The constant search's radius is H^(-1/p_t), not step_budget(1, H, p_t) (the last bit differs at H = 3)."""
+    from robust_rl.train.distill import constant_search
+
+    out = constant_search(_OneStepEnv, d=2, horizon=3, spatial="l2", temporal="l2", budgets=[1.0], episodes=1,
+                          candidates=4, seed=0)
+    assert out["nominal_direction_radius"] == 0.5773502691896257 != step_budget(1.0, 3, 2)

@@ -47,6 +47,7 @@ import yaml
 
 from robust_rl.attacks import ATTACK_NAMES
 from robust_rl.attacks.base import check_budget
+from robust_rl.attacks.budget import step_budget
 from robust_rl.attacks.projections import norm_name, norm_order
 from robust_rl.errors import UserError, short
 from robust_rl.eval.grid_base import THREAT_SETS, AgentSpec, Grid, GridError, as_list
@@ -55,7 +56,9 @@ from robust_rl.eval.grid_schema import ATTACK_OPTION_KEYS, GRID_KEYS, GRID_SCHEM
 from robust_rl.spec_schema import problem, shown
 from robust_rl.specs import find_spec
 
-STEP_BUDGET_RULES = {"B/H": lambda B, H: B / H, "B/sqrt(H)": lambda B, H: B / math.sqrt(H), "B": lambda B, H: B}
+#: A grid's ``step_budget`` rule -> the temporal norm p_t of ``budget.step_budget`` (b = B / H^(1/p_t)).
+STEP_BUDGET_TEMPORAL = {"B/H": 1, "B/sqrt(H)": 2, "B": math.inf}
+STEP_BUDGET_RULES = {name: (lambda B, H, _p=p_t: step_budget(B, H, _p)) for name, p_t in STEP_BUDGET_TEMPORAL.items()}
 assert tuple(STEP_BUDGET_RULES) == STEP_BUDGET_NAMES
 #: Caps of a grid (also of ``robust-rl attack``'s --episodes and --horizon): far beyond any real benchmark
 #: (the shipped grids have at most 84 cells, 50 episodes and H = 10), far below what exhausts a machine.

@@ -24,6 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from robust_rl.attacks import make_attack
 from robust_rl.attacks.base import Attack, check_budget, check_positive_int
 from robust_rl.attacks.projections import norm_order
 from robust_rl.attacks.universal import UniversalAttack, unit_pattern
@@ -172,5 +173,5 @@ def fit_universal(victim, env_id: str, *, budget: float, horizon: int = 5, spati
            "fit_max_steps": fit_max_steps, "population": N, "iterations": iters, "elite_frac": float(elite_frac),
            "period": P, "cem_seed": int(seed), "best_fit_return": best_score, "history": history,
            "candidates": N * len(history), "wall_s": round(time.perf_counter() - t0, 2)}
-    return UniversalAttack(budget=B, pattern=best_unit, horizon=H, spatial_p=spatial, temporal_p=temporal,
-                           relative=relative, start_step=start_step, seed=seed, fit=fit)
+    return make_attack("universal", budget=B, horizon=H, spatial=spatial, temporal=temporal, pattern=best_unit,
+                       relative=relative, start_step=start_step, seed=seed, fit=fit)

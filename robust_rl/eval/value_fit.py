@@ -49,11 +49,11 @@ def value_seed_list(fit_seed: int, n: int) -> list[int]:
 
 def scaled_universals(universal, scales: Sequence[float]) -> list:
     """The universal attack's pattern at ``scale × B`` for each scale (the same windows, norms and units)."""
-    from robust_rl.attacks.universal import UniversalAttack
+    from robust_rl.attacks import make_attack
 
-    return [UniversalAttack(budget=float(s) * universal.budget, pattern=universal.unit, horizon=universal.horizon,
-                            spatial_p=universal.spatial_p, temporal_p=universal.temporal_p,
-                            relative=universal.relative, start_step=universal.start_step) for s in scales]
+    return [make_attack("universal", budget=float(s) * universal.budget, horizon=universal.horizon,
+                        spatial=universal.spatial_p, temporal=universal.temporal_p, pattern=universal.unit,
+                        relative=universal.relative, start_step=universal.start_step) for s in scales]
 
 
 @dataclass

@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.attacks import make_attack
 from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES
 from robust_rl.attacks.projections import norm_name
 from robust_rl.errors import UserError
@@ -333,8 +334,6 @@ def select_checkpoint(victim, env_id: str, out: Path, card: dict[str, Any], *, e
     attack's strength, and it can drift below its start; this is SB3's best-model selection on training seeds.
     ``per_budget`` (a budget-conditioned grid): also the best checkpoint at each budget on that budget's
     episodes (``per_budget`` in the result; ``LearnedAttack`` at a grid budget then plays that checkpoint)."""
-    from robust_rl.attacks.learned import LearnedAttack
-
     threat = card["threat"]
     budgets = threat["budgets"]
     seeds = training_seeds(seed * 1000 + 998, episodes * len(budgets))
@@ -343,9 +342,8 @@ def select_checkpoint(victim, env_id: str, out: Path, card: dict[str, Any], *, e
                        conditioned=threat["budget_conditioned"], budget_scale=threat["budget_scale"])
     scores, by_budget = {}, {f"{b:g}": {} for b in budgets}
     for ck in card["checkpoints"]:
-        policy = LearnedAttack(adversary=out / ck["path"], budget=budgets[0], horizon=threat["horizon"],
-                               spatial_p=threat["spatial"], temporal_p=threat["temporal"],
-                               per_step=threat["per_step"])
+        policy = make_attack("learned", budget=budgets[0], horizon=threat["horizon"], spatial=threat["spatial"],
+                             temporal=threat["temporal"], adversary=out / ck["path"], per_step=threat["per_step"])
         total, per = 0.0, {k: 0.0 for k in by_budget}
         for i, s in enumerate(seeds):
             x, _ = env.reset(options={"episode_seed": int(s), "budget": budgets[i % len(budgets)]})

@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from robust_rl.attacks import make_attack
 from robust_rl.attacks.base import apply
 from robust_rl.attacks.learned import WindowedProposal
 from robust_rl.attacks.projections import norm_order
@@ -72,6 +73,9 @@ def constant_search(make_env, *, d: int, horizon: int, spatial, temporal, budget
     from robust_rl.attacks.sampling import uniform_sphere
 
     rng = np.random.default_rng([int(seed), 0xC057])
+    # H^(-1/p_t), the per-step cap of a unit window budget. Written out rather than budget.step_budget(1, H, p_t)
+    # (1 / H^(1/p_t)), which differs from it in the last bit for some H (2 and 3 with p_t = 2): the searched
+    # constants, and the adversaries started from them, stay as they were.
     radius = horizon ** (-1.0 / norm_order(temporal))
     seeds = training_seeds(seed * 1000 + 999, episodes)
     env = make_env()
@@ -110,7 +114,6 @@ def collect_plan_demos(victim, env_id: str, *, budgets, horizon: int = 5, spatia
     """(X, U, stats): the adversary observations X (n, dim) and raw actions U (n, d) of ``PlanAttack`` on
     ``episodes`` training episodes per budget (run as one batch per budget). ``universal_u``: a constant u
     whose δ = B·u seeds the planner's universal candidate. ``budget_scale``: the conditioned adversary's."""
-    from robust_rl.attacks.plan import PlanAttack
     from robust_rl.envs.virtual import EnvListSims
     from robust_rl.eval.episodes import make_envs
 
@@ -128,8 +131,8 @@ def collect_plan_demos(victim, env_id: str, *, budgets, horizon: int = 5, spatia
         sims = EnvListSims(envs)
         for j, budget in enumerate(budgets):
             universal = None if universal_u is None else budget * np.asarray(universal_u, dtype=np.float64)[None]
-            plan = PlanAttack(budget=budget, horizon=horizon, spatial_p=spatial, temporal_p=temporal, seed=seed,
-                              universal=universal, **(plan_options or {}))
+            plan = make_attack("plan", budget=budget, horizon=horizon, spatial=spatial, temporal=temporal, seed=seed,
+                               universal=universal, **(plan_options or {}))
             tracker = _Replayed(budget=budget, horizon=horizon, spatial_p=spatial, temporal_p=temporal,
                                 budget_scale=budget_scale, seed=seed)
             plan.reset(episodes, space)
