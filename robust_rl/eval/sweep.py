@@ -23,6 +23,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +32,8 @@ from robust_rl.errors import UserError, short
 from robust_rl.eval.grid import Grid, expand, load_grid
 from robust_rl.io import atomic_path, atomic_write
 
-__all__ = ["WINDOWED_ATTACKS", "ProgressBars", "cell_finished", "run_cell", "run_pool", "run_ray", "sweep",
-           "write_results"]
+__all__ = ["WINDOWED_ATTACKS", "ProgressBars", "cell_finished", "increments_to", "run_cell", "run_pool", "run_ray",
+           "sweep", "worker_progress", "write_results"]
 
 _VICTIMS: dict[tuple, Any] = {}
 _QUEUE = None
@@ -84,10 +85,7 @@ def run_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
     from robust_rl.eval.evaluate import evaluate
 
     torch.set_num_threads(1)
-    progress = None
-    if _QUEUE is not None:
-        def progress(done, total, _q=_QUEUE):
-            _q.put(1)
+    progress = worker_progress()
     t0 = time.perf_counter()
     result = evaluate(_victim(cell), cell["env_id"], _attack(cell), episodes=cell["episodes"], seed=cell["seed"],
                       deterministic=cell["deterministic"], n_envs=cell["n_envs"], max_steps=cell["max_steps"],
@@ -96,6 +94,29 @@ def run_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
             "wall_s": time.perf_counter() - t0}
     atomic_write(Path(out_dir) / "cells" / f"{cell['cell']}.json", json.dumps(data, default=float))
     return {"cell": cell["cell"], "wall_s": data["wall_s"], "mean_return": result.mean_return}
+
+
+def increments_to(queue) -> Callable[[int, int], None] | None:
+    """A ``progress(done, total)`` callback for one cell whose ``done`` only grows: it puts what is new since its
+    last call (``done`` minus the largest ``done`` seen) on ``queue``, the unit ``ProgressBars`` counts; None for
+    no queue."""
+    if queue is None:
+        return None
+    seen = [0]
+
+    def advance(done: int, _total: int) -> None:
+        if done > seen[0]:
+            queue.put(done - seen[0])
+            seen[0] = done
+
+    return advance
+
+
+def worker_progress() -> Callable[[int, int], None] | None:
+    """Inside a cell that ``sweep`` or ``run_pool`` runs (a pool worker, or in-process): a ``progress(done,
+    total)`` callback, in episodes, that advances the parent's episode bar (``increments_to`` its progress queue).
+    None where nobody listens: the bars off, a Ray task, outside a sweep. Call it once per cell."""
+    return increments_to(_QUEUE)
 
 
 def _init_worker(queue, parent: int | None = None) -> None:

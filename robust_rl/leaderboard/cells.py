@@ -116,10 +116,13 @@ def run_protocol_cell(cell: dict[str, Any], out_dir: str,
     """Run ``cell`` in the limited child and write ``<out_dir>/cells/<id>.json`` (the sweep backends call this).
 
     ``progress``: called ``progress(episodes_done, episodes)`` here as the child reports them (increasing);
-    default: the one ``progress_to`` set, if any."""
+    default: the one ``progress_to`` set, else, in a sweep's pool worker, the parent's episode bar
+    (``robust_rl.eval.sweep.worker_progress``)."""
     from robust_rl.agents.sandbox import run_limited
+    from robust_rl.eval.sweep import worker_progress
 
-    progress = progress if progress is not None else _LISTENER
+    if progress is None:
+        progress = _LISTENER if _LISTENER is not None else worker_progress()
     t0 = time.perf_counter()
     result = run_limited(_cell_body, cell, progress=progress, **SANDBOX_LIMITS)
     data = {"config": cell, "result": result, "wall_s": time.perf_counter() - t0}
@@ -141,17 +144,9 @@ def progress_to(callback: Callable[[int, int], None] | None) -> Iterator[None]:
 def episode_bar(bars) -> Callable[[int, int], None] | None:
     """A ``progress(done, total)`` callback for one cell that advances the episode bar of ``bars``
     (``robust_rl.eval.sweep.ProgressBars``) by what is new; None when the bars are off."""
-    live = bars.live_queue()
-    if live is None:
-        return None
-    seen = [0]
+    from robust_rl.eval.sweep import increments_to
 
-    def advance(done: int, _total: int) -> None:
-        if done > seen[0]:
-            live.put(done - seen[0])
-            seen[0] = done
-
-    return advance
+    return increments_to(bars.live_queue())
 
 
 # -- the parent: what a finished cell holds ------------------------------------------------------------------

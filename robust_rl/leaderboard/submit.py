@@ -19,7 +19,8 @@ version and commit). A different model at the same path, an edited threat file o
 
 Cells 2 and 3 run through the sweep machinery's backends (``robust_rl.eval.sweep``): ``local`` (a process pool
 of ``workers``; in-process for one) or ``ray`` (Ray tasks; on an existing cluster with ``RAY_ADDRESS`` set or
-``ray_address=``).
+``ray_address=``). With ``progress``, the episode bar advances as the cells' children report episodes, in
+process and from a local pool's workers alike.
 """
 
 from __future__ import annotations
@@ -291,7 +292,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     try:
         if backend == "ray" and todo:
             run_ray(todo, work, workers, bars, ray_address, fn=run_protocol_cell)
-        elif workers > 1 and todo:
+        elif workers > 1 and todo:  # each worker's cells report to the bar through sweep.worker_progress
             run_pool(todo, work, workers, bars, fn=run_protocol_cell)
         else:
             for c in todo:  # in-process: each cell's child advances the episode bar as it goes
