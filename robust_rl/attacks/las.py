@@ -8,6 +8,7 @@ import os
 import numpy as np
 
 from robust_rl.attacks.base import Attack, check_positive_int
+from robust_rl.attacks.budget import step_budget
 from robust_rl.attacks.gradients import descend, set_gradient_options
 from robust_rl.attacks.projections import norm_name, norm_order, project_mixed_ball_np
 from robust_rl.attacks.sampling import uniform_ball
@@ -186,9 +187,9 @@ class LAS(Attack):
             if self.init_radius is not None:
                 r0 = self.init_radius * self.scale
             elif self.budget * self.scale > self.max_budget:  # saturated: the box's window budget
-                r0 = self.max_budget / self.horizon
+                r0 = step_budget(self.max_budget, self.horizon, 1)
             else:
-                r0 = (self.budget / self.horizon) * self.scale
+                r0 = step_budget(self.budget, self.horizon, 1) * self.scale  # B / H
             start = a + r0 * uniform_ball(a.shape[0], a.shape[1], self.spatial_p, self.rng)
         steps = self.steps
         if self.warm_start:

@@ -24,7 +24,7 @@ class RandomAttack(Attack):
     (‖δ‖ = b) or ``"uniform"`` (‖δ‖ = ρ · b, ρ ~ U(0, 1) per episode: every smaller budget too). A constant
     δ of norm ≤ b fits every window of the threat model whose per-step cap is b (b = B / H^{1/p_t}), so as a
     training adversary it spans the window budgets up to B. Hardening against it is domain randomisation of
-    actuator offsets (issue 10).
+    actuator offsets.
     """
 
     name = "random"

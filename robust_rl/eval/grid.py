@@ -220,7 +220,7 @@ def _with_threat(raw: dict[str, Any], default_name: str) -> Grid:
     clash = sorted(k for k in THREAT_SETS if k in raw)
     if clash:
         raise GridError(f"grid keys {clash} are set by 'threat: {raw['threat']}'; remove them from the grid")
-    rule = "B/H" if threat.step_budget == "B/H" or threat.temporal == "l1" else "B/sqrt(H)"
+    rule = {p_t: name for name, p_t in STEP_BUDGET_TEMPORAL.items()}[threat.step_temporal]  # the threat's own rule
     rest = {k: v for k, v in raw.items() if k != "threat"}
     grid = parse_grid({**rest, "spatial": [threat.spatial], "temporal": [threat.temporal],
                        "horizons": [threat.horizon], "relative": threat.relative, "step_budget": rule},
