@@ -140,10 +140,10 @@ def _blas_threads() -> dict:
 
     import numpy  # noqa: F401  (maps numpy's OpenBLAS)
 
-    from robust_rl.agents.sandbox import _openblas_libs
+    from robust_rl.agents.rlimits import openblas_libs
 
     counts = []
-    for lib in _openblas_libs():
+    for lib in openblas_libs():
         for name in ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads", "openblas_get_num_threads"):
             if hasattr(lib, name):
                 getattr(lib, name).restype = ctypes.c_int

@@ -13,6 +13,8 @@ SB3 are loaded once, not per child) and, before calling the function, sets
   limits back (CAP_SYS_RESOURCE) nor read others' files; as uid 0 it still owns root's files, and with
   no-new-privs an exec does not give the capabilities back.
 
+The limits themselves are set by ``robust_rl.agents.rlimits`` (its names stay importable from here).
+
 The child is a small supervisor: it leads its own process group, forks the worker that calls the function,
 and waits. Nothing outlives the process that called ``run_limited``, even when that one is killed with
 SIGKILL: the supervisor has a parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGTERM)``; its parent is the
@@ -39,7 +41,6 @@ leaderboard in a container for those.
 from __future__ import annotations
 
 import base64
-import ctypes
 import errno
 import io
 import json
@@ -47,28 +48,25 @@ import multiprocessing
 import os
 import resource
 import signal
-import sys
 import time
 from collections.abc import Callable
 from multiprocessing.connection import wait
 
 import numpy as np
 
+from robust_rl.agents.rlimits import (  # noqa: F401  (public names of the sandbox, kept importable from it)
+    BLAS_THREAD_VARS,
+    PR_SET_NO_NEW_PRIVS,
+    PR_SET_PDEATHSIG,
+    limit_this_process,
+    set_blas_threads,
+    set_limits,
+    set_parent_death_signal,
+)
 from robust_rl.errors import UserError
 
-PR_SET_NO_NEW_PRIVS = 38
-PR_SET_PDEATHSIG = 1
 _OWNER_POLL_S = 0.5  # how often the supervisor checks that the process that called run_limited is alive
 _PROGRESS_CONN = None  # in a worker whose parent listens for progress: the pipe's sending end
-_LINUX_CAPABILITY_VERSION_3 = 0x20080522
-
-
-class _CapHeader(ctypes.Structure):
-    _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
-
-
-class _CapData(ctypes.Structure):
-    _fields_ = [("effective", ctypes.c_uint32), ("permitted", ctypes.c_uint32), ("inheritable", ctypes.c_uint32)]
 _ND = "__ndarray__"
 
 
@@ -119,35 +117,6 @@ def decode_result(obj):
 
 
 # -- the child -------------------------------------------------------------------------------------------
-def _set_limits(limits: dict) -> None:
-    mib = 1 << 20
-    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
-    resource.setrlimit(resource.RLIMIT_FSIZE, (limits["fsize_mb"] * mib, limits["fsize_mb"] * mib))
-    cpu = int(limits["cpu_s"])
-    used = int(resource.getrusage(resource.RUSAGE_SELF).ru_utime + resource.getrusage(resource.RUSAGE_SELF).ru_stime)
-    resource.setrlimit(resource.RLIMIT_CPU, (used + cpu, used + cpu + 5))  # SIGXCPU first, SIGKILL 5 s later
-    resource.setrlimit(resource.RLIMIT_AS, (limits["memory_mb"] * mib, limits["memory_mb"] * mib))
-    libc = ctypes.CDLL(None, use_errno=True)
-    if limits["drop_caps"] and os.geteuid() == 0:
-        empty = (_CapData * 2)()  # version 3: two 32-bit words per set, all zero
-        if libc.capset(ctypes.byref(_CapHeader(_LINUX_CAPABILITY_VERSION_3, 0)), empty) != 0:
-            raise OSError(ctypes.get_errno(), "capset (dropping capabilities) failed")
-    if libc.prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS) failed")
-
-
-def set_parent_death_signal(sig: int) -> bool:
-    """``prctl(PR_SET_PDEATHSIG, sig)``: the kernel sends ``sig`` to this process when the thread that forked
-    it exits. Linux only; False where it is not available (then only the supervisor's polling is left)."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
-    except (OSError, AttributeError):
-        return False
-
-
 def _alive(pid: int) -> bool:
     """Whether ``pid`` is a live process (a zombie is dead)."""
     try:
@@ -231,12 +200,7 @@ def _work(conn, fn, args, kwargs, limits) -> None:
         conn.send_bytes(json.dumps(msg).encode("utf-8"))
 
     try:
-        if "torch" in sys.modules:
-            sys.modules["torch"].set_num_threads(int(limits["torch_threads"]))
-        for var in BLAS_THREAD_VARS:  # for what the child starts; numpy's pool is set directly below
-            os.environ[var] = "1"
-        set_blas_threads(1)
-        _set_limits(limits)
+        limit_this_process(limits)
     except Exception as exc:
         send({"status": "error", "type": type(exc).__name__, "message": f"cannot set the limits: {exc}"})
         return
@@ -264,45 +228,6 @@ def _work(conn, fn, args, kwargs, limits) -> None:
 
 
 # -- the parent ------------------------------------------------------------------------------------------
-#: BLAS thread pools of the limited children (set in each child by ``_child``): one thread per child,
-#: so a cell uses the one core it is accounted for and ``workers`` cells never oversubscribe the machine.
-#: OpenBLAS's gemm gives bit-identical results with 1 or 2 threads at the sizes our policies use (checked).
-BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-_BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
-                 "openblas_set_num_threads")
-
-
-def _openblas_libs() -> list:
-    """The OpenBLAS libraries mapped into this process (numpy's and scipy's wheels bundle their own)."""
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = sorted({line.split()[-1] for line in fh if "openblas" in line.lower() and "/" in line})
-    except OSError:
-        return []
-    libs = []
-    for path in paths:
-        try:
-            libs.append(ctypes.CDLL(path))
-        except OSError:
-            continue
-    return libs
-
-
-def set_blas_threads(n: int) -> int:
-    """Set every loaded OpenBLAS's thread count to ``n`` (the forkserver may have loaded numpy before the
-    environment variables were set); returns how many libraries took it."""
-    done = 0
-    for lib in _openblas_libs():
-        for name in _BLAS_SETTERS:
-            if hasattr(lib, name):
-                getattr(lib, name)(ctypes.c_int(int(n)))
-                done += 1
-                break
-    return done
-
-
 def _context():
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload([__name__, "robust_rl.agents.safe_load"])  # torch, SB3 loaded once
