@@ -88,3 +88,28 @@ def test_recipe_keys_are_checked_against_the_algorithm() -> None:
         split_recipe({"policy": "MlpPolicy", "clip_range": 0.2}, SAC)
     runner, kwargs = split_recipe({"policy": "MlpPolicy", "clip_range": 0.2, "n_envs": 2}, PPO)
     assert runner == {"n_envs": 2} and kwargs == {"policy": "MlpPolicy", "clip_range": 0.2}
+
+
+@pytest.mark.parametrize("normalize, message, entry_message", [
+    ({"norm_obs": True, "clip": 3}, "unknown key 'Pendulum-v1.normalize.clip' (did you mean 'clip_obs'?)",
+     "unknown recipe key 'normalize.clip' (did you mean 'clip_obs'?)"),
+    ("yes", "key 'Pendulum-v1.normalize': expected true/false or a mapping, got 'yes'",
+     "recipe key 'normalize': expected true/false or a mapping, got 'yes'"),
+])
+def test_train_refuses_a_bad_normalize_through_the_schemas(tmp_path, normalize, message, entry_message) -> None:
+    """The runner has no check of its own: the file's schema refuses the value, and so does a resolved entry's."""
+    import yaml
+    from stable_baselines3 import PPO
+
+    from robust_rl.train import train
+
+    recipe = tmp_path / "ppo.yaml"
+    recipe.write_text(yaml.safe_dump({"Pendulum-v1": {"policy": "MlpPolicy", "n_timesteps": 64,
+                                                      "normalize": normalize}}))
+    with pytest.raises(RecipeError) as err:
+        train(recipe, "Pendulum-v1", out=tmp_path / "runs", progress=False)
+    assert message in str(err.value) and "\n" not in str(err.value)
+    assert not (tmp_path / "runs").exists()  # refused before a run folder is made
+    with pytest.raises(RecipeError) as err:
+        split_recipe({"policy": "MlpPolicy", "normalize": normalize}, PPO)
+    assert entry_message in str(err.value)

@@ -38,17 +38,11 @@ def run_name(algo: str, env_id: str, seed: int) -> str:
 
 
 def _normalize_kwargs(value: Any) -> dict[str, Any] | None:
-    if value in (None, False):
+    """VecNormalize's keyword arguments from a recipe's ``normalize`` (None or false: off; true: the defaults; a
+    mapping: those keys). ``split_recipe``'s entry schema has already refused any other value and unknown keys."""
+    if value is None or value is False:
         return None
-    if value is True:
-        return {}
-    if isinstance(value, dict):
-        unknown = set(value) - {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
-        if unknown:
-            raise RecipeError(f"normalize: unknown keys {sorted(unknown)}; allowed: norm_obs, norm_reward, "
-                              "clip_obs, clip_reward, gamma, epsilon")
-        return dict(value)
-    raise RecipeError(f"normalize: expected true/false or a mapping, got {value!r}")
+    return {} if value is True else dict(value)
 
 
 def build_vec_env(env_id: str, *, n_envs: int, seed: int, env_kwargs: dict | None = None,
