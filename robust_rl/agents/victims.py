@@ -371,22 +371,21 @@ class CriticVictim(Victim):
 
         def f(actions: torch.Tensor) -> torch.Tensor:
             a = self.scale(actions.to(torch.float64)).to(torch.float32)
-            qs = torch.cat(critic(obs, a), dim=1)
-            return qs.min(dim=1).values.to(torch.float64)
+            return self._q(critic(obs, a)).to(torch.float64)
 
         return f
+
+    @staticmethod
+    def _q(out) -> torch.Tensor:
+        """Q per row from what the critic returned: the minimum over the twin critics' (n, 1) outputs."""
+        return torch.cat(out, dim=1).min(dim=1).values
 
 
 class QuantileCriticVictim(CriticVictim):
     """sb3-contrib's TQC: its critics give quantiles (n, n_critics, n_quantiles) of the return of (s, a); the
     surrogate is their mean over quantiles and critics, the Q that TQC's own actor maximises."""
 
-    def _surrogate_fn(self, obs, params) -> SurrogateFn:
-        critic = self.policy.critic
-        obs = self.obs_tensor(obs)
-
-        def f(actions: torch.Tensor) -> torch.Tensor:
-            a = self.scale(actions.to(torch.float64)).to(torch.float32)
-            return critic(obs, a).mean(dim=(1, 2)).to(torch.float64)
-
-        return f
+    @staticmethod
+    def _q(out) -> torch.Tensor:
+        """The mean over critics and quantiles of the (n, n_critics, n_quantiles) output."""
+        return out.mean(dim=(1, 2))
