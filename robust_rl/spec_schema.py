@@ -19,7 +19,13 @@ from typing import Any
 
 from robust_rl.errors import short
 
-__all__ = ["key_path", "problem", "shown"]
+__all__ = ["COUNT", "FLAG", "NUMBER", "key_path", "problem", "shown"]
+
+#: Subschemas the spec schemas share: a whole number and a number (each with YAML's hint: it reads 1e6 as text),
+#: a flag (true, false or null).
+COUNT = {"type": ["integer", "number"], "x-expect": "a whole number (YAML reads 1e6 as text: write 1.0e6)"}
+NUMBER = {"type": ["integer", "number"], "x-expect": "a number (YAML reads 1e-3 as text: write 1.0e-3)"}
+FLAG = {"type": ["boolean", "null"]}
 
 _TYPES = {"string": "a string", "number": "a number", "integer": "a whole number", "boolean": "true or false",
           "object": "a mapping", "array": "a list", "null": "null"}

@@ -33,6 +33,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from robust_rl.attacks import make_attack
 from robust_rl.attacks.base import Attack, apply
 from robust_rl.errors import UserError
+from robust_rl.spec_schema import COUNT, FLAG, NUMBER, problem
 from robust_rl.train.recipes import expand_threat
 
 ADVERSARY_KEYS = {
@@ -62,6 +63,28 @@ ADVERSARY_KEYS = {
     "fault": "faults threats: stuck | drop | delay | gain",
     "refit_freq": "universal attacks of a kind: refit against the learner every this many steps (default 0: "
                   "only at training start)",
+}
+
+
+_STRING = {"type": ["string", "null"]}
+_NORM = {"type": ["string", "integer", "number"], "x-expect": "a norm name (l1, l2, linf)"}
+_TYPES: dict[str, Any] = {
+    "attack": {"type": "string"}, "adversary": {}, "budget": NUMBER, "horizon": COUNT, "spatial": _NORM,
+    "temporal": _NORM, "prob": NUMBER, "warmup_steps": COUNT, "curriculum_steps": COUNT, "curriculum_start": NUMBER,
+    "per_step_from_window": FLAG, "steps": COUNT, "step_size": NUMBER, "hold": FLAG, "radius": {"type": "string"},
+    "eval_attacks": {"type": ["array", "null"], "items": {"type": "object"},
+                     "x-expect": "a list of attack mappings ({attack, budget, horizon, ...})"},
+    "eval_freq": COUNT, "eval_episodes": COUNT, "best_metric": {"type": "string"},
+    "atla": {"type": ["object", "null"], "x-expect": "a mapping of options"}, "threat": _STRING, "kind": _STRING,
+    "env_id": _STRING, "fault": _STRING, "refit_freq": COUNT, "name": {"type": ["string", "null"]},
+}
+assert set(_TYPES) == {*ADVERSARY_KEYS, "name"}
+#: An adversary or evaluation-attack block (``build_attack``): its keys and their types; values are checked by the
+#: attack and the callbacks that read them.
+ADVERSARY_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema", "type": "object",
+    "x-expect": "a mapping (attack, budget, ...)", "properties": _TYPES, "additionalProperties": False,
+    "x-unknown": f"unknown keys are refused, not passed on to the attack; allowed: {', '.join(sorted(ADVERSARY_KEYS))}",
 }
 
 
@@ -110,15 +133,15 @@ def _kind_attack(cfg: dict[str, Any], seed: int, eval_seed: int | None) -> Attac
 
 
 def build_attack(cfg: dict[str, Any], *, seed: int = 0, eval_seed: int | None = None) -> Attack:
-    """An Attack from an adversary/eval config mapping (validated: unknown keys name themselves).
+    """An Attack from an adversary/eval config mapping (keys and types checked by ``ADVERSARY_SCHEMA``).
 
     A ``threat:`` key is expanded first (``robust_rl.train.recipes.expand_threat``, with the block's
     ``env_id``); a threat of another kind gives that kind's attack (module doc). ``eval_seed``: the seed of
     the evaluation a fitted (universal) kind attack must not fit on (default ``seed`` + 20000, the robust
     evaluation's seed in training)."""
-    unknown = set(cfg) - set(ADVERSARY_KEYS) - {"name"}
-    if unknown:
-        raise UserError(f"adversary: unknown keys {sorted(unknown)}; allowed: {', '.join(sorted(ADVERSARY_KEYS))}")
+    bad = problem(cfg, ADVERSARY_SCHEMA)
+    if bad is not None:
+        raise UserError(f"adversary: {bad}")
     if cfg.get("threat") is not None and not cfg.get("kind"):
         cfg = expand_threat(cfg, env_id=cfg.get("env_id"))
     if cfg.get("kind"):

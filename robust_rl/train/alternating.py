@@ -48,6 +48,7 @@ from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES
 from robust_rl.attacks.projections import norm_name
 from robust_rl.attacks.random_attack import RADII
 from robust_rl.errors import UserError
+from robust_rl.spec_schema import COUNT, NUMBER, problem
 from robust_rl.train.callbacks import AdversarialTrainingCallback, RobustEvalCallback
 from robust_rl.train.population import PopulationAttack
 
@@ -59,6 +60,29 @@ ATLA_DEFAULTS: dict[str, Any] = {
     "universal": {"population": 8, "iterations": 2, "fit_episodes": 1, "fit_max_steps": 300},
 }
 MEMBERS = ("learned", "snapshots", "universal", "las", "random", "bias")
+#: Options of the per-phase universal fit (``fit_universal``'s keywords but those the callback sets itself).
+UNIVERSAL_FIT_KEYS = ("period", "population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps",
+                      "deterministic", "relative", "start_step", "eval_seed", "env_kwargs", "fit_seeds")
+_COUNT_OR_NULL = {"type": ["integer", "number", "null"], "x-expect": "a whole number or null"}
+#: The ``atla`` options of an adversary block: their keys and types (ranges are checked by ``atla_options``).
+ATLA_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema", "type": ["object", "null"],
+    "x-expect": "a mapping of options", "additionalProperties": False,
+    "properties": {
+        **{k: COUNT for k in ("agent_rollouts", "adversary_iterations", "adversary_n_envs", "adversary_n_steps",
+                              "adversary_budgets", "init_candidates", "snapshots")},
+        **{k: NUMBER for k in ("ramp_frac", "prob_start", "budget_start")},
+        "las": {"type": "object", "x-expect": "a mapping of LAS options"},
+        "bias": {"type": ["object", "null"], "properties": {"radius": {"enum": list(RADII)}},
+                 "additionalProperties": False},
+        "weights": {"type": ["object", "null"], "properties": {m: NUMBER for m in MEMBERS},
+                    "additionalProperties": False, "x-unknown": f"the members are {', '.join(MEMBERS)}"},
+        "universal": {"type": ["object", "null"], "additionalProperties": False, "properties": {
+            **{k: {} for k in UNIVERSAL_FIT_KEYS}, "fit_max_steps": _COUNT_OR_NULL,
+            **{k: COUNT for k in ("period", "population", "iterations", "fit_episodes")}, "elite_frac": NUMBER}},
+    },
+}
+assert set(ATLA_SCHEMA["properties"]) == set(ATLA_DEFAULTS)
 
 
 def is_alternating(cfg: dict[str, Any]) -> bool:
@@ -67,21 +91,16 @@ def is_alternating(cfg: dict[str, Any]) -> bool:
 
 
 def atla_options(cfg: dict[str, Any]) -> dict[str, Any]:
-    raw = cfg.get("atla") or {}
-    if not isinstance(raw, dict):
-        raise UserError(f"adversary.atla must be a mapping of options, got {raw!r}")
-    unknown = set(raw) - set(ATLA_DEFAULTS)
-    if unknown:
-        raise UserError(f"adversary.atla: unknown keys {sorted(unknown)}; allowed: {', '.join(sorted(ATLA_DEFAULTS))}")
+    """The block's ``atla`` options over ``ATLA_DEFAULTS`` (keys and types by ``ATLA_SCHEMA``, then the ranges)."""
+    raw = cfg.get("atla")
+    bad = problem(raw, ATLA_SCHEMA)
+    if bad is not None:
+        raise UserError(f"adversary.atla: {bad}")
+    raw = raw or {}
     opts = {**ATLA_DEFAULTS, **raw}
     opts["weights"] = {**ATLA_DEFAULTS["weights"], **(raw.get("weights") or {})}
-    bad = set(opts["weights"]) - set(MEMBERS)
-    if bad:
-        raise UserError(f"adversary.atla.weights: unknown members {sorted(bad)}; use {', '.join(MEMBERS)}")
     opts["universal"] = {**ATLA_DEFAULTS["universal"], **(raw.get("universal") or {})}
     opts["bias"] = {**ATLA_DEFAULTS["bias"], **(raw.get("bias") or {})}
-    if set(opts["bias"]) != {"radius"} or opts["bias"]["radius"] not in RADII:
-        raise UserError(f"adversary.atla.bias takes only radius: {' or '.join(RADII)}, got {opts['bias']!r}")
     if not 0.0 < float(opts["ramp_frac"]) <= 1.0:
         raise UserError(f"adversary.atla.ramp_frac must be in (0, 1], got {opts['ramp_frac']!r} (e.g. 0.5)")
     if not 0.0 < float(opts["budget_start"]) <= 1.0:

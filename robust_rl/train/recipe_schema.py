@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from robust_rl.spec_schema import COUNT, FLAG, NUMBER
+
 __all__ = ["ACTIVATIONS", "ENTRY_SCHEMA", "RECIPE_FILE_SCHEMA", "RUNNER_KEYS", "entry_schema_for"]
 
 #: Keys the runner consumes itself (everything else goes to the algorithm constructor).
@@ -27,26 +29,23 @@ RUNNER_KEYS = {
 ACTIVATIONS = {"relu": "ReLU", "tanh": "Tanh", "elu": "ELU", "leaky_relu": "LeakyReLU", "gelu": "GELU",
                "silu": "SiLU"}
 
-_COUNT = {"type": ["integer", "number"], "x-expect": "a whole number (YAML reads 1e6 as text: write 1.0e6)"}
-_NUMBER = {"type": ["integer", "number"], "x-expect": "a number (YAML reads 1e-3 as text: write 1.0e-3)"}
-_FLAG = {"type": ["boolean", "null"]}
 _SCHEDULE = {
     "if": {"type": "object"},
-    "then": {"properties": {"schedule": {"enum": ["linear"]}, "initial": _NUMBER, "final": _NUMBER},
+    "then": {"properties": {"schedule": {"enum": ["linear"]}, "initial": NUMBER, "final": NUMBER},
              "required": ["schedule", "initial"], "additionalProperties": False},
     "else": {"type": ["integer", "number", "null"], "x-expect": "a number or {schedule: linear, initial: x}"},
 }
 
 _PROPERTIES: dict[str, Any] = {
     "algo": {"type": "string"},
-    "n_timesteps": _COUNT,
-    "n_envs": _COUNT,
-    "eval_freq": _COUNT,
-    "eval_episodes": _COUNT,
-    "checkpoint_freq": _COUNT,
+    "n_timesteps": COUNT,
+    "n_envs": COUNT,
+    "eval_freq": COUNT,
+    "eval_episodes": COUNT,
+    "checkpoint_freq": COUNT,
     "normalize": {"if": {"type": "object"},
-                  "then": {"properties": {"norm_obs": _FLAG, "norm_reward": _FLAG, "clip_obs": _NUMBER,
-                                          "clip_reward": _NUMBER, "gamma": _NUMBER, "epsilon": _NUMBER},
+                  "then": {"properties": {"norm_obs": FLAG, "norm_reward": FLAG, "clip_obs": NUMBER,
+                                          "clip_reward": NUMBER, "gamma": NUMBER, "epsilon": NUMBER},
                            "additionalProperties": False},
                   "else": {"type": ["boolean", "null"], "x-expect": "true/false or a mapping"}},
     "env_kwargs": {"type": ["object", "null"]},
@@ -54,7 +53,7 @@ _PROPERTIES: dict[str, Any] = {
     "adversary": {"type": ["object", "null"], "x-expect": "a mapping (attack, budget, ...) or null"},
     "max_cpu_s": {"type": ["integer", "number", "null"]},
     "init_from": {"type": ["string", "null"], "x-expect": "a model path or zoo:NAME"},
-    "prev_action": _FLAG,
+    "prev_action": FLAG,
     "policy_kwargs": {"type": ["object", "null"], "properties": {"activation_fn": {"enum": sorted(ACTIVATIONS)}}},
     "learning_rate": _SCHEDULE,
     "clip_range": _SCHEDULE,
