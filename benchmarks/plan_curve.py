@@ -49,6 +49,7 @@ from robust_rl.leaderboard import protocol as P
 ENV = "Hopper-v5"
 SETTINGS = {
     "defaults": {},
+    "k=1": {"replan_every": 1},
     "k=2": {"replan_every": 2},
     "k=5": {"replan_every": 5},
     "tail=15": {"tail": 15},
@@ -62,6 +63,8 @@ SETTINGS = {
     "k=5,warm": {"replan_every": 5, "warm_mean": True},
     "k=5,tail=15,warm": {"replan_every": 5, "tail": 15, "warm_mean": True},
     "k=5,K=8": {"replan_every": 5, "candidates": 8},
+    "critic": {"value": "critic"},
+    "critic,k=2,warm": {"value": "critic", "replan_every": 2, "warm_mean": True},
 }
 
 
