@@ -429,3 +429,37 @@ def inspect_agent(path: str | Path, *, best: bool = False) -> AgentFolder | None
         if found is not None:
             return found
     return _hub(folder, path)
+
+
+def says_prev_action(model: str | Path) -> bool:
+    """Whether the model was trained seeing the previous executed action (``prev_action: true``), as its robust_rl
+    run folder says: ``config.yaml``'s ``hyperparameters.prev_action`` beside the model (or in the run folder of a
+    ``checkpoints/step-<n>/model.zip``), or a zoo ``card.json``'s ``hyperparameters.prev_action`` beside it. The
+    file must lie in the model's folder (or that run folder); a value other than true/false is a UserError."""
+    import json
+
+    model = Path(model)
+    root = model.parent
+    if root.parent.name == "checkpoints" and not (root / "config.yaml").is_file():
+        root = root.parent.parent
+    for name in ("config.yaml", "card.json"):
+        path = root / name
+        if not (path.is_file() or path.is_symlink()):
+            continue
+        own_file(root, path)
+        if name == "config.yaml":
+            data = safe_yaml_load(path)
+        else:
+            try:
+                data = json.loads(path.read_text())
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+                raise UserError(f"{str(path)!r} is not valid JSON; restore the card saved with the model") from None
+        hyper = data.get("hyperparameters") if isinstance(data, dict) else None
+        value = hyper.get("prev_action", False) if isinstance(hyper, dict) else False
+        if value is None:
+            value = False
+        if not isinstance(value, bool):
+            raise UserError(f"prev_action {short(value)} in {str(path)!r} must be true or false (whether the agent "
+                            "sees the previous executed action); fix the file")
+        return value
+    return False

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robust_rl.agents.folders import AgentFolder, is_zoo_logs, zoo_run_folder
+from robust_rl.agents.folders import AgentFolder, is_zoo_logs, says_prev_action, zoo_run_folder
 from robust_rl.agents.registry import ALGO_NAMES, CONTRIB_NAMES, algo_class, canonical_algo
 from robust_rl.agents.victims import (
     CriticVictim,
@@ -224,6 +224,9 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
       ``victim.vecnormalize_path`` is the file applied (None: none); a plain model that looks trained on
       normalised observations and has none gets ``victim.stats_warning`` (also a ``NormalisationWarning``;
       ``robust_rl.agents.norm_check``).
+    A memory agent (its robust_rl run folder's ``config.yaml`` or its zoo card says ``prev_action: true``;
+    ``folders.says_prev_action``) gets ``PrevActionPipeline`` as its ``obs_pipeline``, so every env it is
+    evaluated or attacked on appends the previous executed action.
     """
     from robust_rl.agents.folders import inspect_agent
     from robust_rl.agents.obs_pipeline import ObsPipeline
@@ -285,4 +288,8 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
         pipeline = ObsPipeline(time_feature=time_feature, frame_stack=frame_stack, pad=pad)
         victim.obs_pipeline = pipeline if pipeline.active else None
         victim.folder = folder
+    if says_prev_action(path):  # a memory agent: its envs append the previous executed action
+        from robust_rl.envs.prev_action import PrevActionPipeline
+
+        victim.obs_pipeline = PrevActionPipeline(victim.obs_pipeline)
     return victim

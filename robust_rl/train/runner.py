@@ -9,6 +9,8 @@ A run folder keeps everything needed to reproduce and audit it (rl-zoo habit)::
       evaluations.npz    evaluation curve (SB3 EvalCallback format)
       checkpoints/step-<n>/   last checkpoints (model, statistics, replay buffer); a killed run resumes here
       done.json          written last: timesteps, wall time
+      init-memory/       with prev_action and a vanilla init_from: the init model widened by zero input columns
+                         for the appended action, and its statistics (robust_rl.train.memory_init)
 
 Every file is written to a temporary name and renamed, so a kill never leaves a half-written file.
 """
@@ -206,7 +208,9 @@ def train(
     """Train ``recipe``'s algorithm on ``env_id``; returns the run folder (resumes one left by a kill).
 
     ``adversary`` (e.g. ``{"attack": "las", "budget": 4, "horizon": 5, "prob": 0.5}``) puts an attack in
-    the loop; ``init_from`` starts from an existing model (fine-tuning a vanilla agent into a hardened one);
+    the loop; ``init_from`` starts from an existing model (fine-tuning a vanilla agent into a hardened one; with
+    ``prev_action: true`` a vanilla model, whose observation lacks the appended action, is first widened by zero
+    input columns, ``robust_rl.train.memory_init``, so training starts from exactly its policy);
     ``cpu_budget`` stops training after that many CPU seconds of this process (the run is then final).
     """
     import torch
@@ -251,6 +255,13 @@ def train(
         from robust_rl.agents.loading import resolve_agent_path
 
         init_from = resolve_agent_path(init_from)
+        if latest is None:  # a resumed run loads its checkpoint instead
+            from robust_rl.train.memory_init import check_init_spaces, expand_for_prev_action
+
+            if check_init_spaces(init_from, venv.observation_space, venv.action_space,
+                                 prev_action=bool(runner.get("prev_action"))):
+                init_from = expand_for_prev_action(init_from, venv.observation_space, venv.action_space,
+                                                   run_dir / "init-memory", algo_cls=cls)
     if adv_cfg:  # below VecNormalize: the adversary sees raw observations, like the evaluator
         from robust_rl.train.adversarial import MirrorVecEnv
         from robust_rl.train.wiring import wrap_adversary
