@@ -9,6 +9,7 @@
 # adversary available in the loop. The uniform a_bar (attack: random) is the cheaper alternative.
 # Optimiser settings are train/ppo-curve.yaml's (the hardening fine-tunes of the same zoo agent).
 # Reproduce:  robust-rl train train/ppo-prmdp.yaml --env Hopper-v5 --seed S --out runs --tensorboard runs/tb
+# (Walker2d-v5: the block at the end)
 # A killed run resumes from its last checkpoint when the same command is run again.
 default:
   algo: ppo
@@ -19,6 +20,31 @@ default:
 
 Hopper-v5:
   init_from: zoo:ppo-Hopper-v5
+  normalize: {norm_obs: true, norm_reward: true, gamma: 0.99}
+  n_timesteps: 1000000
+  n_envs: 8
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 1.0e-4
+  clip_range: 0.2
+  ent_coef: 0.001
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  adversary:
+    threat: pr-mdp
+    attack: universal
+    budget: 0.02
+    prob: 1.0
+    refit_freq: 50000
+    eval_freq: 1000000000
+
+# Walker2d: the same recipe from zoo:ppo-Walker2d-v5, alpha = 0.02 (the middle of its PR-MDP grid, which is
+# Hopper's). Reproduce:  robust-rl train train/ppo-prmdp.yaml --env Walker2d-v5 --seed S --out runs
+Walker2d-v5:
+  init_from: zoo:ppo-Walker2d-v5
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.99}
   n_timesteps: 1000000
   n_envs: 8
