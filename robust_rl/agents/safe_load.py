@@ -18,6 +18,12 @@ either runs whatever code the file's author put there. The safe path trusts only
    submitted archive's structure; loaded with ``load_state_dict(strict=True)`` after a key/shape comparison;
 5. observation statistics only as ``.npz`` (:mod:`robust_rl.agents.safe_stats`).
 
+A memory agent (trained on ``robust_rl.envs.prev_action.PrevActionEnv``: the observation, then the previous
+executed action) is loaded with ``prev_action=True``: its policy, the stored-shape check and the statistics'
+expected shape use that wrapper's observation space, and the victim's ``obs_pipeline`` wraps every env it runs
+on. Without the flag a zip whose stored observation is the env's plus the action's width is refused in one
+line that names the flag, and a plain zip with it is refused too.
+
 Anything that cannot be loaded this way is refused with a one-line ValueError; there is no fallback to
 unpickling. The victim is the same class ``load_agent`` gives, over a small model-like shim.
 """
@@ -138,8 +144,17 @@ def _plain(value):
     return value
 
 
-def env_spaces(env_id: str) -> tuple[gym.spaces.Box, gym.spaces.Box]:
-    """(observation_space, action_space) of ``env_id``, from a gymnasium env made and closed at once."""
+def env_spaces(env_id: str, *, prev_action: bool = False) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    """(observation_space, action_space) of ``env_id``, from a gymnasium env made and closed at once.
+
+    ``prev_action``: the observation space of ``PrevActionEnv`` around it (the observation's bounds, then the
+    action's), what a memory agent observes."""
+    obs_space, act_space, wide = _spaces_of(env_id, prev_action)
+    return (wide if prev_action else obs_space), act_space
+
+
+def _spaces_of(env_id: str, prev_action: bool) -> tuple[gym.spaces.Box, gym.spaces.Box, gym.spaces.Box | None]:
+    """The env's (observation, action) spaces and, with ``prev_action``, ``PrevActionEnv``'s observation."""
     from robust_rl.envs.registry import check_env_id
 
     check_env_id(env_id)
@@ -147,20 +162,54 @@ def env_spaces(env_id: str) -> tuple[gym.spaces.Box, gym.spaces.Box]:
         env = gym.make(env_id)
     except gym.error.Error as exc:
         raise UserError(f"cannot make env {env_id!r} ({type(exc).__name__}); pass a registered env id") from None
-    obs_space, act_space = env.observation_space, env.action_space
-    env.close()
-    if not isinstance(act_space, gym.spaces.Box) or not isinstance(obs_space, gym.spaces.Box):
-        raise UserError(f"{env_id} has {type(obs_space).__name__} observations and {type(act_space).__name__} "
-                         "actions; untrusted loading supports Box observations and Box actions only")
-    return obs_space, act_space
+    try:
+        obs_space, act_space = env.observation_space, env.action_space
+        if not isinstance(act_space, gym.spaces.Box) or not isinstance(obs_space, gym.spaces.Box):
+            raise UserError(f"{env_id} has {type(obs_space).__name__} observations and {type(act_space).__name__} "
+                            "actions; untrusted loading supports Box observations and Box actions only")
+        if not prev_action:
+            return obs_space, act_space, None
+        from robust_rl.envs.prev_action import PrevActionEnv
+
+        return obs_space, act_space, PrevActionEnv(env).observation_space
+    finally:
+        env.close()
 
 
-def _check_stored_shapes(data: dict, obs_space, act_space, env_id: str, path: Path) -> None:
+def _stored_shape(data: dict, key: str) -> tuple[int, ...] | None:
+    """The plain ``_shape`` SB3 writes beside a stored space, or None when there is none."""
+    shape = _plain(data.get(key)).get("_shape") if isinstance(data.get(key), dict) else None
+    if isinstance(shape, list) and all(isinstance(n, int) for n in shape):
+        return tuple(shape)
+    return None
+
+
+def _check_memory(data: dict, env_obs, act_space, env_id: str, path: Path, prev_action: bool) -> None:
+    """Refuse, in one line naming the flag, a memory zip loaded without ``prev_action`` (its stored observation
+    is the env's plus the action's width) and a plain zip (the env's own observation) loaded with it."""
+    stored = _stored_shape(data, "observation_space")
+    if stored is None or len(env_obs.shape) != 1:
+        return
+    width, act_dim = env_obs.shape[0], gym.spaces.flatdim(act_space)
+    if not prev_action and stored == (width + act_dim,):
+        raise UserError(f"{str(path)!r} was saved with observation space of shape {stored}: {env_id}'s {env_obs.shape} "
+                        f"plus its {act_dim} action dims, a memory agent that sees the previous executed action; "
+                        "pass --prev-action (prev_action=True)")
+    if prev_action and stored == env_obs.shape:
+        raise UserError(f"{str(path)!r} was saved with observation space of shape {stored}, {env_id}'s own, so it "
+                        "is not a memory agent (which sees the previous executed action too); drop --prev-action "
+                        "(prev_action=False)")
+
+
+def _check_stored_shapes(data: dict, obs_space, act_space, env_id: str, path: Path,
+                         prev_action: bool = False) -> None:
     for key, space in (("observation_space", obs_space), ("action_space", act_space)):
-        shape = _plain(data.get(key)).get("_shape") if isinstance(data.get(key), dict) else None
-        if isinstance(shape, list) and all(isinstance(n, int) for n in shape) and tuple(shape) != space.shape:
-            raise UserError(f"{str(path)!r} was saved with {key.replace('_', ' ')} of shape {short(tuple(shape))} but "
-                            f"{env_id} has {space.shape}; submit it to the env it was trained on")
+        shape = _stored_shape(data, key)
+        if shape is not None and shape != space.shape:
+            seen = f"{env_id} with the previous action appended" if prev_action and key == "observation_space" \
+                else env_id
+            raise UserError(f"{str(path)!r} was saved with {key.replace('_', ' ')} of shape {short(shape)} but "
+                            f"{seen} has {space.shape}; submit it to the env it was trained on")
 
 
 def _check_algo(data: dict, algo: str, path: Path) -> None:
@@ -339,14 +388,18 @@ def _load_into(policy: nn.Module, state: dict[str, torch.Tensor], path: Path) ->
 
 def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: str | Path | None = None,
                    surrogate: str | None = None, limits: ZipLimits = DEFAULT_LIMITS,
-                   weight_limits: ZipLimits = WEIGHT_LIMITS, name: str | None = None) -> Victim:
+                   weight_limits: ZipLimits = WEIGHT_LIMITS, name: str | None = None,
+                   prev_action: bool = False) -> Victim:
     """Load a submitted SB3 ``.zip`` as a Victim without unpickling anything (see the module docstring).
 
     model_path: the ``.zip`` model.save wrote. env_id: the track's env (its spaces build the policy).
     algo: ppo, a2c, sac, td3, ddpg or ddqn. obs_norm: an ``.npz`` of observation statistics (arrays ``mean``,
     ``var``, scalars ``clip_obs``, ``epsilon``), e.g. from ``convert_stats``. limits: the caps on the zip;
-    weight_limits: those on policy.pth's own records. Raises ValueError (one line; a UserError for the caps)
-    for anything it cannot load this way.
+    weight_limits: those on policy.pth's own records. prev_action: a memory agent, trained seeing the previous
+    executed action (``PrevActionEnv``): the policy and the statistics are built for that observation, and the
+    victim's ``obs_pipeline`` is ``PrevActionPipeline``, so every env it runs on appends the action. Raises
+    ValueError (one line; a UserError for the caps) for anything it cannot load this way, including a memory
+    zip without ``prev_action`` and a plain zip with it.
     """
     path = Path(model_path)
     algo = canonical_algo(algo)
@@ -356,8 +409,11 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
                          f"{MAX_DATA_BYTES >> 20} MiB cap; submit the file model.save wrote")
     data = plain_json(members["data"], path)
     _check_algo(data, algo, path)
-    obs_space, act_space = env_spaces(env_id)
-    _check_stored_shapes(data, obs_space, act_space, env_id, path)
+    prev_action = bool(prev_action)
+    env_obs, act_space, wide = _spaces_of(env_id, prev_action)
+    _check_memory(data, env_obs, act_space, env_id, path, prev_action)
+    obs_space = wide if prev_action else env_obs
+    _check_stored_shapes(data, obs_space, act_space, env_id, path, prev_action)
     kwargs = policy_kwargs_from(data, algo, path)
     state = _weights(members.pop("policy.pth"), path, weight_limits)
     held = sum(t.numel() for t in state.values())
@@ -377,6 +433,11 @@ def load_untrusted(model_path: str | Path, *, env_id: str, algo: str, obs_norm: 
     victim = victim_cls(model, algo=algo, normalizer=normalizer, surrogate=surrogate,
                         name=name or (path.stem if path.stem != "model" else path.parent.name))
     victim.path = path
+    victim.prev_action = prev_action
+    if prev_action:  # a memory agent: every env it is evaluated or attacked on appends the previous action
+        from robust_rl.envs.prev_action import PrevActionPipeline
+
+        victim.obs_pipeline = PrevActionPipeline(victim.obs_pipeline)
     victim.vecnormalize_path = None
     victim.reward_scale = None if stats is None else stats["reward_std"]  # the critic's reward units
     victim.obs_norm_path = Path(obs_norm) if obs_norm is not None else None
