@@ -38,6 +38,9 @@ def add_parser(sub) -> None:
     s.add_argument("--provenance", default=None, metavar="FILE",
                    help="YAML/JSON with training: (recipe, seeds, shipped_seed, selection, rule) and claimed: "
                         "(robust_auc, clean, worst per budget, source); a zoo agent's training comes from its card")
+    s.add_argument("--prev-action", action="store_true",
+                   help="a memory agent, trained seeing the previous executed action (a recipe with prev_action: "
+                        "true): every env it is evaluated on appends that action; recorded in the entry")
     s.add_argument("--allow-dirty", action="store_true",
                    help="submit a full entry from a tree with uncommitted changes (a local experiment: the entry "
                         "is marked dirty and never ranked)")
@@ -197,14 +200,21 @@ def _submit(args) -> int:
         stats = ("none" if plan["obs_norm"] is None else
                  f"{plan['obs_norm']} (converted from zoo:{plan['zoo']}/vecnormalize.pkl when submitted)"
                  if plan["convert"] else str(plan["obs_norm"]))
+        memory = ", memory (prev_action)" if args.prev_action else ""
         print(f"would submit {model} (sha256 {digest}) as {plan['name']!r}: env {plan['env']}, algo {plan['algo']}, "
-              f"threat {args.threat}, {'quick' if args.quick else 'full'}; observation statistics: {stats}")
+              f"threat {args.threat}, {'quick' if args.quick else 'full'}{memory}; observation statistics: {stats}")
         return 0
     if plan["convert"] is not None:
         _convert_zoo_stats(plan)
+    prev_action = args.prev_action
+    if plan["zoo"] is not None and not prev_action:  # a shipped memory agent: its card says prev_action: true
+        from robust_rl.agents.folders import says_prev_action
+
+        prev_action = says_prev_action(plan["model"])
     path = submit(plan["model"], env_id=plan["env"], algo=plan["algo"], name=plan["name"], obs_norm=plan["obs_norm"],
                   threat=args.threat, quick=args.quick, out=args.out, backend=args.backend, workers=args.workers,
-                  work_dir=args.work_dir, progress=True, provenance=args.provenance, allow_dirty=args.allow_dirty)
+                  work_dir=args.work_dir, progress=True, provenance=args.provenance, allow_dirty=args.allow_dirty,
+                  prev_action=prev_action)
     import json
 
     e = json.loads(path.read_text())  # submit validated it against the threat file it ran under
@@ -292,7 +302,7 @@ def _board_table(title: str, rows: list[dict], budgets: list[float]):
 
     worst = [{w["budget"]: w["text"] for w in r["worst"]} for r in rows]
     columns = [("rank", [r["unranked"] if r["rank"] is None else str(r["rank"]) for r in rows]),
-               ("agent", [r["name"] for r in rows], "whole"),
+               ("agent", [r["label"] for r in rows], "whole"),
                ("algo", [r["algo"] for r in rows]),
                ("clean", [r["clean_text"] for r in rows]),
                ("robust AUC [95% CI]", [f"{r['auc_text']} {r['auc_ci']}" for r in rows]),

@@ -25,12 +25,13 @@ _LISTENER: Callable[[int, int], None] | None = None  # run_protocol_cell's progr
 def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
     """One cell, in the limited child: load the submission safely and evaluate. Returns plain JSON data.
 
-    Reports its progress in episodes (``cell_episodes``) to the parent as it goes (``report_progress``)."""
+    Reports its progress in episodes (``cell_episodes``) to the parent as it goes (``report_progress``). A cell
+    with ``prev_action`` loads a memory agent: every env it runs on appends the previous executed action."""
     from robust_rl.agents.safe_load import load_untrusted
     from robust_rl.agents.sandbox import report_progress
 
     victim = load_untrusted(cell["model"], env_id=cell["env_id"], algo=cell["algo"], obs_norm=cell["obs_norm"],
-                            name=cell["name"])
+                            name=cell["name"], prev_action=bool(cell.get("prev_action", False)))
     if not P.plan_reads_critic(cell.get("protocol_version", P.PROTOCOL_VERSION)):  # 4+: actions only
         getattr(victim, "unit_scale_surrogate", lambda: None)()
     for key in ("model_sha256", "obs_norm_sha256"):  # the cell is cached under these: it must run on that content

@@ -36,7 +36,7 @@ from robust_rl.errors import UserError, short
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, find_entries, ranked, unranked_label
 from robust_rl.leaderboard.normalise import normalise
 
-__all__ = ["build_site", "track_rows", "split_quick", "poi_matrix", "markdown_tables", "survival_rows"]
+__all__ = ["agent_label", "build_site", "track_rows", "split_quick", "poi_matrix", "markdown_tables", "survival_rows"]
 
 TEMPLATES = Path(__file__).with_name("templates")
 PROFILE_TAUS = np.linspace(-0.25, 1.25, 61)
@@ -109,7 +109,8 @@ def track_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if (e.get("claimed") or {}).get("robust_auc") is not None:
             notes.append(f"claimed {_fmt(e['claimed']['robust_auc'], 3)}")
         rows.append({
-            "rank": rank, "name": e["name"], "algo": e["algo"], "quick": e["quick"],
+            "rank": rank, "name": e["name"], "label": agent_label(e), "memory": e.get("prev_action") is True,
+            "algo": e["algo"], "quick": e["quick"],
             "protocol": e["protocol_version"], "unranked": None if rank is not None else unranked_label(e),
             "json": f"entries/{e['track']}/{e['name']}.json",
             "clean": e["clean"]["mean"], "clean_text": _fmt(e["clean"]["mean"]),
@@ -124,6 +125,12 @@ def track_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "flag_messages": "; ".join(f["message"] for f in e["flags"]),
         })
     return rows
+
+
+def agent_label(e: dict[str, Any]) -> str:
+    """The agent's name as the tables print it: with " (memory)" when it sees the previous executed action
+    (the entry's ``prev_action: true``)."""
+    return f"{e['name']} (memory)" if e.get("prev_action") is True else e["name"]
 
 
 def split_quick(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
@@ -153,7 +160,7 @@ def markdown_tables(entries: list[dict[str, Any]]) -> str:
             lines = [title, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
             for r in group:
                 worst = {w["budget"]: w["text"] for w in r["worst"]}
-                cells = [r["unranked"] if r["rank"] is None else str(r["rank"]), r["name"], r["algo"],
+                cells = [r["unranked"] if r["rank"] is None else str(r["rank"]), r["label"], r["algo"],
                          r["clean_text"], f"{r['auc_text']} {r['auc_ci']}", *[worst.get(b, "–") for b in budgets],
                          r["flags"] or "—"]
                 lines.append("| " + " | ".join(cells) + " |")
@@ -252,7 +259,8 @@ def survival_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
             hi = "beyond" if r["ci95"][1] is None else f"{r['ci95'][1]:g}"
             lo = "–" if r["ci95"][0] is None else f"{r['ci95'][0]:g}"
             radius = f"{r['median']:g} [{lo}, {hi}]"
-        rows.append({"name": e["name"], "quick": e["quick"], "failure_return": sv["failure_return"],
+        rows.append({"name": e["name"], "memory": e.get("prev_action") is True, "quick": e["quick"],
+                     "failure_return": sv["failure_return"],
                      "success": [{"budget": b["budget"], "text": f"{v:.2f}"}
                                  for b, v in zip(e["budgets"], sv["success_rate"])],
                      "radius": radius, "beyond": r["beyond_grid"], "seeds": len(sv["breaking_budget"])})

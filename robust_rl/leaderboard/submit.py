@@ -10,6 +10,8 @@ Cells (each cached as ``<work>/cells/<id>.json`` when it finishes, so a killed s
 is reused only when its whole configuration matches, and that configuration is keyed on content: the model's
 and the statistics' sha256, the threat file's sha256, the protocol version and the code (``code_version()``:
 version and commit). A different model at the same path, an edited threat file or a new commit recomputes.
+A memory agent (``prev_action``: it sees the previous executed action) is loaded with that flag in every cell,
+and the flag is part of each cell's key, so a plain cell is never reused for a memory run or the reverse.
 
 1. ``adversary``: the learned δ-adversary trained against *this* agent, budget-conditioned over the track's
    grid (``train_adversary``), on training seeds disjoint from the evaluation seeds;
@@ -87,12 +89,14 @@ def code_key() -> dict[str, Any]:
 
 def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path | None, threat,
                quick: bool, adversary_dir: Path, code: dict[str, Any] | None = None,
-               protocol_version: str = P.PROTOCOL_VERSION) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+               protocol_version: str = P.PROTOCOL_VERSION,
+               prev_action: bool = False) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The adversary cell and the evaluation cells (clean, one per budget) of one submission.
 
     Every cell's configuration (its cache key: ``robust_rl.eval.sweep.cell_finished`` reuses a cached cell only
     when it is equal) holds the sha256 of the model, the statistics and the threat file, the protocol version
-    and ``code`` (default ``code_key()``), besides the paths: the same path with other content is another cell."""
+    and ``code`` (default ``code_key()``), besides the paths: the same path with other content is another cell.
+    ``prev_action`` (a memory agent, loaded with ``load_untrusted(prev_action=True)``) is in every cell's key."""
     seeds = P.protocol_seeds(quick=quick)
     # the threat file's digest is part of each cell's config, so an edited suite or grid never reuses a cached
     # cell computed under the old file
@@ -101,7 +105,7 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
             "name": name, "obs_norm": str(obs_norm.resolve()) if obs_norm else None,
             "obs_norm_sha256": sha256_file(obs_norm) if obs_norm else None, "quick": bool(quick),
             "protocol_version": str(protocol_version), "threat_sha256": threat_sha,
-            "code": dict(code) if code is not None else code_key()}
+            "code": dict(code) if code is not None else code_key(), "prev_action": bool(prev_action)}
     grid = [float(b) for b in threat.budgets_for(env_id)]
     # the threat model's suite, plus the learned adversary trained against this entry: the protocol adds it to
     # every track (adaptive evaluation), whether or not the threat file lists it
@@ -231,7 +235,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
            threat=P.DEFAULT_THREAT, quick: bool = False, out: str | Path = DEFAULT_ROOT,
            backend: str = "local", workers: int = 1, work_dir: str | Path | None = None,
            ray_address: str | None = None, progress: bool = False, protocol_version: str = P.PROTOCOL_VERSION,
-           provenance: str | Path | None = None, allow_dirty: bool = False,
+           provenance: str | Path | None = None, allow_dirty: bool = False, prev_action: bool = False,
            _threat_record: dict[str, Any] | None = None) -> Path:
     """Run the protocol on ``model`` for the track ``env_id × threat`` and write the entry; returns its path.
 
@@ -241,8 +245,11 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     under the rules it was made with. ``provenance``: a YAML/JSON file with ``training`` and ``claimed``
     (``robust_rl.leaderboard.provenance.read_provenance``); without one, a zoo agent's training comes from its
     card. A full (non-quick) submission from a tree with uncommitted changes is refused unless ``allow_dirty``
-    (the entry records ``dirty: true`` and is never ranked). ``_threat_record``: the ``threat_model`` block to
-    write instead of this file's (``verify`` re-runs under an entry's recorded block and keeps it)."""
+    (the entry records ``dirty: true`` and is never ranked). ``prev_action``: a memory agent, trained seeing
+    the previous executed action (``robust_rl.envs.prev_action``): every cell loads it with that wrapper, and the
+    entry records ``prev_action: true`` (the key is absent for other agents). ``_threat_record``: the
+    ``threat_model`` block to write instead of this file's (``verify`` re-runs under an entry's recorded block
+    and keeps it)."""
     import robust_rl
     from robust_rl.attacks.threat import ThreatModel, load_threat
     from robust_rl.eval.flags import curve_flags
@@ -279,7 +286,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     code = {"version": info.get("version"), "commit": info.get("commit")}  # as code_key(), read once
     adversary, cells = plan_cells(model=model, env_id=env_id, algo=algo, name=name, obs_norm=obs_norm, threat=tm,
                                   quick=quick, adversary_dir=work / "adversary", code=code,
-                                  protocol_version=str(protocol_version))
+                                  protocol_version=str(protocol_version), prev_action=bool(prev_action))
     training = prov["training"] or training_from_zoo(adversary["model_sha256"])
     t0 = time.perf_counter()
     if not cell_finished(work, adversary):  # every budget cell needs it: train it first
@@ -329,6 +336,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
               "sha256": _sha256_or_none(tm.source)}
     if _threat_record is not None:
         record = json.loads(json.dumps(_threat_record))
+    memory = {"prev_action": True} if prev_action else {}  # absent for other agents: their entries are unchanged
     entry = P.assemble_entry(
         name=name, env_id=env_id, algo=algo, threat=tm.name, model_sha256=model_sha,
         obs_norm_sha256=stats_sha, quick=quick, seeds=seeds,
@@ -344,7 +352,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
                "cost": cost_block(done, t0, backend, workers),
                "dirty": code.get("dirty"), "submission": {"model": _rel(model), "obs_norm": _rel(obs_norm)},
                "platform": platform_record(),
-               "training": training, "claimed": prov["claimed"], "external_evaluations": []})
+               "training": training, "claimed": prov["claimed"], "external_evaluations": [], **memory})
     return write_entry(entry, out, threat=tm)
 
 
@@ -357,7 +365,8 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
     The re-run uses the threat model the entry records (its ``threat_model`` block: norms, horizon, suite, grid;
     ``provenance.recorded_threat``), not the threat file as it is now, so an entry stays verifiable after its
     file changes; the re-run's ``threat_model`` block is the recorded one. An entry without that block is
-    re-run under the shipped file, and refused when that file no longer gives the entry's grid and attacks."""
+    re-run under the shipped file, and refused when that file no longer gives the entry's grid and attacks. An
+    entry with ``prev_action: true`` is re-run as a memory agent."""
     from robust_rl.leaderboard import validate as V
     from robust_rl.leaderboard.entry import read_entry
     from robust_rl.leaderboard.provenance import recorded_threat
@@ -391,6 +400,7 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
                       protocol_version=old["protocol_version"], threat=tm if tm is not None else old["threat"],
                       quick=old["quick"], out=Path(tmp) / "out", backend=backend, workers=workers,
                       work_dir=work_dir or Path(tmp) / "work", progress=progress, allow_dirty=True,
+                      prev_action=old.get("prev_action") is True,
                       _threat_record=old.get("threat_model") if tm is not None else None)
         new = validate_entry(json.loads(path.read_text()))
     return reproduction(old, new)
