@@ -266,3 +266,21 @@ def test_the_site_and_the_lists_mark_a_memory_agent(tmp_path, capsys) -> None:
     assert html.count('class="memory"') == 1 and ">memory</span>" in html
     page = (tmp_path / "site" / "tracks" / f"{plain['track']}.html").read_text()
     assert 'class="memory"' in page
+
+
+def test_a_zoo_agent_whose_card_says_prev_action_gets_the_flag(memory_run, tmp_path, fake_cells, monkeypatch,
+                                                               capsys) -> None:
+    """``zoo:NAME`` of a memory agent: the flag comes from the agent's own files (here its run folder's
+    config.yaml, read by ``says_prev_action`` as a card's would be), without --prev-action."""
+    from robust_rl.cli import leaderboard as L
+    from robust_rl.cli import main
+
+    plan = {"model": memory_run / "model.zip", "env": LLC, "algo": "ppo", "name": "z",
+            "obs_norm": memory_run / "stats.npz", "convert": None, "zoo": "z"}
+    monkeypatch.setattr(L, "resolve_submission", lambda *a, **k: dict(plan))
+    assert main(["leaderboard", "submit", "zoo:z", "--quick", "--dry-run"]) == 0
+    assert "memory (prev_action)" in capsys.readouterr().out and fake_cells == []
+    assert main(["leaderboard", "submit", "zoo:z", "--quick", "--out", str(tmp_path / "board"),
+                 "--work-dir", str(tmp_path / "w")]) == 0
+    entry = json.loads((tmp_path / "board" / f"{LLC}__action-l2l2-h5" / "z.json").read_text())
+    assert entry["prev_action"] is True and all(c["prev_action"] is True for c in fake_cells)

@@ -190,6 +190,11 @@ def _submit(args) -> int:
     stats_dir = Path(args.work_dir) / "zoo-stats" if args.work_dir else None
     plan = resolve_submission(args.model, env=args.env, algo=args.algo, name=args.name, obs_norm=args.obs_norm,
                               stats_dir=stats_dir)
+    prev_action = args.prev_action
+    if plan["zoo"] is not None and not prev_action:  # a shipped memory agent: its card says prev_action: true
+        from robust_rl.agents.folders import says_prev_action
+
+        prev_action = says_prev_action(plan["model"])
     if args.dry_run:
         from robust_rl.io import sha256_file
 
@@ -200,17 +205,12 @@ def _submit(args) -> int:
         stats = ("none" if plan["obs_norm"] is None else
                  f"{plan['obs_norm']} (converted from zoo:{plan['zoo']}/vecnormalize.pkl when submitted)"
                  if plan["convert"] else str(plan["obs_norm"]))
-        memory = ", memory (prev_action)" if args.prev_action else ""
+        memory = ", memory (prev_action)" if prev_action else ""
         print(f"would submit {model} (sha256 {digest}) as {plan['name']!r}: env {plan['env']}, algo {plan['algo']}, "
               f"threat {args.threat}, {'quick' if args.quick else 'full'}{memory}; observation statistics: {stats}")
         return 0
     if plan["convert"] is not None:
         _convert_zoo_stats(plan)
-    prev_action = args.prev_action
-    if plan["zoo"] is not None and not prev_action:  # a shipped memory agent: its card says prev_action: true
-        from robust_rl.agents.folders import says_prev_action
-
-        prev_action = says_prev_action(plan["model"])
     path = submit(plan["model"], env_id=plan["env"], algo=plan["algo"], name=plan["name"], obs_norm=plan["obs_norm"],
                   threat=args.threat, quick=args.quick, out=args.out, backend=args.backend, workers=args.workers,
                   work_dir=args.work_dir, progress=True, provenance=args.provenance, allow_dirty=args.allow_dirty,
