@@ -284,3 +284,21 @@ def test_a_zoo_agent_whose_card_says_prev_action_gets_the_flag(memory_run, tmp_p
                  "--work-dir", str(tmp_path / "w")]) == 0
     entry = json.loads((tmp_path / "board" / f"{LLC}__action-l2l2-h5" / "z.json").read_text())
     assert entry["prev_action"] is True and all(c["prev_action"] is True for c in fake_cells)
+
+
+def test_the_adversary_env_of_a_memory_agent_is_its_own_wrapped_env(memory_run) -> None:
+    """The learned adversary's MDP steps the victim's own env: for a memory agent that env appends the previous
+    executed action, so the adversary's observation is (obs + action) + nominal action + 2 budget features wide,
+    and the victim is fed what it was trained on (a raw env would be refused in one line)."""
+    from robust_rl.train.adversary_env import AdversaryEnv
+
+    victim = _untrusted(memory_run, prev_action=True)
+    env = AdversaryEnv(LLC, victim, budgets=(1.0,), horizon=5)
+    obs, _ = env.reset(seed=0)
+    assert env.env.observation_space.shape == (10,)  # 8 + the 2 action dims
+    assert obs.shape == (10 + 2 + 2,)
+    for _ in range(5):
+        obs, _, terminated, truncated, _ = env.step(np.full(2, 0.5, np.float32))
+        assert np.all(np.isfinite(obs))
+        if terminated or truncated:
+            break

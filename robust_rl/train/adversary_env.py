@@ -69,7 +69,9 @@ class AdversaryEnv(gym.Env):
         self.conditioned = len(self.budgets) > 1 if conditioned is None else bool(conditioned)
         self.budget_scale = (float(budget_scale) if budget_scale else max(max(self.budgets), 1e-12)) \
             if self.conditioned else None
-        self.env = gym.make(env, **(env_kwargs or {})) if isinstance(env, str) else env
+        # the victim's own env (its folder's env kwargs and observation pipeline, e.g. a memory agent's previous
+        # action), as evaluate builds it
+        self.env = victim.make_gym_env(env, **(env_kwargs or {})) if isinstance(env, str) else env
         self.env_id = env if isinstance(env, str) else getattr(getattr(env, "spec", None), "id", None)
         victim.check_env(self.env, self.env_id)
         self.victim = victim
