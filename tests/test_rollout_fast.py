@@ -103,3 +103,34 @@ def test_other_mujoco_envs_fall_back_to_their_own_step():
     env.reset(seed=0)
     assert batch_stepper(env, views_for([mujoco.MjData(env.unwrapped.model)])) is None
     env.close()
+
+
+def test_a_wrapper_layer_above_mujoco_is_rolled_out_through_its_own_copies() -> None:
+    """A memory agent's env (PrevActionEnv over the MuJoCo env's exact layer) is the exact layer closed_loop
+    sees: its rollouts must step copies of that layer (the previous action in every observation the policy
+    reads), equal to stepping forks of it by hand; the pooled-MjData path would read the inner simulator's
+    snapshot out of the wrapper's."""
+    from robust_rl.envs import fork
+    from robust_rl.envs.prev_action import PrevActionEnv
+
+    env = PrevActionEnv(make_env("Hopper-v5"))
+    obs, _ = env.reset(seed=4)
+    policy = _policy(obs.shape[0], 3, 2)
+    for _ in range(10):
+        obs, *_ = env.step(policy(obs[None])[0].astype(np.float32))
+    rng = np.random.default_rng(1)
+    deltas = rng.normal(0.0, 0.4, (1, 3, 12, 3))
+    out = closed_loop([env], [0], deltas, [12], policy, gamma=0.97, obs=obs[None])
+    for j in range(3):
+        copy = fork(env)
+        o, ret, disc = obs, 0.0, 1.0
+        for k in range(12):
+            a = np.clip(policy(o[None])[0] + deltas[0, j, k], -1, 1).astype(np.float32)
+            o, r, term, trunc, _ = copy.step(a)
+            ret += disc * r
+            disc *= 0.97
+            if term:
+                break
+        assert out.returns[0, j] == ret
+        np.testing.assert_array_equal(out.final_obs[0, j], o)
+        np.testing.assert_array_equal(out.final_obs[0, j][-3:], np.clip(a, -1, 1))

@@ -9,7 +9,7 @@ terminated) after its last step, its last observation and the number of steps it
 
 Simulators, per env family:
 
-- MuJoCo: the copies are pooled ``MjData`` objects of one spare simulator, restored from each row's exact
+- MuJoCo (the env's own exact layer, no wrapper layer above it): the copies are pooled ``MjData`` objects of one spare simulator, restored from each row's exact
   snapshot (``mujoco_state.restore_mujoco``) and stepped in-process; no IPC. Hopper, Walker2d and HalfCheetah
   (v5) step through ``mujoco_batch`` (``mj_step`` per copy, rewards/terminations/observations for all copies at
   once, bit-identical to the env's ``step``); other envs by swapping each copy into the spare env's ``step``.
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robust_rl.envs.mujoco_batch import batch_stepper, views_for
-from robust_rl.envs.mujoco_state import restore_mujoco
+from robust_rl.envs.mujoco_state import MujocoExactEnv, restore_mujoco
 from robust_rl.envs.snapshot import exact_layer
 
 FAST_MUJOCO = True
@@ -66,7 +66,10 @@ def closed_loop(envs, rows, deltas, lengths, policy: Callable[[np.ndarray], np.n
         if left is not None:
             lengths[i] = min(lengths[i], left)
     layers = [exact_layer(envs[int(r)]) for r in rows]
-    if all(getattr(layer, "exact_method", "") == "mujoco" for layer in layers):
+    # the pooled-MjData path reads and writes the simulator itself, so only where the exact layer is the MuJoCo
+    # env's own: a wrapper layer above it (a memory agent's previous action, a time feature or frame stack)
+    # changes the observations, and its copies are stepped as forks of that layer
+    if all(isinstance(layer, MujocoExactEnv) for layer in layers):
         return _mujoco(layers, deltas, lengths, policy, gamma, obs)
     # Many candidates: forked servers beat replaying the episode once per copy, so hybrid envs move over now.
     if obs is not None and hasattr(policy, "spec") and all(hasattr(layer, "rr_rollout_async") for layer in layers):
