@@ -44,6 +44,16 @@ def plan_variant(base, **over):
     return like(base, **{"replan_every": base.replan_every, "warm_mean": base.warm_mean, **over})
 
 
+def _shown(agent: str) -> str:
+    """``agent`` as the notes record it: relative to the repository when it lies inside it (entries hold no
+    machine's absolute paths)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        return str(Path(agent).resolve().relative_to(root))
+    except ValueError:
+        return agent
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--entry", required=True)
@@ -75,8 +85,9 @@ def main() -> None:
         returns = [float(r["returns"]["plan"]) for r in wc.records]
         out["budgets"].append({"budget": float(B), "returns": returns})
         cpu[f"{B:g}"] = round(time.process_time() - c0, 1)
-        out["notes"] = (f"benchmarks/external_eval.py --agent {args.agent} --options '{json.dumps(over)}' (the suite's "
-                        f"plan of each budget cell, these overrides, independent episodes); CPU-s per budget {cpu}")
+        out["notes"] = (f"benchmarks/external_eval.py --agent {_shown(args.agent)} --options '{json.dumps(over)}' "
+                        f"(the suite's plan of each budget cell, these overrides, independent episodes); CPU-s per "
+                        f"budget {cpu}")
         print(f"B={B}: mean {sum(returns) / n:.1f} ({cpu[f'{B:g}']} CPU-s)", flush=True)
         atomic_write(args.out, json.dumps(out, indent=1) + "\n", mkdir=True)
 
