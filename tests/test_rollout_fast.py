@@ -105,14 +105,19 @@ def test_other_mujoco_envs_fall_back_to_their_own_step():
     env.close()
 
 
-def test_a_wrapper_layer_above_mujoco_is_rolled_out_through_its_own_copies() -> None:
+@pytest.mark.parametrize("path", ["pooled", "forks"])
+def test_a_memory_layer_above_mujoco_is_rolled_out_as_its_own_copies_step(path, monkeypatch) -> None:
     """A memory agent's env (PrevActionEnv over the MuJoCo env's exact layer) is the exact layer closed_loop
-    sees: its rollouts must step copies of that layer (the previous action in every observation the policy
-    reads), equal to stepping forks of it by hand; the pooled-MjData path would read the inner simulator's
-    snapshot out of the wrapper's."""
+    sees: every observation the policy reads in a rollout carries the previous action, and the returns and
+    final observations equal stepping forks of the layer by hand, bit for bit, on the pooled path (which rebuilds
+    the layer's observations) and on the forks' (taken when the pooled path is not offered)."""
     from robust_rl.envs import fork
     from robust_rl.envs.prev_action import PrevActionEnv
 
+    if path == "pooled":  # the forks must not be what answers
+        monkeypatch.setattr(rollout, "_forks", lambda *a, **k: pytest.fail("rolled out through forks"))
+    else:
+        monkeypatch.setattr(PrevActionEnv, "appends_action", False)
     env = PrevActionEnv(make_env("Hopper-v5"))
     obs, _ = env.reset(seed=4)
     policy = _policy(obs.shape[0], 3, 2)
@@ -134,3 +139,15 @@ def test_a_wrapper_layer_above_mujoco_is_rolled_out_through_its_own_copies() -> 
         assert out.returns[0, j] == ret
         np.testing.assert_array_equal(out.final_obs[0, j], o)
         np.testing.assert_array_equal(out.final_obs[0, j][-3:], np.clip(a, -1, 1))
+
+
+def test_steps_left_counts_through_a_memory_layer() -> None:
+    """The time limit caps rollouts of a memory agent's env as of the bare env: 10 steps in, 990 are left."""
+    from robust_rl.envs.prev_action import PrevActionEnv
+    from robust_rl.envs.rollout import steps_left
+
+    env = PrevActionEnv(make_env("Hopper-v5"))
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(np.zeros(3, np.float32))
+    assert steps_left(env) == 990

@@ -41,6 +41,8 @@ def _spaces(obs_space, act_space) -> gym.spaces.Box:
 class PrevActionEnv(VirtualRolloutMixin, gym.Wrapper):
     """concat(obs, last executed action clipped to the box; zeros after reset). Exact when the inner env is."""
 
+    appends_action = True  # closed_loop's pooled MuJoCo rollouts rebuild this layer's observations themselves
+
     def __init__(self, env: gym.Env, _space=None):
         super().__init__(env)
         self.observation_space = _space if _space is not None else _spaces(env.observation_space, env.action_space)

@@ -9,7 +9,8 @@ terminated) after its last step, its last observation and the number of steps it
 
 Simulators, per env family:
 
-- MuJoCo (the env's own exact layer, no wrapper layer above it): the copies are pooled ``MjData`` objects of one spare simulator, restored from each row's exact
+- MuJoCo (the env's own exact layer, or a memory agent's ``PrevActionEnv`` right above it): the copies are pooled
+  ``MjData`` objects of one spare simulator, restored from each row's exact
   snapshot (``mujoco_state.restore_mujoco``) and stepped in-process; no IPC. Hopper, Walker2d and HalfCheetah
   (v5) step through ``mujoco_batch`` (``mj_step`` per copy, rewards/terminations/observations for all copies at
   once, bit-identical to the env's ``step``); other envs by swapping each copy into the spare env's ``step``.
@@ -51,6 +52,8 @@ def steps_left(env) -> int | None:
     if limit is None:
         return None
     layer = exact_layer(env)
+    while not hasattr(layer, "elapsed_steps") and getattr(layer, "env", None) is not None:
+        layer = layer.env  # a wrapper layer (a memory agent's previous action) above the layer that counts
     return max(0, int(limit) - int(getattr(layer, "elapsed_steps", 0)))
 
 
@@ -71,6 +74,12 @@ def closed_loop(envs, rows, deltas, lengths, policy: Callable[[np.ndarray], np.n
     # changes the observations, and its copies are stepped as forks of that layer
     if all(isinstance(layer, MujocoExactEnv) for layer in layers):
         return _mujoco(layers, deltas, lengths, policy, gamma, obs)
+    # a memory agent's env: the previous executed action appended to the MuJoCo env's observation, which the
+    # pooled path reproduces by appending the clipped action it steps with
+    if obs is not None and all(getattr(type(layer), "appends_action", False) for layer in layers):
+        inner = [exact_layer(layer.env) for layer in layers]
+        if all(isinstance(layer, MujocoExactEnv) for layer in inner):
+            return _mujoco(inner, deltas, lengths, policy, gamma, obs, memory=layers[0])
     # Many candidates: forked servers beat replaying the episode once per copy, so hybrid envs move over now.
     if obs is not None and hasattr(policy, "spec") and all(hasattr(layer, "rr_rollout_async") for layer in layers):
         return _in_server(layers, deltas, lengths, policy, gamma, obs)
@@ -108,7 +117,9 @@ def _loop(m, K, deltas, lengths, policy, gamma, obs0, step_all, low, high) -> Ro
     return Rollout(returns.reshape(m, K), alive.reshape(m, K), flat_obs.reshape(m, K, *shape), steps.reshape(m, K))
 
 
-def _mujoco(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
+def _mujoco(layers, deltas, lengths, policy, gamma, obs, memory=None) -> Rollout:
+    """``memory``: the rows' ``PrevActionEnv`` layer over ``layers`` (None: none); then every observation is the
+    MuJoCo one followed by the action just stepped, clipped to the box, as that layer builds it."""
     import mujoco
 
     m, K = deltas.shape[:2]
@@ -148,6 +159,15 @@ def _mujoco(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
                 out_r[c] = r
                 term[c] = t
             return np.stack(out_o), out_r, term
+
+        if memory is not None:
+            plain, low, high = step_all, space.low.astype(np.float64), space.high.astype(np.float64)
+            obs_dtype = memory.observation_space.dtype
+
+            def step_all(live, actions):
+                o, r, term = plain(live, actions)
+                last = np.clip(actions.astype(dtype).astype(np.float64), low, high)
+                return np.concatenate([o.astype(obs_dtype), last.astype(obs_dtype)], axis=1), r, term
 
         return _loop(m, K, deltas, lengths, policy, gamma, obs, step_all, space.low, space.high)
     finally:
