@@ -63,8 +63,12 @@ nav:
       - Overview: api/index.md
       - robust_rl.envs: api/envs.md
       - robust_rl.attacks: api/attacks.md
+      - robust_rl.stats: api/stats.md
+      - robust_rl.algos: api/algos.md
       - robust_rl.agents: api/agents.md
+      - robust_rl.security: api/security.md
       - robust_rl.eval: api/eval.md
+      - robust_rl.report: api/report.md
       - robust_rl.train: api/train.md
       - robust_rl.leaderboard: api/leaderboard.md
   - Concepts:

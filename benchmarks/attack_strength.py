@@ -201,7 +201,7 @@ def _load_cells(out: Path) -> list[dict]:
 
 
 def _paired(a: np.ndarray, b: np.ndarray) -> dict:
-    from robust_rl.eval.stats import bootstrap_ci
+    from robust_rl.stats import bootstrap_ci
 
     d = a - b
     lo, hi = bootstrap_ci(d, np.mean, n_boot=5000, seed=0)
@@ -212,7 +212,7 @@ def _paired(a: np.ndarray, b: np.ndarray) -> dict:
 def aggregate(env_id: str, out: Path, threat, load_avg: float | None = None, from_entries: bool = False) -> dict:
     from robust_rl.eval import EvalResult, WorstCaseResult
     from robust_rl.eval.flags import curve_flags, failure_return, format_flags
-    from robust_rl.eval.stats import bootstrap_ci
+    from robust_rl.stats import bootstrap_ci
 
     cells = [c for c in _load_cells(out) if "skipped" not in c]
     skipped = [{"agent": c["agent"], "attack": c["attack"], "budget": c["budget"], "reason": c["skipped"]}

@@ -14,7 +14,8 @@ Three commands (results in ``results/grid-calibration/``, how each grid was chos
   (``protocol_seeds``; deterministic policy). Each (env, agent, budget) is cached atomically under
   ``cells/<env>/<agent>/`` with its per-seed, per-attack returns and its CPU time, and skipped when cached, so an
   interrupted run loses nothing. Run each under the shared CPU lock:
-  ``flock /tmp/robust_rl_cpu.lock .venv/bin/python benchmarks/grid_calibration.py measure --env Walker2d-v5 --budgets 0.05``
+  ``flock /tmp/robust_rl_cpu.lock .venv/bin/python benchmarks/grid_calibration.py measure --env Walker2d-v5``
+  ``--budgets 0.05``
 - ``bisect --env E --lo L --hi H``: ``robust_rl.leaderboard.score.bisect_breaking_budget`` on the agent-level oracle
   "every measured seed fails at B" (each call one cached ``measure`` cell), for the budget where the agent's
   success reaches 0.

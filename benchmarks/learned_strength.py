@@ -26,7 +26,7 @@ from robust_rl.agents import load_agent
 from robust_rl.attacks import make_attack
 from robust_rl.attacks.learned import LearnedAttack, WindowedProposal, read_card
 from robust_rl.eval import evaluate
-from robust_rl.eval.stats import bootstrap_ci
+from robust_rl.stats import bootstrap_ci
 
 
 class ConstantU(WindowedProposal):

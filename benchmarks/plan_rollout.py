@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     from robust_rl.agents import load_agent
     from robust_rl.attacks.plan import PlanAttack
     from robust_rl.eval.evaluate import evaluate
-    from robust_rl.eval.stats import bootstrap_ci
+    from robust_rl.stats import bootstrap_ci
 
     entry = json.loads(Path(args.entry).read_text())
     env_id = entry["env"]

@@ -21,7 +21,7 @@ import torch
 from robust_rl.agents import load_agent
 from robust_rl.attacks import make_attack
 from robust_rl.eval import evaluate
-from robust_rl.eval.video import record_attack_video
+from robust_rl.report.video import record_attack_video
 
 CASES = (("zoo:ppo-LunarLanderContinuous-v3", "LunarLanderContinuous-v3"), ("zoo:ppo-Hopper-v5", "Hopper-v5"))
 

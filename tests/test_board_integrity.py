@@ -105,8 +105,8 @@ def test_a_different_model_at_the_same_path_recomputes_every_cell(tmp_path, monk
 
 def test_new_statistics_or_code_recompute_too(tmp_path, monkeypatch) -> None:
     import robust_rl
-    from robust_rl.agents.safe_stats import convert_stats
     from robust_rl.leaderboard import submit as S
+    from robust_rl.security.safe_stats import convert_stats
 
     ran: list = []
     monkeypatch.setattr(S, "run_protocol_cell", _fake_cell(ran))
@@ -462,7 +462,7 @@ def test_a_killed_caller_takes_its_sandboxed_child_and_grandchild_with_it(tmp_pa
         "import sys\n"
         f"sys.path.insert(0, {str(TESTS)!r})\n"
         "import sandbox_targets\n"
-        "from robust_rl.agents.sandbox import run_limited\n"
+        "from robust_rl.security.sandbox import run_limited\n"
         "if __name__ == '__main__':\n"
         f"    run_limited(sandbox_targets.record_family, {str(pid_file)!r}, wall_s=600)\n")
     proc = subprocess.Popen([sys.executable, str(driver)], cwd=ROOT, stdout=subprocess.DEVNULL,

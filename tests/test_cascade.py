@@ -363,8 +363,8 @@ def test_plan_universal_is_plan_with_the_universal_tail(lander):
         build_suite(ThreatModel(name="t", budgets={ENV: (1.0,)}, suite={"plan_universal": {}}), ENV, 1.0,
                     victim=lander, plan_value="critic")
     with pytest.raises(ValueError, match="remove its tail_policy option"):
-        build_suite(ThreatModel(name="t", budgets={ENV: (1.0,)}, suite={"plan_universal": {"tail_policy": "candidate"}}),
-                    ENV, 1.0, victim=lander, universal=uni, plan_value="critic")
+        threat = ThreatModel(name="t", budgets={ENV: (1.0,)}, suite={"plan_universal": {"tail_policy": "candidate"}})
+        build_suite(threat, ENV, 1.0, victim=lander, universal=uni, plan_value="critic")
 
 
 def test_cascade_order_is_cheapest_first_and_keeps_unknown_names():

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from robust_rl.agents.sandbox import SandboxError, report_progress, run_limited
 from robust_rl.leaderboard.cells import cell_episodes, episode_bar, run_protocol_cell
+from robust_rl.security.sandbox import SandboxError, report_progress, run_limited
 
 ZOO_LLC = Path(__file__).resolve().parents[1] / "robust_rl" / "agents" / "zoo" / "ppo-LunarLanderContinuous-v3"
 
@@ -86,7 +86,7 @@ def test_episode_bar_advances_by_what_is_new() -> None:
 
 
 def test_progress_to_is_the_default_listener_inside_its_block(tmp_path, monkeypatch) -> None:
-    import robust_rl.agents.sandbox as sandbox
+    import robust_rl.security.sandbox as sandbox
     from robust_rl.leaderboard.cells import progress_to
 
     got: list = []

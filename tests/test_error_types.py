@@ -133,7 +133,7 @@ def test_b_bad_input_exits_2_with_one_line_naming_the_value(tmp_path, capsys, ca
 #: with a correct program, so when one fires it is a bug and its traceback must show. Each entry covers every
 #: `raise ValueError(` in that function.
 ALLOWED = {
-    ("agents/naf_worst.py", "worst_case_delta"): "NaN in the critic's own P / offset, or a non-finite "
+    ("algos/naf_worst.py", "worst_case_delta"): "NaN in the critic's own P / offset, or a non-finite "
                                                   "maximiser: numerical failure of the learner",
     ("agents/obs_pipeline.py", "PipelineEnv.rr_restore"): "a snapshot our rollout code captured from another env",
     ("attacks/base.py", "Attack.perturb"): "the evaluation loop calls reset() first and passes (n, d) actions "
@@ -157,8 +157,8 @@ ALLOWED = {
     ("envs/replay.py", "ReplayExactEnv.rr_capture"): "capture before the first reset: call order of our loop",
     ("envs/rollout.py", "_forks"): "closed-loop look-ahead called without observations by our own caller",
     ("envs/snapshot.py", "VirtualRolloutMixin.rr_virtual_step"): "virtual step before begin: call order",
-    ("eval/stats.py", "bootstrap_ci"): "a statistic callable of ours that does not reduce the last axis",
-    ("eval/stats.py", "summarize"): "callers pass one cell's 1-D sample",
+    ("stats/aggregate.py", "bootstrap_ci"): "a statistic callable of ours that does not reduce the last axis",
+    ("stats/aggregate.py", "summarize"): "callers pass one cell's 1-D sample",
     ("leaderboard/entry.py", "ranked"): "callers group entries by track first",
     ("leaderboard/protocol.py", "robust_auc"): "the (budgets, seeds) table is built by summarise",
     ("leaderboard/score.py", "floored"): "returns are finite after entry validation",
@@ -225,9 +225,9 @@ def test_c_the_scan_sees_a_bare_value_error(tmp_path, monkeypatch):
 
 
 def test_c_error_classes_of_bad_input_are_user_errors():
-    from robust_rl.agents.sandbox import SandboxError
     from robust_rl.cli import UsageError
     from robust_rl.eval.grid import GridError
+    from robust_rl.security.sandbox import SandboxError
     from robust_rl.train.recipes import RecipeError
 
     for cls in (SandboxError, UsageError, GridError, RecipeError):

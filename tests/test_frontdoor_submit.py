@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from robust_rl.agents.safe_stats import read_obs_stats
 from robust_rl.agents.zoo import ZOO_DIR
 from robust_rl.cli import main
 from robust_rl.cli.leaderboard import resolve_submission
 from robust_rl.errors import UserError
 from robust_rl.io import sha256_file
+from robust_rl.security.safe_stats import read_obs_stats
 
 ROOT = Path(__file__).resolve().parents[1]
 HOPPER_ENTRY = ROOT / "results" / "leaderboard" / "Hopper-v5__action-l2l2-h5" / "ppo-Hopper-v5.json"

@@ -24,12 +24,12 @@ import pytest
 import yaml
 
 from robust_rl.agents import load_agent
-from robust_rl.agents import safe_load as safe_load_module
 from robust_rl.agents.folders import MAX_FRAME_STACK, inspect_agent
-from robust_rl.agents.safe_load import WEIGHT_LIMITS, load_untrusted
-from robust_rl.agents.safe_yaml import safe_yaml_load
-from robust_rl.agents.safe_zip import ZipLimits, read_members
 from robust_rl.errors import UserError
+from robust_rl.safe_yaml import safe_yaml_load
+from robust_rl.security import safe_load as safe_load_module
+from robust_rl.security.safe_load import WEIGHT_LIMITS, load_untrusted
+from robust_rl.security.safe_zip import ZipLimits, read_members
 
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = ROOT / "robust_rl" / "agents" / "zoo"
@@ -130,7 +130,7 @@ def test_policy_pth_bomb_peak_memory_stays_small(bomb):
     own reader allocated for this file."""
     code = textwrap.dedent(f"""
         import resource, sys
-        from robust_rl.agents.safe_load import load_untrusted
+        from robust_rl.security.safe_load import load_untrusted
         try:
             load_untrusted({str(bomb)!r}, env_id={LUNAR_ENV!r}, algo="ppo")
         except ValueError as exc:
@@ -146,7 +146,7 @@ def test_policy_pth_bomb_peak_memory_stays_small(bomb):
 
 
 def test_policy_pth_bomb_is_one_line_in_the_sandbox(bomb):
-    from robust_rl.agents.sandbox import SandboxError, probe_untrusted, run_limited
+    from robust_rl.security.sandbox import SandboxError, probe_untrusted, run_limited
 
     with pytest.raises(SandboxError) as info:
         run_limited(probe_untrusted, str(bomb), kwargs={"env_id": LUNAR_ENV, "algo": "ppo"}, memory_mb=8192)

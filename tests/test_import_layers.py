@@ -33,16 +33,21 @@ ROOT = Path(__file__).resolve().parents[1] / PACKAGE
 #: package ``__init__``); ``specs`` (finding the shipped YAML by name) is a dependency-free helper beside them.
 FLOORS: tuple[tuple[str, ...], ...] = (
     ("robust_rl", "specs"),
-    ("envs", "attacks"),
-    ("agents", "eval"),
-    ("train", "leaderboard"),
+    ("envs", "attacks", "stats", "algos"),
+    ("agents",),
+    ("security", "eval"),
+    ("train", "report", "leaderboard"),
     ("cli",),
 )
 
 #: (rule, what, reason). ``what`` is, per rule: "cycle" -> the modules (or "package <name>"s) of a strongly
 #: connected component, sorted and joined by " <-> "; "floor" -> "importer -> imported module"; "private" ->
 #: "importer -> module.name". Empty: every package keeps to its floor.
-KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = ()
+KNOWN_VIOLATIONS: tuple[tuple[str, str, str], ...] = (
+    ("floor", "robust_rl.agents -> robust_rl.security",
+     "robust_rl.agents.load_untrusted and .convert_stats, documented before the safe loader moved to "
+     "robust_rl.security, still resolve (lazily, on first use)"),
+)
 
 
 @dataclass(frozen=True)
@@ -307,11 +312,11 @@ def toy(tmp_path):
         "envs/helpers.py": "def go():\n    import robust_rl.envs.make\n",  # cycle make <-> helpers
         "attacks/__init__.py": "",
         "attacks/base.py": "def f():\n    from robust_rl.eval.run import _secret\n",  # up a floor + private
-        "agents/__init__.py": "",
-        "agents/victim.py": "def load():\n    from robust_rl.eval import score\n",  # floor 2 <-> floor 2 ...
+        "security/__init__.py": "",
+        "security/victim.py": "def load():\n    from robust_rl.eval import score\n",  # floor 3 <-> floor 3 ...
         "eval/__init__.py": "",
         "eval/score.py": "",
-        "eval/run.py": "from ..attacks import base\nfrom ..agents import victim\n_secret = 1\n",  # ... via run
+        "eval/run.py": "from ..attacks import base\nfrom ..security import victim\n_secret = 1\n",  # ... via run
         "train/__init__.py": "",
         "leaderboard/__init__.py": "",
         "cli/__init__.py": "from robust_rl.envs import make_env\n",
@@ -323,7 +328,7 @@ def test_checker_finds_each_kind_of_violation(toy):
     found = violations(toy, PACKAGE)
     assert set(found["cycle"]) == {"robust_rl.envs.helpers <-> robust_rl.envs.make",
                                    "robust_rl.attacks.base <-> robust_rl.eval.run",
-                                   "package agents <-> package eval"}
+                                   "package eval <-> package security"}
     assert "robust_rl.envs.make -> robust_rl.envs.helpers (robust_rl.envs.make:2)" in \
         found["cycle"]["robust_rl.envs.helpers <-> robust_rl.envs.make"]
     assert set(found["floor"]) == {"robust_rl.attacks.base -> robust_rl.eval.run"}

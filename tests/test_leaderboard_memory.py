@@ -38,8 +38,8 @@ def memory_run(tmp_path_factory) -> Path:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from robust_rl.agents import convert_stats
     from robust_rl.envs.prev_action import PrevActionEnv
+    from robust_rl.security import convert_stats
 
     run = tmp_path_factory.mktemp("memory-run")
     venv = VecNormalize(make_vec_env(LLC, n_envs=1, seed=0, wrapper_class=PrevActionEnv), norm_reward=False)
@@ -56,7 +56,7 @@ def memory_run(tmp_path_factory) -> Path:
 
 
 def _untrusted(run: Path, **kw):
-    from robust_rl.agents import load_untrusted
+    from robust_rl.security import load_untrusted
 
     return load_untrusted(run / "model.zip", env_id=LLC, algo="ppo", obs_norm=run / "stats.npz", **kw)
 
@@ -100,7 +100,7 @@ def test_a_memory_zip_without_the_flag_is_one_line_naming_it(memory_run) -> None
 
 
 def test_a_plain_zip_with_the_flag_is_one_line_naming_it() -> None:
-    from robust_rl.agents import load_untrusted
+    from robust_rl.security import load_untrusted
 
     with pytest.raises(UserError, match=r"shape \(8,\).*not a memory agent.*drop --prev-action") as info:
         load_untrusted(PLAIN, env_id=LLC, algo="ppo", prev_action=True)
@@ -111,7 +111,7 @@ def test_a_plain_zip_with_the_flag_is_one_line_naming_it() -> None:
 def test_statistics_of_the_unwidened_observation_are_refused_for_a_memory_agent(memory_run, tmp_path) -> None:
     data = dict(np.load(memory_run / "stats.npz"))
     np.savez(tmp_path / "narrow.npz", **{**data, "mean": data["mean"][:8], "var": data["var"][:8]})
-    from robust_rl.agents import load_untrusted
+    from robust_rl.security import load_untrusted
 
     with pytest.raises(ValueError, match=r"\(10,\)"):
         load_untrusted(memory_run / "model.zip", env_id=LLC, algo="ppo", obs_norm=tmp_path / "narrow.npz",

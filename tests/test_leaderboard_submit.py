@@ -206,9 +206,9 @@ def test_submit_warns_when_stats_lack_the_reward_scale(tmp_path, capsys, monkeyp
     reward_std (plan's bootstrap is the protocol's), so there is nothing to warn about."""
     import numpy as np
 
-    from robust_rl.agents.safe_stats import convert_stats
     from robust_rl.leaderboard import protocol as P
     from robust_rl.leaderboard.submit import _check_inputs
+    from robust_rl.security.safe_stats import convert_stats
 
     zoo = Path(__file__).resolve().parents[1] / "robust_rl" / "agents" / "zoo" / "ppo-Hopper-v5"
     plain = dict(np.load(convert_stats(zoo / "vecnormalize.pkl", tmp_path / "c.npz")))

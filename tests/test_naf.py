@@ -17,8 +17,8 @@ from stable_baselines3.common.noise import (
     VectorizedActionNoise,
 )
 
-from robust_rl.agents.naf import NAF, NAFPolicy
 from robust_rl.agents.registry import algo_class
+from robust_rl.algos.naf import NAF, NAFPolicy
 
 th.set_num_threads(1)
 RECIPE = Path(__file__).resolve().parents[1] / "train" / "ddqn.yaml"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch as th
 
-from robust_rl.agents.naf_worst import worst_case_delta, worst_case_q
+from robust_rl.algos.naf_worst import worst_case_delta, worst_case_q
 
 
 def _sphere(d: int, n: int) -> np.ndarray:
@@ -87,7 +87,7 @@ def test_worst_case_q_is_the_minimum_and_its_gradient_is_the_envelope():
 def test_naf_td_target_mixes_in_the_brute_force_worst_case():
     import gymnasium as gym
 
-    from robust_rl.agents.naf import NAF
+    from robust_rl.algos.naf import NAF
 
     env = gym.make("LunarLanderContinuous-v3")
     kw = dict(policy_kwargs={"net_arch": [16]}, learning_starts=0, seed=0, gamma=0.9)

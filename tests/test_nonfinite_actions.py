@@ -58,7 +58,7 @@ def _victim(models, path_kind):
         from robust_rl.agents import load_agent
 
         return load_agent(models["trusted"], "ppo", env_id=ENV)
-    from robust_rl.agents.safe_load import load_untrusted
+    from robust_rl.security.safe_load import load_untrusted
 
     return load_untrusted(models["safe"], env_id=ENV, algo="ppo", name="overflow")
 
@@ -94,8 +94,8 @@ def test_check_actions_names_the_first_bad_row_and_passes_finite_actions():
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_a_sandboxed_clean_cell_reports_the_same_line(models, tmp_path):
-    from robust_rl.agents.sandbox import SandboxError
     from robust_rl.leaderboard.submit import run_protocol_cell
+    from robust_rl.security.sandbox import SandboxError
 
     cell = {"cell": "clean", "kind": "clean", "model": str(models["safe"]), "env_id": ENV, "algo": "ppo",
             "name": "overflow", "obs_norm": None, "quick": True, "protocol_version": "4", "episodes": 1, "seed": 0}

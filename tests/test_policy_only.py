@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 import torch
 
-from robust_rl.agents.safe_load import load_untrusted
 from robust_rl.attacks.threat import parse_threat
 from robust_rl.eval.suite import build_suite
 from robust_rl.eval.worst_case import evaluate_worst_case
 from robust_rl.leaderboard import protocol as P
+from robust_rl.security.safe_load import load_untrusted
 
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = ROOT / "robust_rl" / "agents" / "zoo"

@@ -1,4 +1,4 @@
-"""Known answers for robust_rl.eval.profiles: probability of improvement and performance profiles."""
+"""Known answers for robust_rl.stats.profiles: probability of improvement and performance profiles."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import mannwhitneyu
 
-from robust_rl.eval.profiles import performance_profile, probability_of_improvement
+from robust_rl.stats.profiles import performance_profile, probability_of_improvement
 
 
 def test_poi_hand_computed() -> None:

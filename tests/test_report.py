@@ -15,9 +15,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from robust_rl.eval import figures  # noqa: E402
-from robust_rl.eval.report import PAPER_LUNAR_PPO, report, trend_checks  # noqa: E402
-from robust_rl.eval.stats import cell_table  # noqa: E402
+from robust_rl.report import figures  # noqa: E402
+from robust_rl.report.report import PAPER_LUNAR_PPO, report, trend_checks  # noqa: E402
+from robust_rl.stats import cell_table  # noqa: E402
 
 AGENT, ENV = "ppo-LunarLanderContinuous-v3", "LunarLanderContinuous-v3"
 SEEDS = [11, 12, 13]
@@ -288,7 +288,7 @@ def test_agents_side_by_side_ratios():
     import numpy as np
     import pandas as pd
 
-    from robust_rl.eval.compare import agents_side_by_side
+    from robust_rl.report.compare import agents_side_by_side
 
     base = {"env_id": "E", "spatial": "l2", "temporal": "l2", "budget": 4.0, "horizon": 5, "spent_l2_mean": 1.0}
     cells = pd.DataFrame([
@@ -313,7 +313,7 @@ def test_tables_with_missing_values_render():
     import numpy as np
     import pandas as pd
 
-    from robust_rl.eval._document import Document
+    from robust_rl.report._document import Document
 
     doc = Document()
     doc.add("table", pd.DataFrame({"a": [1.5, np.nan], "b": ["x|y", None]}))
@@ -324,7 +324,7 @@ def test_tables_with_missing_values_render():
 
 def test_cells_and_side_by_side_rows_follow_the_attack_order():
     """Every table lists the nominal run, then random, MAS, LAS, universal, plan; an unknown attack comes last."""
-    from robust_rl.eval.compare import agents_side_by_side
+    from robust_rl.report.compare import agents_side_by_side
 
     attacks = ["zzz", "plan", "las", "none", "universal", "mas", "random"]
     want = ["none", "random", "mas", "las", "universal", "plan", "zzz"]
@@ -361,7 +361,7 @@ def test_paper_table_shows_only_the_sweeps_cells_and_files_are_0644(tmp_path) ->
 
 
 def test_las_minus_mas_lines_differ_in_colour_and_the_title_fits() -> None:
-    from robust_rl.eval.stats import las_minus_mas
+    from robust_rl.stats import las_minus_mas
 
     ablation = las_minus_mas(_results(small=True), n_boot=20)
     fig = figures.las_minus_mas_plot(ablation)

@@ -14,9 +14,9 @@ import pytest
 import torch
 
 from robust_rl.agents import load_agent
-from robust_rl.agents.safe_load import load_untrusted
-from robust_rl.agents.safe_stats import CONVERT_WARNING, convert_stats, read_obs_stats
-from robust_rl.agents.safe_zip import ZipLimits, read_members
+from robust_rl.security.safe_load import load_untrusted
+from robust_rl.security.safe_stats import CONVERT_WARNING, convert_stats, read_obs_stats
+from robust_rl.security.safe_zip import ZipLimits, read_members
 
 ZOO = Path(__file__).resolve().parents[1] / "robust_rl" / "agents" / "zoo"
 ZOO_AGENTS = sorted(p.name for p in ZOO.iterdir() if (p / "model.zip").is_file())

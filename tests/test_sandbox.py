@@ -16,7 +16,7 @@ import sandbox_targets as targets
 import torch
 
 from robust_rl.agents import load_agent
-from robust_rl.agents.sandbox import SandboxError, probe_untrusted, run_limited
+from robust_rl.security.sandbox import SandboxError, probe_untrusted, run_limited
 
 ZOO = Path(__file__).resolve().parents[1] / "robust_rl" / "agents" / "zoo"
 
@@ -140,7 +140,7 @@ def _blas_threads() -> dict:
 
     import numpy  # noqa: F401  (maps numpy's OpenBLAS)
 
-    from robust_rl.agents.rlimits import openblas_libs
+    from robust_rl.security.rlimits import openblas_libs
 
     counts = []
     for lib in openblas_libs():
@@ -156,7 +156,7 @@ def _blas_threads() -> dict:
 def test_children_run_single_threaded_blas() -> None:
     """A cell is accounted one core: its OpenBLAS pools run one thread, even when the forkserver had loaded numpy
     with more, and what it starts inherits the setting."""
-    from robust_rl.agents.sandbox import run_limited
+    from robust_rl.security.sandbox import run_limited
 
     got = run_limited(_blas_threads, cpu_s=30)
     assert got["env"] == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -164,7 +164,7 @@ def test_children_run_single_threaded_blas() -> None:
 
 
 def test_set_blas_threads_sets_every_loaded_openblas() -> None:
-    from robust_rl.agents.sandbox import set_blas_threads
+    from robust_rl.security.sandbox import set_blas_threads
 
     before = _blas_threads()["openblas_threads"]
     try:
@@ -175,7 +175,7 @@ def test_set_blas_threads_sets_every_loaded_openblas() -> None:
 
 
 def test_bad_input_is_one_line_and_a_bug_keeps_its_traceback():
-    from robust_rl.agents.sandbox import SandboxBug
+    from robust_rl.security.sandbox import SandboxBug
 
     with pytest.raises(SandboxError) as err:
         run_limited(targets.raise_user_error, "x", memory_mb=4096, cpu_s=60)

@@ -1,4 +1,4 @@
-"""Known-answer tests for robust_rl.eval.stats (fast, numpy/pandas only)."""
+"""Known-answer tests for robust_rl.stats (fast, numpy/pandas only)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from robust_rl.eval import stats
+from robust_rl import stats
+from robust_rl.stats import aggregate
 
 # ----------------------------------------------------------------------------------------- helpers
 
@@ -123,7 +124,7 @@ def test_bootstrap_batched_matches_rowwise_shapes_and_statistics() -> None:
 def test_bootstrap_chunked_equals_single_pass(monkeypatch: pytest.MonkeyPatch) -> None:
     x = np.random.default_rng(6).normal(size=20)
     whole = stats.bootstrap_ci(x, n_boot=300, seed=1)
-    monkeypatch.setattr(stats, "_BOOT_CHUNK_ELEMENTS", 20 * 7)  # 7 resamples per chunk
+    monkeypatch.setattr(aggregate, "_BOOT_CHUNK_ELEMENTS", 20 * 7)  # 7 resamples per chunk
     assert stats.bootstrap_ci(x, n_boot=300, seed=1) == pytest.approx(whole)
 
 

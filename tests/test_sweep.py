@@ -218,7 +218,7 @@ def test_every_shipped_grid_parses():
 def test_plan_cells_get_the_window_budget_and_learned_is_refused():
     from robust_rl.attacks.plan import PlanAttack
     from robust_rl.eval.grid import GridError, expand, parse_grid
-    from robust_rl.eval.sweep import _attack
+    from robust_rl.eval.sweep import cell_attack
 
     raw = {"agents": ["zoo:ppo-LunarLanderContinuous-v3"], "attacks": ["plan", "mas"], "budgets": [1.5],
            "horizons": [5], "temporal": ["l1", "l2"], "episodes": 1}
@@ -226,10 +226,10 @@ def test_plan_cells_get_the_window_budget_and_learned_is_refused():
     plan = [c for c in cells if c["attack"] == "plan"]
     assert sorted(c["temporal"] for c in plan) == ["l1", "l2"]  # windowed: one cell per temporal norm
     for c in plan:
-        attack = _attack(c)
+        attack = cell_attack(c)
         assert isinstance(attack, PlanAttack) and attack.budget == 1.5 and attack.horizon == 5  # B, not b
     mas = [c for c in cells if c["attack"] == "mas"]
-    assert len(mas) == 1 and _attack(mas[0]).budget == pytest.approx(1.5 / 5)
+    assert len(mas) == 1 and cell_attack(mas[0]).budget == pytest.approx(1.5 / 5)
     with pytest.raises(GridError, match="'learned' needs an adversary"):
         parse_grid({**raw, "attacks": ["learned"]})
 

@@ -13,9 +13,9 @@ import yaml
 
 from robust_rl.attacks import make_attack
 from robust_rl.attacks.base import Attack
-from robust_rl.eval import _frames as F
 from robust_rl.eval import evaluate
-from robust_rl.eval.video import film_attack, headless_gl, record_attack_video, write_video
+from robust_rl.report import _frames as F
+from robust_rl.report.video import film_attack, headless_gl, record_attack_video, write_video
 
 LUNAR = "LunarLanderContinuous-v3"
 imageio = pytest.importorskip("imageio.v2")
@@ -170,8 +170,8 @@ def test_cli_attack_video(tiny_models, tmp_path, capsys):
 
 
 def test_report_embeds_the_worst_attacked_episode(tiny_models, tmp_path):
-    from robust_rl.eval.report import report
     from robust_rl.eval.sweep import sweep
+    from robust_rl.report.report import report
 
     grid = tmp_path / "grid.yaml"
     grid.write_text(yaml.safe_dump({
@@ -203,7 +203,7 @@ def test_no_video_no_imports(tiny_models, monkeypatch):
 
     from robust_rl.cli import main
 
-    for name in ("imageio", "imageio.v2", "imageio_ffmpeg", "robust_rl.eval.video", "robust_rl.eval.video_report"):
+    for name in ("imageio", "imageio.v2", "imageio_ffmpeg", "robust_rl.report.video", "robust_rl.report.video_report"):
         monkeypatch.setitem(sys.modules, name, None)  # any import of these now raises ImportError
     assert main(["attack", "--agent", str(tiny_models("ppo", LUNAR)), "--algo", "ppo", "--env", LUNAR, "--attack",
                  "mas", "--budget", "0.5", "--episodes", "1", "--no-progress"]) == 0

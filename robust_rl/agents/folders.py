@@ -10,7 +10,7 @@ Hub download (``<algo>-<EnvId>/`` as ``rl_zoo3.push_to_hub`` lays it out)::
     <algo>-<EnvId>.zip  config.yml  args.yml  env_kwargs.yml  vec_normalize.pkl (when normalised)
 
 rl_zoo3 writes its YAML with ``yaml.dump`` of an ``OrderedDict``; every YAML file of a folder is read by
-:func:`robust_rl.agents.safe_yaml.safe_yaml_load` (that tag and safe YAML, under size, depth and alias caps).
+:func:`robust_rl.safe_yaml.safe_yaml_load` (that tag and safe YAML, under size, depth and alias caps).
 ``inspect_agent`` reads what the folder says (algo, env id, env_kwargs, normalisation, wrappers, frame
 stacking) as rl_zoo3's ``enjoy.py`` and ``create_test_env`` use it, and names the files it expects.
 
@@ -36,8 +36,8 @@ from pathlib import Path
 from typing import Any
 
 from robust_rl.agents.registry import ALGO_NAMES
-from robust_rl.agents.safe_yaml import ORDERED_DICT_TAG, safe_yaml_load  # noqa: F401 (re-exported)
 from robust_rl.errors import UserError, short
+from robust_rl.safe_yaml import ORDERED_DICT_TAG, safe_yaml_load  # noqa: F401 (re-exported)
 
 # Wrappers the evaluation reproduces (by the names rl-zoo configs use for them).
 TIME_FEATURE_NAMES = ("sb3_contrib.common.wrappers.TimeFeatureWrapper",

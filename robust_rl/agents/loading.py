@@ -3,7 +3,7 @@ VecNormalize statistics, env_kwargs and observation wrappers its folder names.
 
 Trust: a local model is unpickled, as SB3's own ``load`` does (its ``data`` entries and the VecNormalize
 pickle can run code). Load only files you trust; files from others go through the leaderboard's safe
-loader (``robust_rl.agents.safe_load``, ``robust-rl leaderboard submit``), which never unpickles.
+loader (``robust_rl.security.safe_load``, ``robust-rl leaderboard submit``), which never unpickles.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from robust_rl.agents.victims import (
     QuantileCriticVictim,
     Victim,
 )
+from robust_rl.algos.naf_policy import NAF_POLICY_MODULES
 from robust_rl.errors import UserError, short
 
 #: Statistics files looked for beside a plain model zip, in order (``vec_normalize.pkl``: the Hub's spelling).
@@ -67,7 +68,7 @@ def guess_algo(path: str | Path) -> str:
     data = _read_data(Path(path))
     policy = data.get("policy_class", {})
     module = policy.get("__module__", "") if isinstance(policy, dict) else ""
-    if module.startswith("robust_rl.agents.naf"):
+    if module.startswith(NAF_POLICY_MODULES):
         return "ddqn"
     if module.startswith("sb3_contrib."):  # sb3_contrib.<algo>.policies, or .common.recurrent for RecurrentPPO
         part = module.split(".")[1]
@@ -205,7 +206,7 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
                surrogate: str | None = None, vecnormalize: str | Path | None = None, device: str = "cpu",
                exp_id: int | None = None) -> Victim:
     """Load an SB3 model as a Victim. Loading unpickles (as SB3's ``load`` does): only load files you trust;
-    for files from others use ``robust_rl.agents.safe_load`` (``robust-rl leaderboard submit``).
+    for files from others use ``robust_rl.security.safe_load`` (``robust-rl leaderboard submit``).
 
     agent: a ``.zip`` saved by ``model.save`` (or robust_rl's run folder), an rl-zoo run folder
       (``logs/<algo>/<EnvId>_<N>/``), a Hub download folder (``<algo>-<EnvId>.zip`` with config.yml,

@@ -16,7 +16,7 @@ _ALGOS = {
     "sac": ("stable_baselines3", "SAC"),
     "td3": ("stable_baselines3", "TD3"),
     "ddpg": ("stable_baselines3", "DDPG"),
-    "ddqn": ("robust_rl.agents.naf", "NAF"),
+    "ddqn": ("robust_rl.algos.naf", "NAF"),
 }
 #: sb3-contrib algorithms ``load_agent`` attacks: TQC (quantile critics: the surrogate is their mean), TRPO (a
 #: Gaussian actor-critic policy, as PPO's), CrossQ (SAC-like twin critics with batch renormalisation, frozen).

@@ -170,7 +170,7 @@ def _check_json_path(path: str | None) -> None:
 
 def film_from_args(args, victim, result) -> None:
     """--video DIR: film the evaluation's worst attacked episode beside the nominal one on the same seed."""
-    from robust_rl.eval.video import record_attack_video
+    from robust_rl.report.video import record_attack_video
 
     worst = min(result.records, key=lambda r: r["return"])
     video = record_attack_video(victim, args.env, attack_from_args(args), seed=args.seed, episode=worst["episode"],

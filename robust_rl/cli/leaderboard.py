@@ -177,7 +177,7 @@ def _convert_zoo_stats(plan: dict) -> None:
     import contextlib
     import io
 
-    from robust_rl.agents.safe_stats import convert_stats
+    from robust_rl.security.safe_stats import convert_stats
 
     with contextlib.redirect_stderr(io.StringIO()):  # the warning is for strangers' files; this one is the zoo's
         convert_stats(plan["convert"], plan["obs_norm"])
@@ -316,7 +316,7 @@ def _board_table(title: str, rows: list[dict], budgets: list[float]):
 
 
 def _convert(args) -> int:
-    from robust_rl.agents.safe_stats import convert_stats
+    from robust_rl.security.safe_stats import convert_stats
 
     out = convert_stats(args.pkl, args.out)
     print(f"wrote {out}")

@@ -20,7 +20,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from robust_rl.eval.report import report
+    from robust_rl.report.report import report
 
     path = report(args.dir, video=args.video, video_steps=args.video_steps)
     if not args.quiet:  # the summary is for people (stderr); stdout stays the report's path, for scripts

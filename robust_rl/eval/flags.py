@@ -48,7 +48,7 @@ def failure_return(env_id: str) -> float | None:
 
 
 def _paired_ci(diff: np.ndarray, seed: int = 0) -> tuple[float, float]:
-    from robust_rl.eval.stats import bootstrap_ci
+    from robust_rl.stats import bootstrap_ci
 
     lo, hi = bootstrap_ci(diff, np.mean, n_boot=2000, seed=seed)
     return float(lo), float(hi)

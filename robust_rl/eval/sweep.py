@@ -52,7 +52,8 @@ WINDOWED_ATTACKS = tuple(name for name in ATTACK_NAMES if is_windowed(name))
 """Attacks whose cell budget is the window budget B over H steps (the registry's); the others get the cell's b."""
 
 
-def _attack(cell):
+def cell_attack(cell):
+    """The attack a sweep cell runs (None for "none"), built as the cell records it."""
     from robust_rl.attacks import make_attack
 
     if cell["attack"] == "none":
@@ -87,7 +88,7 @@ def run_cell(cell: dict[str, Any], out_dir: str) -> dict[str, Any]:
     torch.set_num_threads(1)
     progress = worker_progress()
     t0 = time.perf_counter()
-    result = evaluate(_victim(cell), cell["env_id"], _attack(cell), episodes=cell["episodes"], seed=cell["seed"],
+    result = evaluate(_victim(cell), cell["env_id"], cell_attack(cell), episodes=cell["episodes"], seed=cell["seed"],
                       deterministic=cell["deterministic"], n_envs=cell["n_envs"], max_steps=cell["max_steps"],
                       trace=cell["trace"], progress=progress or False, agent_name=cell["agent"])
     data = {"config": cell, "records": result.records, "traces": result.traces, "eval_config": result.config,

@@ -41,7 +41,7 @@ import numpy as np
 
 from robust_rl.errors import UserError
 from robust_rl.eval.result import EvalResult
-from robust_rl.eval.stats import bootstrap_ci
+from robust_rl.stats import bootstrap_ci
 
 
 @dataclass

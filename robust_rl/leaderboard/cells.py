@@ -27,8 +27,8 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
 
     Reports its progress in episodes (``cell_episodes``) to the parent as it goes (``report_progress``). A cell
     with ``prev_action`` loads a memory agent: every env it runs on appends the previous executed action."""
-    from robust_rl.agents.safe_load import load_untrusted
-    from robust_rl.agents.sandbox import report_progress
+    from robust_rl.security.safe_load import load_untrusted
+    from robust_rl.security.sandbox import report_progress
 
     victim = load_untrusted(cell["model"], env_id=cell["env_id"], algo=cell["algo"], obs_norm=cell["obs_norm"],
                             name=cell["name"], prev_action=bool(cell.get("prev_action", False)))
@@ -119,8 +119,8 @@ def run_protocol_cell(cell: dict[str, Any], out_dir: str,
     ``progress``: called ``progress(episodes_done, episodes)`` here as the child reports them (increasing);
     default: the one ``progress_to`` set, else, in a sweep's pool worker, the parent's episode bar
     (``robust_rl.eval.sweep.worker_progress``)."""
-    from robust_rl.agents.sandbox import run_limited
     from robust_rl.eval.sweep import worker_progress
+    from robust_rl.security.sandbox import run_limited
 
     if progress is None:
         progress = _LISTENER if _LISTENER is not None else worker_progress()

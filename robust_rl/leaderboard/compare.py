@@ -10,7 +10,7 @@ with the same attack seeds and budget grid, so every difference is paired by see
   degradations ``clean − worst`` and their ratio;
 - ``middle``: the same at the grid's middle budget (``protocol.effort_budget``);
 - ``poi``: the probability of improvement P(A > B) under the worst case over the grid (rliable's definition,
-  ``robust_rl.eval.profiles``), with its CI;
+  ``robust_rl.stats.profiles``), with its CI;
 - ``floored``: the bounded score of protocol 4 for both, whatever protocol the entries ran under (each
   episode's normalised worst case floored at 0, ``robust_rl.leaderboard.score.floored``): the floored AUC of
   each, ``a / b``, its paired CI, and per budget the robust success rates (worst case ≥ the env's failure
@@ -37,10 +37,10 @@ import numpy as np
 
 from robust_rl.errors import UserError
 from robust_rl.eval.flags import failure_return
-from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.leaderboard import protocol as P
 from robust_rl.leaderboard.normalise import normalise
 from robust_rl.leaderboard.score import floored
+from robust_rl.stats import bootstrap_ci
 
 __all__ = ["AUC_TARGET", "compare_entries_pair", "format_comparison", "floored_auc", "median_entry"]
 
@@ -89,7 +89,7 @@ def _paired(diff: np.ndarray) -> list[float]:
 
 def compare_entries_pair(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     """A against B (see the module doc). ValueError names what differs if they are not comparable."""
-    from robust_rl.eval.profiles import probability_of_improvement
+    from robust_rl.stats.profiles import probability_of_improvement
 
     if a["track"] != b["track"]:
         raise UserError(f"{a['name']} is on {a['track']} and {b['name']} on {b['track']}: compare entries of one "

@@ -53,7 +53,6 @@ import numpy as np
 
 from robust_rl.errors import UserError
 from robust_rl.eval.flags import failure_return
-from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.eval.suite import PLAN_FIT
 from robust_rl.leaderboard.normalise import normalise
 from robust_rl.leaderboard.score import (
@@ -64,6 +63,7 @@ from robust_rl.leaderboard.score import (
     robustness_radius,
     success_rates,
 )
+from robust_rl.stats import bootstrap_ci
 
 __all__ = ["PROTOCOL_VERSION", "CLEAN_EPISODES", "ATTACK_EPISODES", "QUICK_EPISODES", "SEED", "N_BOOT",
            "DEFAULT_THREAT", "ADVERSARY_TIMESTEPS", "ADVERSARY_INIT", "ADVERSARY_SELECT_EPISODES",

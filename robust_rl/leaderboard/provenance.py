@@ -7,7 +7,7 @@ valid):
 - ``training``: the recipe (a name, and the file's sha256 when it is a file here), the training seeds, the
   shipped seed and how it was chosen (free text ``how`` and an optional ``rule`` such as "median of 3 by clean
   return"). ``submit`` reads it from a provenance file (``--provenance FILE``, YAML or JSON, read with
-  ``robust_rl.agents.safe_yaml.safe_yaml_load``: plain YAML only, nothing is constructed from tags) or, for a
+  ``robust_rl.safe_yaml.safe_yaml_load``: plain YAML only, nothing is constructed from tags) or, for a
   zoo agent (the model's sha256 is the one its card lists), from the zoo card (``training_from_zoo``);
 - ``claimed``: the submitter's own numbers (robust AUC, clean return, the worst-case mean per budget, where they
   come from), shown on the site beside the measured ones and never used to rank;
@@ -186,7 +186,7 @@ def read_provenance(path: str | Path) -> dict[str, Any]:
 
     Read with the project's safe YAML loader (size and nesting caps, no Python tags), so a hostile file is one
     UserError. A recipe named in ``training`` is looked up beside the file, then in the working directory."""
-    from robust_rl.agents.safe_yaml import YamlLimits, safe_yaml_load
+    from robust_rl.safe_yaml import YamlLimits, safe_yaml_load
 
     path = Path(path)
     if not path.is_file():

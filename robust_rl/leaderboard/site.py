@@ -176,7 +176,7 @@ def _per_seed_norm(e: dict[str, Any]) -> np.ndarray:
 def poi_matrix(entries: list[dict[str, Any]], *, n_boot: int = 1000) -> list[dict[str, Any]]:
     """Probability of improvement under the worst case for every ordered pair of entries with the same grid, full
     entries with full ones and quick entries with quick ones (a 3-seed smoke test is no rival of a ranked entry)."""
-    from robust_rl.eval.profiles import probability_of_improvement
+    from robust_rl.stats.profiles import probability_of_improvement
 
     out = []
     for a, b in itertools.permutations(entries, 2):
@@ -229,7 +229,7 @@ def _curves_svg(track: str, entries: list[dict[str, Any]]) -> str:
 
 
 def _profiles_svg(track: str, entries: list[dict[str, Any]]) -> str:
-    from robust_rl.eval.profiles import performance_profile
+    from robust_rl.stats.profiles import performance_profile
 
     fig, panels = _panels(entries)
     for ax, group, tag in panels:

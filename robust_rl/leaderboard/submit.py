@@ -1,9 +1,9 @@
 """``submit``: plan a submission's cells, run them (resuming) and write its entry; ``verify``: re-run and compare.
 
 What one cell does lives in ``robust_rl.leaderboard.cells``. The submission is untrusted. Every cell loads it
-with ``robust_rl.agents.safe_load.load_untrusted`` (plain-JSON ``data``, ``weights_only`` weights, our own policy
+with ``robust_rl.security.safe_load.load_untrusted`` (plain-JSON ``data``, ``weights_only`` weights, our own policy
 class, ``.npz`` statistics: nothing is unpickled) inside a child process under resource limits
-(``robust_rl.agents.sandbox.run_limited``: address space, CPU time, file size, no new privileges).
+(``robust_rl.security.sandbox.run_limited``: address space, CPU time, file size, no new privileges).
 Nothing of the submission runs in the submitting process.
 
 Cells (each cached as ``<work>/cells/<id>.json`` when it finishes, so a killed submit resumes). A cached cell
@@ -69,7 +69,7 @@ def _check_inputs(model: Path, env_id: str, name: str, obs_norm: Path | None) ->
 
     constants(env_id)
     if obs_norm is not None and P.plan_reads_critic(P.PROTOCOL_VERSION):  # since 4 no score reads reward_std
-        from robust_rl.agents.safe_stats import read_obs_stats
+        from robust_rl.security.safe_stats import read_obs_stats
 
         if read_obs_stats(obs_norm)["reward_std"] is None:
             import sys

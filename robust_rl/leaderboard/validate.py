@@ -102,7 +102,7 @@ def known_threat(name: Any, version: Any = None):
 def mean_ci(rows: Any, *, n_boot: int | None = None, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The protocol's percentile bootstrap CI of the mean, for every row of ``rows`` (``(..., n)``) at once.
 
-    The same resamples as ``robust_rl.eval.stats.bootstrap_ci`` (``rng.integers(0, n, (n_boot, n))`` from
+    The same resamples as ``robust_rl.stats.bootstrap_ci`` (``rng.integers(0, n, (n_boot, n))`` from
     ``default_rng(seed)``, linear percentiles), vectorised: equal to ``protocol.summary``'s CI up to float
     rounding (~1e-12), at a fraction of the cost."""
     from robust_rl.leaderboard import protocol as P

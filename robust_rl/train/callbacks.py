@@ -39,7 +39,7 @@ def live_victim(model, *, frozen: bool = False) -> Victim:
     (for evaluations that must not drift while they run)."""
     from stable_baselines3 import A2C, PPO
 
-    from robust_rl.agents.naf import NAF
+    from robust_rl.algos.naf import NAF
 
     vn = model.get_vec_normalize_env()
     normalizer = None

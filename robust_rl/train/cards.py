@@ -28,9 +28,9 @@ from robust_rl.agents.registry import algo_class
 from robust_rl.agents.zoo import ZOO_DIR, zoo_model_path
 from robust_rl.errors import UserError
 from robust_rl.eval import evaluate
-from robust_rl.eval.stats import bootstrap_ci
 from robust_rl.io import sha256_file
 from robust_rl.platform_info import platform_record
+from robust_rl.stats import bootstrap_ci
 
 __all__ = ["add_to_zoo", "check_run", "make_card"]
 

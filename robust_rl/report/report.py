@@ -7,7 +7,7 @@ Reads ``DIR/results.csv`` (required), ``DIR/traces.csv`` and ``DIR/sweep.json`` 
     figures/*.png            Fig. 3 box plots, LAS − MAS ablation, ‖δ_t‖ over time, attack mass per dimension
     tables/*.csv             cells (cell_table), las_minus_mas, mass_shares, paper_comparison, trends
 
-Statistics come from :mod:`robust_rl.eval.stats`; figures from :mod:`robust_rl.eval.figures`.
+Statistics come from :mod:`robust_rl.stats`; figures from :mod:`robust_rl.report.figures`.
 """
 
 from __future__ import annotations
@@ -25,11 +25,11 @@ import pandas as pd
 
 from robust_rl._portable import portable_command, portable_path
 from robust_rl.errors import UserError
-from robust_rl.eval import figures as F
-from robust_rl.eval._document import Document
-from robust_rl.eval.compare import agents_side_by_side
-from robust_rl.eval.stats import CELL_KEYS, cell_table, las_minus_mas, mass_shares
 from robust_rl.io import atomic_write
+from robust_rl.report import figures as F
+from robust_rl.report._document import Document
+from robust_rl.report.compare import agents_side_by_side
+from robust_rl.stats import CELL_KEYS, cell_table, las_minus_mas, mass_shares
 
 __all__ = ["PAPER_LUNAR_PPO", "PaperMedian", "load_sweep", "report", "trend_checks"]
 
@@ -384,9 +384,9 @@ def report(dir: str | os.PathLike, *, out: str | os.PathLike | None = None, n_bo
            confidence: float = 0.95, seed: int = 0, video: bool = False, video_steps: int | None = 300) -> Path:
     """Write the report of the sweep folder ``dir`` under ``out`` (default ``dir/report``); return report.md.
 
-    ``n_boot``, ``confidence``, ``seed``: the bootstrap of every interval (see :mod:`robust_rl.eval.stats`).
+    ``n_boot``, ``confidence``, ``seed``: the bootstrap of every interval (see :mod:`robust_rl.stats`).
     ``video``: also film each agent's worst attacked episode, at most ``video_steps`` steps, as a GIF
-    (:mod:`robust_rl.eval.video_report`; needs the ``video`` extra; kept in ``dir/videos`` for reruns).
+    (:mod:`robust_rl.report.video_report`; needs the ``video`` extra; kept in ``dir/videos`` for reruns).
     ValueError (one line naming the problem and the fix) for a missing folder, a missing results.csv, missing
     or non-numeric columns, or cells without nominal episodes to pair with.
     """
@@ -439,7 +439,7 @@ def report(dir: str | os.PathLike, *, out: str | os.PathLike | None = None, n_bo
         _trends(doc, agent, env_id, d, c, _is_paper_agent(agent, env_id, manifest))
         _flags(doc, env_id, d)
         if video:
-            from robust_rl.eval.video_report import worst_episode_video
+            from robust_rl.report.video_report import worst_episode_video
 
             worst_episode_video(doc, slug, d, manifest, dir, max_steps=video_steps)
     out = Path(out) if out is not None else Path(dir) / "report"

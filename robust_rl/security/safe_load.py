@@ -4,7 +4,7 @@
 spaces, schedules, ``policy_kwargs`` when it holds a class) and ``VecNormalize.load`` is ``pickle.load``:
 either runs whatever code the file's author put there. The safe path trusts only data:
 
-1. the zip is read into memory under size caps (:mod:`robust_rl.agents.safe_zip`), never extracted;
+1. the zip is read into memory under size caps (:mod:`robust_rl.security.safe_zip`), never extracted;
 2. ``data`` is parsed as plain JSON; only plain values are read (the plain parts of ``policy_kwargs`` that
    SB3 writes beside the pickle, ``use_sde``); no ``":serialized:"`` string is ever decoded;
 3. the policy class is ours, chosen by ``algo`` and built from the env's own spaces (gymnasium, spaces
@@ -16,7 +16,7 @@ either runs whatever code the file's author put there. The safe path trusts only
    file made it allocate 2.3 GB. The records are written again, stored, into a fresh archive that only then
    goes to ``torch.load(..., weights_only=True)`` (tensors only), so torch never reads a byte of the
    submitted archive's structure; loaded with ``load_state_dict(strict=True)`` after a key/shape comparison;
-5. observation statistics only as ``.npz`` (:mod:`robust_rl.agents.safe_stats`).
+5. observation statistics only as ``.npz`` (:mod:`robust_rl.security.safe_stats`).
 
 A memory agent (trained on ``robust_rl.envs.prev_action.PrevActionEnv``: the observation, then the previous
 executed action) is loaded with ``prev_action=True``: its policy, the stored-shape check and the statistics'
@@ -38,11 +38,12 @@ import torch
 from torch import nn
 
 from robust_rl.agents.registry import canonical_algo
-from robust_rl.agents.safe_stats import normalizer_from, read_obs_stats
-from robust_rl.agents.safe_zip import DEFAULT_LIMITS, ZipLimits, plain_json, read_members, stored_copy
 from robust_rl.agents.victims import CriticVictim, GaussianPolicyVictim, NAFVictim, Victim
+from robust_rl.algos.naf_policy import NAF_POLICY_MODULES
 from robust_rl.errors import UserError, short
 from robust_rl.io import sha256_file
+from robust_rl.security.safe_stats import normalizer_from, read_obs_stats
+from robust_rl.security.safe_zip import DEFAULT_LIMITS, ZipLimits, plain_json, read_members, stored_copy
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU, "silu": nn.SiLU,
@@ -75,7 +76,7 @@ _ALGO_KEYS = {
 }
 _FAMILY = {"ppo": "ac", "a2c": "ac", "sac": "sac", "td3": "td3", "ddpg": "td3", "ddqn": "ddqn"}
 _POLICY_MODULES = {"stable_baselines3.common.policies": ("ppo", "a2c"), "stable_baselines3.sac.policies": ("sac",),
-                   "stable_baselines3.td3.policies": ("td3", "ddpg"), "robust_rl.agents.naf_policy": ("ddqn",)}
+                   "stable_baselines3.td3.policies": ("td3", "ddpg"), **{m: ("ddqn",) for m in NAF_POLICY_MODULES}}
 
 
 class FrozenOptimizer:
@@ -362,7 +363,7 @@ def build_policy(algo: str, kwargs: dict, obs_space, act_space) -> nn.Module:
     elif algo in ("td3", "ddpg"):
         from stable_baselines3.td3.policies import TD3Policy as cls
     else:
-        from robust_rl.agents.naf_policy import NAFPolicy as cls
+        from robust_rl.algos.naf_policy import NAFPolicy as cls
     try:
         return cls(obs_space, act_space, lambda _progress: 0.0, optimizer_class=FrozenOptimizer, **kwargs)
     except Exception as exc:  # whatever the policy class says about the (validated) plain kwargs

@@ -14,7 +14,7 @@ The inner problem maximises a convex quadratic over a ball, so its maximum is on
 eigenvector(s) and ``phi(lam_max) < eps^2``) ``nu = lam_max`` and the remaining length goes along the top
 eigenvector. Everything is batched over a leading dimension; it costs one ``eigh`` of a d x d matrix per row.
 
-Used by :class:`robust_rl.agents.naf.NAF` (``robust_eps``, ``robust_weight``) to put the worst case into the
+Used by :class:`robust_rl.algos.naf.NAF` (``robust_eps``, ``robust_weight``) to put the worst case into the
 TD target, in the spirit of PR-MDP (Tessler et al. 2019) and WocaR (Liang et al. 2022): the next state's value
 assumes the next action may be pushed anywhere in the ball. The box constraint on executed actions is ignored
 here, which makes the bound pessimistic (the clipped worst case is never lower than this).

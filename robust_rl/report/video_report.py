@@ -3,7 +3,7 @@
 ``report(DIR, video=True)`` (``robust-rl report DIR --video``) calls :func:`worst_episode_video` once per
 (agent, env). It picks the attacked episode with the lowest return in ``results.csv``, rebuilds its victim and
 attack from the cell that ``sweep.json`` lists (as the sweep built them), and films that episode with
-:func:`robust_rl.eval.video.record_attack_video` beside the nominal episode of the same seed. The GIF, an MP4
+:func:`robust_rl.report.video.record_attack_video` beside the nominal episode of the same seed. The GIF, an MP4
 and a JSON of what was filmed are kept in ``DIR/videos/``: a rerun of the report with the same cell, seed and
 settings reuses them instead of filming again. Anything missing (imageio, the agent's file, the cell) becomes a
 note in the report rather than an error.
@@ -43,7 +43,7 @@ def worst_episode_video(doc, slug: str, d: pd.DataFrame, manifest: dict[str, Any
     """Add to ``doc`` a section with the GIF of the worst attacked episode among the rows ``d`` (one agent on
     one env); ``max_steps`` caps the filmed episode (None: the whole episode), ``size`` the rows of each half,
     ``gif_every`` keeps every k-th frame in the GIF (the report embeds it; the MP4 beside it has every frame)."""
-    from robust_rl.eval.video import _imageio, _jsonable, record_attack_video
+    from robust_rl.report.video import _imageio, _jsonable, record_attack_video
 
     doc.add("h", 3, "Worst attacked episode")
     attacked = d[d["attack"] != "none"]
@@ -61,7 +61,7 @@ def worst_episode_video(doc, slug: str, d: pd.DataFrame, manifest: dict[str, Any
         doc.add("note", f"No video: {e}.")
         return
     from robust_rl.eval.evaluate import episode_seeds
-    from robust_rl.eval.sweep import _attack
+    from robust_rl.eval.sweep import cell_attack
 
     episode, seed = int(row["episode"]), int(row["seed"])
     if episode_seeds(int(cell["seed"]), episode + 1)[episode] != seed:
@@ -70,7 +70,7 @@ def worst_episode_video(doc, slug: str, d: pd.DataFrame, manifest: dict[str, Any
         return
     caps = [c for c in (cell.get("max_steps"), max_steps) if c is not None]
     cap = min(caps) if caps else None
-    attack = _attack(cell)
+    attack = cell_attack(cell)
     stem = f"worst_{slug}"
     out = Path(sweep_dir) / "videos"
     want = json.loads(json.dumps({"episode_seed": seed, "max_steps": cap, "size": size, "gif_every": gif_every,

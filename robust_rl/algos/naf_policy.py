@@ -2,7 +2,7 @@
 
 Normalized Advantage Functions (Gu et al. 2016, "Continuous Deep Q-Learning with Model-based Acceleration",
 https://arxiv.org/abs/1603.00748). The advantage is a concave quadratic in the action, so the greedy action
-is ``mu(s)`` in closed form and Q-learning (here its double-Q form, see :class:`robust_rl.agents.naf.NAF`)
+is ``mu(s)`` in closed form and Q-learning (here its double-Q form, see :class:`robust_rl.algos.naf.NAF`)
 works on continuous actions.
 
 Like SB3's TD3/SAC policies this one works in the *scaled* action space ``[-1, 1]^d``
@@ -28,6 +28,11 @@ from torch.nn import functional as F
 from robust_rl.errors import UserError
 
 DIAG_ACTIVATIONS = ("exp", "softplus")
+
+
+#: The module a saved NAF zip names for its policy class: today's, and the one before the learner moved to
+#: ``robust_rl.algos`` (every shipped DDQN zip). Loaders recognise both.
+NAF_POLICY_MODULES: tuple[str, ...] = ("robust_rl.algos.naf_policy", "robust_rl.agents.naf_policy")
 
 
 class NAFNetwork(BaseModel):

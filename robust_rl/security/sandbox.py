@@ -13,7 +13,7 @@ SB3 are loaded once, not per child) and, before calling the function, sets
   limits back (CAP_SYS_RESOURCE) nor read others' files; as uid 0 it still owns root's files, and with
   no-new-privs an exec does not give the capabilities back.
 
-The limits themselves are set by ``robust_rl.agents.rlimits`` (its names stay importable from here).
+The limits themselves are set by ``robust_rl.security.rlimits`` (its names stay importable from here).
 
 The child is a small supervisor: it leads its own process group, forks the worker that calls the function,
 and waits. Nothing outlives the process that called ``run_limited``, even when that one is killed with
@@ -54,7 +54,8 @@ from multiprocessing.connection import wait
 
 import numpy as np
 
-from robust_rl.agents.rlimits import (  # noqa: F401  (public names of the sandbox, kept importable from it)
+from robust_rl.errors import UserError
+from robust_rl.security.rlimits import (  # noqa: F401  (public names of the sandbox, kept importable from it)
     BLAS_THREAD_VARS,
     PR_SET_NO_NEW_PRIVS,
     PR_SET_PDEATHSIG,
@@ -63,7 +64,6 @@ from robust_rl.agents.rlimits import (  # noqa: F401  (public names of the sandb
     set_limits,
     set_parent_death_signal,
 )
-from robust_rl.errors import UserError
 
 _OWNER_POLL_S = 0.5  # how often the supervisor checks that the process that called run_limited is alive
 _PROGRESS_CONN = None  # in a worker whose parent listens for progress: the pipe's sending end
@@ -230,7 +230,7 @@ def _work(conn, fn, args, kwargs, limits) -> None:
 # -- the parent ------------------------------------------------------------------------------------------
 def _context():
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload([__name__, "robust_rl.agents.safe_load"])  # torch, SB3 loaded once
+    ctx.set_forkserver_preload([__name__, "robust_rl.security.safe_load"])  # torch, SB3 loaded once
     return ctx
 
 
@@ -370,7 +370,7 @@ def probe_untrusted(model_path: str, *, env_id: str, algo: str, obs_norm: str | 
                     obs: np.ndarray | None = None, deterministic: bool = True) -> dict:
     """Load a submission with :func:`load_untrusted` and return what it does on ``obs`` (run this through
     ``run_limited``): ``{"victim": class name, "algo", "model_sha256", "obs_norm_sha256", "actions"}``."""
-    from robust_rl.agents.safe_load import load_untrusted
+    from robust_rl.security.safe_load import load_untrusted
 
     victim = load_untrusted(model_path, env_id=env_id, algo=algo, obs_norm=obs_norm)
     out = {"victim": type(victim).__name__, "algo": victim.algo, "model_sha256": victim.model_sha256,

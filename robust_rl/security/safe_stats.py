@@ -5,7 +5,7 @@ shape) and the scalars ``clip_obs`` and ``epsilon`` — plus, optionally, the sc
 return std sqrt(ret_rms.var + epsilon) when the agent trained with ``norm_reward=True``, by which its critic's
 values are scaled (the planning attack's critic bootstrap undoes it; without it the critic is read in the
 units it was trained in, which understates it ~100× on MuJoCo) — read member by member under the zip caps of
-:mod:`robust_rl.agents.safe_zip` with ``np.load(..., allow_pickle=False)``: an object array (a pickle inside
+:mod:`robust_rl.security.safe_zip` with ``np.load(..., allow_pickle=False)``: an object array (a pickle inside
 the ``.npz``) is refused, not loaded. ``VecNormalize.load`` is a raw ``pickle.load``, so a ``vecnormalize.pkl``
 is refused too; its owner converts it on their own machine with :func:`convert_stats`
 (``robust-rl leaderboard convert-stats vecnormalize.pkl``), which does unpickle and says so.
@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from robust_rl.agents.safe_zip import ZipLimits, read_members
 from robust_rl.agents.victims import ObsNormalizer
 from robust_rl.errors import UserError
 from robust_rl.io import atomic_path
+from robust_rl.security.safe_zip import ZipLimits, read_members
 
 STATS_KEYS = ("mean", "var", "clip_obs", "epsilon")
 OPTIONAL_KEYS = ("reward_std",)

@@ -2,7 +2,7 @@
 
 Normalized Advantage Functions, Gu et al. 2016, "Continuous Deep Q-Learning with Model-based Acceleration"
 (https://arxiv.org/abs/1603.00748): ``Q(s, a) = V(s) - 1/2 (a - mu(s))^T P(s) (a - mu(s))`` with
-``P = L L^T`` (see :mod:`robust_rl.agents.naf_policy`), trained by double Q-learning::
+``P = L L^T`` (see :mod:`robust_rl.algos.naf_policy`), trained by double Q-learning::
 
     y = r + gamma * (1 - done) * Q_target(s', mu_online(s'))
 
@@ -33,8 +33,8 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import LinearSchedule, get_parameters_by_name, polyak_update
 from torch.nn import functional as F
 
-from robust_rl.agents.naf_policy import NAFNetwork, NAFPolicy
-from robust_rl.agents.naf_worst import worst_case_q
+from robust_rl.algos.naf_policy import NAFNetwork, NAFPolicy
+from robust_rl.algos.naf_worst import worst_case_q
 from robust_rl.errors import UserError
 
 __all__ = ["NAF", "NAFPolicy"]
@@ -79,7 +79,7 @@ class NAF(OffPolicyAlgorithm):
     :param max_grad_norm: Clip the gradient norm to this value (``None``: no clipping)
     :param reward_scale: Rewards are multiplied by this in the TD target (Q values are in scaled units)
     :param robust_eps: Radius (l2, scaled action units) of the action perturbation the worst-case target
-        assumes at the next state (see :mod:`robust_rl.agents.naf_worst`); 0 for the plain double-Q target
+        assumes at the next state (see :mod:`robust_rl.algos.naf_worst`); 0 for the plain double-Q target
     :param robust_weight: Mixing weight ``w`` of the worst case in the target:
         ``(1 - w) Q_target(s', mu(s')) + w min_{||d|| <= robust_eps} Q_target(s', mu(s') + d)``
     :param stats_window_size: Window size for the rollout logging
@@ -95,6 +95,13 @@ class NAF(OffPolicyAlgorithm):
     policy: NAFPolicy
     naf_net: NAFNetwork
     naf_net_target: NAFNetwork
+
+    @classmethod
+    def load(cls, path, env=None, device="auto", custom_objects=None, **kwargs):
+        """SB3's ``load``, with the policy class given rather than unpickled from the zip: a zip saved before
+        the learner moved to ``robust_rl.algos`` names ``robust_rl.agents.naf_policy``, which no longer exists."""
+        custom_objects = {"policy_class": NAFPolicy, **(custom_objects or {})}
+        return super().load(path, env=env, device=device, custom_objects=custom_objects, **kwargs)
 
     def __init__(
         self,

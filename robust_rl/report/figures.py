@@ -1,6 +1,6 @@
 """Figures of a sweep's results, built from its tidy tables and returned as ``matplotlib.figure.Figure``.
 
-Every function is pure: it reads DataFrames in the episode-table schema of :mod:`robust_rl.eval.stats`
+Every function is pure: it reads DataFrames in the episode-table schema of :mod:`robust_rl.stats`
 (``results.csv``) or the per-step trace schema of ``traces.csv`` (``attack, spatial, temporal, budget,
 horizon, episode, t, reward, delta_l1, delta_l2, delta_linf, delta_0..``), and returns a new ``Figure``
 that is not attached to pyplot (no GUI backend, nothing shown; save it with ``fig.savefig``). Bad input
@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 
 from robust_rl.attacks.order import attack_rank
 from robust_rl.errors import UserError
-from robust_rl.eval.stats import mass_shares
+from robust_rl.stats import mass_shares
 
 __all__ = ["ATTACK_COLORS", "cell_label", "return_boxplots", "las_minus_mas_plot", "delta_norm_over_time",
            "attack_mass_per_dimension", "pick_cell", "sort_cells"]
@@ -73,7 +73,7 @@ def _require(df: Any, columns: Sequence[str], name: str) -> None:
         raise TypeError(f"{name} must be a pandas DataFrame, got {type(df).__name__}")
     missing = [c for c in columns if c not in df.columns]
     if missing:
-        raise UserError(f"{name} is missing column(s) {missing}; see the robust_rl.eval.figures docstring")
+        raise UserError(f"{name} is missing column(s) {missing}; see the robust_rl.report.figures docstring")
     if len(df) == 0:
         raise UserError(f"{name} is empty (0 rows): nothing to plot")
 
@@ -182,7 +182,7 @@ def return_boxplots(df: pd.DataFrame, agent: str | None = None, env_id: str | No
 def las_minus_mas_plot(ablation_df: pd.DataFrame, agent: str | None = None, env_id: str | None = None) -> Figure:
     """The paper's ablation: LAS − MAS mean return difference (paired by seed) against the budget B.
 
-    ``ablation_df`` is the output of :func:`robust_rl.eval.stats.las_minus_mas`. One panel per spatial norm;
+    ``ablation_df`` is the output of :func:`robust_rl.stats.las_minus_mas`. One panel per spatial norm;
     in it one line per (horizon H, temporal norm), each its own colour (solid = l2 temporal, dashed = l1
     temporal, as well), error bars = the bootstrap CI of the mean difference. Below zero, LAS lowers the return
     more than MAS at the same (B, H). The title wraps to the figure's width.

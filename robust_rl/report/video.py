@@ -34,9 +34,9 @@ import numpy as np
 
 from robust_rl.attacks.base import Attack
 from robust_rl.errors import UserError
-from robust_rl.eval import _frames
 from robust_rl.eval.episodes import episode_seeds, run_episodes
 from robust_rl.io import atomic_path, atomic_write
+from robust_rl.report import _frames
 
 __all__ = ["Film", "VideoResult", "film_attack", "headless_gl", "record_attack_video", "write_video"]
 

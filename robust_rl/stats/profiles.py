@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from robust_rl.errors import UserError
-from robust_rl.eval.stats import _as_float_array
+from robust_rl.stats.aggregate import as_float_array
 
 __all__ = ["probability_of_improvement", "performance_profile"]
 
@@ -38,7 +38,7 @@ def _tasks(scores: Any, name: str) -> list[np.ndarray]:
         tasks = list(scores)
     if not tasks:
         raise UserError(f"{name} holds no tasks: pass one array of per-seed scores per budget")
-    return [_as_float_array(t, f"{name}[{i}]").ravel() for i, t in enumerate(tasks)]
+    return [as_float_array(t, f"{name}[{i}]").ravel() for i, t in enumerate(tasks)]
 
 
 def _poi_pair(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -96,7 +96,7 @@ def performance_profile(
     "ci_low", "ci_high"}``, arrays ``(t,)``; ``profile`` is non-increasing in ``tau``.
     """
     tasks = _tasks(scores, "scores")
-    tau = _as_float_array(taus, "taus").ravel()
+    tau = as_float_array(taus, "taus").ravel()
 
     def statistic(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
         # each sample (..., n) -> fraction above every tau (..., t); mean over tasks; tau moved to the front
