@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from robust_rl.agents import load_agent
-from robust_rl.agents.folders import is_zoo_logs, zoo_run_folder
+from robust_rl.agents.zoo_logs import is_zoo_logs, zoo_run_folder
 from robust_rl.cli import main
 from robust_rl.errors import UserError
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robust_rl.agents.folders import AgentFolder, is_zoo_logs, says_prev_action, zoo_run_folder
+from robust_rl.agents.folders import AgentFolder, says_prev_action
 from robust_rl.agents.registry import ALGO_NAMES, CONTRIB_NAMES, algo_class, canonical_algo
 from robust_rl.agents.victims import (
     CriticVictim,
@@ -26,6 +26,7 @@ from robust_rl.agents.victims import (
     QuantileCriticVictim,
     Victim,
 )
+from robust_rl.agents.zoo_logs import is_zoo_logs, zoo_run_folder
 from robust_rl.algos.naf_policy import NAF_POLICY_MODULES
 from robust_rl.errors import UserError, short
 

@@ -30,8 +30,8 @@ def load_victim(args):
     import warnings
 
     from robust_rl.agents import load_agent
-    from robust_rl.agents.folders import is_zoo_logs
     from robust_rl.agents.norm_check import NormalisationWarning
+    from robust_rl.agents.zoo_logs import is_zoo_logs
 
     exp_id = getattr(args, "exp_id", None)
     picks_a_run = exp_id is not None or is_zoo_logs(args.agent, args.algo)
