@@ -48,7 +48,8 @@ def test_overrides_change_exactly_their_keys(ext) -> None:
 
 
 def test_the_committed_evaluation_fits_its_entry() -> None:
-    from robust_rl.leaderboard.entry import check_evaluation, load_entry, read_evaluation
+    from robust_rl.leaderboard.entry import check_evaluation, load_entry
+    from robust_rl.leaderboard.external import read_evaluation
 
     root = Path(__file__).parents[1]
     entry = load_entry(root / "results/leaderboard/Hopper-v5__action-l2l2-h5/ppo-Hopper-v5.json")

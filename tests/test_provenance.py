@@ -22,7 +22,8 @@ from robust_rl.cli import main
 from robust_rl.errors import UserError
 from robust_rl.io import atomic_write, sha256_file
 from robust_rl.leaderboard import protocol as P
-from robust_rl.leaderboard.entry import add_evaluation, load_entry, ranked, unranked_label, validate_entry, write_entry
+from robust_rl.leaderboard.entry import load_entry, ranked, unranked_label, validate_entry, write_entry
+from robust_rl.leaderboard.external import add_evaluation
 from robust_rl.leaderboard.normalise import normalise
 from robust_rl.leaderboard.provenance import (
     check_clean_tree,

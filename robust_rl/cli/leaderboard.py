@@ -82,7 +82,7 @@ def run(args) -> int:
 
 
 def _add_evaluation(args) -> int:
-    from robust_rl.leaderboard.entry import add_evaluation
+    from robust_rl.leaderboard.external import add_evaluation
     from robust_rl.leaderboard.provenance import recorded_names
 
     path, low = add_evaluation(args.entry, args.evaluation)

@@ -32,8 +32,7 @@ from robust_rl.errors import UserError, short
 from robust_rl.io import atomic_write
 
 __all__ = ["SCHEMA_FILE", "DEFAULT_ROOT", "schema", "validate_entry", "read_entry", "load_entry", "write_entry",
-           "find_entries", "ranked", "parse_entry_json", "MAX_ENTRY_BYTES", "MAX_DEPTH", "read_evaluation",
-           "check_evaluation", "add_evaluation"]
+           "find_entries", "ranked", "parse_entry_json", "MAX_ENTRY_BYTES", "MAX_DEPTH", "check_evaluation"]
 
 SCHEMA_FILE = Path(__file__).with_name("entry.schema.json")
 DEFAULT_ROOT = Path("results") / "leaderboard"
@@ -42,7 +41,6 @@ _TOL = 1e-9
 MAX_ENTRY_BYTES = 8 << 20
 MAX_DEPTH = 32
 MAX_INT_DIGITS = 20
-MAX_EVALUATION_BYTES = 1 << 20  # an external evaluation's file
 
 
 @cache
@@ -331,7 +329,7 @@ def unranked_label(entry: dict[str, Any]) -> str:
     return "dirty tree (unranked)"
 
 
-# -- external evaluations: the files others send, appended to an entry -----------------------------------------
+# -- external evaluations recorded in an entry: checked with it (reading and appending one: leaderboard.external)
 def _evaluation_schema_errors(data: Any, where: str) -> None:
     from jsonschema import Draft202012Validator
     from jsonschema.exceptions import best_match
@@ -379,47 +377,3 @@ def check_evaluation(entry: Mapping[str, Any], ev: Mapping[str, Any], where: str
             if isinstance(r, bool) or not isinstance(r, int | float) or not math.isfinite(float(r)):
                 raise UserError(f"{where}: budgets[{i}].returns[{j}] (B={b:g}) is {short(r)}, not a finite number; "
                                 "every return is finite")
-
-
-def read_evaluation(path: str | Path) -> dict[str, Any]:
-    """One external evaluation from a JSON file (the entry files' parser: size, depth, finite numbers), checked
-    against ``$defs/external_evaluation`` of the entry schema."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"no evaluation file {short(str(path))}; pass a JSON file with by, attack, date, seeds, "
-                        "budgets (docs/leaderboard.md)")
-    if path.stat().st_size > MAX_EVALUATION_BYTES:
-        raise UserError(f"{path}: {path.stat().st_size} bytes, over the {MAX_EVALUATION_BYTES >> 20} MiB of an "
-                        "evaluation file")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not UTF-8 text; an evaluation file is JSON") from None
-    data = parse_entry_json(text, str(path))
-    _evaluation_schema_errors(data, str(path))
-    return data
-
-
-def _same(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
-    keys = ("by", "attack", "date", "budgets")
-    return all(a.get(k) == b.get(k) for k in keys)
-
-
-def add_evaluation(entry_path: str | Path, eval_path: str | Path) -> tuple[Path, dict[str, Any]]:
-    """Append the evaluation in ``eval_path`` to the entry at ``entry_path`` (validated, then written atomically
-    in place); returns ``(path, lowest_score of the updated entry)``."""
-    from robust_rl.leaderboard.provenance import lowest_score
-
-    entry_path = Path(entry_path)
-    entry = load_entry(entry_path)
-    ev = read_evaluation(eval_path)
-    check_evaluation(entry, ev, str(eval_path))
-    ev = {**ev, "budgets": sorted(({"budget": float(c["budget"]), "returns": [float(r) for r in c["returns"]]}
-                                   for c in ev["budgets"]), key=lambda c: c["budget"])}
-    have = list(entry.get("external_evaluations") or [])
-    if any(_same(old, ev) for old in have):
-        raise UserError(f"{eval_path}: this evaluation ({ev['by']}, {ev['attack']}, {ev['date']}) is already recorded "
-                        f"in {entry_path}; nothing to add")
-    entry["external_evaluations"] = have + [ev]
-    path = write_entry(entry, entry_path.parent.parent)
-    return path, lowest_score(entry)
