@@ -1,12 +1,14 @@
-"""Progress from a process pool: cells run by ``run_pool`` workers advance the parent's episode bar through
-``robust_rl.eval.sweep.worker_progress``, for sweep cells and for sandboxed leaderboard cells alike; the bar's
-final count is the number of episodes run."""
+"""Progress from a process pool or Ray: cells run by ``run_pool`` workers or Ray tasks advance the parent's
+episode bar through ``robust_rl.eval.sweep.worker_progress``, for sweep cells and for sandboxed leaderboard cells
+alike; the bar's final count is the number of episodes run."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from robust_rl.eval.sweep import ProgressBars, increments_to, run_pool, worker_progress
+import pytest
+
+from robust_rl.eval.sweep import ProgressBars, increments_to, run_pool, run_ray, worker_progress
 from robust_rl.leaderboard.cells import cell_episodes, run_protocol_cell
 
 ZOO_LLC = Path(__file__).resolve().parents[1] / "robust_rl" / "agents" / "zoo" / "ppo-LunarLanderContinuous-v3"
@@ -33,6 +35,23 @@ def test_pool_workers_advance_the_episode_bar_to_the_episodes_run(tmp_path) -> N
         assert bars.eps.n == 9 and bars.cells.n == 3
     finally:
         bars.close()
+
+
+def test_ray_tasks_advance_the_episode_bar_to_the_episodes_run(tmp_path) -> None:
+    pytest.importorskip("ray")
+    import sys
+
+    from ray import cloudpickle
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # Ray's workers cannot import a test module
+    todo = [{"cell": f"c{i}", "episodes": n} for i, n in enumerate((2, 3, 4))]
+    bars = _bars(9)
+    try:
+        run_ray(todo, tmp_path, 2, bars, None, fn=counting_cell)
+        assert bars.eps.n == 9 and bars.cells.n == 3
+    finally:
+        bars.close()
+    assert worker_progress() is None  # the driver's own global is untouched
 
 
 def test_sandboxed_leaderboard_cells_in_a_pool_advance_the_bar(tmp_path) -> None:

@@ -116,7 +116,7 @@ def increments_to(queue) -> Callable[[int, int], None] | None:
 def worker_progress() -> Callable[[int, int], None] | None:
     """Inside a cell that ``sweep`` or ``run_pool`` runs (a pool worker, or in-process): a ``progress(done,
     total)`` callback, in episodes, that advances the parent's episode bar (``increments_to`` its progress queue).
-    None where nobody listens: the bars off, a Ray task, outside a sweep. Call it once per cell."""
+    None where nobody listens: the bars off, outside a sweep. Call it once per cell."""
     return increments_to(_QUEUE)
 
 
@@ -263,8 +263,20 @@ def _pool_run(pool, todo, out, bars, queue, fn) -> None:
     pool.shutdown(wait=True)
 
 
+def _ray_task(fn, cell, out_dir, queue):
+    """One Ray task: ``fn(cell, out_dir)`` with ``worker_progress`` reporting to the driver's queue (a Ray queue
+    actor), or to nobody when the bars are off."""
+    global _QUEUE
+    _QUEUE = queue
+    try:
+        return fn(cell, out_dir)
+    finally:
+        _QUEUE = None
+
+
 def run_ray(todo, out, workers, bars, address, fn=None) -> None:
-    """``fn(cell, out_dir)`` (default ``run_cell``) for every cell as Ray tasks (the leaderboard reuses this)."""
+    """``fn(cell, out_dir)`` (default ``run_cell``) for every cell as Ray tasks (the leaderboard reuses this).
+    With the bars on, the tasks' episodes advance the episode bar through a Ray queue, drained while waiting."""
     try:
         import ray
     except ImportError:
@@ -277,12 +289,20 @@ def run_ray(todo, out, workers, bars, address, fn=None) -> None:
         kwargs = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
         ray.init(ignore_reinit_error=True, log_to_driver=False, **kwargs)
     try:
-        remote = ray.remote(num_cpus=1)(fn or run_cell)
-        refs = [remote.remote(c, str(out.resolve())) for c in todo]
+        queue = None
+        if bars.enabled:
+            from ray.util.queue import Queue
+
+            queue = Queue()
+        remote = ray.remote(num_cpus=1)(_ray_task)
+        refs = [remote.remote(fn or run_cell, c, str(out.resolve()), queue) for c in todo]
         while refs:
-            done, refs = ray.wait(refs, num_returns=1)
-            ray.get(done)  # re-raises a failed cell's error; finished cells stay saved
-            bars.cell_done(episodes=True)
+            done, refs = ray.wait(refs, num_returns=1, timeout=0.5)
+            bars.drain(queue)
+            for ref in done:
+                ray.get(ref)  # re-raises a failed cell's error; finished cells stay saved
+                bars.drain(queue)
+                bars.cell_done(episodes=True)
     finally:
         if started:
             ray.shutdown()

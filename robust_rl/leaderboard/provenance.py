@@ -13,7 +13,7 @@ valid):
   come from), shown on the site beside the measured ones and never used to rank;
 - ``external_evaluations``: a list of attacks someone else ran on the entry's own attack seeds
   (``{by, attack, date, seeds, budgets: [{budget, returns}], commit, url}``), appended by
-  ``robust-rl leaderboard add-evaluation ENTRY.json EVAL.json`` (``robust_rl.leaderboard.entry.add_evaluation``),
+  ``robust-rl leaderboard add-evaluation ENTRY.json EVAL.json`` (``robust_rl.leaderboard.external.add_evaluation``),
   which checks the seeds, the budgets and that every number is finite.
 
 The board ranks an entry by its *lowest* score (``lowest_score``): each seed's worst case is the minimum of the
