@@ -218,7 +218,7 @@ def load_agent(agent: str | Path, algo: str | None = None, *, env_id: str | None
       (``victim.env_id`` holds the folder's). best: an rl-zoo run folder's ``best_model.zip`` instead of
       ``<EnvId>.zip``. An rl-zoo logs root (``logs/``, rl_zoo3's ``-f``; or ``logs/<algo>/``) with ``algo`` and
       ``env_id`` picks the run ``logs/<algo>/<env_id>_<exp_id>/`` (``exp_id`` None or 0: the latest, as rl_zoo3's
-      ``enjoy`` does; ``folders.zoo_run_folder``).
+      ``enjoy`` does; ``zoo_logs.zoo_run_folder``).
     surrogate: the attack objective ("density"/"log_density" for PPO/A2C, "q" for Q-based agents).
     vecnormalize: VecNormalize statistics; by default the folder's (rl-zoo ``<EnvId>/vecnormalize.pkl``, Hub
       ``vec_normalize.pkl``; ValueError naming the file when the folder says it normalised and the file is
