@@ -43,24 +43,24 @@ def test_budgets_for_an_env_without_a_grid_names_env_and_file():
         t.budgets_for("Pendulum-v1")
 
 
-@pytest.mark.parametrize("raw, match", [
-    ({"horizn": 5}, r"unknown key\(s\) \['horizn'\]"),
-    ({"spatial": "l3"}, r"spatial: bad value 'l3'"),
-    ({"temporal": "linf"}, r"temporal: bad value 'linf'"),
-    ({"horizon": 0}, r"horizon: bad value 0"),
-    ({"horizon": 2.5}, r"horizon: bad value 2.5"),
-    ({"relative": "yes"}, r"relative: bad value 'yes'"),
-    ({"step_budget": "B"}, r"step_budget: bad value 'B'"),
+@pytest.mark.parametrize("raw, match", [  # the schema's lines (robust_rl.attacks.threat_schema), then the parser's
+    ({"horizn": 5}, r"unknown key 'horizn' \(did you mean 'horizon'\?\); allowed: budgets, "),
+    ({"spatial": "l3"}, r"key 'spatial': 'l3'; use one of l1, l2, linf$"),
+    ({"temporal": "linf"}, r"key 'temporal': 'linf'; use one of l1, l2$"),
+    ({"horizon": 0}, r"key 'horizon': 0 is less than the minimum of 1"),
+    ({"horizon": 2.5}, r"key 'horizon': expected a whole number >= 1, got 2.5"),
+    ({"relative": "yes"}, r"key 'relative': expected true or false, got 'yes'"),
+    ({"step_budget": "B"}, r"key 'step_budget': 'B'; use one of window, B/H"),
     ({"budgets": {"Hoper-v5": [1]}}, r"unknown env id 'Hoper-v5'"),
-    ({"budgets": {"Hopper-v5": [1, -1]}}, r"must be >= 0, got -1"),
+    ({"budgets": {"Hopper-v5": [1, -1]}}, r"key 'budgets.Hopper-v5\[1\]': -1 is less than the minimum of 0"),
     ({"budgets": {"Hopper-v5": [1, "x"]}}, r"must be a number, got 'x'"),
     ({"budgets": {"Hopper-v5": [2, 1]}}, r"must increase strictly"),
-    ({"budgets": {"Hopper-v5": []}}, r"budgets.Hopper-v5 is empty"),
-    ({"suite": {"fgsm": {}}}, r"unknown attack 'fgsm'"),
-    ({"suite": {"mas": {"stepz": 3}}}, r"suite.mas: unknown option\(s\) \['stepz'\]"),
-    ({"suite": {"las": {"budget": 3}}}, r"suite.las: unknown option\(s\) \['budget'\]"),
-    ({"suite": {"universal": {"populaton": 3}}}, r"suite.universal: unknown option\(s\) \['populaton'\]"),
-    ({"suite": {"mas": 3}}, r"suite.mas: expected a mapping"),
+    ({"budgets": {"Hopper-v5": []}}, r"key 'budgets.Hopper-v5' is empty"),
+    ({"suite": {"fgsm": {}}}, r"unknown key 'suite.fgsm'; the suite's attacks are random, mas, "),
+    ({"suite": {"mas": {"stepz": 3}}}, r"unknown key 'suite.mas.stepz' \(did you mean 'steps'\?\)"),
+    ({"suite": {"las": {"budget": 3}}}, r"unknown key 'suite.las.budget'; allowed: "),
+    ({"suite": {"universal": {"populaton": 3}}}, r"unknown key 'suite.universal.populaton' \(did you mean "),
+    ({"suite": {"mas": 3}}, r"key 'suite.mas': expected a mapping of options"),
 ])
 def test_validation_names_the_bad_key_or_value(raw, match):
     with pytest.raises(ValueError, match=match) as info:

@@ -507,9 +507,11 @@ def test_universal_searches_through_the_factory():
 def test_kind_threat_validation_names_the_problem():
     base = yaml.safe_load((ROOT / "attacks" / "pr-mdp.yaml").read_text())
     for change, match in [({"kind": "pr"}, "kind"), ({"budgets": {"Hopper-v5": [0.5, 0.2]}}, "increase"),
-                          ({"budgets": {"Hopper-v5": [1.5]}}, "bad value"), ({"horizon": 5}, "unknown key"),
-                          ({"suite": {"mas": {}}}, "does not apply"),
-                          ({"suite": {"random": {"steps": 3}}}, "unknown option")]:
+                          ({"budgets": {"Hopper-v5": [1.5]}}, r"'budgets.Hopper-v5\[0\]': 1.5 is greater than the "
+                                                                r"maximum of 1"),
+                          ({"horizon": 5}, "unknown key"), ({"suite": {"mas": {}}}, "does not apply"),
+                          ({"suite": {"random": {"steps": 3}}}, "unknown key 'suite.random.steps'; random under "
+                                                                "pr-mdp takes no options")]:
         with pytest.raises(UserError, match=match):
             parse_kind_threat({**base, **change})
     pr = parse_kind_threat(base)

@@ -12,7 +12,9 @@ reads the additive windowed ones). Keys, besides ``name``, ``description``, ``bu
 
 The attack factory for these files, which runs the fits (the universal ā and fault searches, the coupled
 universal δ), is ``robust_rl.eval.kind_search.build_kind_attack``: fitting evaluates the victim, which is eval's
-floor. ``SUITES`` and ``WHY_NOT`` say which attacks apply to each kind.
+floor. ``SUITES`` and ``WHY_NOT`` say which attacks apply to each kind; they, ``KINDS`` and ``value_range`` live
+with the file's JSON Schema in ``robust_rl.attacks.threat_schema`` (which the parser checks first) and are
+re-exported here.
 """
 
 from __future__ import annotations
@@ -20,28 +22,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from robust_rl.attacks.faults import FAULTS
+from robust_rl.attacks.threat_schema import KIND_SCHEMA, KINDS, SUITES, WHY_NOT, canonical, suite_options, value_range
 from robust_rl.errors import UserError
+from robust_rl.spec_schema import problem
 
-KINDS = ("pr-mdp", "nr-mdp", "faults", "coupled")
-COMMON_KEYS = {"name", "kind", "description", "budgets", "suite"}
-EXTRA_KEYS = {"pr-mdp": set(), "nr-mdp": set(), "faults": {"onsets", "noop"},
-              "coupled": {"spatial", "step_bound", "initial", "relative"}}
-_FIT = {"candidates", "fit_episodes", "fit_seed", "fit_max_steps"}
-_GRADIENT = {"steps", "step_size", "tol", "random_start", "init_radius", "grad_mode", "fd_eps", "project_each_step"}
-#: Per kind: the suite's attacks and the options each may set.
-SUITES: dict[str, dict[str, set[str]]] = {
-    "pr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}},
-    "nr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}},
-    "faults": {"random": {"onsets"}, "universal": _FIT | {"onsets"}},
-    "coupled": {"random": set(), "mas": set(_GRADIENT),
-                "universal": {"population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps", "fit_seed"},
-                "learned": set()},
-}
-WHY_NOT = {"pr-mdp": "the adversary chooses ā, it does not step a δ along a surrogate gradient",
-           "nr-mdp": "the adversary chooses ā, it does not step a δ along a surrogate gradient",
-           "faults": "a fault is a choice of actuators and onset, not a δ to optimise",
-           "coupled": "its look-ahead plans windows, not a coupled δ sequence"}
+__all__ = ["KINDS", "PARAMETER", "SUITES", "WHY_NOT", "KindThreat", "check_grid", "parse_kind_threat",
+           "value_range"]
 
 
 @dataclass(frozen=True)
@@ -102,19 +88,6 @@ class KindThreat:
 PARAMETER = {"pr-mdp": "α", "nr-mdp": "α", "faults": "severity", "coupled": "ε"}
 
 
-def value_range(kind: str, fault: str | None = None) -> dict[str, Any]:
-    """The range of one grid value of ``kind`` (faults: of ``fault``): ``{lo, hi, integer}`` (hi None: no cap)."""
-    if kind in ("pr-mdp", "nr-mdp"):
-        return {"lo": 0.0, "hi": 1.0, "integer": False}
-    if kind == "coupled":
-        return {"lo": 0.0, "hi": None, "integer": False}
-    if kind != "faults":
-        raise UserError(f"kind: bad value {kind!r}; use {', '.join(KINDS)}")
-    if fault not in FAULTS:
-        raise UserError(f"unknown fault {fault!r}; use {', '.join(FAULTS)}")
-    return {"lo": 0.0, "hi": 1.0, "integer": False} if fault == "gain" else {"lo": 1.0, "hi": None, "integer": True}
-
-
 def check_grid(kind: str, items: Any, where: str, fault: str | None = None) -> tuple:
     """A strictly increasing grid of ``kind``'s values (α in [0, 1]; ε >= 0; a fault's severity), else a
     one-line ``UserError`` that starts with ``where`` and names the bad value and the range."""
@@ -146,9 +119,9 @@ def _env(env_id: Any, where: str) -> str:
         raise UserError(f"{where}: {str(exc).splitlines()[0]}") from None
 
 
-def _budgets(kind: str, raw: Any, w: str) -> dict[str, Any]:
-    if not isinstance(raw, dict) or not raw:
-        raise UserError(f"threat{w}: budgets: expected a mapping env id -> grid, got {raw!r}")
+def _budgets(kind: str, raw: dict[str, Any], w: str) -> dict[str, Any]:
+    """The checked grids (``KIND_SCHEMA`` checked their shape and range): env ids gymnasium knows, values cast,
+    each grid strictly increasing."""
     out: dict[str, Any] = {}
     for env_id, grid in raw.items():
         where = f"threat{w}: budgets.{env_id}"
@@ -156,75 +129,34 @@ def _budgets(kind: str, raw: Any, w: str) -> dict[str, Any]:
         if kind != "faults":
             out[env] = check_grid(kind, grid, where)
         else:
-            if not isinstance(grid, dict) or not grid:
-                raise UserError(f"{where}: expected a mapping fault -> grid ({', '.join(FAULTS)})")
-            bad = sorted(set(grid) - set(FAULTS))
-            if bad:
-                raise UserError(f"{where}: unknown fault(s) {bad}; use {', '.join(FAULTS)}")
             out[env] = {f: check_grid(kind, g, f"{where}.{f}", f) for f, g in grid.items()}
     return out
 
 
-def _suite(kind: str, raw: Any, w: str) -> dict[str, dict[str, Any]]:
-    if isinstance(raw, list):
-        raw = {str(a): {} for a in raw}
-    if not isinstance(raw, dict) or not raw:
-        raise UserError(f"threat{w}: suite: expected a mapping attack -> options, got {raw!r}")
-    allowed, out = SUITES[kind], {}
-    for attack, opts in raw.items():
-        key = str(attack).lower()
-        if key not in allowed:
-            raise UserError(f"threat{w}: suite: {attack!r} does not apply to {kind} ({WHY_NOT[kind]}); use "
-                            f"{', '.join(allowed)}" if key in ("mas", "las", "plan", "random", "universal", "learned")
-                            else f"threat{w}: suite: unknown attack {attack!r}; use {', '.join(allowed)}")
-        opts = {} if opts is None else opts
-        if not isinstance(opts, dict):
-            raise UserError(f"threat{w}: suite.{key}: expected a mapping of options, got {opts!r}")
-        bad = sorted(set(opts) - allowed[key])
-        if bad:
-            raise UserError(f"threat{w}: suite.{key}: unknown option(s) {bad}; allowed: "
-                            f"{', '.join(sorted(allowed[key])) or 'none'}")
-        out[key] = dict(opts)
-    return out
-
-
 def parse_kind_threat(raw: Any, *, default_name: str = "threat", source: str = "") -> KindThreat:
-    """Validate a threat mapping with a ``kind:`` key (module doc); errors name the key or value and the fix."""
+    """Validate a threat mapping with a ``kind:`` key (module doc): ``KIND_SCHEMA``, then what a schema cannot say
+    (env ids, increasing grids, a step_bound per env of a coupled grid); errors name the key or value and the fix."""
     w = f" in {source}" if source else ""
-    if not isinstance(raw, dict):
-        raise UserError(f"threat{w} must be a mapping")
-    kind = raw.get("kind")
-    if kind not in KINDS:
-        raise UserError(f"threat{w}: kind: bad value {kind!r}; use {', '.join(KINDS)}")
-    allowed = COMMON_KEYS | EXTRA_KEYS[kind]
-    unknown = sorted(set(raw) - allowed)
-    if unknown:
-        raise UserError(f"threat{w}: unknown key(s) {unknown} for kind {kind}; allowed: {', '.join(sorted(allowed))}")
-    budgets = _budgets(kind, raw.get("budgets"), w)
+    raw = canonical(raw)  # a suite's attack names in any case, as the schema spells them
+    bad = problem(raw, KIND_SCHEMA, label="key")
+    if bad is not None:
+        raise UserError(f"threat{w}: {bad}")
+    kind = raw["kind"]
+    budgets = _budgets(kind, raw["budgets"], w)
     params: dict[str, Any] = {}
     if kind == "faults":
         params["onsets"] = _numbers(raw.get("onsets", [0]), f"threat{w}: onsets", lo=0, hi=None, integer=True)
         if "noop" in raw:
-            params["noop"] = {_env(e, f"threat{w}: noop"): v for e, v in dict(raw["noop"]).items()}
+            params["noop"] = {_env(e, f"threat{w}: noop"): v for e, v in raw["noop"].items()}
     if kind == "coupled":
-        spatial = str(raw.get("spatial", "l2"))
-        if spatial not in ("l2", "linf"):
-            raise UserError(f"threat{w}: spatial: bad value {spatial!r}; use l2 or linf")
-        initial = raw.get("initial", "free")
-        if initial not in ("free", "zero"):
-            raise UserError(f"threat{w}: initial: bad value {initial!r}; use free or zero")
-        relative = raw.get("relative", False)
-        if not isinstance(relative, bool):
-            raise UserError(f"threat{w}: relative: expected true or false, got {relative!r}")
-        bounds = raw.get("step_bound")
-        if not isinstance(bounds, dict):
-            raise UserError(f"threat{w}: step_bound: expected a mapping env id -> b, got {bounds!r}")
+        bounds = raw["step_bound"]
         step_bound = {_env(e, f"threat{w}: step_bound"): _numbers(b, f"threat{w}: step_bound.{e}", lo=0.0,
                                                                   hi=None)[0] for e, b in bounds.items()}
         missing = sorted(set(budgets) - set(step_bound))
         if missing:
             raise UserError(f"threat{w}: step_bound has no b for {', '.join(missing)}; give one per env of budgets")
-        params.update(spatial=spatial, initial=initial, relative=relative, step_bound=step_bound)
+        params.update(spatial=str(raw.get("spatial", "l2")), initial=raw.get("initial", "free"),
+                      relative=raw.get("relative", False), step_bound=step_bound)
     return KindThreat(name=str(raw.get("name", default_name)), kind=kind, budgets=budgets,
-                      suite=_suite(kind, raw.get("suite"), w), params=params,
+                      suite=suite_options(raw["suite"]), params=params,
                       description=str(raw.get("description", "")), source=source)

@@ -26,7 +26,8 @@ largest constant per-step norm that fits every window. ``B/H`` is the paper's ch
 
 ``load_threat("action-l2l2-h5")`` resolves a bare name to ``attacks/<name>.yaml`` (the working directory's, else
 the shipped one: ``robust_rl.specs.find_spec``); a path is read as is.
-Validation names the unknown key or the bad value (ValueError, one line).
+Validation (``robust_rl.attacks.threat_schema``, then what a schema cannot say) names the file, the unknown key or
+the bad value and the fix (``UserError``, one line).
 """
 
 from __future__ import annotations
@@ -40,19 +41,25 @@ import yaml
 from robust_rl.attacks.base import check_budget
 from robust_rl.attacks.budget import step_budget
 from robust_rl.attacks.kinds import parse_kind_threat
-from robust_rl.attacks.order import ATTACK_ORDER
-from robust_rl.attacks.projections import norm_name, norm_order
-from robust_rl.attacks.registry import REGISTRY
+from robust_rl.attacks.projections import norm_order
+from robust_rl.attacks.threat_schema import (
+    ADDITIVE_KEYS,
+    STEP_BUDGETS,
+    SUITE_ATTACKS,
+    _allowed_options,
+    additive_schema,
+    canonical,
+    suite_options,
+)
 from robust_rl.errors import UserError
+from robust_rl.spec_schema import problem
 from robust_rl.specs import find_spec, shipped_names, spec_folder
 
-THREAT_KEYS = {"name", "description", "spatial", "temporal", "horizon", "relative", "step_budget", "budgets",
-               "suite"}
-STEP_BUDGETS = ("window", "B/H")
-SUITE_ATTACKS = ATTACK_ORDER[1:]  # every attack but the nominal run, in the order they are listed
-#: Constructor arguments a suite never sets: the threat model and the evaluation own them.
-_OWNED = {"self", "budget", "horizon", "spatial_p", "temporal_p", "relative", "seed", "pattern", "adversary", "fit",
-          "env_id", "universal", "per_step"}
+__all__ = ["STEP_BUDGETS", "SUITE_ATTACKS", "THREAT_KEYS", "ThreatModel", "default_folder", "load_threat",
+           "parse_threat"]
+
+#: The keys of an additive threat file (``robust_rl.attacks.threat_schema``).
+THREAT_KEYS = ADDITIVE_KEYS
 
 
 def default_folder() -> Path:
@@ -103,59 +110,32 @@ class ThreatModel:
                 "suite": {k: dict(v) for k, v in self.suite.items()}}
 
 
-def _allowed_options(attack: str) -> set[str] | None:
-    """Constructor keywords of the attack class (plus fit/training settings); None if it is not built."""
-    spec = REGISTRY["plan" if attack == "plan_universal" else attack]
-    try:
-        keywords = spec.keywords()
-    except (ImportError, AttributeError):
-        return None
-    return keywords - _OWNED | spec.fit_options
-
-
 def _where(source: str) -> str:
     return f" in {source}" if source else ""
 
 
 def parse_threat(raw: Any, *, default_name: str = "threat", source: str = "") -> ThreatModel:
-    """Validate a threat-model mapping; errors name the key or value and the fix."""
+    """Validate a threat-model mapping (``threat_schema``, then what a schema cannot say); errors name the key or
+    value and the fix."""
     w = _where(source)
     if isinstance(raw, dict) and "kind" in raw:  # PR-MDP, NR-MDP, faults, coupled: robust_rl.attacks.kinds
         return parse_kind_threat(raw, default_name=default_name, source=source)
-    if not isinstance(raw, dict):
-        raise UserError(f"threat model{w} must be a mapping with keys {', '.join(sorted(THREAT_KEYS))}")
-    unknown = sorted(set(raw) - THREAT_KEYS)
-    if unknown:
-        raise UserError(f"threat model{w}: unknown key(s) {unknown}; allowed: {', '.join(sorted(THREAT_KEYS))}")
-    try:
-        spatial = norm_name(raw.get("spatial", "l2"))
-    except UserError:
-        raise UserError(f"threat model{w}: spatial: bad value {raw.get('spatial')!r}; use l1, l2 or linf") from None
-    try:
-        temporal = norm_name(raw.get("temporal", "l2"))
-    except UserError:
-        temporal = None
-    if temporal not in ("l1", "l2"):
-        raise UserError(f"threat model{w}: temporal: bad value {raw.get('temporal')!r}; use l1 or l2")
-    horizon = raw.get("horizon", 5)
-    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-        raise UserError(f"threat model{w}: horizon: bad value {horizon!r}; use an integer >= 1")
-    relative = raw.get("relative", False)
-    if not isinstance(relative, bool):
-        raise UserError(f"threat model{w}: relative: bad value {relative!r}; use true or false")
-    step_budget = str(raw.get("step_budget", "window"))
-    if step_budget not in STEP_BUDGETS:
-        raise UserError(f"threat model{w}: step_budget: bad value {step_budget!r}; use window or B/H")
+    raw = canonical(raw)  # the spellings the loader has always read (L2, MAS), as the schema spells them
+    bad = problem(raw, additive_schema(), label="key")
+    if bad is not None:
+        raise UserError(f"threat model{w}: {bad}")
     budgets = _budgets(raw.get("budgets") or {}, w)
-    suite = _suite(raw.get("suite") or {}, w)
-    return ThreatModel(name=str(raw.get("name", default_name)), spatial=spatial, temporal=temporal,
-                       horizon=int(horizon), relative=relative, budgets=budgets, suite=suite,
-                       step_budget=step_budget, description=str(raw.get("description", "")), source=source)
+    suite = _suite(suite_options(raw.get("suite")), w)
+    return ThreatModel(name=str(raw.get("name", default_name)), spatial=raw.get("spatial", "l2"),
+                       temporal=raw.get("temporal", "l2"), horizon=int(raw.get("horizon", 5)),
+                       relative=raw.get("relative", False), budgets=budgets, suite=suite,
+                       step_budget=str(raw.get("step_budget", "window")), description=str(raw.get("description", "")),
+                       source=source)
 
 
-def _budgets(raw: Any, w: str) -> dict[str, tuple[float, ...]]:
-    if not isinstance(raw, dict):
-        raise UserError(f"threat model{w}: budgets: expected a mapping env id -> list of budgets, got {raw!r}")
+def _budgets(raw: dict[str, Any], w: str) -> dict[str, tuple[float, ...]]:
+    """The checked grids: env ids gymnasium knows, budgets cast (YAML 1.1 reads 1e-3 as text) and finite, each
+    grid strictly increasing."""
     from robust_rl.envs import check_env_id
 
     out = {}
@@ -164,13 +144,8 @@ def _budgets(raw: Any, w: str) -> dict[str, tuple[float, ...]]:
             check_env_id(str(env_id))
         except UserError as exc:
             raise UserError(f"threat model{w}: budgets: {str(exc).splitlines()[0]}") from None
-        items = grid if isinstance(grid, list) else [grid]
-        if not items:
-            raise UserError(f"threat model{w}: budgets.{env_id} is empty; give at least one budget")
         values = []
-        for item in items:
-            if isinstance(item, bool):
-                raise UserError(f"threat model{w}: budgets.{env_id}: bad value {item!r}; use numbers >= 0")
+        for item in grid if isinstance(grid, list) else [grid]:
             try:
                 values.append(check_budget(item, f"budgets.{env_id}"))
             except UserError as exc:
@@ -181,29 +156,13 @@ def _budgets(raw: Any, w: str) -> dict[str, tuple[float, ...]]:
     return out
 
 
-def _suite(raw: Any, w: str) -> dict[str, dict[str, Any]]:
-    if isinstance(raw, list):
-        raw = {str(name): {} for name in raw}
-    if not isinstance(raw, dict):
-        raise UserError(f"threat model{w}: suite: expected a mapping attack -> options, got {raw!r}")
-    out = {}
-    for attack, opts in raw.items():
-        key = str(attack).lower()
-        if key not in SUITE_ATTACKS:
-            raise UserError(f"threat model{w}: suite: unknown attack {attack!r}; use {', '.join(SUITE_ATTACKS)}")
-        opts = {} if opts is None else opts
-        if not isinstance(opts, dict):
-            raise UserError(f"threat model{w}: suite.{key}: expected a mapping of options, got {opts!r}")
-        allowed = _allowed_options(key)
-        if allowed is None:
+def _suite(suite: dict[str, dict[str, Any]], w: str) -> dict[str, dict[str, Any]]:
+    """The checked suite; an attack this installation cannot build (the schema left its options open) is refused."""
+    for key in suite:
+        if _allowed_options(key) is None:
             raise UserError(f"threat model{w}: suite.{key}: the {key!r} attack is not available in this "
                              f"checkout; remove it from the suite")
-        bad = sorted(set(opts) - allowed)
-        if bad:
-            raise UserError(f"threat model{w}: suite.{key}: unknown option(s) {bad}; allowed: "
-                             f"{', '.join(sorted(allowed))}")
-        out[key] = dict(opts)
-    return out
+    return suite
 
 
 def load_threat(path_or_name: str | Path) -> ThreatModel:
