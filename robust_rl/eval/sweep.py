@@ -31,6 +31,7 @@ from robust_rl.attacks.registry import ATTACK_NAMES, is_windowed
 from robust_rl.errors import UserError, short
 from robust_rl.eval.grid import Grid, expand, load_grid
 from robust_rl.io import atomic_path, atomic_write
+from robust_rl.process import die_with_parent
 
 __all__ = ["WINDOWED_ATTACKS", "ProgressBars", "cell_finished", "increments_to", "run_cell", "run_pool", "run_ray",
            "sweep", "worker_progress", "write_results"]
@@ -123,43 +124,7 @@ def worker_progress() -> Callable[[int, int], None] | None:
 def _init_worker(queue, parent: int | None = None) -> None:
     global _QUEUE
     _QUEUE = queue
-    _die_with_parent(parent)
-
-
-def _die_with_parent(parent: int | None = None) -> None:
-    """A worker (or the progress Manager) whose sweep was killed (even with SIGKILL) exits instead of finishing
-    cells nobody waits for: PR_SET_PDEATHSIG on Linux, else a thread that notices the re-parenting.
-
-    ``parent``: the pid of the sweep that started this process (default: the current parent). When the
-    process already has another parent, the sweep died before the signal was armed: exit at once."""
-    import os
-    import signal
-    import sys
-
-    if parent is None:
-        parent = os.getppid()
-    elif os.getppid() != parent:
-        os._exit(1)
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            libc = ctypes.CDLL("libc.so.6", use_errno=True)
-            if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0:  # PR_SET_PDEATHSIG = 1
-                if os.getppid() != parent:  # the parent died before the call took effect
-                    os._exit(1)
-                return
-        except OSError:
-            pass
-    import threading
-    import time
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="robust-rl-parent-watch").start()
+    die_with_parent(parent)
 
 
 def cell_finished(out: Path, cell: dict[str, Any]) -> bool:
@@ -229,7 +194,7 @@ def run_pool(todo, out, workers, bars, fn=None) -> None:
         from multiprocessing.managers import SyncManager
 
         manager = SyncManager(ctx=ctx)
-        manager.start(_die_with_parent, (os.getpid(),))
+        manager.start(die_with_parent, (os.getpid(),))  # robust_rl.process: a light import
     try:
         queue = manager.Queue() if manager is not None else None
         pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,

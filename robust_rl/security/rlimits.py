@@ -8,7 +8,6 @@ import resource
 import sys
 
 PR_SET_NO_NEW_PRIVS = 38
-PR_SET_PDEATHSIG = 1
 _LINUX_CAPABILITY_VERSION_3 = 0x20080522
 
 #: BLAS thread pools of the limited children (set in each child by ``limit_this_process``): one thread per
@@ -19,8 +18,8 @@ BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"
 _BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
                  "openblas_set_num_threads")
 
-__all__ = ["BLAS_THREAD_VARS", "PR_SET_NO_NEW_PRIVS", "PR_SET_PDEATHSIG", "limit_this_process", "openblas_libs",
-           "set_blas_threads", "set_limits", "set_parent_death_signal"]
+__all__ = ["BLAS_THREAD_VARS", "PR_SET_NO_NEW_PRIVS", "limit_this_process", "openblas_libs", "set_blas_threads",
+           "set_limits"]
 
 
 class _CapHeader(ctypes.Structure):
@@ -60,18 +59,6 @@ def limit_this_process(limits: dict) -> None:
         os.environ[var] = "1"
     set_blas_threads(1)
     set_limits(limits)
-
-
-def set_parent_death_signal(sig: int) -> bool:
-    """``prctl(PR_SET_PDEATHSIG, sig)``: the kernel sends ``sig`` to this process when the thread that forked
-    it exits. Linux only; False where it is not available (then only the supervisor's polling is left)."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
-    except (OSError, AttributeError):
-        return False
 
 
 def openblas_libs() -> list:

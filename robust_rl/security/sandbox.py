@@ -13,7 +13,8 @@ SB3 are loaded once, not per child) and, before calling the function, sets
   limits back (CAP_SYS_RESOURCE) nor read others' files; as uid 0 it still owns root's files, and with
   no-new-privs an exec does not give the capabilities back.
 
-The limits themselves are set by ``robust_rl.security.rlimits`` (its names stay importable from here).
+The limits themselves are set by ``robust_rl.security.rlimits``, the parent-death signal by ``robust_rl.process``
+(the names of both stay importable from here).
 
 The child is a small supervisor: it leads its own process group, forks the worker that calls the function,
 and waits. Nothing outlives the process that called ``run_limited``, even when that one is killed with
@@ -55,14 +56,13 @@ from multiprocessing.connection import wait
 import numpy as np
 
 from robust_rl.errors import UserError
+from robust_rl.process import PR_SET_PDEATHSIG, set_parent_death_signal  # noqa: F401  (kept importable from here)
 from robust_rl.security.rlimits import (  # noqa: F401  (public names of the sandbox, kept importable from it)
     BLAS_THREAD_VARS,
     PR_SET_NO_NEW_PRIVS,
-    PR_SET_PDEATHSIG,
     limit_this_process,
     set_blas_threads,
     set_limits,
-    set_parent_death_signal,
 )
 
 _OWNER_POLL_S = 0.5  # how often the supervisor checks that the process that called run_limited is alive
