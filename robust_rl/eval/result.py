@@ -13,8 +13,21 @@ import numpy as np
 from robust_rl.io import atomic_write
 
 
+class ReturnSummary:
+    """``mean_return`` and ``median_return`` of a subclass's ``returns`` property (one float per episode or
+    seed)."""
+
+    @property
+    def mean_return(self) -> float:
+        return float(self.returns.mean())
+
+    @property
+    def median_return(self) -> float:
+        return float(np.median(self.returns))
+
+
 @dataclass
-class EvalResult:
+class EvalResult(ReturnSummary):
     """records: one dict per episode (episode, seed, return, length, terminated, spent_l1, spent_l2,
     max_window_norm, clip_loss, mass[d]); config: agent, env, attack and its parameters, units, timing;
     traces: per-step rows (episode, t, reward, delta[d], executed_delta[d]) when asked for."""
@@ -26,14 +39,6 @@ class EvalResult:
     @property
     def returns(self) -> np.ndarray:
         return np.array([r["return"] for r in self.records], dtype=np.float64)
-
-    @property
-    def mean_return(self) -> float:
-        return float(self.returns.mean())
-
-    @property
-    def median_return(self) -> float:
-        return float(np.median(self.returns))
 
     def to_records(self) -> list[dict[str, Any]]:
         return [dict(r) for r in self.records]

@@ -40,12 +40,12 @@ from typing import Any
 import numpy as np
 
 from robust_rl.errors import UserError
-from robust_rl.eval.result import EvalResult
+from robust_rl.eval.result import EvalResult, ReturnSummary
 from robust_rl.stats import bootstrap_ci
 
 
 @dataclass
-class WorstCaseResult:
+class WorstCaseResult(ReturnSummary):
     """Per-attack results on shared seeds and their per-seed minimum.
 
     ``seeds``: the episode seeds of the worst case. Default: every attack's own (they must all be equal). Given,
@@ -112,14 +112,6 @@ class WorstCaseResult:
         names = self.names
         # nanargmin: the first of tied attacks, skipped (NaN) pairs never win
         return [names[i] for i in np.nanargmin(self._matrix, axis=0)]
-
-    @property
-    def mean_return(self) -> float:
-        return float(self.returns.mean())
-
-    @property
-    def median_return(self) -> float:
-        return float(np.median(self.returns))
 
     def ci95(self, *, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
         lo, hi = bootstrap_ci(self.returns, np.mean, n_boot=n_boot, seed=seed)
