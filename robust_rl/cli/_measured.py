@@ -81,13 +81,9 @@ def with_nominal(data: dict, nominal, victim, per_step: dict | None = None) -> d
 
 
 def write_json(path, data: dict) -> None:
-    """Write ``data`` as JSON at ``path`` (a temp file renamed over it: readers never see half)."""
+    """Write ``data`` as JSON at ``path``, atomically (``robust_rl.io.atomic_write``)."""
     import json
-    import os
-    from pathlib import Path
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1, default=float))
-    os.replace(tmp, path)
+    from robust_rl.io import atomic_write
+
+    atomic_write(path, json.dumps(data, indent=1, default=float), mkdir=True)

@@ -41,6 +41,7 @@ import numpy as np
 
 from robust_rl.errors import UserError
 from robust_rl.eval.result import EvalResult, ReturnSummary
+from robust_rl.io import atomic_write
 from robust_rl.stats import bootstrap_ci
 
 
@@ -152,12 +153,7 @@ class WorstCaseResult(ReturnSummary):
         return out
 
     def to_json(self, path: str | os.PathLike) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1, default=float))
-        os.replace(tmp, path)
-        return path
+        return atomic_write(path, json.dumps(self.to_dict(), indent=1, default=float), mkdir=True)
 
     def summary(self) -> dict[str, Any]:
         lo, hi = self.ci95()

@@ -34,8 +34,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
-import shutil
 from collections import deque
 from pathlib import Path
 from types import SimpleNamespace
@@ -48,6 +46,7 @@ from robust_rl.attacks.learned import CARD_KIND, OBS_FEATURES
 from robust_rl.attacks.projections import norm_name
 from robust_rl.attacks.random_attack import RADII
 from robust_rl.errors import UserError
+from robust_rl.io import atomic_dir
 from robust_rl.spec_schema import COUNT, NUMBER, problem
 from robust_rl.train.callbacks import AdversarialTrainingCallback, RobustEvalCallback
 from robust_rl.train.population import PopulationAttack
@@ -346,22 +345,19 @@ class AlternatingCallback(AdversarialTrainingCallback):
         from robust_rl.train.adversary import save_adversary
 
         final = self.dir / f"phase-{self.phase:04d}"
-        tmp = self.dir / f".tmp-phase-{self.phase:04d}"
-        shutil.rmtree(tmp, ignore_errors=True)
         card = {**self.card, "training": {**self.card["training"], "phase": self.phase,
                                           "agent_timesteps": int(self.num_timesteps),
                                           "timesteps": int(self.adv_model.num_timesteps)}}
-        save_adversary(self.adv_model, self.adv_venv, tmp, card)
-        self.adv_model.save(tmp / "adversary_full.zip")  # with optimiser state, to continue training
-        self.adv_venv.save(str(tmp / "adv_vecnormalize.pkl"))
-        if pattern is not None:
-            np.savez(tmp / "universal.npz", pattern=np.asarray(pattern))
-        (tmp / "state.json").write_text(json.dumps({
-            "phase": self.phase, "agent_timesteps": int(self.num_timesteps),
-            "adversary_timesteps": int(self.adv_model.num_timesteps),
-            "adversary_return": getattr(self, "last_adversary_return", None)}))
-        shutil.rmtree(final, ignore_errors=True)
-        os.replace(tmp, final)
+        with atomic_dir(final, mkdir=True) as tmp:
+            save_adversary(self.adv_model, self.adv_venv, tmp, card)
+            self.adv_model.save(tmp / "adversary_full.zip")  # with optimiser state, to continue training
+            self.adv_venv.save(str(tmp / "adv_vecnormalize.pkl"))
+            if pattern is not None:
+                np.savez(tmp / "universal.npz", pattern=np.asarray(pattern))
+            (tmp / "state.json").write_text(json.dumps({
+                "phase": self.phase, "agent_timesteps": int(self.num_timesteps),
+                "adversary_timesteps": int(self.adv_model.num_timesteps),
+                "adversary_return": getattr(self, "last_adversary_return", None)}))
         self.snapshot_dirs.append(final)
 
     def _phases(self) -> list[Path]:

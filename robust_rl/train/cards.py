@@ -12,7 +12,6 @@ Making a card evaluates the agent, so this job sits above both ``agents`` and ``
 from __future__ import annotations
 
 import json
-import os
 import pickle
 import shutil
 import time
@@ -28,7 +27,7 @@ from robust_rl.agents.registry import algo_class
 from robust_rl.agents.zoo import ZOO_DIR, zoo_model_path
 from robust_rl.errors import UserError
 from robust_rl.eval import evaluate
-from robust_rl.io import sha256_file
+from robust_rl.io import atomic_dir, sha256_file
 from robust_rl.platform_info import platform_record
 from robust_rl.stats import bootstrap_ci
 
@@ -104,15 +103,11 @@ def add_to_zoo(run_dir: str | Path, name: str, *, episodes: int = 100, seed: int
     """Evaluate ``run_dir`` and publish it as ``zoo:<name>``. Returns the agent's zoo folder."""
     card = make_card(run_dir, name, episodes=episodes, seed=seed, target=target, notes=notes, progress=progress)
     dest = Path(zoo_dir or ZOO_DIR) / name
-    tmp = dest.with_name(f".{name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    shutil.copy2(Path(run_dir) / "model.zip", tmp / "model.zip")
-    if (Path(run_dir) / "vecnormalize.pkl").is_file():
-        shutil.copy2(Path(run_dir) / "vecnormalize.pkl", tmp / "vecnormalize.pkl")
-    (tmp / "card.json").write_text(json.dumps(card, indent=1) + "\n")
-    shutil.rmtree(dest, ignore_errors=True)
-    os.replace(tmp, dest)
+    with atomic_dir(dest, mkdir=True) as tmp:
+        shutil.copy2(Path(run_dir) / "model.zip", tmp / "model.zip")
+        if (Path(run_dir) / "vecnormalize.pkl").is_file():
+            shutil.copy2(Path(run_dir) / "vecnormalize.pkl", tmp / "vecnormalize.pkl")
+        (tmp / "card.json").write_text(json.dumps(card, indent=1) + "\n")
     return dest
 
 

@@ -18,7 +18,6 @@ Every file is written to a temporary name and renamed, so a kill never leaves a 
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
 import time
@@ -31,7 +30,7 @@ import yaml
 from robust_rl._portable import portable_command
 from robust_rl.agents.registry import algo_class, canonical_algo
 from robust_rl.errors import UserError
-from robust_rl.io import atomic_path, atomic_write
+from robust_rl.io import atomic_dir, atomic_path, atomic_write
 from robust_rl.train.recipes import RecipeError, resolve_recipe, split_recipe
 
 
@@ -97,19 +96,15 @@ class _Checkpointer:
 
         self.dir.mkdir(parents=True, exist_ok=True)
         step = int(model.num_timesteps)
-        tmp = self.dir / f".tmp-step-{step:010d}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
-        model.save(tmp / "model.zip")
-        venv = model.get_vec_normalize_env()
-        if venv is not None:
-            venv.save(str(tmp / "vecnormalize.pkl"))
-        if isinstance(model, OffPolicyAlgorithm):
-            model.save_replay_buffer(tmp / "replay_buffer.pkl")
-        (tmp / "meta.json").write_text(json.dumps({"num_timesteps": step, "wall_s": wall_s, "cpu_s": cpu_s}))
         final = self.dir / f"step-{step:010d}"
-        shutil.rmtree(final, ignore_errors=True)
-        os.replace(tmp, final)
+        with atomic_dir(final) as tmp:
+            model.save(tmp / "model.zip")
+            venv = model.get_vec_normalize_env()
+            if venv is not None:
+                venv.save(str(tmp / "vecnormalize.pkl"))
+            if isinstance(model, OffPolicyAlgorithm):
+                model.save_replay_buffer(tmp / "replay_buffer.pkl")
+            (tmp / "meta.json").write_text(json.dumps({"num_timesteps": step, "wall_s": wall_s, "cpu_s": cpu_s}))
         for old in sorted(p for p in self.dir.glob("step-*"))[: -self.keep]:
             shutil.rmtree(old, ignore_errors=True)
         return final
