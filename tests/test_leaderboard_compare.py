@@ -61,6 +61,14 @@ def test_clean_far_off_is_reported() -> None:
     assert not compare_entries_pair(low, VAN)["targets"]["clean_within_10pct"]
 
 
+@pytest.mark.parametrize("clean, ok", [(3159.5, True), (3158.0, False), (4100.0, True)])
+def test_clean_check_is_one_sided(clean, ok) -> None:
+    # vanilla 3510: at most 10% lower (351) passes, 3158 is 10.03% lower; a clean return 17% higher passes
+    a = _entry("a", clean, [3300.0, 2500.0, 1200.0, 700.0])
+    c = compare_entries_pair(a, VAN)
+    assert c["targets"]["clean_within_10pct"] is ok and c["clean"]["within_10pct"] is ok
+
+
 @pytest.mark.parametrize("other, match", [
     (_entry("q", 3000.0, [1, 2, 3, 4], quick=True), "different seeds"),
     (_entry("g", 3000.0, [1, 2, 3], grid=(0.1, 0.2, 0.3)), "budget grids differ"),

@@ -3,7 +3,7 @@
 ``compare_entries_pair(a, b)`` reads only the entries (nothing is re-run). Both must be on the same track,
 with the same attack seeds and budget grid, so every difference is paired by seed:
 
-- ``clean``: both means and ``a / b`` (``within_10pct``: |a − b| ≤ 10% of |b|);
+- ``clean``: both means and ``a / b`` (``within_10pct``: a at most 10% of |b| below b; a higher clean return passes);
 - ``auc``: both robust AUCs, ``a / b`` where b's is positive, and the paired bootstrap CI of the per-seed
   AUC difference (``a_i − b_i``, the per-seed mean of normalised worst cases over the grid);
 - ``budgets``: per budget, both worst-case means, ``a / b``, the paired CI of the difference, and both
@@ -121,7 +121,7 @@ def compare_entries_pair(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]
     targets = {"auc_2x": auc_ratio is not None and auc_ratio >= 2.0,
                "middle_worst_2x": middle["ratio"] is not None and middle["ratio"] >= 2.0,
                "middle_half_degradation": deg is not None and deg <= 0.5,
-               "clean_within_10pct": abs(clean_a - clean_b) <= 0.1 * abs(clean_b)}
+               "clean_within_10pct": clean_a >= clean_b - 0.1 * abs(clean_b)}  # no loss of over 10%; a gain passes
     targets["robustness_met"] = any(targets[k] for k in ("auc_2x", "middle_worst_2x", "middle_half_degradation"))
     fl = _floored_block(env, grid_a, _nested(wa), _nested(wb))
     target = AUC_TARGET.get(env, DEFAULT_AUC_TARGET)
