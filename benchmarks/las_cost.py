@@ -19,7 +19,8 @@ server (one request per real step) and, for comparison in the same run, a round 
 with the look-ahead "as before" (``robust_rl.envs.virtual.SERVED_LOOKAHEAD = False``: in-process replay forks
 while the episode is young, a request with a fresh fork per look-ahead once it lives in a server), single and
 batched, against the current path (the real step brings the look-ahead from a spare copy in the env server
-where that is cheaper). The returns of each pair must be equal: the paths change no number.
+where that is cheaper); and LAS with its warm start (each window's gradient search starts from the last plan's
+δ), with all its steps and with 5. The returns of each pair of paths must be equal: the paths change no number.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ BUDGETS = {"Hopper-v5": 3.0, "LunarLanderContinuous-v3": 4.0}
 # stays at ~3490 of 3510), so that the exact-vs-replay comparison also covers a full-length episode: at the
 # paper's budget the attacked hopper falls after ~130 steps and replay never gets far from reset.
 LONG_BUDGETS = {"Hopper-v5": 0.1}
+# LAS variants timed beside the defaults: the attack name of a config, and its options
+VARIANTS = {"las-warm": ("las", {"warm_start": True}), "las-warm5": ("las", {"warm_start": True, "warm_steps": 5})}
 
 
 def _victim(env_id: str, override: dict[str, str]):
@@ -65,7 +68,8 @@ def _victim(env_id: str, override: dict[str, str]):
 def _time_config(victim, env_id, attack_name, B, H, max_steps, snapshot, seed, n_envs=1):
     import robust_rl.envs.virtual as virtual
 
-    attack = None if attack_name == "none" else make_attack(attack_name, budget=B, horizon=H)
+    attack_name, options = VARIANTS.get(attack_name, (attack_name, {}))
+    attack = None if attack_name == "none" else make_attack(attack_name, budget=B, horizon=H, **options)
     served = snapshot != "fork-rt"  # "fork-rt": fork snapshots, LAS's look-ahead a round trip per virtual step
     before = snapshot.endswith("-before")  # the look-ahead as before (see the module docstring)
     snapshot = snapshot.removesuffix("-before")
@@ -140,7 +144,10 @@ def main() -> None:
         configs = {"nominal": ("none", B, 5, "auto"), "random (b=B/5)": ("random", B, 5, "auto"),
                    "MAS (b=B/5)": ("mas", B, 5, "auto"),
                    "LAS H=5": ("las", B, 5, "auto"), "LAS H=10": ("las", B, 10, "auto"),
-                   "LAS H=5, replay snapshots": ("las", B, 5, "replay")}
+                   "LAS H=5, replay snapshots": ("las", B, 5, "replay"),
+                   # the warm start (each window's search starts from the last plan's delta), all 25 steps or 5
+                   "LAS H=5, warm start": ("las-warm", B, 5, "auto"),
+                   "LAS H=5, warm start, 5 warm steps": ("las-warm5", B, 5, "auto")}
         if snapshot_method_of(env_id) == "hybrid":  # the two methods the hybrid combines, on their own
             configs["LAS H=5, look-ahead as before"] = ("las", B, 5, "auto-before")
             configs["LAS H=5, fork snapshots only"] = ("las", B, 5, "fork")  # look-ahead inside the server
