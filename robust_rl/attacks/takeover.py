@@ -22,6 +22,9 @@ The adversary's ā comes from a pluggable source (``as_adversary``):
   adversary; ``units="unit"`` maps outputs in [−1, 1] onto the box (SB3's squashed convention). Outputs are
   clipped to the box.
 - any ``AdversarySource`` subclass.
+
+A trained ā policy saved as a folder is read by ``robust_rl.attacks.takeover_learned`` (without unpickling) into
+such a callable; ``robust_rl.train.takeover_adversary`` trains one.
 """
 
 from __future__ import annotations
@@ -110,8 +113,10 @@ class PolicyAdversary(AdversarySource):
         return np.clip(out, self.low, self.high)
 
     def config(self):
-        return {"source": self.name, "units": self.units,
-                "policy": getattr(self.policy, "__name__", type(self.policy).__name__)}
+        out = {"source": self.name, "units": self.units,
+               "policy": getattr(self.policy, "__name__", type(self.policy).__name__)}
+        describe = getattr(self.policy, "config", None)  # a loaded adversary says what it is (its folder, α)
+        return {**out, "policy_config": describe()} if callable(describe) else out
 
 
 def as_adversary(spec: Any) -> AdversarySource:
@@ -198,6 +203,10 @@ class NRMDPAttack(_Takeover):
         if self.alpha == 0.0:
             return actions
         return mix(agent, abar, self.alpha)
+
+
+TAKEOVERS = {"pr-mdp": PRMDPAttack, "nr-mdp": NRMDPAttack}
+"""The attack class of each takeover kind (a threat file's ``kind:``)."""
 
 
 def mix(agent: np.ndarray, abar: np.ndarray, alpha: float) -> np.ndarray:

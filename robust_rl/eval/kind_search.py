@@ -4,7 +4,8 @@
   ``robust_rl.attacks.takeover.fixed_candidates`` that minimises the victim's mean return at α;
 - ``search_faults``: the universal fault, the fixed (actuator set, onset) of a severity that minimises it;
 - ``build_kind_attack``: a threat file's suite attack at one grid value (``robust_rl.attacks.kinds``), with
-  the fits above and the coupled universal δ (``robust_rl.eval.universal_fit.fit_universal``).
+  the fits above and the coupled universal δ (``robust_rl.eval.universal_fit.fit_universal``);
+- ``build_takeover_suite``: a PR-MDP / NR-MDP suite at one α, as the leaderboard's kind-track cells run it.
 
 Both searches score every candidate with ``evaluate`` on fit episodes (``fit_seed``) that must differ from the
 evaluation's (``eval_seed``, checked), optionally on a seeded subsample of ``candidates``; ties go to the first
@@ -14,6 +15,7 @@ candidate in grid order, and the attack returned carries the search record in ``
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,15 +25,16 @@ from robust_rl.attacks.base import Attack, check_positive_int
 from robust_rl.attacks.coupled import CoupledAttack
 from robust_rl.attacks.faults import FAULTS, FaultAttack, fault_grid
 from robust_rl.attacks.kinds import SUITES, WHY_NOT, KindThreat
-from robust_rl.attacks.takeover import NRMDPAttack, PolicyAdversary, PRMDPAttack, fixed_candidates
+from robust_rl.attacks.takeover import TAKEOVERS, PolicyAdversary, fixed_candidates
 from robust_rl.errors import UserError
 from robust_rl.eval.evaluate import episode_seeds, evaluate
 from robust_rl.eval.universal_fit import check_disjoint, fit_universal
 
-__all__ = ["action_space", "build_kind_attack", "grid_search", "search_faults", "search_fixed_adversary"]
+__all__ = ["QUICK_FIT_STEPS", "action_space", "build_kind_attack", "build_takeover_suite", "grid_search",
+           "search_faults", "search_fixed_adversary"]
 
-TAKEOVERS = {"pr-mdp": PRMDPAttack, "nr-mdp": NRMDPAttack}
-
+QUICK_FIT_STEPS = 200
+"""``build_takeover_suite(quick=True)``: the universal search scores each candidate ā on at most this many steps."""
 
 def action_space(victim, env_id: str, env_kwargs: dict | None = None):
     """The victim's action space, or the env's when the victim does not carry one."""
@@ -110,9 +113,10 @@ def build_kind_attack(threat: KindThreat, attack: str, *, budget: float, env_id:
     """The suite's ``attack`` of ``threat`` at grid value ``budget`` on ``env_id``.
 
     ``fault``: which fault (faults files); ``victim``: needed by the fits (universal) and by MAS;
-    ``adversary``: the trained ā policy (pr/nr ``learned``: a callable, see ``PolicyAdversary``) or the
-    adversary folder (coupled ``learned``); ``overrides`` replace the suite's options. An attack that does not
-    apply to the kind is a one-line ``UserError`` naming the ones that do."""
+    ``adversary``: pr/nr ``learned``: the ā adversary's folder (``robust_rl.train.takeover_adversary``; read by
+    ``robust_rl.attacks.takeover_learned``, played at α = ``budget``) or a callable (see ``PolicyAdversary``);
+    coupled ``learned``: the δ adversary's folder; ``overrides`` replace the suite's options. An attack that does
+    not apply to the kind is a one-line ``UserError`` naming the ones that do."""
     key = str(attack).lower()
     if key not in SUITES[threat.kind]:
         raise UserError(f"{key!r} does not apply to {threat.kind} ({WHY_NOT[threat.kind]}); use "
@@ -127,7 +131,16 @@ def build_kind_attack(threat: KindThreat, attack: str, *, budget: float, env_id:
             return search_fixed_adversary(victim, env_id, kind=threat.kind, alpha=budget, seed=seed,
                                           eval_seed=eval_seed, **opts)
         if adversary is None:
-            raise UserError(f"{threat.kind} learned needs an adversary policy (callable(obs, actions) -> ā)")
+            raise UserError(f"{threat.kind} learned needs an adversary: the folder the ā trainer wrote "
+                            "(robust_rl.train.takeover_adversary) or a callable(obs, actions) -> ā")
+        if isinstance(adversary, str | Path):  # a trained folder, read without unpickling
+            from robust_rl.attacks.takeover_learned import load_takeover_adversary
+
+            if opts.get("units", "unit") != "unit":
+                raise UserError(f"a trained ā folder outputs u in [-1, 1] (units: unit), but the suite's learned "
+                                f"says units: {opts['units']}; set learned: {{units: unit}} in the threat file")
+            policy = load_takeover_adversary(adversary, alpha=budget, kind=threat.kind, env_id=env_id)
+            return cls(alpha=budget, adversary=PolicyAdversary(policy, units="unit"), seed=seed)
         return cls(alpha=budget, adversary=PolicyAdversary(adversary, units=opts.get("units", "env")), seed=seed)
     if threat.kind == "faults":
         if fault is None:
@@ -159,3 +172,27 @@ def build_kind_attack(threat: KindThreat, attack: str, *, budget: float, env_id:
         inner = make_attack(key, budget=b, spatial=spatial, relative=relative, seed=seed, **opts)
     return CoupledAttack(attack=inner, budget=budget, step_bound=b, spatial_p=spatial, relative=relative,
                          initial=threat.param("initial"), seed=seed)
+
+
+def build_takeover_suite(threat: KindThreat, env_id: str, alpha: float, *, victim, adversary=None, seed: int = 0,
+                         quick: bool = False, effort: int = 1,
+                         attacks: Sequence[str] | None = None) -> dict[str, Attack]:
+    """name -> Attack of a PR-MDP / NR-MDP threat's suite at ``alpha`` (default: every attack it lists), as a
+    leaderboard cell runs it. The one search of the suite is the universal ā's: ``quick`` scores its candidates on
+    at most ``QUICK_FIT_STEPS`` steps, ``effort`` multiplies its fit episodes (random draws ā, and the learned
+    adversary is trained once, before the cells: neither has a search to scale)."""
+    if threat.kind not in TAKEOVERS:
+        raise UserError(f"build_takeover_suite runs {' and '.join(TAKEOVERS)} threats, not {threat.kind!r}")
+    effort = check_positive_int(effort, "effort")
+    out: dict[str, Attack] = {}
+    for name in (list(attacks) if attacks is not None else list(threat.suite)):
+        over: dict[str, Any] = {}
+        if name == "universal":
+            opts = threat.suite.get("universal", {})
+            if quick:
+                over["fit_max_steps"] = min(int(opts.get("fit_max_steps") or QUICK_FIT_STEPS), QUICK_FIT_STEPS)
+            if effort > 1:
+                over["fit_episodes"] = int(opts.get("fit_episodes", 2)) * effort
+        out[name] = build_kind_attack(threat, name, budget=float(alpha), env_id=env_id, victim=victim,
+                                      adversary=adversary, seed=int(seed), eval_seed=int(seed), **over)
+    return out
