@@ -218,3 +218,28 @@ def test_a_delta_adversary_folder_is_not_an_abar_adversary(folder: Path, tmp_pat
     (bad / "card.json").write_text(json.dumps({**card, "kind": "robust_rl.learned_adversary"}))
     with pytest.raises(UserError, match="not a takeover-adversary card"):
         load_takeover_adversary(bad, alpha=0.3)
+
+
+def test_independent_episodes_draw_coins_of_their_own_and_batched_rows_are_unchanged(victim) -> None:
+    """A batched run's rows draw from ``row_generators(seed, row)`` as ever; an independent episode (the leaderboard's
+    cascade: the attack's generator re-seeded from (attack seed, episode seed)) gets a coin sequence of its own, the
+    same one again for the same episode seed."""
+    import gymnasium as gym
+
+    from robust_rl.attacks.executed import row_generators
+    from robust_rl.eval.worst_case import episode_rng, run_independent
+
+    space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    attack = PRMDPAttack(alpha=0.5, seed=3)
+    attack.reset(4, space)
+    assert all(np.array_equal(g.random(8), r.random(8)) for g, r in zip(attack.rngs, row_generators(3, 4)))
+
+    def coins(episode_seed):
+        attack.rng = episode_rng(3, episode_seed)
+        attack.reset(1, space)
+        return attack.rngs[0].random(16)
+
+    assert not np.array_equal(coins(11), coins(12)) and np.array_equal(coins(11), coins(11))
+    res = run_independent(victim, ENV, PRMDPAttack(alpha=0.5, seed=3), [5, 6])
+    again = run_independent(victim, ENV, PRMDPAttack(alpha=0.5, seed=3), [6])
+    assert res.records[1]["return"] == again.records[0]["return"]  # an episode's numbers: a function of its seed

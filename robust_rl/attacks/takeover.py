@@ -2,7 +2,8 @@
 
 - **PR-MDP** (``PRMDPAttack``): at each step, with probability α, the adversary's action ā replaces the
   agent's: executed = ā with probability α, else a. As a δ: ā − a on takeover steps, 0 otherwise. The coin is
-  drawn per step from the row's own seeded generator (``executed.row_generators``).
+  drawn per step from the row's own seeded generator (``executed.row_generators`` of the attack's seed; an
+  independent episode's from its (attack seed, episode seed), see ``_row_streams``).
 - **NR-MDP** (``NRMDPAttack``): executed = (1 − α)·a + α·ā at every step (δ = α(ā − a)).
 
 Naming: one widely used suite's wrapper named after the "PR-MDP" in fact computes the NR-MDP mix
@@ -35,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from robust_rl.attacks.executed import TargetAttack, check_fraction
+from robust_rl.attacks.executed import TargetAttack, check_fraction, row_generators
 from robust_rl.errors import UserError, short
 
 
@@ -132,6 +133,19 @@ def as_adversary(spec: Any) -> AdversarySource:
     return FixedAdversary(spec)
 
 
+def _row_streams(rng: np.random.Generator, seed: int | None, rows: int) -> list[np.random.Generator]:
+    """The rows' generators, ``default_rng(SeedSequence([*entropy, row]))`` with the entropy of the attack's own
+    generator's seed: for ``default_rng(seed)`` (an attack as built) exactly ``row_generators(seed, rows)``, and for
+    an independent episode, whose generator ``robust_rl.eval.worst_case.run_independent`` re-seeds from (attack seed,
+    episode seed), coins and uniform ā's of that episode's own (not the same sequence on every episode seed)."""
+    seq = getattr(rng.bit_generator, "seed_seq", None)
+    entropy = getattr(seq, "entropy", None)
+    if entropy is None:
+        return row_generators(seed, rows)
+    base = [int(x) for x in entropy] if isinstance(entropy, list | tuple | np.ndarray) else [int(entropy)]
+    return [np.random.default_rng(np.random.SeedSequence([*base, r])) for r in range(int(rows))]
+
+
 class _Takeover(TargetAttack):
     """Shared by the two kinds: α (the budget), the ā source bound to the box at reset, ā for the rows now."""
 
@@ -145,6 +159,7 @@ class _Takeover(TargetAttack):
 
     def _on_reset(self) -> None:
         super()._on_reset()
+        self.rngs = _row_streams(self.rng, self.seed, self.n_envs)
         self.adversary.bind(self.low, self.high)
         self.last_adversary = np.full((self.n_envs, self.action_dim), np.nan)
 

@@ -88,6 +88,7 @@ class TakeoverEnv(gym.Env):
                 else self.alphas[0]
         self.alpha = check_fraction(alpha, "alpha")
         self.attack.budget, self.attack.seed = self.alpha, episode_seed  # the coin's stream: this episode's
+        self.attack.rng = np.random.default_rng(episode_seed)  # (the rows' streams follow the attack's generator)
         self.attack.reset(1, self.env.action_space)
         obs, info = self.env.reset(seed=episode_seed)
         self._obs, self._episode_seed, self._t = np.asarray(obs), episode_seed, 0
