@@ -33,7 +33,8 @@ BOARD = ROOT / "results" / "leaderboard"
 ZOO = ROOT / "robust_rl" / "agents" / "zoo"
 LLC = "LunarLanderContinuous-v3"
 LLC_TRACK = f"{LLC}__action-l2l2-h5"
-LLC_ENTRY = BOARD / LLC_TRACK / "ppo-LunarLanderContinuous-v3.json"
+# a frozen protocol-3 entry (tests/data/leaderboard/README.md), not the live board
+LLC_ENTRY = ROOT / "tests" / "data" / "leaderboard" / LLC_TRACK / "ppo-LunarLanderContinuous-v3.json"
 MODEL_A = ZOO / "ppo-LunarLanderContinuous-v3" / "model.zip"
 MODEL_B = ZOO / "ppo-las-LunarLanderContinuous-v3" / "model.zip"
 SCORED = ("clean", "budgets", "robust_auc", "flags", "seeds", "model_sha256", "obs_norm_sha256")

@@ -146,23 +146,26 @@ def test_compare_entries_exact_and_float_noise() -> None:
 
 
 @pytest.mark.expensive
-def test_quick_submit_then_verify_reproduces(tmp_path: Path) -> None:
+def test_quick_submit_then_verify_reproduces(tmp_path: Path, capsys) -> None:
     """A quick entry on the shipped LunarLander track (3 episodes per cell), then verify on the same machine:
-    bit for bit, and the platform it records is this one."""
+    bit for bit, and the platform it records is this one; with --no-progress neither draws a bar."""
     from robust_rl.platform_info import platform_differences
 
     args = ["leaderboard", "submit", str(ZOO_LLC), "--env", "LunarLanderContinuous-v3", "--algo", "ppo",
-            "--name", "t", "--quick", "--out", str(tmp_path / "board"), "--work-dir", str(tmp_path / "w")]
+            "--name", "t", "--quick", "--out", str(tmp_path / "board"), "--work-dir", str(tmp_path / "w"),
+            "--no-progress"]
     assert main(args) == 0
     path = tmp_path / "board" / "LunarLanderContinuous-v3__action-l2l2-h5" / "t.json"
     e = load_entry(path)
     assert e["quick"] and "learned" in e["budgets"][0]["attacks"] and not platform_differences(e["platform"])
-    # protocol 3's adversary starts from one constant δ, whatever train_adversary's default is now
+    # protocol 4's adversary: its start fitted per budget, each budget's snapshot chosen on 4 episodes of it
     cards = [c for c in (tmp_path / "w").rglob("card.json") if "checkpoints" not in c.parts]
-    assert cards and {json.loads(c.read_text())["training"]["init"] for c in cards} == {"constant"}
-    sel = json.loads(cards[0].read_text())["selection"]  # and its pooled selection on 2 episodes per budget
-    assert "per_budget" not in sel and sel["episodes_per_budget"] == 2
-    assert main(["leaderboard", "verify", str(path), "--model", str(ZOO_LLC)]) == 0
+    assert cards and {json.loads(c.read_text())["training"]["init"] for c in cards} == {"per-budget"}
+    sel = json.loads(cards[0].read_text())["selection"]
+    assert "per_budget" in sel and sel["episodes_per_budget"] == 4
+    assert main(["leaderboard", "verify", str(path), "--model", str(ZOO_LLC), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert "%|" not in err  # no tqdm bar
 
 
 @pytest.mark.expensive

@@ -17,7 +17,8 @@ from robust_rl.leaderboard.reproduce import format_reproduction, reproduction
 from robust_rl.platform_info import platform_differences, platform_record
 
 ROOT = Path(__file__).resolve().parents[1]
-TRACK = ROOT / "results" / "leaderboard" / "LunarLanderContinuous-v3__action-l2l2-h5"
+# frozen protocol-3 entries (tests/data/leaderboard/README.md), not the live board
+TRACK = ROOT / "tests" / "data" / "leaderboard" / "LunarLanderContinuous-v3__action-l2l2-h5"
 ENTRY = TRACK / "ppo-LunarLanderContinuous-v3.json"
 UNIT = constants("LunarLanderContinuous-v3")["r_ref"] - constants("LunarLanderContinuous-v3")["r_low"]
 

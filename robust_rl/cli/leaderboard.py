@@ -41,6 +41,7 @@ def add_parser(sub) -> None:
     s.add_argument("--prev-action", action="store_true",
                    help="a memory agent, trained seeing the previous executed action (a recipe with prev_action: "
                         "true): every env it is evaluated on appends that action; recorded in the entry")
+    s.add_argument("--no-progress", action="store_true", help="no progress bars (for logs)")
     s.add_argument("--allow-dirty", action="store_true",
                    help="submit a full entry from a tree with uncommitted changes (a local experiment: the entry "
                         "is marked dirty and never ranked)")
@@ -55,6 +56,7 @@ def add_parser(sub) -> None:
     v.add_argument("--obs-norm", default=None, metavar="STATS.npz", help="its statistics (default: as recorded)")
     v.add_argument("--backend", choices=("local", "ray"), default="local")
     v.add_argument("--workers", type=positive_int, default=1)
+    v.add_argument("--no-progress", action="store_true", help="no progress bars (for logs)")
     v.add_argument("--check-only", action="store_true",
                    help="validate the file (schema, per-seed worst case, AUC) without re-running")
     b = lsub.add_parser("build", help="render the static site from the entries")
@@ -213,8 +215,8 @@ def _submit(args) -> int:
         _convert_zoo_stats(plan)
     path = submit(plan["model"], env_id=plan["env"], algo=plan["algo"], name=plan["name"], obs_norm=plan["obs_norm"],
                   threat=args.threat, quick=args.quick, out=args.out, backend=args.backend, workers=args.workers,
-                  work_dir=args.work_dir, progress=True, provenance=args.provenance, allow_dirty=args.allow_dirty,
-                  prev_action=prev_action)
+                  work_dir=args.work_dir, progress=not args.no_progress, provenance=args.provenance,
+                  allow_dirty=args.allow_dirty, prev_action=prev_action)
     import json
 
     e = json.loads(path.read_text())  # submit validated it against the threat file it ran under
@@ -253,7 +255,7 @@ def _verify(args) -> int:
     from robust_rl.leaderboard.reproduce import format_reproduction
 
     res = verify(args.entry, model=model, obs_norm=obs_norm, backend=args.backend, workers=args.workers,
-                 progress=True)
+                 progress=not args.no_progress)
     print(format_reproduction(res, str(args.entry)))
     return 0 if res["ok"] else 1
 
