@@ -1,4 +1,7 @@
-"""One leaderboard cell (adversary, clean, budget or effort): its run in the sandboxed child, and its cost."""
+"""One leaderboard cell (adversary, clean, budget or effort): its run in the sandboxed child, and its cost.
+
+A kind track's cells (``threat_kind`` set) train the ā adversary and build the takeover suite through
+``robust_rl.leaderboard.kind_track``; the rest of each cell (the cascade, the records) is the same."""
 
 from __future__ import annotations
 
@@ -43,6 +46,12 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
 
     adopt_orphans()  # env servers orphaned by their parent come back to this process, to be counted
     t0, c0, e0 = time.perf_counter(), time.process_time(), _children_cpu()
+    if cell["kind"] == "adversary" and cell.get("threat_kind"):  # a kind track's ā adversary
+        from robust_rl.leaderboard.kind_track import train_cell
+
+        out = train_cell(victim, cell)
+        return {"adversary": str(out), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+                "env_server_cpu_s": env_server_cpu() - e0}
     if cell["kind"] == "adversary":
         from robust_rl.train.adversary import train_adversary
 
@@ -65,10 +74,15 @@ def _cell_body(cell: dict[str, Any]) -> dict[str, Any]:
     from robust_rl.eval.suite import build_suite
     from robust_rl.eval.worst_case import evaluate_worst_case
 
-    attacks = build_suite(cell["threat"], cell["env_id"], cell["budget"], victim=victim,
-                          adversary=cell["adversary"], seed=cell["seed"], quick=cell["quick"],
-                          attacks=tuple(cell["attacks"]), effort=int(cell.get("factor", 1)),
-                          **P.plan_bootstrap(cell.get("protocol_version", P.PROTOCOL_VERSION), cell["env_id"]))
+    if cell.get("threat_kind"):  # a kind track: its takeover suite (robust_rl.leaderboard.kind_track)
+        from robust_rl.leaderboard.kind_track import suite_cell
+
+        attacks = suite_cell(victim, cell)
+    else:
+        attacks = build_suite(cell["threat"], cell["env_id"], cell["budget"], victim=victim,
+                              adversary=cell["adversary"], seed=cell["seed"], quick=cell["quick"],
+                              attacks=tuple(cell["attacks"]), effort=int(cell.get("factor", 1)),
+                              **P.plan_bootstrap(cell.get("protocol_version", P.PROTOCOL_VERSION), cell["env_id"]))
     t_suite, c_suite = time.perf_counter() - t0, time.process_time() - c0
     n = int(cell["episodes"])
 

@@ -293,20 +293,25 @@ _RECORDED = ("name", "spatial", "temporal", "horizon", "relative", "suite", "bud
 def recorded_threat(entry: Mapping[str, Any], *, step_budget: str | None = None):
     """The ThreatModel the entry's ``threat_model`` block records (``parse_threat`` on it, budgets for the
     entry's env), or None when the block lacks any of name, spatial, temporal, horizon, relative, suite, budgets.
+    A kind block (``kind``: a PR-MDP / NR-MDP track) gives its KindThreat (name, kind, suite, budgets).
 
     ``step_budget``: used when the block does not record one (entries made before it was recorded); default
     "window". UserError when the block does not parse."""
     from robust_rl.attacks.threat import parse_threat
+    from robust_rl.leaderboard.kind_track import recorded
 
     tm = entry.get("threat_model")
-    if not isinstance(tm, Mapping) or any(k not in tm for k in _RECORDED):
+    kind = recorded(tm, entry["env"])  # a kind track's block (PR-MDP, NR-MDP): name, kind, suite, budgets
+    if kind is None and (not isinstance(tm, Mapping) or any(k not in tm for k in _RECORDED)):
         return None
     if tm["name"] != entry.get("threat"):
         raise UserError(f"entry {short(entry.get('name'))}: threat_model.name {short(tm['name'])} is not its threat "
                         f"{short(entry.get('threat'))}; resubmit it")
-    raw = {k: tm[k] for k in _RECORDED if k != "budgets"}
-    raw["budgets"] = {entry["env"]: list(tm["budgets"])}
-    raw["step_budget"] = tm.get("step_budget") or step_budget or "window"
+    raw = kind
+    if raw is None:
+        raw = {k: tm[k] for k in _RECORDED if k != "budgets"}
+        raw["budgets"] = {entry["env"]: list(tm["budgets"])}
+        raw["step_budget"] = tm.get("step_budget") or step_budget or "window"
     try:
         return parse_threat(json.loads(json.dumps(raw)), default_name=str(tm["name"]),
                             source=f"the threat_model block of {entry.get('name')!r}")

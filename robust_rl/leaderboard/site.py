@@ -10,6 +10,9 @@
                                    their robust success rates per budget and robustness radius, and (when any
                                    entry records them) each entry's training, claimed numbers and external
                                    evaluations
+    out/cross-threat.html          every agent with entries on two or more tracks of one env: its robust AUC and
+                                   middle-budget success under each threat, side by side (a dash where a track
+                                   is missing; ``robust_rl.leaderboard.cross_threat``)
     out/entries/<track>/<name>.json  a copy of each entry, linked from the tables
 
 Quick entries (3 episodes a cell, a short adversary training) are smoke tests: they are listed in tables of their
@@ -33,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from robust_rl.errors import UserError, short
+from robust_rl.leaderboard.cross_threat import budget_symbol, cross_threat_tables
 from robust_rl.leaderboard.entry import DEFAULT_ROOT, find_entries, ranked, unranked_label
 from robust_rl.leaderboard.normalise import normalise
 
@@ -153,7 +157,9 @@ def markdown_tables(entries: list[dict[str, Any]]) -> str:
     for track in sorted(by_track):
         rows = track_rows(by_track[track])
         budgets = sorted({w["budget"] for r in rows for w in r["worst"]})
-        head = ["rank", "agent", "algo", "clean", "robust AUC [95% CI]", *[f"worst B={b:g}" for b in budgets], "flags"]
+        sym = budget_symbol(by_track[track][0])
+        head = ["rank", "agent", "algo", "clean", "robust AUC [95% CI]", *[f"worst {sym}={b:g}" for b in budgets],
+                "flags"]
         for title, group in zip((f"**{track}**", f"**{track}: {QUICK_TITLE}**"), split_quick(rows)):
             if not group:
                 continue
@@ -208,6 +214,11 @@ def _panels(entries: list[dict[str, Any]]):
     return fig, [(ax, g, tag) for ax, (g, tag) in zip(axes, groups)]
 
 
+def _axis(entries: list[dict[str, Any]]) -> str:
+    """The budget axis of a track's figures: α on a kind track, the window budget B on a δ track."""
+    return "α" if budget_symbol(entries[0]) == "α" else "window budget B"
+
+
 def _curves_svg(track: str, entries: list[dict[str, Any]]) -> str:
     fig, panels = _panels(entries)
     for ax, group, tag in panels:
@@ -224,7 +235,7 @@ def _curves_svg(track: str, entries: list[dict[str, Any]]) -> str:
         ax.axhline(0.0, color="#999", lw=0.8)
         ax.axhline(1.0, color="#999", lw=0.8, ls=":")
         ax.legend(fontsize=7, loc="best")
-    panels[-1][0].set_xlabel("window budget B (0 = clean)")
+    panels[-1][0].set_xlabel(_axis(entries) + " (0 = clean)")
     return _svg(fig)
 
 
@@ -285,7 +296,7 @@ def _success_svg(track: str, entries: list[dict[str, Any]]) -> str:
         ax.set_title(f"{track}{tag}: seeds whose worst case is at least the failure return ({failure:g})",
                      fontsize=9)
         ax.legend(fontsize=7, loc="best")
-    panels[-1][0].set_xlabel("window budget B")
+    panels[-1][0].set_xlabel(_axis(entries))
     return _svg(fig)
 
 
@@ -325,6 +336,7 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
         budgets = [b["budget"] for b in max(entries, key=lambda e: len(e["budgets"]))["budgets"]]
         full, quick = split_quick(rows)
         info = {"track": track, "env": first["env"], "threat": track.split("__", 1)[1], "rows": full,
+                "symbol": budget_symbol(first),
                 "quick_rows": quick, "quick_title": QUICK_TITLE, "budgets": budgets,
                 "n_ranked": sum(r["rank"] is not None for r in rows),
                 "n_unranked": sum(r["rank"] is None for r in full), "n_quick": len(quick),
@@ -342,6 +354,9 @@ def build_site(root: str | Path = DEFAULT_ROOT, out: str | Path = "site") -> Pat
         (out / "tracks" / f"{track}.html").write_text(page)
     index = env.get_template("index.html").render(title="robust_rl leaderboard", base="", tracks=tracks)
     (out / "index.html").write_text(index)
+    cross = env.get_template("cross_threat.html").render(title="across threats — robust_rl leaderboard", base="",
+                                                         tables=cross_threat_tables([e for _, e in found]))
+    (out / "cross-threat.html").write_text(cross)
     (out / "entries.json").write_text(json.dumps(
         [{"track": e["track"], "name": e["name"]} for _, e in found], indent=1) + "\n")
     return out / "index.html"

@@ -19,6 +19,9 @@ and the flag is part of each cell's key, so a plain cell is never reused for a m
 3. ``budget-<B>`` per budget of the grid: ``build_suite`` (with the learned adversary) and
    ``evaluate_worst_case`` on the attack seeds.
 
+A kind track (a threat file with ``kind:`` pr-mdp or nr-mdp) has the same cells, with the ā adversary and the
+takeover suite in place of the δ ones (``robust_rl.leaderboard.kind_track``).
+
 Cells 2 and 3 run through the sweep machinery's backends (``robust_rl.eval.sweep``): ``local`` (a process pool
 of ``workers``; in-process for one) or ``ray`` (Ray tasks; on an existing cluster with ``RAY_ADDRESS`` set or
 ``ray_address=``). With ``progress``, the episode bar advances as the cells' children report episodes, in
@@ -35,6 +38,7 @@ from typing import Any
 
 from robust_rl.errors import UserError, short
 from robust_rl.io import atomic_write, sha256_file
+from robust_rl.leaderboard import kind_track as K
 from robust_rl.leaderboard import protocol as P
 from robust_rl.leaderboard.cells import (
     SANDBOX_LIMITS,
@@ -106,7 +110,9 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
             "obs_norm_sha256": sha256_file(obs_norm) if obs_norm else None, "quick": bool(quick),
             "protocol_version": str(protocol_version), "threat_sha256": threat_sha,
             "code": dict(code) if code is not None else code_key(), "prev_action": bool(prev_action)}
-    grid = [float(b) for b in threat.budgets_for(env_id)]
+    kind = K.kind_of(threat)  # a kind track (PR-MDP, NR-MDP): its grid, adversary and suite (kind_track.py)
+    grid = [float(b) for b in threat.budgets_for(env_id)] if kind is None else \
+        K.check_kind_track(threat, env_id, str(protocol_version))
     # the threat model's suite, plus the learned adversary trained against this entry: the protocol adds it to
     # every track (adaptive evaluation), whether or not the threat file lists it
     suite = protocol_attacks(threat)
@@ -117,25 +123,30 @@ def plan_cells(*, model: Path, env_id: str, algo: str, name: str, obs_norm: Path
     if P.cascades(str(protocol_version)):
         suite = P.cascade_attacks(suite)
         cascade = {"cascade_below": P.cascade_threshold(env_id)}
-    learned = threat.options("learned") if "learned" in (threat.suite or {}) else {}
-    how = P.adversary_settings(str(protocol_version), quick=quick)
-    timesteps = how["timesteps"] if quick else int(learned.get("timesteps", how["timesteps"]))
-    adversary = {**base, "cell": "adversary", "kind": "adversary", "budgets": grid, "horizon": threat.horizon,
-                 "spatial": threat.spatial, "temporal": threat.temporal, "seed": P.ADVERSARY_SEED,
-                 "timesteps": timesteps, "adversary": str(adversary_dir.resolve())}
-    if P.bounded(str(protocol_version)):  # protocol 4: how it trains is part of its key (<= 3: as they were)
-        adversary.update({k: how[k] for k in ("init", "select_episodes", "select_per_budget")})
+    if kind is not None:
+        adversary = K.adversary_cell(base, threat, grid, quick=quick, adversary_dir=adversary_dir)
+    else:
+        learned = threat.options("learned") if "learned" in (threat.suite or {}) else {}
+        how = P.adversary_settings(str(protocol_version), quick=quick)
+        timesteps = how["timesteps"] if quick else int(learned.get("timesteps", how["timesteps"]))
+        adversary = {**base, "cell": "adversary", "kind": "adversary", "budgets": grid, "horizon": threat.horizon,
+                     "spatial": threat.spatial, "temporal": threat.temporal, "seed": P.ADVERSARY_SEED,
+                     "timesteps": timesteps, "adversary": str(adversary_dir.resolve())}
+        if P.bounded(str(protocol_version)):  # protocol 4: how it trains is part of its key (<= 3: as they were)
+            adversary.update({k: how[k] for k in ("init", "select_episodes", "select_per_budget")})
+    kinds = {"threat_kind": kind} if kind is not None else {}  # absent on δ tracks: their keys are unchanged
     cells = [{**base, "cell": "clean", "kind": "clean", "episodes": len(seeds["clean"]), "seed": P.SEED}]
     for b in grid:
         cells.append({**base, "cell": f"budget-{b:g}", "kind": "budget", "budget": b, "threat": threat.source
                       or threat.name, "episodes": len(seeds["attack"]),
-                      "seed": P.SEED, "adversary": str(adversary_dir.resolve()), "attacks": suite, **cascade})
+                      "seed": P.SEED, "adversary": str(adversary_dir.resolve()), "attacks": suite, **cascade,
+                      **kinds})
     if not quick:  # the effort check: the suite at EFFORT_FACTOR x effort, the middle budget, the first seeds
         b = P.effort_budget(grid)
         cells.append({**base, "cell": "effort", "kind": "effort", "budget": b, "threat": threat.source or threat.name,
                       "episodes": min(P.EFFORT_EPISODES, len(seeds["attack"])),
                       "seed": P.SEED, "factor": P.EFFORT_FACTOR, "adversary": str(adversary_dir.resolve()),
-                      "attacks": suite, **cascade})
+                      "attacks": suite, **cascade, **kinds})
     return adversary, cells
 
 
@@ -251,6 +262,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     ``threat_model`` block to write instead of this file's (``verify`` re-runs under an entry's recorded block
     and keeps it)."""
     import robust_rl
+    from robust_rl.attacks.kinds import KindThreat
     from robust_rl.attacks.threat import ThreatModel, load_threat
     from robust_rl.eval.flags import curve_flags
     from robust_rl.eval.sweep import ProgressBars, cell_finished, run_pool, run_ray
@@ -263,8 +275,10 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     info = robust_rl.code_version()
     check_clean_tree(info, quick=quick, allow_dirty=allow_dirty)
     prov = read_provenance(provenance) if provenance is not None else {"training": None, "claimed": None}
-    given = threat if isinstance(threat, ThreatModel) else None
+    given = threat if isinstance(threat, ThreatModel | KindThreat) else None
     tm = given if given is not None else load_threat(threat)
+    if K.kind_of(tm) is not None:  # before its grid is read: a kind without a track is one line
+        K.check_kind_track(tm, env_id, str(protocol_version))
     track = P.track_name(env_id, tm.name)
     work = Path(work_dir) if work_dir is not None else Path("runs") / "leaderboard" / track / name
     for folder in (work, work / "cells", Path(out)):
@@ -279,9 +293,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
     (work / "cells").mkdir(parents=True, exist_ok=True)
     if given is not None:  # the cells' children read their suite from a file: give them this one
         tm = load_threat(_threat_file(given, work))
-        if (tm.name, tm.spatial, tm.temporal, tm.horizon, tm.relative, tm.step_budget, tm.budgets_for(env_id),
-                tm.suite) != (given.name, given.spatial, given.temporal, given.horizon, given.relative,
-                              given.step_budget, given.budgets_for(env_id), given.suite):
+        if K.threat_key(tm, env_id) != K.threat_key(given, env_id):
             raise ValueError(f"the threat model {given.name!r} does not survive a round trip through its YAML file")
     code = {"version": info.get("version"), "commit": info.get("commit")}  # as code_key(), read once
     adversary, cells = plan_cells(model=model, env_id=env_id, algo=algo, name=name, obs_norm=obs_norm, threat=tm,
@@ -330,10 +342,7 @@ def submit(model: str | Path, *, env_id: str, algo: str, name: str, obs_norm: st
         effort, effort_flags = _effort_result(done, effort_cells[0])
         flags += effort_flags
     code = info
-    record = {"name": tm.name, "spatial": tm.spatial, "temporal": tm.temporal, "horizon": tm.horizon,
-              "relative": tm.relative, "suite": tm.suite, "budgets": list(tm.budgets_for(env_id)),
-              "step_budget": tm.step_budget, "file": f"attacks/{Path(tm.source).name}",
-              "sha256": _sha256_or_none(tm.source)}
+    record = K.threat_record(tm, env_id, file=f"attacks/{Path(tm.source).name}", sha256=_sha256_or_none(tm.source))
     if _threat_record is not None:
         record = json.loads(json.dumps(_threat_record))
     memory = {"prev_action": True} if prev_action else {}  # absent for other agents: their entries are unchanged
@@ -377,7 +386,7 @@ def verify(entry_path: str | Path, *, model: str | Path, obs_norm: str | Path | 
         current = V.known_threat(pre["threat"], pre.get("protocol_version"))
     except UserError:
         current = None
-    tm = recorded_threat(pre, step_budget=current.step_budget if current is not None else None)
+    tm = recorded_threat(pre, step_budget=getattr(current, "step_budget", None))  # (a kind threat has none)
     if tm is None:
         if current is None:
             raise UserError(f"{entry_path}: records no threat_model block and {short(pre['threat'])} is not a shipped "

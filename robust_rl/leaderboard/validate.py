@@ -18,7 +18,9 @@ trusted beyond the per-seed returns, which only a re-run can check):
   check's flag exactly when the effort block says the worst case moved (and that block is the protocol's:
   budget, factor, seeds, its base worst case recomputed);
 - the ``threat_model`` and ``adversary`` blocks say what the threat file and the protocol say, and every
-  sha256 field is 64 lowercase hex digits.
+  sha256 field is 64 lowercase hex digits;
+- a kind track (``robust_rl.leaderboard.kind_track``: PR-MDP, NR-MDP) is of protocol 4 or later, with α in (0, 1];
+  its ``threat_model`` block is the kind block and its adversary the ā adversary's steps.
 
 Each refusal is one line: ``<where>: <field>: <problem>; <fix>`` (a :class:`~robust_rl.errors.UserError`).
 """
@@ -292,6 +294,7 @@ def _check_effort(entry: Mapping[str, Any], grid: list[float], where: str) -> No
 
 def _check_blocks(entry: Mapping[str, Any], threat, grid: list[float], where: str) -> None:
     """``threat_model`` and ``adversary``: what submit writes for this threat file and protocol."""
+    from robust_rl.leaderboard import kind_track as K
     from robust_rl.leaderboard import protocol as P
 
     tm = entry.get("threat_model")
@@ -301,18 +304,13 @@ def _check_blocks(entry: Mapping[str, Any], threat, grid: list[float], where: st
         sha = tm.get("sha256")
         if sha is not None and not (isinstance(sha, str) and _SHA_RE.match(sha)):
             raise UserError(f"{where}: threat_model.sha256 {short(sha)} is not 64 lowercase hex digits")
-        want = {"name": threat.name, "spatial": threat.spatial, "temporal": threat.temporal, "horizon": threat.horizon,
-                "relative": threat.relative, "suite": {k: dict(v) for k, v in threat.suite.items()},
-                "budgets": [float(b) for b in threat.budgets_for(entry["env"])]}
+        want = K.record_want(threat, entry["env"])
         diff = _first_difference({k: tm.get(k) for k in want}, want, "threat_model")
         if diff is not None:
             raise _refuse(where, diff, f"the threat file of {threat.name!r}")
     adv = entry.get("adversary")
     if adv is not None:
-        learned = threat.options("learned") if "learned" in (threat.suite or {}) else {}
-        how = P.adversary_settings(str(entry.get("protocol_version", P.PROTOCOL_VERSION)), quick=entry["quick"])
-        want = {"timesteps": how["timesteps"] if entry["quick"] else int(learned.get("timesteps", how["timesteps"])),
-                "seed": P.ADVERSARY_SEED}
+        want = K.adversary_want(threat, str(entry.get("protocol_version", P.PROTOCOL_VERSION)), quick=entry["quick"])
         diff = _first_difference(adv, want, "adversary")
         if diff is not None:
             raise _refuse(where, diff, "the protocol")
@@ -352,6 +350,7 @@ def check_entry_consistency(entry: Mapping[str, Any], *, threat=None, where: str
     """Refuse (UserError, one line) an entry that a re-run of the protocol would not write. ``entry`` has passed
     ``validate_entry`` (the schema and its internal arithmetic). ``threat``: the ThreatModel it was run under
     (``submit`` passes its own); default: the shipped ``attacks/<entry['threat']>.yaml``."""
+    from robust_rl.leaderboard import kind_track as K
     from robust_rl.leaderboard import protocol as P
     from robust_rl.leaderboard.normalise import constants
 
@@ -375,6 +374,11 @@ def check_entry_consistency(entry: Mapping[str, Any], *, threat=None, where: str
     if entry["track"] != P.track_name(entry["env"], threat.name):
         raise UserError(f"{where}: track {short(entry['track'])} is not env x threat "
                         f"({P.track_name(entry['env'], threat.name)!r})")
+    if K.kind_of(threat):  # a kind track: PR-MDP or NR-MDP, from protocol 4, α in (0, 1]
+        try:
+            K.check_kind_track(threat, entry["env"], entry["protocol_version"])
+        except UserError as exc:
+            raise UserError(f"{where}: {exc}") from None
     seeds = P.protocol_seeds(quick=bool(entry["quick"]))
     for kind in ("clean", "attack"):
         if list(entry["seeds"][kind]) != seeds[kind]:
