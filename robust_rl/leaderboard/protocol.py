@@ -26,6 +26,10 @@ A *track* is an env × a threat model (``attacks/<name>.yaml``), named ``<env>__
   those seeds moves by more than 5% (``robust_rl.eval.flags.effort_moved``), the entry gets an
   ``effort_sensitive`` flag: the searches have not converged and the worst case overstates robustness.
   Quick entries skip it;
+- **kind tracks** (protocol 4; ``robust_rl.leaderboard.kind_track``): a threat file with ``kind: pr-mdp`` or
+  ``nr-mdp`` is a track of its own, its grid the α grid, its learned adversary an α-conditioned ā adversary
+  (``robust_rl.train.takeover_adversary``), its suite random, universal and learned ā, its effort check the
+  universal search on ``EFFORT_FACTOR``× fit episodes; everything else as above;
 - **ranking** by robust AUC (clean return beside it, and breaking ties). ``quick`` entries (``QUICK_EPISODES``
   = 3 episodes per cell, a short adversary training) are smoke tests: the same protocol, never ranked.
 
