@@ -283,11 +283,13 @@ def _list(args) -> int:
     from collections import defaultdict
 
     from robust_rl.cli._common import console
+    from robust_rl.leaderboard.grid_check import grid_separation, separation_notes
     from robust_rl.leaderboard.site import QUICK_TITLE, split_quick, track_rows
 
     by_track: dict[str, list] = defaultdict(list)
     for e in entries:
         by_track[e["track"]].append(e)
+    separation = grid_separation(entries)
     for track in sorted(by_track):  # the --markdown tables, fitted to the terminal (agent names never cut)
         rows = track_rows(by_track[track])
         budgets = sorted({w["budget"] for r in rows for w in r["worst"]})
@@ -295,6 +297,8 @@ def _list(args) -> int:
         for title, group in ((track, full), (f"{track}: {QUICK_TITLE}", quick)):  # quick entries apart, after
             if group:
                 console().print(_board_table(title, group, budgets))
+        for note in separation_notes(separation, track):  # grid budgets that rank nothing on this track
+            print(f"  grid: {note}")
     return 0
 
 
