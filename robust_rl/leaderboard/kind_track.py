@@ -37,7 +37,7 @@ TAKEOVER_ADVERSARY: dict[str, Any] = {"timesteps": 200_000, "n_envs": 4, "checkp
 ``TAKEOVER_PPO`` and ``TAKEOVER_POLICY``, written into the cell so that they are part of its key)."""
 QUICK_TAKEOVER_ADVERSARY: dict[str, Any] = {"timesteps": 1_024, "n_envs": 2, "checkpoints": 2, "select_episodes": 1,
                                             "n_steps": 256}
-"""A quick entry's: one PPO update of 2 × 256 steps, checkpoints at 512 and 1024 steps."""
+"""A quick entry's: two PPO updates of 2 envs × 256 steps, checkpoints at 512 and 1024 steps."""
 
 
 def kind_of(threat) -> str | None:
