@@ -46,7 +46,7 @@ def test_quick_entries_and_entries_without_success_rates_are_left_out() -> None:
     del old["survival"]
     rows = grid_separation([a, quick, old])
     assert {r["agents"] for r in rows} == {1} and all(not r["separates"] for r in rows)
-    assert separation_notes(rows, TRACK) == ["protocol 4: one agent (a), so no budget can separate agents yet"]
+    assert separation_notes(rows, TRACK) == ["protocol 4 has one agent: no budget can separate agents yet"]
 
 
 def test_list_prints_the_budgets_that_separate_nothing(tmp_path, capsys) -> None:

@@ -62,7 +62,7 @@ def separation_notes(rows: Iterable[Mapping[str, Any]], track: str) -> list[str]
         if r["agents"] < 2:
             if v not in single:
                 single.add(v)
-                out.append(f"protocol {v}: one agent ({r['at_lowest'][0]}), so no budget can separate agents yet")
+                out.append(f"protocol {v} has one agent: no budget can separate agents yet")
             continue
         out.append(f"B={r['budget']:g} (protocol {v}) separates no agents: all {r['agents']} at {r['lowest']:.0%} "
                    "success")
