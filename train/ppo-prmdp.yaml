@@ -5,8 +5,9 @@
 # Adversary: the threat's universal a_bar, the worst constant takeover action (box centre, axis ends, corners)
 # against the current agent on 2 fit episodes (fit seeds disjoint from the robust evaluation's), fitted at
 # training start and refitted every 50k steps so it follows the agent (20 refits over the run). Tessler et al.'s
-# adversary is a learned a_bar policy; no a_bar trainer ships here yet, so the fitted constant is the strongest
-# adversary available in the loop. The uniform a_bar (attack: random) is the cheaper alternative.
+# adversary is a learned a_bar policy trained alongside the agent; the a_bar trainer here trains against a frozen
+# agent (the leaderboard's), so the refitted constant is the strongest adversary in the loop. The uniform a_bar
+# (attack: random) is the cheaper alternative.
 # Optimiser settings are train/ppo-curve.yaml's (the hardening fine-tunes of the same zoo agent).
 # Reproduce:  robust-rl train train/ppo-prmdp.yaml --env Hopper-v5 --seed S --out runs --tensorboard runs/tb
 # (Walker2d-v5: the block at the end)

@@ -283,6 +283,7 @@ def _list(args) -> int:
     from collections import defaultdict
 
     from robust_rl.cli._common import console
+    from robust_rl.leaderboard.cross_threat import budget_symbol
     from robust_rl.leaderboard.grid_check import grid_separation, separation_notes
     from robust_rl.leaderboard.site import QUICK_TITLE, split_quick, track_rows
 
@@ -296,14 +297,15 @@ def _list(args) -> int:
         full, quick = split_quick(rows)
         for title, group in ((track, full), (f"{track}: {QUICK_TITLE}", quick)):  # quick entries apart, after
             if group:
-                console().print(_board_table(title, group, budgets))
+                console().print(_board_table(title, group, budgets, budget_symbol(by_track[track][0])))
         for note in separation_notes(separation, track):  # grid budgets that rank nothing on this track
             print(f"  grid: {note}")
     return 0
 
 
-def _board_table(title: str, rows: list[dict], budgets: list[float]):
-    """One table of ``leaderboard list``: a track's full entries, or (apart) its quick ones."""
+def _board_table(title: str, rows: list[dict], budgets: list[float], symbol: str = "B"):
+    """One table of ``leaderboard list``: a track's full entries, or (apart) its quick ones; ``symbol`` names the
+    budgets (α on a kind track)."""
     from robust_rl.cli._tables import fit_table
 
     worst = [{w["budget"]: w["text"] for w in r["worst"]} for r in rows]
@@ -312,10 +314,10 @@ def _board_table(title: str, rows: list[dict], budgets: list[float]):
                ("algo", [r["algo"] for r in rows]),
                ("clean", [r["clean_text"] for r in rows]),
                ("robust AUC [95% CI]", [f"{r['auc_text']} {r['auc_ci']}" for r in rows]),
-               *[(f"worst B={b:g}", [w.get(b, "–") for w in worst]) for b in budgets],
+               *[(f"worst {symbol}={b:g}", [w.get(b, "–") for w in worst]) for b in budgets],
                ("flags", [r["flags"] or "—" for r in rows])]
     table, cells = fit_table(title, "", columns, more="--markdown",
-                             optional=("flags", *[f"worst B={b:g}" for b in reversed(budgets)], "algo"))
+                             optional=("flags", *[f"worst {symbol}={b:g}" for b in reversed(budgets)], "algo"))
     for row in zip(*cells):
         table.add_row(*row)
     return table

@@ -81,7 +81,8 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
     if isinstance(threat, str):
         threat = load_threat(threat)
     if getattr(threat, "kind", None):  # PR-MDP, NR-MDP, faults, coupled: their own factory
-        return _kind_suite(threat, env_id, budget, victim=victim, adversary=adversary, seed=seed, attacks=attacks)
+        return _kind_suite(threat, env_id, budget, victim=victim, adversary=adversary, seed=seed, attacks=attacks,
+                           quick=quick, effort=effort)
     B = check_budget(budget)
     effort = check_positive_int(effort, "effort")
     names = [n for n in ORDER if n in (threat.suite or dict.fromkeys(ORDER))]
@@ -149,10 +150,14 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
     return out
 
 
-def _kind_suite(threat, env_id, budget, *, victim, adversary, seed, attacks) -> dict[str, Attack]:
-    """The suite of a threat of another kind (``robust_rl.attacks.kinds``) at grid value ``budget``."""
+def _kind_suite(threat, env_id, budget, *, victim, adversary, seed, attacks, quick=False,
+                effort=1) -> dict[str, Attack]:
+    """The suite of a threat of another kind (``robust_rl.attacks.kinds``) at grid value ``budget``: PR-MDP and
+    NR-MDP as a leaderboard cell builds it (``build_takeover_suite``: ``quick`` and ``effort`` scale the universal
+    ā's search), the others attack by attack."""
     from robust_rl.attacks.kinds import SUITES
-    from robust_rl.eval.kind_search import build_kind_attack
+    from robust_rl.attacks.takeover import TAKEOVERS
+    from robust_rl.eval.kind_search import build_kind_attack, build_takeover_suite
 
     if threat.kind == "faults":
         raise UserError(f"threat model {threat.name!r} (faults) needs a fault name besides its grid value; run it "
@@ -160,6 +165,9 @@ def _kind_suite(threat, env_id, budget, *, victim, adversary, seed, attacks) -> 
     names = [n for n in (attacks or threat.suite or SUITES[threat.kind])]
     if adversary is None:
         names = [n for n in names if n != "learned"] if attacks is None else names
+    if threat.kind in TAKEOVERS:
+        return build_takeover_suite(threat, env_id, float(budget), victim=victim, adversary=adversary, seed=int(seed),
+                                    quick=quick, effort=effort, attacks=names)
     return {n: build_kind_attack(threat, n, budget=float(budget), env_id=env_id, victim=victim, adversary=adversary,
                             seed=int(seed), eval_seed=int(seed)) for n in names}
 

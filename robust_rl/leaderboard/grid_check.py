@@ -28,14 +28,19 @@ def _rates(entry: Mapping[str, Any]) -> list[tuple[float, float]] | None:
 def grid_separation(entries: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """One row per (track, protocol version, budget) over the full entries that record success rates.
 
-    Each row: ``track``, ``protocol_version``, ``budget``, ``agents`` (how many entries), ``lowest`` and
+    Each row: ``track``, ``protocol_version``, ``budget`` (and its ``symbol``: α on a kind track, else B),
+    ``agents`` (how many entries), ``lowest`` and
     ``highest`` (success rates), ``at_lowest`` / ``at_highest`` (entry names, sorted), and ``separates``
     (at least two agents and ``lowest < highest``). Rows are sorted by track, version, budget."""
+    from robust_rl.leaderboard.cross_threat import budget_symbol
+
     groups: dict[tuple[str, str], dict[float, dict[str, float]]] = defaultdict(lambda: defaultdict(dict))
+    symbols: dict[str, str] = {}
     for e in entries:
         rates = _rates(e)
         if rates is None:
             continue
+        symbols[str(e["track"])] = budget_symbol(e)
         for b, r in rates:
             groups[(str(e["track"]), str(e["protocol_version"]))][b][str(e["name"])] = r
     rows = []
@@ -43,7 +48,8 @@ def grid_separation(entries: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]
         for b in sorted(by_budget):
             rate = by_budget[b]
             lo, hi = min(rate.values()), max(rate.values())
-            rows.append({"track": track, "protocol_version": version, "budget": b, "agents": len(rate),
+            rows.append({"track": track, "protocol_version": version, "budget": b, "symbol": symbols[track],
+                         "agents": len(rate),
                          "lowest": lo, "highest": hi,
                          "at_lowest": sorted(n for n, r in rate.items() if r == lo),
                          "at_highest": sorted(n for n, r in rate.items() if r == hi),
@@ -64,6 +70,6 @@ def separation_notes(rows: Iterable[Mapping[str, Any]], track: str) -> list[str]
                 single.add(v)
                 out.append(f"protocol {v} has one agent: no budget can separate agents yet")
             continue
-        out.append(f"B={r['budget']:g} (protocol {v}) separates no agents: all {r['agents']} at {r['lowest']:.0%} "
-                   "success")
+        out.append(f"{r['symbol']}={r['budget']:g} (protocol {v}) separates no agents: all {r['agents']} at "
+                   f"{r['lowest']:.0%} success")
     return out
