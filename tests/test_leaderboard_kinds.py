@@ -125,7 +125,9 @@ def test_kind_cells_key_on_what_changes_a_number_and_the_main_tracks_cells_are_a
     adv, cells = plan_cells(threat=load_threat("attacks/pr-mdp.yaml"), **common)
     assert adv["threat_kind"] == "pr-mdp" and adv["budgets"] == [0.005, 0.01, 0.02, 0.05, 0.1]
     assert adv["timesteps"] == 200_000 and adv["trainer"]["ppo_kwargs"]["n_steps"] == 512
-    assert set(adv["trainer"]) == {"n_envs", "checkpoints", "select_episodes", "ppo_kwargs", "policy_kwargs"}
+    assert set(adv["trainer"]) == {"n_envs", "checkpoints", "select_episodes", "ppo_kwargs", "policy_kwargs", "init",
+                                   "init_episodes", "init_max_steps"}
+    assert adv["trainer"]["init"] == "universal"  # the ā adversary starts at the universal search's best constant
     assert [c["cell"] for c in cells] == ["clean", *[f"budget-{b:g}" for b in adv["budgets"]], "effort"]
     for c in cells[1:]:
         assert c["threat_kind"] == "pr-mdp" and c["threat_sha256"] and c["attacks"] == ["random", "universal",

@@ -205,11 +205,63 @@ def test_a_hostile_pickle_in_the_folder_is_refused_or_never_read(folder: Path, t
     (lambda f: train_takeover_adversary("x", ENV, kind="faults", alphas=(0.1,), out=f / "x"), "has no ā adversary"),
     (lambda f: train_takeover_adversary("x", ENV, kind="pr-mdp", alphas=(1.2,), out=f / "x"), "alpha must be in"),
     (lambda f: train_takeover_adversary("x", ENV, kind="pr-mdp", alphas=(), out=f / "x"), "at least one"),
+    (lambda f: train_takeover_adversary("x", ENV, kind="pr-mdp", alphas=(0.1,), out=f / "x", init="zeros"),
+     "init must be one of universal, none"),
 ])
 def test_bad_input_is_one_line(folder: Path, call, match) -> None:
     with pytest.raises(UserError, match=match) as info:
         call(folder)
     assert "\n" not in str(info.value)
+
+
+def _score(victim, abar: np.ndarray, alpha: float, seed: int, steps: int) -> float:
+    """The victim's return over the first ``steps`` steps of one training episode of stream ``seed`` with the
+    constant ā ``abar`` played, stepped through TakeoverEnv (the trainer's own MDP)."""
+    env = TakeoverEnv(ENV, victim, kind="pr-mdp", alphas=(alpha,))
+    u = 2.0 * (abar - env.low) / (env.high - env.low) - 1.0
+    env.reset(options={"episode_seed": int(training_seeds(seed, 1)[0]), "alpha": alpha})
+    total = 0.0
+    for _ in range(steps):
+        _, r, term, trunc, _ = env.step(u)
+        total -= r
+        if term or trunc:
+            break
+    env.close()
+    return round(total, 3)
+
+
+def test_the_start_is_the_best_constant_abar_and_step_0_plays_it_exactly(folder: Path, victim) -> None:
+    """The actor starts at the universal search's best constant ā (scored at the grid's largest α on the start's
+    stream seed·1000 + 997): step_0's policy outputs that u whatever it sees, and no other candidate scored lower."""
+    from robust_rl.attacks.takeover import fixed_candidates
+
+    card = json.loads((folder / "card.json").read_text())
+    start = card["training"]["init"]
+    assert start["mode"] == "universal" and start["alpha"] == max(ALPHAS) and start["seed_stream"] == 1997
+    assert card["checkpoints"][0] == {"timesteps": 0, "path": "checkpoints/step_0"}
+    assert "checkpoints/step_0" in card["selection"]["victim_return_on_training_seeds"]
+    env = TakeoverEnv(ENV, victim, kind="pr-mdp", alphas=ALPHAS)
+    low, high = env.low, env.high
+    candidates = fixed_candidates(low, high)
+    assert start["candidates"] == len(candidates) == 1 + 6 + 8  # Hopper: centre, 2 x 3 axis ends, 2^3 corners
+    abar = np.asarray(start["abar"])
+    assert any(np.array_equal(abar, c) for c in candidates)
+    assert np.allclose(start["u"], 2.0 * (abar - low) / (high - low) - 1.0)
+    policy = load_takeover_adversary(folder / "checkpoints" / "step_0", alpha=0.3)
+    x = np.random.default_rng(3).normal(scale=5.0, size=(16, policy.in_dim))
+    assert np.allclose(policy.forward(x), np.float32(start["u"]), atol=1e-6)  # weights zero: the bias alone
+    scores = [_score(victim, c, max(ALPHAS), 1997, start["max_steps"]) for c in candidates]
+    assert len(set(scores)) > 1 and start["victim_return"] == min(scores)  # the candidates differ: a real choice
+    assert np.array_equal(abar, candidates[int(np.argmin(scores))])
+
+
+def test_without_a_start_there_is_no_step_0(victim, tmp_path: Path) -> None:
+    out = train_takeover_adversary(victim, ENV, kind="pr-mdp", alphas=ALPHAS, timesteps=256, seed=1,
+                                   out=tmp_path / "adv", n_envs=2, checkpoints=1, init="none",
+                                   ppo_kwargs={"n_steps": 128, "batch_size": 64}, select_episodes=0)
+    card = json.loads((out / "card.json").read_text())
+    assert card["training"]["init"] == {"mode": "none"}
+    assert [c["timesteps"] for c in card["checkpoints"]] == [256]
 
 
 def test_a_delta_adversary_folder_is_not_an_abar_adversary(folder: Path, tmp_path: Path) -> None:

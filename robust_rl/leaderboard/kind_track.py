@@ -32,12 +32,16 @@ __all__ = ["KIND_TRACKS", "TAKEOVER_ADVERSARY", "QUICK_TAKEOVER_ADVERSARY", "adv
            "threat_record", "train_cell"]
 
 KIND_TRACKS = ("pr-mdp", "nr-mdp")
-TAKEOVER_ADVERSARY: dict[str, Any] = {"timesteps": 200_000, "n_envs": 4, "checkpoints": 4, "select_episodes": 1}
-"""The ā adversary of a full entry (``train_takeover_adversary``'s keywords; its PPO and policy are the trainer's
-``TAKEOVER_PPO`` and ``TAKEOVER_POLICY``, written into the cell so that they are part of its key)."""
+TAKEOVER_ADVERSARY: dict[str, Any] = {"timesteps": 200_000, "n_envs": 4, "checkpoints": 4, "select_episodes": 1,
+                                      "init": "universal", "init_episodes": 2, "init_max_steps": 400}
+"""The ā adversary of a full entry (``train_takeover_adversary``'s keywords; it starts at the best constant ā of the
+universal search; its PPO and policy are the trainer's ``TAKEOVER_PPO`` and ``TAKEOVER_POLICY``, written into the
+cell so that they are part of its key)."""
 QUICK_TAKEOVER_ADVERSARY: dict[str, Any] = {"timesteps": 1_024, "n_envs": 2, "checkpoints": 2, "select_episodes": 1,
-                                            "n_steps": 256}
-"""A quick entry's: two PPO updates of 2 envs × 256 steps, checkpoints at 512 and 1024 steps."""
+                                            "n_steps": 256, "init": "universal", "init_episodes": 1,
+                                            "init_max_steps": 50}
+"""A quick entry's: two PPO updates of 2 envs × 256 steps, checkpoints at 512 and 1024 steps, a start scored on one
+episode's first 50 steps."""
 
 
 def kind_of(threat) -> str | None:

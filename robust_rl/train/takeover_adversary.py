@@ -11,12 +11,20 @@ MlpPolicy [64, 64] tanh, n_steps 512 per env, batch 256, 5 epochs, γ = 0.99, λ
 entropy bonus, log_std_init −0.5 (σ ≈ 0.6 in u units: ā may lie anywhere in the box, so exploring costs no
 budget, unlike the δ adversary's noise); one torch thread.
 
-Selection (``select_episodes`` per α, default 1): the saved adversary is the best of the checkpoints and the
-final policy, each read back through the loader (``load_takeover_adversary``) and played deterministically on
-training episodes; the card's ``selection`` has every candidate's score.
+Start (``init``, default "universal"): before PPO, the constant ā's of the universal search
+(``robust_rl.attacks.takeover.fixed_candidates``: the box's centre, each actuator at either end, the corners) are
+scored on training episodes at the grid's largest α (``init_episodes`` each, the first ``init_max_steps`` steps),
+and the actor starts at the best: its output weights zero, its output bias that ā in u units, saved as the
+checkpoint ``step_0``. So PPO starts from the universal ā and selection can keep it; an ā policy that cannot
+beat it is undertrained. ``init="none"``: PPO's own initialisation.
+
+Selection (``select_episodes`` per α, default 1): the saved adversary is the best of the checkpoints (with
+``step_0``) and the final policy, each read back through the loader (``load_takeover_adversary``) and played
+deterministically on training episodes; the card's ``selection`` has every candidate's score.
 
 Seeds: PPO ``seed``; env i's episodes from the ``training_seeds`` stream seed·1000 + i (its α draws from a stream
-of their own), selection episodes from stream seed·1000 + 998: all in [2^31, 2^32), disjoint from evaluation seeds.
+of their own), the start's from stream seed·1000 + 997, selection episodes from stream seed·1000 + 998: all in
+[2^31, 2^32), disjoint from evaluation seeds.
 
 The folder (``save_adversary``, as the δ adversary's): adversary.zip, obs_norm.npz, card.json (kind, env_id,
 victim, threat: kind and α grid, observation layout, policy, training settings and cost, the training curve,
@@ -39,12 +47,14 @@ from robust_rl.train.adversary import _write_card, save_adversary
 from robust_rl.train.adversary_env import training_seeds
 from robust_rl.train.takeover_env import TakeoverEnv, check_alphas
 
-__all__ = ["TAKEOVER_PPO", "TAKEOVER_POLICY", "train_takeover_adversary", "select_takeover"]
+__all__ = ["TAKEOVER_PPO", "TAKEOVER_POLICY", "INIT_MODES", "train_takeover_adversary", "constant_start",
+           "select_takeover"]
 
 TAKEOVER_PPO: dict[str, Any] = {"n_steps": 512, "batch_size": 256, "n_epochs": 5, "gamma": 0.99, "gae_lambda": 0.95,
                                 "learning_rate": 3e-4, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5,
                                 "max_grad_norm": 0.5}
 TAKEOVER_POLICY: dict[str, Any] = {"net_arch": [64, 64], "activation": "tanh", "log_std_init": -0.5}
+INIT_MODES = ("universal", "none")
 _EXECUTED = {"pr-mdp": "abar with probability alpha per step (the coin of PRMDPAttack), else a",
              "nr-mdp": "(1 - alpha) * clip(a) + alpha * abar at every step (NRMDPAttack)"}
 
@@ -53,6 +63,7 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
                              out, victim_sha256: str | None = None, victim_name: str | None = None,
                              n_envs: int = 4, checkpoints: int = 4, select_episodes: int = 1,
                              ppo_kwargs: dict | None = None, policy_kwargs: dict | None = None,
+                             init: str = "universal", init_episodes: int = 1, init_max_steps: int = 400,
                              progress: bool = False, command: str | None = None) -> Path:
     """Train an ā adversary of ``kind`` ("pr-mdp" or "nr-mdp") against ``victim`` (a Victim, or an agent spec for
     ``load_agent``) on ``env_id`` over the α grid ``alphas``; returns ``out`` (module doc for the folder)."""
@@ -64,7 +75,10 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
     alphas = check_alphas(alphas, kind)
     if isinstance(timesteps, bool) or not isinstance(timesteps, int | np.integer) or timesteps < 1:
         raise UserError(f"timesteps must be an integer >= 1, got {timesteps!r}")
-    for value, name in ((n_envs, "n_envs"), (checkpoints, "checkpoints")):
+    if init not in INIT_MODES:
+        raise UserError(f"init must be one of {', '.join(INIT_MODES)}, got {init!r}")
+    for value, name in ((n_envs, "n_envs"), (checkpoints, "checkpoints"), (init_episodes, "init_episodes"),
+                        (init_max_steps, "init_max_steps")):
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
             raise UserError(f"{name} must be an integer >= 1, got {value!r}")
     if isinstance(victim, str | Path):
@@ -109,6 +123,18 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
                                       "seeds (< 2^31 - 1)", "torch_threads": 1},
         "curve": [], "checkpoints": [], "command": command,
     }
+    if init == "universal":  # the actor starts at the best constant ā (module doc), kept as checkpoint step_0
+        start = constant_start(victim, env_id, kind=kind, alpha=max(alphas), seed=seed, episodes=init_episodes,
+                               max_steps=init_max_steps)
+        with torch.no_grad():
+            model.policy.action_net.weight.zero_()
+            model.policy.action_net.bias.copy_(torch.as_tensor(start["u"], dtype=torch.float32))
+        card["training"]["init"] = {"mode": init, **start}
+        save_adversary(model, venv, out / "checkpoints" / "step_0",
+                       {**card, "training": {**card["training"], "timesteps": 0}, "checkpoint_of": ".."})
+        card["checkpoints"].append({"timesteps": 0, "path": "checkpoints/step_0"})
+    else:
+        card["training"]["init"] = {"mode": init}
     marks = sorted({int(round(timesteps * k / checkpoints)) for k in range(1, checkpoints)})
 
     class Curve(BaseCallback):
@@ -146,6 +172,39 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
             shutil.copyfile(out / card["selection"]["chosen"] / name, tmp)
     _write_card(out / "card.json", card)
     return out
+
+
+def constant_start(victim, env_id: str, *, kind: str, alpha: float, seed: int = 0, episodes: int = 1,
+                   max_steps: int = 400) -> dict[str, Any]:
+    """The best constant ā of the universal search's candidates (``fixed_candidates``) against ``victim`` at
+    ``alpha``: each played (in u units, as the trained policy plays it) on ``episodes`` training episodes of stream
+    seed·1000 + 997, for at most ``max_steps`` steps each; the lowest mean victim return wins (ties: the first
+    candidate). Returns ``{"u", "abar", "alpha", "victim_return", "candidates", "episodes", "max_steps"}``."""
+    from robust_rl.attacks.takeover import fixed_candidates
+
+    env = TakeoverEnv(env_id, victim, kind=kind, alphas=(alpha,))
+    low, high = env.low, env.high
+    seeds = training_seeds(seed * 1000 + 997, episodes)
+    scores = []
+    try:
+        for abar in fixed_candidates(low, high):
+            u = 2.0 * (abar - low) / (high - low) - 1.0
+            total = 0.0
+            for s in seeds:
+                env.reset(options={"episode_seed": int(s), "alpha": float(alpha)})
+                for _ in range(int(max_steps)):
+                    _, r, term, trunc, _ = env.step(u)
+                    total -= r
+                    if term or trunc:
+                        break
+            scores.append((round(total / len(seeds), 3), u, abar))
+    finally:
+        env.close()
+    best = min(range(len(scores)), key=lambda i: scores[i][0])
+    value, u, abar = scores[best]
+    return {"u": [float(x) for x in u], "abar": [float(x) for x in abar], "alpha": float(alpha),
+            "victim_return": value, "candidates": len(scores), "episodes": int(episodes), "max_steps": int(max_steps),
+            "seed_stream": seed * 1000 + 997}
 
 
 def select_takeover(victim, env_id: str, out: Path, card: dict[str, Any], *, episodes: int = 1,
