@@ -220,3 +220,17 @@ def test_committed_entries_validate_unchanged_under_the_extended_schema() -> Non
         entry = validate_entry(json.loads(text), where=str(path))
         assert json.dumps(entry, indent=1) + "\n" == text
         check_entry_consistency(entry, where=str(path))
+
+
+def test_compare_writes_alpha_on_a_kind_track_and_b_on_a_delta_track(submitted) -> None:
+    """`leaderboard compare` of two kind entries names the grid values α, and equal entries compare as equal."""
+    from robust_rl.leaderboard.compare import compare_entries_pair, format_comparison
+
+    e = submitted["entry"]
+    c = compare_entries_pair(e, e)
+    text = format_comparison(c)
+    grid = [b["budget"] for b in e["budgets"]]
+    assert c["symbol"] == "α" and all(f"| worst α={b:g} |" in text for b in grid) and "worst B=" not in text
+    assert c["auc"]["diff_ci95"] == [0.0, 0.0]
+    delta = {**e, "threat_model": {k: v for k, v in e["threat_model"].items() if k != "kind"}}
+    assert format_comparison(compare_entries_pair(delta, delta)).count("| worst B=") == len(grid)

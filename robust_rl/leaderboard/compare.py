@@ -38,6 +38,7 @@ import numpy as np
 from robust_rl.errors import UserError
 from robust_rl.eval.flags import failure_return
 from robust_rl.leaderboard import protocol as P
+from robust_rl.leaderboard.cross_threat import budget_symbol
 from robust_rl.leaderboard.normalise import normalise
 from robust_rl.leaderboard.score import floored
 from robust_rl.stats import bootstrap_ci
@@ -130,7 +131,8 @@ def compare_entries_pair(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]
     targets["hardening_met"] = (targets["floored_auc_target"] and targets["success_not_below"]
                                 and targets["clean_within_10pct"])
     fl["auc"]["target"] = target
-    return {"a": a["name"], "b": b["name"], "track": a["track"], "quick": bool(a["quick"] or b["quick"]),
+    return {"a": a["name"], "b": b["name"], "track": a["track"], "symbol": budget_symbol(a),
+            "quick": bool(a["quick"] or b["quick"]),
             "seeds": len(a["seeds"]["attack"]),
             "clean": {"a": clean_a, "b": clean_b, "ratio": _ratio(clean_a, clean_b),
                       "within_10pct": targets["clean_within_10pct"]},
@@ -161,7 +163,8 @@ def _x(v: float | None) -> str:
 
 
 def format_comparison(c: dict[str, Any]) -> str:
-    """Markdown: the comparison's table and targets."""
+    """Markdown: the comparison's table and targets (budgets written α on a kind track)."""
+    sym = c.get("symbol", "B")
     lines = [f"**{c['a']} vs {c['b']}** on {c['track']} ({c['seeds']} attack seeds"
              + (", quick entries: smoke test" if c["quick"] else "") + ")", "",
              "| | " + c["a"] + " | " + c["b"] + " | ratio | A − B [95% CI] |", "|---|---:|---:|---:|---:|",
@@ -169,12 +172,12 @@ def format_comparison(c: dict[str, Any]) -> str:
              f"| robust AUC | {c['auc']['a']:.3f} | {c['auc']['b']:.3f} | {_x(c['auc']['ratio'])} | "
              f"[{c['auc']['diff_ci95'][0]:+.3f}, {c['auc']['diff_ci95'][1]:+.3f}] |"]
     for x in c["budgets"]:
-        lines.append(f"| worst B={x['budget']:g} | {x['worst_a']:.1f} | {x['worst_b']:.1f} | {_x(x['ratio'])} | "
+        lines.append(f"| worst {sym}={x['budget']:g} | {x['worst_a']:.1f} | {x['worst_b']:.1f} | {_x(x['ratio'])} | "
                      f"[{x['diff_ci95'][0]:+.1f}, {x['diff_ci95'][1]:+.1f}] |")
     p, t, m = c["poi"], c["targets"], c["middle"]
     lines += ["", f"P({c['a']} > {c['b']}) under the worst case over the grid: {p['poi']:.2f} "
                   f"[{p['ci_low']:.2f}, {p['ci_high']:.2f}].",
-              f"Middle budget B={m['budget']:g}: degradation {m['degradation_a']:.1f} vs {m['degradation_b']:.1f} "
+              f"Middle budget {sym}={m['budget']:g}: degradation {m['degradation_a']:.1f} vs {m['degradation_b']:.1f} "
               f"({_x(m['degradation_ratio'])}).",
               "", *_format_floored(c), "",
               "Targets: " + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in t.items()) + "."]
@@ -190,6 +193,7 @@ def _format_floored(c: dict[str, Any]) -> list[str]:
     if f["success"]:
         lines += ["", f"| robust success (worst ≥ {f['failure_return']:g}) | " + c["a"] + " | " + c["b"]
                   + " | A − B [95% CI] |", "|---|---:|---:|---:|"]
-        lines += [f"| B={x['budget']:g} | {x['a']:.2f} | {x['b']:.2f} | [{x['diff_ci95'][0]:+.2f}, "
+        sym = c.get("symbol", "B")
+        lines += [f"| {sym}={x['budget']:g} | {x['a']:.2f} | {x['b']:.2f} | [{x['diff_ci95'][0]:+.2f}, "
                   f"{x['diff_ci95'][1]:+.2f}]{' below' if x['significantly_below'] else ''} |" for x in f["success"]]
     return lines
