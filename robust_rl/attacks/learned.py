@@ -35,7 +35,7 @@ import torch
 
 from robust_rl.attacks.base import Attack, check_positive_int
 from robust_rl.attacks.projections import _any, _max, _sum, norm_name, norm_order
-from robust_rl.errors import UserError
+from robust_rl.errors import UserError, short
 
 try:  # what np.clip(x, lo, hi) calls for float arrays, minus its Python-level wrappers (per-step hot path)
     from numpy._core.umath import clip as _clip
@@ -181,23 +181,27 @@ def _per_budget_choice(card: dict[str, Any] | None, budget) -> str | None:
     return None
 
 
-def read_card(path: str | Path) -> tuple[Path, dict[str, Any]]:
-    """(adversary.zip path, card) for an adversary folder or its zip (the card is ``card.json`` beside it)."""
+def read_card(path: str | Path, *, kind: str = CARD_KIND, what: str = "learned-adversary",
+              made_by: str = "`robust-rl adversary train`", hint: str = "") -> tuple[Path, dict[str, Any]]:
+    """(adversary.zip path, card) for an adversary folder or its zip (the card is ``card.json`` beside it), whose card
+    says ``kind`` (the δ adversary's by default; the ā adversary's reader passes its own); a one-line UserError
+    naming ``what`` and ``made_by`` otherwise, ``hint`` appended when the card is of another kind."""
     path = Path(path)
     zip_path = path / "adversary.zip" if path.is_dir() else path
     if not zip_path.is_file():
-        raise UserError(f"adversary {str(path)!r} not found; pass the folder written by `robust-rl adversary "
-                         "train` (with adversary.zip and card.json) or its adversary.zip")
+        raise UserError(f"{what} {short(str(path))} not found; pass the folder written by {made_by} (with "
+                        "adversary.zip and card.json) or its adversary.zip")
     card_path = zip_path.parent / "card.json"
     if not card_path.is_file():
-        raise UserError(f"adversary {str(path)!r} has no card.json beside {zip_path.name}; keep the folder "
-                         "written by `robust-rl adversary train` together")
+        raise UserError(f"{what} {short(str(path))} has no card.json beside {zip_path.name}; keep the folder "
+                        f"written by {made_by} together")
     try:
         card = json.loads(card_path.read_text())
-    except json.JSONDecodeError:
-        raise UserError(f"{str(card_path)!r} is not valid JSON; re-train or restore the card") from None
-    if card.get("kind") != CARD_KIND:
-        raise UserError(f"{str(card_path)!r} is not a learned-adversary card (kind {card.get('kind')!r})")
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise UserError(f"{short(str(card_path))} is not valid JSON; re-train or restore the card") from None
+    if not isinstance(card, dict) or card.get("kind") != kind:
+        got = card.get("kind") if isinstance(card, dict) else card
+        raise UserError(f"{short(str(card_path))} is not a {what} card (kind {short(got)}, want {kind!r}){hint}")
     return zip_path, card
 
 

@@ -22,7 +22,6 @@ the actor's mean at α (deterministic), a numpy forward pass over the actor's we
 from __future__ import annotations
 
 import io
-import json
 import pickle
 import zipfile
 from pathlib import Path
@@ -31,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from robust_rl.attacks.executed import check_fraction
-from robust_rl.attacks.learned import _ACTIVATIONS, _actor_layers
+from robust_rl.attacks.learned import _ACTIVATIONS, _actor_layers, read_card
 from robust_rl.errors import UserError, short
 
 __all__ = ["CARD_KIND", "OBS_FEATURES", "TakeoverPolicy", "load_takeover_adversary", "read_takeover_card",
@@ -55,24 +54,8 @@ def takeover_observation(obs: np.ndarray, actions: np.ndarray, alpha: float) -> 
 
 def read_takeover_card(path: str | Path) -> tuple[Path, dict[str, Any]]:
     """(adversary.zip path, card) of an ā adversary folder (or its zip); a one-line UserError otherwise."""
-    path = Path(path)
-    zip_path = path / "adversary.zip" if path.is_dir() else path
-    if not zip_path.is_file():
-        raise UserError(f"takeover adversary {short(str(path))} not found; pass the folder the ā trainer wrote "
-                        "(adversary.zip, obs_norm.npz, card.json)")
-    card_path = zip_path.parent / "card.json"
-    try:
-        card = json.loads(card_path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"takeover adversary {short(str(path))} has no card.json beside {zip_path.name}; keep the "
-                        "folder the trainer wrote together") from None
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise UserError(f"{short(str(card_path))} is not valid JSON; retrain the adversary") from None
-    if not isinstance(card, dict) or card.get("kind") != CARD_KIND:
-        got = card.get("kind") if isinstance(card, dict) else card
-        raise UserError(f"{short(str(card_path))} is not a takeover-adversary card (kind {short(got)}, want "
-                        f"{CARD_KIND!r}); a δ adversary's folder does not play ā")
-    return zip_path, card
+    return read_card(path, kind=CARD_KIND, what="takeover-adversary", made_by="the ā trainer",
+                     hint="; a δ adversary's folder does not play ā")
 
 
 def _weights(zip_path: Path) -> dict[str, Any]:
