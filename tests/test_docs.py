@@ -122,8 +122,7 @@ def test_pages_load_in_headless_chromium_without_script_errors(site: Path, tmp_p
     driver = Driver(tmp_path / "profile")
     try:
         for page in PAGES:
-            driver.cmd("POST", "/url", {"url": f"http://127.0.0.1:{server.server_address[1]}/{page}"})
-            assert driver.js("return document.readyState;") == "complete"
+            assert driver.load(f"http://127.0.0.1:{server.server_address[1]}/{page}") == "complete", page
             assert driver.js("return document.querySelector('article h1') !== null;"), page
             assert driver.severe_logs() == [], page
         # the search box works: its worker loads the index and finds a page

@@ -133,7 +133,9 @@ def test_protocol_4_weak_optimizers_fires_only_when_every_optimiser_is_significa
 
 
 def test_protocol_4_weak_optimizers_fires_on_fewer_than_half_the_committed_board():
-    """On the committed entries' own per-seed numbers: the old rule fired on all 17, the new one on 4."""
+    """On the committed entries' own per-seed numbers: on the δ tracks the old rule (universal beats any one
+    optimiser) fires on every entry and the new one (it beats all of them) on few; board-wide, kind tracks included,
+    the new rule fires on fewer than half."""
     import json
     from pathlib import Path
 
@@ -142,9 +144,15 @@ def test_protocol_4_weak_optimizers_fires_on_fewer_than_half_the_committed_board
     entries = [json.loads(p.read_text()) for p in
                sorted((Path(__file__).resolve().parents[1] / "results" / "leaderboard").glob("*/*.json"))]
     fired = {"any": 0, "all": 0}
+    delta = {"any": 0, "all": 0}
+    n_delta = 0
     for e in entries:
         curve = [(c["budget"], _Cell({a: r["returns"] for a, r in c["attacks"].items()})) for c in e["budgets"]]
+        is_delta = "kind" not in (e.get("threat_model") or {})
+        n_delta += is_delta
         for rule in fired:
-            fired[rule] += any(f["flag"] == "weak_optimizers" for f in curve_flags(curve, env_id=e["env"],
-                                                                                    weak_rule=rule))
-    assert fired["any"] == len(entries) and 0 < fired["all"] < len(entries) / 2
+            hit = any(f["flag"] == "weak_optimizers" for f in curve_flags(curve, env_id=e["env"], weak_rule=rule))
+            fired[rule] += hit
+            delta[rule] += hit and is_delta
+    assert n_delta and delta["any"] == n_delta and 0 < delta["all"] < n_delta / 2
+    assert 0 < fired["all"] < len(entries) / 2

@@ -67,6 +67,17 @@ class Driver:
     def js(self, script: str):
         return self.cmd("POST", "/execute/sync", {"script": script, "args": []})
 
+    def load(self, url: str, timeout: float = 30.0) -> str:
+        """Navigate to ``url`` and wait until its document has finished loading (on a loaded machine the
+        navigation can return first); returns the final ``document.readyState``."""
+        self.cmd("POST", "/url", {"url": url})
+        deadline = time.monotonic() + timeout
+        state = self.js("return document.readyState;")
+        while state != "complete" and time.monotonic() < deadline:
+            time.sleep(0.1)
+            state = self.js("return document.readyState;")
+        return state
+
     def rows(self, table: str = "table.board") -> list[str]:
         return self.js(f"return Array.from(document.querySelector({table!r}).tBodies[0].rows)"
                        ".map(r => r.getAttribute('data-entry'));")
