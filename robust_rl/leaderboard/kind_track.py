@@ -124,14 +124,10 @@ def threat_key(tm, env_id: str) -> tuple:
 
 
 def record_want(threat, env_id: str) -> dict[str, Any]:
-    """What an entry's ``threat_model`` block says for this threat file (``file``, ``sha256`` aside): a kind block,
-    or a windowed δ threat's norms, horizon and units."""
-    if kind_of(threat) is not None:
-        return {k: v for k, v in threat_record(threat, env_id, file="", sha256=None).items()
-                if k not in ("file", "sha256")}
-    return {"name": threat.name, "spatial": threat.spatial, "temporal": threat.temporal, "horizon": threat.horizon,
-            "relative": threat.relative, "suite": {k: dict(v) for k, v in threat.suite.items()},
-            "budgets": [float(b) for b in threat.budgets_for(env_id)]}
+    """What an entry's ``threat_model`` block says for this threat file: ``threat_record`` without ``file`` and
+    ``sha256`` (a kind block, or a windowed δ threat's norms, horizon and units)."""
+    return {k: v for k, v in threat_record(threat, env_id, file="", sha256=None).items() if k not in ("file", "sha256")
+            and not (kind_of(threat) is None and k == "step_budget")}
 
 
 def adversary_want(threat, version: str, *, quick: bool) -> dict[str, Any]:
