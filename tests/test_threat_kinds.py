@@ -544,6 +544,46 @@ def test_the_attack_cli_runs_a_kind_threat_and_refuses_faults_in_one_line(tmp_pa
     assert data["config"]["attack"]["attack"] == "pr-mdp" or "alpha" in json.dumps(data["config"]["attack"])
     capsys.readouterr()
     args[args.index("pr-mdp")] = "faults"
-    assert main(args) == 2
+    assert main(args) == 2  # faults without --fault: which fault is missing
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "fault" in err[0]
+    assert len(err) == 1 and "--fault NAME" in err[0] and "drop" in err[0]
+    assert main([*args, "--fault", "broken"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'broken'" in err[0]
+    args[args.index("faults")] = "pr-mdp"
+    assert main([*args, "--fault", "drop"]) == 2  # a fault under another kind
+    assert "fault='drop'" in capsys.readouterr().err
+    lone = ["attack", "--agent", "zoo:ppo-LunarLanderContinuous-v3", "--env", "LunarLanderContinuous-v3",
+            "--attack", "las", "--budget", "1", "--fault", "drop"]
+    assert main(lone) == 2 and "--threat faults" in capsys.readouterr().err
+
+
+def _cli_json(main, tmp_path, name, *extra):
+    out = tmp_path / f"{name}.json"
+    args = ["attack", "--agent", "zoo:ppo-LunarLanderContinuous-v3", "--env", "LunarLanderContinuous-v3",
+            "--episodes", "2", "--seed", "5", "--no-progress", "--json", str(out), *extra]
+    assert main(args) == 0
+    return json.loads(out.read_text())
+
+
+def test_the_attack_cli_kind_universal_and_worst_replay_the_python_search(tmp_path):
+    """`robust-rl attack --threat pr-mdp|faults --attack universal|worst` (a kind's universal is its own search,
+    not the δ fit): the CLI's returns are the ones the Python factory's attack gives on the same seeds, bit for
+    bit, and the worst case is the per-seed minimum of its attacks."""
+    from robust_rl.agents.loading import load_agent
+    from robust_rl.cli import main
+
+    victim = load_agent("zoo:ppo-LunarLanderContinuous-v3")
+    env = "LunarLanderContinuous-v3"
+    for kind, budget, fault in (("pr-mdp", 0.3, None), ("faults", 1, "drop")):
+        extra = ["--fault", fault] if fault else []
+        got = _cli_json(main, tmp_path, kind, "--threat", kind, "--attack", "universal", "--budget", str(budget),
+                        *extra)
+        attack = build_attack(load_kind_threat(kind), "universal", budget=float(budget), env_id=env, victim=victim,
+                              seed=5, eval_seed=5, **({"fault": fault} if fault else {}))
+        want = evaluate(victim, env, attack, episodes=2, seed=5)
+        assert [e["return"] for e in got["episodes"]] == [float(r) for r in want.returns]
+    worst = _cli_json(main, tmp_path, "worst", "--threat", "pr-mdp", "--attack", "worst", "--budget", "0.3")
+    assert worst["config"]["kind"] == "pr-mdp" and set(worst["attacks"]) == {"random", "universal"}
+    per_attack = np.array([[e["return"] for e in worst["attacks"][n]["episodes"]] for n in ("random", "universal")])
+    assert [e["return"] for e in worst["episodes"]] == list(per_attack.min(axis=0))

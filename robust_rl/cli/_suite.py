@@ -126,7 +126,9 @@ def run_suite(args, victim) -> int:
     else:
         names = (name,)
     announce(victim, args)
-    universal = fit_universal_with_progress(args, victim, threat, B) if "universal" in names else None
+    # a kind threat's universal is its own search (the worst constant ā, fault or ε-pattern), made by build_suite
+    fit_here = "universal" in names and not getattr(threat, "kind", None)
+    universal = fit_universal_with_progress(args, victim, threat, B) if fit_here else None
     building = progress_bar(not args.no_progress and len(names) > 1, len(names), "building attacks", "attack")
 
     started = []
@@ -139,7 +141,7 @@ def run_suite(args, victim) -> int:
 
     try:
         attacks = build_suite(threat, args.env, B, victim=victim, adversary=args.adversary, seed=args.seed,
-                              attacks=names, universal=universal, progress=built)
+                              attacks=names, universal=universal, progress=built, fault=getattr(args, "fault", None))
     finally:
         if building is not None:
             building.close()
@@ -172,16 +174,23 @@ def run_suite(args, victim) -> int:
         if bar is not None:
             bar.close()
     flags = weak_optimizer_flags(B, wc)
-    wc.config.update(threat=threat.name, budget=B, horizon=threat.horizon, spatial=threat.spatial,
-                     temporal=threat.temporal, relative=threat.relative, flags=flags,
-                     per_step_budget=per_step["b"], step_rule=per_step["rule"])
+    kind = getattr(threat, "kind", None)
+    if kind:  # PR-MDP, NR-MDP, faults, coupled: --budget is the kind's own parameter; no window or norms
+        fault = getattr(args, "fault", None)
+        wc.config.update(threat=threat.name, kind=kind, budget=B, flags=flags, **({"fault": fault} if fault else {}))
+        setting = f"{kind} {fault + ' ' if fault else ''}at {B:g}"
+    else:
+        wc.config.update(threat=threat.name, budget=B, horizon=threat.horizon, spatial=threat.spatial,
+                         temporal=threat.temporal, relative=threat.relative, flags=flags,
+                         per_step_budget=per_step["b"], step_rule=per_step["rule"])
+        setting = (f"B={B:g}, H={threat.horizon}, {threat.spatial}/{threat.temporal}, random/MAS "
+                   f"b={per_step['b']:.4g} = {per_step['rule']}")
     if args.json:
         data = wc.to_dict()
         data["episodes"] = [dict(e) for e in data["episodes"]]
         write_json(args.json, with_nominal(data, nominal, victim))
     print_worst(wc, nominal=nominal, title=f"{args.agent} on {args.env} — worst case over {', '.join(wc.names)} "
-                f"(B={B:g}, H={threat.horizon}, {threat.spatial}/{threat.temporal}, random/MAS b={per_step['b']:.4g}"
-                f" = {per_step['rule']}, {threat.name})")
+                f"({setting}, {threat.name})")
     for line in format_flags(flags):
         print(f"flag: {line}")
     remind(victim)

@@ -37,6 +37,9 @@ def add_parser(sub) -> None:
                    "(worst: every attack of the threat's suite on the same seeds, the per-seed minimum)")
     a.add_argument("--threat", default=None, metavar="FILE",
                    help="threat model (attacks/<name>.yaml or a path): its norms, H, per-step rule and suite options")
+    a.add_argument("--fault", default=None, metavar="NAME",
+                   help="with --threat faults: which fault (stuck, drop, delay, gain); --budget is then its severity "
+                   "(faulty actuators, delay k or lost gain, as the file's grid for the env lists)")
     a.add_argument("--budget", type=number, default=None, metavar="B",
                    help="the window budget B, whatever the attack and flags: per window of H steps (--horizon, or "
                    "the threat's) the temporal norm of the per-step norms of δ is at most B. Random and MAS, which "
@@ -119,6 +122,8 @@ def run(args) -> int:
             "none", "worst", "universal")):
         raise UserError(f"--video films one attack beside the nominal run: use --attack random, mas, las, plan or "
                          f"learned without --threat (got --attack {args.attack})")
+    if getattr(args, "fault", None) and not getattr(args, "threat", None):
+        raise UserError(f"--fault {args.fault} needs the faults threat: add --threat faults")
     _check_json_path(getattr(args, "json", None))
     import_gym_packages(getattr(args, "gym_packages", None))  # before any env id is looked up
     env_kwargs = env_kwargs_arg(getattr(args, "env_kwargs", None))

@@ -68,13 +68,14 @@ def _box_scale(env_id: str, spatial: str) -> float:
 def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim, adversary=None, seed: int = 0,
                 quick: bool = False, effort: int = 1, attacks: tuple[str, ...] | None = None,
                 universal: Attack | None = None, progress: Callable[[str], None] | None = None,
-                plan_value: str = "fit", plan_gamma: float = 1.0) -> dict[str, Attack]:
+                plan_value: str = "fit", plan_gamma: float = 1.0, fault: str | None = None) -> dict[str, Attack]:
     """name -> Attack for the worst case at window budget ``budget`` (see the module doc).
 
     ``attacks``: build only these (default: the threat's suite; ``learned`` needs ``adversary``).
     ``seed`` is the evaluation seed: it seeds the attacks and the fit seeds avoid its episode seeds.
     ``universal``: an already fitted UniversalAttack for this victim and budget, reused instead of a new fit
-    (and to seed plan's candidates). ``plan_value``, ``plan_gamma``: plan's bootstrap (see the module doc)."""
+    (and to seed plan's candidates). ``plan_value``, ``plan_gamma``: plan's bootstrap (see the module doc).
+    ``fault``: a faults threat's fault (stuck, drop, delay, gain); ``budget`` is then its severity."""
     if plan_value not in PLAN_VALUES:
         raise UserError(f"plan_value must be one of {PLAN_VALUES}, got {plan_value!r}")
     critic = plan_value == "critic"
@@ -82,7 +83,10 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
         threat = load_threat(threat)
     if getattr(threat, "kind", None):  # PR-MDP, NR-MDP, faults, coupled: their own factory
         return _kind_suite(threat, env_id, budget, victim=victim, adversary=adversary, seed=seed, attacks=attacks,
-                           quick=quick, effort=effort)
+                           quick=quick, effort=effort, fault=fault)
+    if fault is not None:
+        raise UserError(f"fault={fault!r} is for a faults threat, but {threat.name!r} is an additive-δ threat; "
+                        "drop the fault or use the faults threat")
     B = check_budget(budget)
     effort = check_positive_int(effort, "effort")
     names = [n for n in ORDER if n in (threat.suite or dict.fromkeys(ORDER))]
@@ -151,25 +155,29 @@ def build_suite(threat: ThreatModel | str, env_id: str, budget: float, *, victim
 
 
 def _kind_suite(threat, env_id, budget, *, victim, adversary, seed, attacks, quick=False,
-                effort=1) -> dict[str, Attack]:
+                effort=1, fault=None) -> dict[str, Attack]:
     """The suite of a threat of another kind (``robust_rl.attacks.kinds``) at grid value ``budget``: PR-MDP and
     NR-MDP as a leaderboard cell builds it (``build_takeover_suite``: ``quick`` and ``effort`` scale the universal
-    ā's search), the others attack by attack."""
+    ā's search), the others attack by attack (faults: of ``fault``, at severity ``budget``)."""
     from robust_rl.attacks.kinds import SUITES
     from robust_rl.attacks.takeover import TAKEOVERS
     from robust_rl.eval.kind_search import build_kind_attack, build_takeover_suite
 
-    if threat.kind == "faults":
-        raise UserError(f"threat model {threat.name!r} (faults) needs a fault name besides its grid value; run it "
-                        "from Python with robust_rl.eval.kind_search.build_kind_attack(threat, attack, fault=...)")
+    if threat.kind == "faults" and fault is None:
+        grid = threat.budgets.get(env_id) or {}
+        raise UserError(f"threat model {threat.name!r} (faults) needs a fault besides its severity: --fault NAME "
+                        f"(fault=NAME in Python), one of {', '.join(grid) or 'stuck, drop, delay, gain'}")
+    if threat.kind != "faults" and fault is not None:
+        raise UserError(f"fault={fault!r} is for a faults threat, not {threat.kind!r}; drop it")
     names = [n for n in (attacks or threat.suite or SUITES[threat.kind])]
     if adversary is None:
         names = [n for n in names if n != "learned"] if attacks is None else names
     if threat.kind in TAKEOVERS:
         return build_takeover_suite(threat, env_id, float(budget), victim=victim, adversary=adversary, seed=int(seed),
                                     quick=quick, effort=effort, attacks=names)
+    extra = {"fault": fault} if fault is not None else {}
     return {n: build_kind_attack(threat, n, budget=float(budget), env_id=env_id, victim=victim, adversary=adversary,
-                            seed=int(seed), eval_seed=int(seed)) for n in names}
+                                 seed=int(seed), eval_seed=int(seed), **extra) for n in names}
 
 
 def _plan_value(victim, env_id, universal, *, seed, gamma):
