@@ -10,7 +10,7 @@
 # (attack: random) is the cheaper alternative.
 # Optimiser settings are train/ppo-curve.yaml's (the hardening fine-tunes of the same zoo agent).
 # Reproduce:  robust-rl train train/ppo-prmdp.yaml --env Hopper-v5 --seed S --out runs --tensorboard runs/tb
-# (Walker2d-v5: the block at the end)
+# (Walker2d-v5 and HalfCheetah-v5: the blocks at the end)
 # A killed run resumes from its last checkpoint when the same command is run again.
 default:
   algo: ppo
@@ -59,6 +59,36 @@ Walker2d-v5:
   ent_coef: 0.001
   vf_coef: 0.5
   max_grad_norm: 0.5
+  adversary:
+    threat: pr-mdp
+    attack: universal
+    budget: 0.02
+    prob: 1.0
+    refit_freq: 50000
+    eval_freq: 1000000000
+
+# HalfCheetah: fine-tune zoo:ppo-HalfCheetah-v5 with the zoo recipe's discount, GAE, clip, entropy and value
+# coefficients, but 8 envs and the batch above (the zoo recipe's 20 epochs of 64-sample batches on one env take
+# about 10 s per 1k steps: the zoo card's 4949 s for 500k), and a learning rate near the zoo's 2.06e-5.
+# alpha = 0.02, the middle of attacks/pr-mdp.yaml's HalfCheetah grid: there the worst constant a_bar takes the
+# zoo agent from 6012 to 1100 (robust-rl attack --agent zoo:ppo-HalfCheetah-v5 --threat pr-mdp --attack
+# universal --budget 0.02 --episodes 3).
+# Reproduce:  robust-rl train train/ppo-prmdp.yaml --env HalfCheetah-v5 --seed S --out runs
+HalfCheetah-v5:
+  init_from: zoo:ppo-HalfCheetah-v5
+  normalize: {norm_obs: true, norm_reward: true, gamma: 0.98}
+  n_timesteps: 1000000
+  n_envs: 8
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.92
+  learning_rate: 3.0e-5
+  clip_range: 0.1
+  ent_coef: 0.000401762
+  vf_coef: 0.58096
+  max_grad_norm: 0.8
   adversary:
     threat: pr-mdp
     attack: universal
