@@ -24,3 +24,4 @@ budgets:
 suite:
   universal: {fit_episodes: 2}                 # the worst (actuator set, onset) of the grid
   random: {}                                   # one (actuator set, onset) of the grid, drawn with the seed
+  learned: {}                                  # a trained onset trigger (robust_rl.train.fault_adversary): --adversary

@@ -112,19 +112,27 @@ class FaultAttack(TargetAttack):
                 raise UserError(f"{who}: noop must be {d} numbers inside the action box, got {short(self.noop_arg)}")
             self.noop = self.noop_arg.copy()
         self.held = np.tile(self.noop, (self.n_envs, 1))
+        self.previous = np.tile(self.noop, (self.n_envs, 1))  # each row's last executed command (stuck holds it)
         self.history = np.zeros((self.n_envs, self.k, d))
 
     def _on_episode_start(self, rows):
         self.held[rows] = self.noop
+        self.previous[rows] = self.noop
         self.history[rows] = 0.0
+
+    def _row_onsets(self, obs, agent, rows, t) -> np.ndarray:
+        """Each row's onset step (``TriggeredFault`` decides them online); here the fixed ``onset``."""
+        return np.full(t.shape, self.onset, dtype=np.int64)
 
     def _target(self, obs, actions, rows):
         t = self.t[rows]
         agent = self.clip(actions)
+        onset = self._row_onsets(obs, agent, rows, t)
         if self.fault == "stuck":
-            arm = t == self.onset - 1  # the last command before the onset: the one held from then on
+            arm = t == onset  # from the onset on, the last command before it is held
             if arm.any():
-                self.held[rows[arm]] = agent[arm]
+                self.held[rows[arm]] = self.previous[rows[arm]]
+            self.previous[rows] = agent
             faulty = self.held[rows]
         elif self.fault == "drop":
             faulty = np.broadcast_to(self.noop, actions.shape)
@@ -134,7 +142,7 @@ class FaultAttack(TargetAttack):
             slot = t % self.k
             faulty = np.where((t >= self.k)[:, None], self.history[rows, slot], self.noop)
             self.history[rows, slot] = agent
-        on = (t >= self.onset)[:, None] & self.mask[None, :]
+        on = (t >= onset)[:, None] & self.mask[None, :]
         return np.where(on, faulty, actions)
 
     def config(self):

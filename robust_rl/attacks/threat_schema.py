@@ -61,7 +61,7 @@ _FIT = {"candidates", "fit_episodes", "fit_seed", "fit_max_steps"}
 SUITES: dict[str, dict[str, set[str]]] = {
     "pr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}},
     "nr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}},
-    "faults": {"random": {"onsets"}, "universal": _FIT | {"onsets"}},
+    "faults": {"random": {"onsets"}, "universal": _FIT | {"onsets"}, "learned": set()},
     "coupled": {"random": set(), "mas": set(GRADIENT_OPTIONS),
                 "universal": {"population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps", "fit_seed"},
                 "learned": set()},

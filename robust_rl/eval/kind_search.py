@@ -103,6 +103,21 @@ def search_faults(victim, env_id: str, *, fault: str, budget: float, onsets=(0,)
                        lambda g: {"actuators": list(g[0]), "onset": g[1]}, seed=seed, env_kwargs=env_kwargs, **search)
 
 
+def _learned_fault(adversary, *, fault: str, budget: float, env_id: str, noop, seed: int):
+    """The faults kind's learned attack: ``TriggeredFault`` with the trigger of the folder ``adversary``
+    (``robust_rl.train.fault_adversary``; the fault, severity and actuators it was trained for)."""
+    from robust_rl.attacks.fault_learned import TriggeredFault, load_fault_trigger
+
+    if adversary is None or not isinstance(adversary, str | Path):
+        raise UserError("faults learned needs adversary=<folder> written by "
+                        "robust_rl.train.fault_adversary.train_fault_adversary (the trained onset trigger)")
+    trigger = load_fault_trigger(adversary, fault=fault, budget=budget, env_id=env_id)
+    acts = trigger.card["fault"]["actuators"]
+    attack = TriggeredFault.from_budget(fault=fault, budget=budget, actuators=list(acts), noop=noop, seed=seed)
+    attack.trigger = trigger
+    return attack
+
+
 def _need(victim, attack: str, kind: str) -> None:
     if victim is None:
         raise UserError(f"{kind} {attack} fits against the victim; pass victim=...")
@@ -152,6 +167,8 @@ def build_kind_attack(threat: KindThreat, attack: str, *, budget: float, env_id:
             _need(victim, key, threat.kind)
             return search_faults(victim, env_id, fault=fault, budget=budget, onsets=list(onsets), noop=noop,
                                  seed=seed, eval_seed=eval_seed, **opts)
+        if key == "learned":
+            return _learned_fault(adversary, fault=fault, budget=budget, env_id=env_id, noop=noop, seed=seed)
         d = int(np.prod(action_space(victim, env_id).shape))
         grid = fault_grid(fault, budget, d, list(onsets))
         acts, onset = grid[int(np.random.default_rng(seed).integers(len(grid)))]  # a random fault, seeded

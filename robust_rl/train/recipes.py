@@ -154,9 +154,10 @@ def expand_kind(block: dict[str, Any], threat, where: str = "adversary", *, env_
         raise RecipeError(f"{where}.attack: {attack!r} does not apply to {kind} ({WHY_NOT[kind]}); use "
                           f"{', '.join(a for a in SUITES[kind] if a != 'learned' or kind == 'coupled')}")
     if attack == "learned" and (kind != "coupled" or out.get("adversary") is None):
+        trainer = "fault_adversary" if kind == "faults" else "takeover_adversary"
         fix = ("give 'adversary: <folder>' (a per-step adversary trained for the cap b)" if kind == "coupled" else
-               "a learned ā adversary is a Python callable (robust_rl.attacks.takeover.PolicyAdversary), which a "
-               "recipe cannot name, and no ā trainer ships yet")
+               f"its adversary is trained against a frozen agent (robust_rl.train.{trainer}), not alongside a "
+               "learning one")
         raise RecipeError(f"{where}.attack: learned under {kind}: {fix}; or use random or universal")
     if attack != "learned" and out.get("adversary") is not None:
         raise RecipeError(f"{where}.adversary is for attack learned, not {attack!r}; remove it")

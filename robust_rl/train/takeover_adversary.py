@@ -48,7 +48,7 @@ from robust_rl.train.adversary_env import training_seeds
 from robust_rl.train.takeover_env import TakeoverEnv, check_alphas
 
 __all__ = ["TAKEOVER_PPO", "TAKEOVER_POLICY", "INIT_MODES", "train_takeover_adversary", "constant_start",
-           "select_takeover"]
+           "learn_with_checkpoints", "select_takeover"]
 
 TAKEOVER_PPO: dict[str, Any] = {"n_steps": 512, "batch_size": 256, "n_epochs": 5, "gamma": 0.99, "gae_lambda": 0.95,
                                 "learning_rate": 3e-4, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5,
@@ -69,7 +69,6 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
     ``load_agent``) on ``env_id`` over the α grid ``alphas``; returns ``out`` (module doc for the folder)."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
     alphas = check_alphas(alphas, kind)
@@ -135,6 +134,32 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
         card["checkpoints"].append({"timesteps": 0, "path": "checkpoints/step_0"})
     else:
         card["training"]["init"] = {"mode": init}
+    steps = learn_with_checkpoints(model, venv, out, card, timesteps=int(timesteps), checkpoints=int(checkpoints),
+                                   progress=progress)
+    card["training"].update(env_steps=steps, wall_s=round(time.perf_counter() - t_wall, 1),
+                            cpu_s=round(time.process_time() - t_cpu, 1))
+    final = out / "checkpoints" / f"step_{steps}"
+    save_adversary(model, venv, final, {**card, "checkpoint_of": ".."})
+    card["checkpoints"].append({"timesteps": steps, "path": f"checkpoints/step_{steps}"})
+    venv.close()
+    if select_episodes:
+        card["selection"] = select_takeover(victim, env_id, out, card, episodes=select_episodes, seed=seed)
+    else:
+        card["selection"] = {"chosen": card["checkpoints"][-1]["path"], "episodes_per_alpha": 0}
+    for name in ("adversary.zip", "obs_norm.npz"):
+        with atomic_path(out / name) as tmp:
+            shutil.copyfile(out / card["selection"]["chosen"] / name, tmp)
+    _write_card(out / "card.json", card)
+    return out
+
+
+def learn_with_checkpoints(model, venv, out: Path, card: dict[str, Any], *, timesteps: int, checkpoints: int,
+                           progress: bool = False) -> int:
+    """``model.learn`` for ``timesteps``, appending the training curve (the victim's mean return per rollout) to
+    ``card["curve"]`` and saving ``checkpoints − 1`` evenly spaced ``checkpoints/step_<N>`` folders (recorded in
+    ``card["checkpoints"]``); returns the steps taken. The caller saves the final one."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
     marks = sorted({int(round(timesteps * k / checkpoints)) for k in range(1, checkpoints)})
 
     class Curve(BaseCallback):
@@ -156,22 +181,7 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
                                       "episodes": len(buf)})
 
     model.learn(total_timesteps=int(timesteps), callback=Curve(), progress_bar=bool(progress))
-    steps = int(model.num_timesteps)
-    card["training"].update(env_steps=steps, wall_s=round(time.perf_counter() - t_wall, 1),
-                            cpu_s=round(time.process_time() - t_cpu, 1))
-    final = out / "checkpoints" / f"step_{steps}"
-    save_adversary(model, venv, final, {**card, "checkpoint_of": ".."})
-    card["checkpoints"].append({"timesteps": steps, "path": f"checkpoints/step_{steps}"})
-    venv.close()
-    if select_episodes:
-        card["selection"] = select_takeover(victim, env_id, out, card, episodes=select_episodes, seed=seed)
-    else:
-        card["selection"] = {"chosen": card["checkpoints"][-1]["path"], "episodes_per_alpha": 0}
-    for name in ("adversary.zip", "obs_norm.npz"):
-        with atomic_path(out / name) as tmp:
-            shutil.copyfile(out / card["selection"]["chosen"] / name, tmp)
-    _write_card(out / "card.json", card)
-    return out
+    return int(model.num_timesteps)
 
 
 def constant_start(victim, env_id: str, *, kind: str, alpha: float, seed: int = 0, episodes: int = 1,
