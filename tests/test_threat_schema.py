@@ -37,7 +37,7 @@ SHIPPED = sorted((ROOT / "attacks").glob("*.yaml")) + sorted((ROOT / "robust_rl/
 LOADED_BEFORE = [
     ("attacks/action-l2l2-h5.yaml", "ThreatModel", "2572df704af45be1"),
     ("attacks/coupled.yaml", "KindThreat", "a4d5330a3391a78e"),
-    ("attacks/faults.yaml", "KindThreat", "5c8210916529a055"),
+    ("attacks/faults.yaml", "KindThreat", "cdea1695d0a2e37a"),  # + suite learned (the trained onset trigger)
     ("attacks/nr-mdp.yaml", "KindThreat", "4c74eeb34f50521a"),
     ("attacks/paper-l1l1-h10.yaml", "ThreatModel", "ffae95992d3aa904"),
     ("attacks/paper-l1l1-h5.yaml", "ThreatModel", "a2955440b8b73e7a"),
