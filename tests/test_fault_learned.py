@@ -137,8 +137,9 @@ def test_the_cli_plays_a_trained_trigger_and_checks_what_it_was_trained_for(trai
             "--attack", "learned", "--adversary", str(out), "--episodes", "1", "--seed", "2", "--no-progress"]
     path = tmp_path / "r.json"
     assert main([*base, "--fault", "drop", "--budget", "1", "--json", str(path)]) == 0
-    want = evaluate(victim, LL, build_kind_attack(load_threat("faults"), "learned", budget=1, env_id=LL,
-                                                 fault="drop", adversary=out, victim=victim, seed=2), episodes=1, seed=2)
+    attack = build_kind_attack(load_threat("faults"), "learned", budget=1, env_id=LL, fault="drop", adversary=out,
+                               victim=victim, seed=2)
+    want = evaluate(victim, LL, attack, episodes=1, seed=2)
     assert [e["return"] for e in json.loads(path.read_text())["episodes"]] == [float(r) for r in want.returns]
     capsys.readouterr()
     assert main([*base, "--fault", "delay", "--budget", "2"]) == 2

@@ -24,41 +24,44 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from robust_rl.attacks.base import apply, check_actions
-from robust_rl.attacks.fault_learned import CARD_KIND, OBS_FEATURES, TriggeredFault, fault_observation, \
-    load_fault_trigger
+from robust_rl.attacks.fault_learned import (
+    CARD_KIND,
+    OBS_FEATURES,
+    TriggeredFault,
+    fault_observation,
+    load_fault_trigger,
+)
 from robust_rl.attacks.faults import FAULTS
 from robust_rl.errors import UserError
-from robust_rl.io import atomic_path, sha256_file
+from robust_rl.io import atomic_path
 from robust_rl.train.adversary import _write_card, save_adversary
 from robust_rl.train.adversary_env import TRAIN_SEED_BASE, training_seeds
-from robust_rl.train.takeover_adversary import TAKEOVER_POLICY, TAKEOVER_PPO, learn_with_checkpoints
+from robust_rl.train.takeover_adversary import (
+    TAKEOVER_POLICY,
+    TAKEOVER_PPO,
+    check_counts,
+    learn_with_checkpoints,
+    resolve_victim,
+)
+from robust_rl.train.takeover_env import FrozenVictimEnv
 
 __all__ = ["FaultOnsetEnv", "train_fault_adversary"]
 
 
-class FaultOnsetEnv(gym.Env):
+class FaultOnsetEnv(FrozenVictimEnv):
     """The trigger's MDP (module doc): the victim's env, the frozen victim, one fault of fixed severity and
     actuators. Episode seeds as ``TakeoverEnv``'s; ``reset(options={"episode_seed": s})`` forces one."""
 
-    metadata = {"render_modes": []}
-
     def __init__(self, env, victim, *, fault: str, budget: float, actuators, noop=None, seed: int = 0,
                  deterministic_victim: bool = True, env_kwargs=None):
-        self.env = victim.make_gym_env(env, **(env_kwargs or {})) if isinstance(env, str) else env
-        self.env_id = env if isinstance(env, str) else getattr(getattr(env, "spec", None), "id", None)
-        victim.check_env(self.env, self.env_id)
-        self.victim, self.deterministic_victim = victim, bool(deterministic_victim)
-        space = self.env.action_space
-        self.low, self.high = space.low.astype(np.float64), space.high.astype(np.float64)
+        self._bind(env, victim, deterministic_victim=deterministic_victim, env_kwargs=env_kwargs)
         self._u = np.zeros(1)
         self.attack = TriggeredFault.from_budget(fault=fault, budget=budget, actuators=actuators, noop=noop, seed=0)
         self.attack.trigger = lambda obs, actions, t: self._u
-        n = int(np.prod(self.env.observation_space.shape)) + int(np.prod(space.shape)) + 1
+        n = int(np.prod(self.env.observation_space.shape)) + self.action_dim + 1
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
         self._seeds = np.random.default_rng([int(seed), 0xFA17])
-        self._obs = self._nominal = None
 
     def _observe(self) -> np.ndarray:
         return fault_observation(self._obs[None], np.clip(self._nominal, self.low, self.high), self._t)[0]
@@ -76,26 +79,11 @@ class FaultOnsetEnv(gym.Env):
         self._act()
         return self._observe(), {**info, "episode_seed": episode_seed}
 
-    def _act(self) -> None:
-        self._nominal = np.asarray(self.victim.act(self._obs[None], deterministic=self.deterministic_victim),
-                                   dtype=np.float64)
-        check_actions(self._nominal, getattr(self.victim, "name", None) or type(self.victim).__name__,
-                      lambda _i: (self._t, self._episode_seed))
-
     def step(self, action):
         self._u = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0).reshape(1)
-        delta = self.attack.perturb(self.victim, self._obs[None], self._nominal, rows=np.array([0]))
-        executed = apply(self._nominal, delta, self.low, self.high)
-        obs, reward, terminated, truncated, info = self.env.step(executed[0].astype(self.env.action_space.dtype))
-        onset = int(self.attack.onsets[0])
-        info = {**info, "victim_reward": float(reward), "onset": onset, "executed": executed[0]}
-        self._obs = np.asarray(obs)
-        self._t += 1
-        self._act()
-        return self._observe(), -float(reward), bool(terminated), bool(truncated), info
-
-    def close(self):
-        self.env.close()
+        reward, terminated, truncated, info, executed = self._real_step()
+        info = {**info, "victim_reward": reward, "onset": int(self.attack.onsets[0]), "executed": executed}
+        return self._observe(), -reward, terminated, truncated, info
 
 
 def train_fault_adversary(victim, env_id: str, *, fault: str, budget: float, out, actuators=None,
@@ -112,17 +100,8 @@ def train_fault_adversary(victim, env_id: str, *, fault: str, budget: float, out
 
     if fault not in FAULTS:
         raise UserError(f"unknown fault {fault!r}; use one of {', '.join(FAULTS)}")
-    for value, name in ((timesteps, "timesteps"), (n_envs, "n_envs"), (checkpoints, "checkpoints"),
-                        (select_episodes, "select_episodes")):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            raise UserError(f"{name} must be an integer >= 1, got {value!r}")
-    if isinstance(victim, str | Path):
-        from robust_rl.agents import load_agent
-
-        victim_name = victim_name or str(victim)
-        victim = load_agent(victim)
-    if victim_sha256 is None and getattr(victim, "path", None):
-        victim_sha256 = sha256_file(victim.path)
+    check_counts(timesteps=timesteps, n_envs=n_envs, checkpoints=checkpoints, select_episodes=select_episodes)
+    victim, victim_name, victim_sha256 = resolve_victim(victim, victim_name, victim_sha256)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_wall, t_cpu = time.perf_counter(), time.process_time()

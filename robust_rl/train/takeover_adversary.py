@@ -48,7 +48,7 @@ from robust_rl.train.adversary_env import training_seeds
 from robust_rl.train.takeover_env import TakeoverEnv, check_alphas
 
 __all__ = ["TAKEOVER_PPO", "TAKEOVER_POLICY", "INIT_MODES", "train_takeover_adversary", "constant_start",
-           "learn_with_checkpoints", "select_takeover"]
+           "check_counts", "learn_with_checkpoints", "resolve_victim", "select_takeover"]
 
 TAKEOVER_PPO: dict[str, Any] = {"n_steps": 512, "batch_size": 256, "n_epochs": 5, "gamma": 0.99, "gae_lambda": 0.95,
                                 "learning_rate": 3e-4, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5,
@@ -76,17 +76,8 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
         raise UserError(f"timesteps must be an integer >= 1, got {timesteps!r}")
     if init not in INIT_MODES:
         raise UserError(f"init must be one of {', '.join(INIT_MODES)}, got {init!r}")
-    for value, name in ((n_envs, "n_envs"), (checkpoints, "checkpoints"), (init_episodes, "init_episodes"),
-                        (init_max_steps, "init_max_steps")):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            raise UserError(f"{name} must be an integer >= 1, got {value!r}")
-    if isinstance(victim, str | Path):
-        from robust_rl.agents import load_agent
-
-        victim_name = victim_name or str(victim)
-        victim = load_agent(victim)
-    if victim_sha256 is None and getattr(victim, "path", None):
-        victim_sha256 = sha256_file(victim.path)
+    check_counts(n_envs=n_envs, checkpoints=checkpoints, init_episodes=init_episodes, init_max_steps=init_max_steps)
+    victim, victim_name, victim_sha256 = resolve_victim(victim, victim_name, victim_sha256)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
@@ -151,6 +142,25 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
             shutil.copyfile(out / card["selection"]["chosen"] / name, tmp)
     _write_card(out / "card.json", card)
     return out
+
+
+def check_counts(**counts) -> None:
+    """Each keyword an integer >= 1, else a one-line UserError naming it."""
+    for name, value in counts.items():
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+            raise UserError(f"{name} must be an integer >= 1, got {value!r}")
+
+
+def resolve_victim(victim, name: str | None, sha256: str | None):
+    """(victim, its name, its file's sha256): an agent spec is loaded with ``load_agent`` (its spec the name)."""
+    if isinstance(victim, str | Path):
+        from robust_rl.agents import load_agent
+
+        name = name or str(victim)
+        victim = load_agent(victim)
+    if sha256 is None and getattr(victim, "path", None):
+        sha256 = sha256_file(victim.path)
+    return victim, name, sha256
 
 
 def learn_with_checkpoints(model, venv, out: Path, card: dict[str, Any], *, timesteps: int, checkpoints: int,

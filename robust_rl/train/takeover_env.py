@@ -26,7 +26,7 @@ from robust_rl.attacks.takeover_learned import takeover_observation
 from robust_rl.errors import UserError
 from robust_rl.train.adversary_env import TRAIN_SEED_BASE
 
-__all__ = ["TakeoverEnv", "check_alphas"]
+__all__ = ["FrozenVictimEnv", "TakeoverEnv", "check_alphas"]
 
 
 def check_alphas(alphas, kind: str) -> tuple[float, ...]:
@@ -39,30 +39,59 @@ def check_alphas(alphas, kind: str) -> tuple[float, ...]:
     return tuple(check_fraction(a, "alpha") for a in alphas)
 
 
-class TakeoverEnv(gym.Env):
-    """The adversary's MDP (module doc): the victim's own env, the frozen victim, the takeover kind and α grid."""
+class FrozenVictimEnv(gym.Env):
+    """The common part of the adversaries' MDPs against a frozen victim (``TakeoverEnv``, and the fault trigger's
+    ``robust_rl.train.fault_adversary.FaultOnsetEnv``): the victim's own env, the victim's action at each state,
+    and one real step under ``self.attack`` (an ``Attack`` whose adversary input the subclass sets first)."""
 
     metadata = {"render_modes": []}
 
-    def __init__(self, env, victim, *, kind: str, alphas, seed: int = 0, deterministic_victim: bool = True,
-                 env_kwargs=None):
-        self.alphas = check_alphas(alphas, kind)
-        self.kind = kind
+    def _bind(self, env, victim, *, deterministic_victim: bool, env_kwargs) -> None:
         self.env = victim.make_gym_env(env, **(env_kwargs or {})) if isinstance(env, str) else env
         self.env_id = env if isinstance(env, str) else getattr(getattr(env, "spec", None), "id", None)
         victim.check_env(self.env, self.env_id)
         self.victim, self.deterministic_victim = victim, bool(deterministic_victim)
         space = self.env.action_space
         self.low, self.high = space.low.astype(np.float64), space.high.astype(np.float64)
-        self._u = np.zeros((1, int(np.prod(space.shape))))
+        self.action_dim = int(np.prod(space.shape))
+        self._obs = self._nominal = None
+
+    def _act(self) -> None:
+        self._nominal = np.asarray(self.victim.act(self._obs[None], deterministic=self.deterministic_victim),
+                                   dtype=np.float64)
+        check_actions(self._nominal, getattr(self.victim, "name", None) or type(self.victim).__name__,
+                      lambda _i: (self._t, self._episode_seed))
+
+    def _real_step(self):
+        """One real step with ``self.attack``'s executed action; returns the env's (reward, terminated, truncated,
+        info, executed) and moves to the next state (its victim action included)."""
+        delta = self.attack.perturb(self.victim, self._obs[None], self._nominal, rows=np.array([0]))
+        executed = apply(self._nominal, delta, self.low, self.high)
+        obs, reward, terminated, truncated, info = self.env.step(executed[0].astype(self.env.action_space.dtype))
+        self._obs = np.asarray(obs)
+        self._t += 1
+        self._act()
+        return float(reward), bool(terminated), bool(truncated), info, executed[0]
+
+    def close(self):
+        self.env.close()
+
+
+class TakeoverEnv(FrozenVictimEnv):
+    """The adversary's MDP (module doc): the victim's own env, the frozen victim, the takeover kind and α grid."""
+
+    def __init__(self, env, victim, *, kind: str, alphas, seed: int = 0, deterministic_victim: bool = True,
+                 env_kwargs=None):
+        self.alphas = check_alphas(alphas, kind)
+        self.kind = kind
+        self._bind(env, victim, deterministic_victim=deterministic_victim, env_kwargs=env_kwargs)
+        self._u = np.zeros((1, self.action_dim))
         self.attack = TAKEOVERS[kind](alpha=self.alphas[0], adversary=PolicyAdversary(self._given, units="unit"),
                                       seed=0)
-        self.action_dim = int(np.prod(space.shape))
         n = int(np.prod(self.env.observation_space.shape)) + self.action_dim + 1
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.action_dim,), np.float32)
         self._streams(seed)
-        self._obs = self._nominal = None
 
     def _given(self, obs, actions):  # the policy PolicyAdversary calls: this step's u
         return self._u
@@ -95,24 +124,10 @@ class TakeoverEnv(gym.Env):
         self._act()
         return self._observe(), {**info, "episode_seed": episode_seed, "alpha": self.alpha}
 
-    def _act(self) -> None:
-        self._nominal = np.asarray(self.victim.act(self._obs[None], deterministic=self.deterministic_victim),
-                                   dtype=np.float64)
-        check_actions(self._nominal, getattr(self.victim, "name", None) or type(self.victim).__name__,
-                      lambda _i: (self._t, self._episode_seed))
-
     def step(self, action):
         self._u = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0).reshape(1, -1)
-        delta = self.attack.perturb(self.victim, self._obs[None], self._nominal, rows=np.array([0]))
-        executed = apply(self._nominal, delta, self.low, self.high)
-        obs, reward, terminated, truncated, info = self.env.step(executed[0].astype(self.env.action_space.dtype))
+        reward, terminated, truncated, info, executed = self._real_step()
         took = bool(self.attack.took[0]) if hasattr(self.attack, "took") else True
-        info = {**info, "victim_reward": float(reward), "alpha": self.alpha, "took": took,
-                "abar": self.attack.last_adversary[0].copy(), "executed": executed[0]}
-        self._obs = np.asarray(obs)
-        self._t += 1
-        self._act()
-        return self._observe(), -float(reward), bool(terminated), bool(truncated), info
-
-    def close(self):
-        self.env.close()
+        info = {**info, "victim_reward": reward, "alpha": self.alpha, "took": took,
+                "abar": self.attack.last_adversary[0].copy(), "executed": executed}
+        return self._observe(), -reward, terminated, truncated, info
