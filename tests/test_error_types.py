@@ -139,6 +139,7 @@ ALLOWED = {
     ("attacks/base.py", "Attack.perturb"): "the evaluation loop calls reset() first and passes (n, d) actions "
                                            "and sims",
     ("attacks/coupled.py", "project_coupled"): "shapes and finiteness of the inner attack's own δ",
+    ("attacks/coupled_plan.py", "CoupledPlan.project"): "a CoupledPlan built outside coupled_plan (no outer attack)",
     ("attacks/executed.py", "TargetAttack._perturb"): "a subclass's _target returned the wrong shape",
     ("attacks/gradients.py", "gaussian_descend_row"): "a ball direction of the wrong size from our own caller",
     ("attacks/projections.py", "_check_finite"): "NaN/inf reaching a projection: the victim or the attack "

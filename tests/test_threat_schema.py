@@ -172,7 +172,7 @@ COUPLED = "kind: coupled\nbudgets: {Hopper-v5: [0.1]}\nstep_bound: {Hopper-v5: 0
     (PR.replace("pr-mdp", "pr"), "threat in x.yaml: key 'kind': 'pr'; use one of pr-mdp, nr-mdp, faults, coupled"),
     (PR.replace("0.5]", "1.5]"), "key 'budgets.Hopper-v5[1]': 1.5 is greater than the maximum of 1"),
     (PR.replace("{random: {}}", "{mas: {}}"), "unknown key 'suite.mas'; a pr-mdp suite takes random, universal, "
-                                              "learned; anything else does not apply to pr-mdp"),
+                                              "learned, plan; anything else does not apply to pr-mdp"),
     (PR.replace("{random: {}}", "{random: {steps: 3}}"), "unknown key 'suite.random.steps'; random under pr-mdp "
                                                          "takes no options"),
     (PR.replace("suite: {random: {}}\n", ""), "key 'suite' is missing; list its attacks"),

@@ -59,17 +59,17 @@ EXTRA_KEYS = {"pr-mdp": set(), "nr-mdp": set(), "faults": {"onsets", "noop"},
 _FIT = {"candidates", "fit_episodes", "fit_seed", "fit_max_steps"}
 #: Per kind: the suite's attacks and the options each may set.
 SUITES: dict[str, dict[str, set[str]]] = {
-    "pr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}},
-    "nr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}},
+    "pr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}, "plan": {"tail"}},
+    "nr-mdp": {"random": set(), "universal": set(_FIT), "learned": {"units"}, "plan": {"tail"}},
     "faults": {"random": {"onsets"}, "universal": _FIT | {"onsets"}, "learned": set()},
     "coupled": {"random": set(), "mas": set(GRADIENT_OPTIONS),
                 "universal": {"population", "iterations", "elite_frac", "fit_episodes", "fit_max_steps", "fit_seed"},
-                "learned": set()},
+                "learned": set(), "plan": {"candidates", "iterations", "tail", "replan_every", "warm_mean"}},
 }
 WHY_NOT = {"pr-mdp": "the adversary chooses ā, it does not step a δ along a surrogate gradient",
            "nr-mdp": "the adversary chooses ā, it does not step a δ along a surrogate gradient",
-           "faults": "a fault is a choice of actuators and onset, not a δ to optimise",
-           "coupled": "its look-ahead plans windows, not a coupled δ sequence"}
+           "faults": "a fault is a choice of actuators and onset, not a δ to optimise (its learned trigger times it)",
+           "coupled": "its look-ahead plans windows, not a coupled δ sequence (plan does plan one)"}
 
 
 def value_range(kind: str, fault: str | None = None) -> dict[str, Any]:

@@ -58,9 +58,11 @@ def steps_left(env) -> int | None:
 
 
 def closed_loop(envs, rows, deltas, lengths, policy: Callable[[np.ndarray], np.ndarray], *, gamma: float = 1.0,
-                obs=None) -> Rollout:
+                obs=None, mix=None) -> Rollout:
     """See the module docstring. ``deltas`` (m, K, L, d); ``lengths`` (m,) <= L; ``obs`` (m, *obs_shape): the
-    rows' current observations (the first policy input; avoids one query of the env)."""
+    rows' current observations (the first policy input; avoids one query of the env). ``mix``: (weights (m, K, L),
+    targets (m, K, L, d)) or None: step k of copy (i, j) executes clip((1 − w)·clip(policy(s) + δ) + w·target)
+    with w = weights[i, j, k] (w = 0: the perturbed action itself; 1: the target, a takeover's ā)."""
     deltas = np.asarray(deltas, dtype=np.float64)
     rows = np.asarray(rows, dtype=np.int64)
     lengths = np.asarray(lengths, dtype=np.int64).copy()
@@ -73,17 +75,18 @@ def closed_loop(envs, rows, deltas, lengths, policy: Callable[[np.ndarray], np.n
     # env's own: a wrapper layer above it (a memory agent's previous action, a time feature or frame stack)
     # changes the observations, and its copies are stepped as forks of that layer
     if all(isinstance(layer, MujocoExactEnv) for layer in layers):
-        return _mujoco(layers, deltas, lengths, policy, gamma, obs)
+        return _mujoco(layers, deltas, lengths, policy, gamma, obs, mix=mix)
     # a memory agent's env: the previous executed action appended to the MuJoCo env's observation, which the
     # pooled path reproduces by appending the clipped action it steps with
     if obs is not None and all(getattr(type(layer), "appends_action", False) for layer in layers):
         inner = [exact_layer(layer.env) for layer in layers]
         if all(isinstance(layer, MujocoExactEnv) for layer in inner):
-            return _mujoco(inner, deltas, lengths, policy, gamma, obs, memory=layers[0])
+            return _mujoco(inner, deltas, lengths, policy, gamma, obs, memory=layers[0], mix=mix)
     # Many candidates: forked servers beat replaying the episode once per copy, so hybrid envs move over now.
-    if obs is not None and hasattr(policy, "spec") and all(hasattr(layer, "rr_rollout_async") for layer in layers):
+    if mix is None and obs is not None and hasattr(policy, "spec") and \
+            all(hasattr(layer, "rr_rollout_async") for layer in layers):
         return _in_server(layers, deltas, lengths, policy, gamma, obs)
-    return _forks(layers, deltas, lengths, policy, gamma, obs)
+    return _forks(layers, deltas, lengths, policy, gamma, obs, mix=mix)
 
 
 def runs_in_server(layer) -> bool:
@@ -91,10 +94,13 @@ def runs_in_server(layer) -> bool:
     return hasattr(layer, "rr_rollout_async") and layer.rr_can_rollout()
 
 
-def _loop(m, K, deltas, lengths, policy, gamma, obs0, step_all, low, high) -> Rollout:
+def _loop(m, K, deltas, lengths, policy, gamma, obs0, step_all, low, high, mix=None) -> Rollout:
     """The shared closed loop: ``step_all(live_flat_index, actions) -> (obs, rewards, terminated)``."""
     L = deltas.shape[2]
     n = m * K
+    if mix is not None:
+        weights = np.asarray(mix[0], dtype=np.float64).reshape(n, L)
+        targets = np.asarray(mix[1], dtype=np.float64).reshape(n, L, -1)
     flat_obs = np.repeat(np.asarray(obs0, dtype=np.float64), K, axis=0)
     returns = np.zeros(n)
     alive = np.ones(n, dtype=bool)
@@ -107,6 +113,9 @@ def _loop(m, K, deltas, lengths, policy, gamma, obs0, step_all, low, high) -> Ro
         if live.size == 0:
             break
         actions = np.clip(policy(flat_obs[live]) + flat_deltas[live, k], low, high)
+        if mix is not None:
+            w = weights[live, k][:, None]
+            actions = np.clip((1.0 - w) * actions + w * targets[live, k], low, high)
         o, r, term = step_all(live, actions)
         flat_obs[live] = o
         returns[live] += discount * r
@@ -117,7 +126,7 @@ def _loop(m, K, deltas, lengths, policy, gamma, obs0, step_all, low, high) -> Ro
     return Rollout(returns.reshape(m, K), alive.reshape(m, K), flat_obs.reshape(m, K, *shape), steps.reshape(m, K))
 
 
-def _mujoco(layers, deltas, lengths, policy, gamma, obs, memory=None) -> Rollout:
+def _mujoco(layers, deltas, lengths, policy, gamma, obs, memory=None, mix=None) -> Rollout:
     """``memory``: the rows' ``PrevActionEnv`` layer over ``layers`` (None: none); then every observation is the
     MuJoCo one followed by the action just stepped, clipped to the box, as that layer builds it."""
     import mujoco
@@ -169,13 +178,13 @@ def _mujoco(layers, deltas, lengths, policy, gamma, obs, memory=None) -> Rollout
                 last = np.clip(actions.astype(dtype).astype(np.float64), low, high)
                 return np.concatenate([o.astype(obs_dtype), last.astype(obs_dtype)], axis=1), r, term
 
-        return _loop(m, K, deltas, lengths, policy, gamma, obs, step_all, space.low, space.high)
+        return _loop(m, K, deltas, lengths, policy, gamma, obs, step_all, space.low, space.high, mix)
     finally:
         base.data = own
         spare.close()
 
 
-def _forks(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
+def _forks(layers, deltas, lengths, policy, gamma, obs, mix=None) -> Rollout:
     m, K = deltas.shape[:2]
     copies = [layer.rr_fork() for layer in layers for _ in range(K)]
     try:
@@ -195,7 +204,7 @@ def _forks(layers, deltas, lengths, policy, gamma, obs) -> Rollout:
             t = np.array([res[2] for res in results], dtype=bool)
             return o, r, t
 
-        return _loop(m, K, deltas, lengths, policy, gamma, obs, step_all, space.low, space.high)
+        return _loop(m, K, deltas, lengths, policy, gamma, obs, step_all, space.low, space.high, mix)
     finally:
         for c in copies:
             c.close()

@@ -145,6 +145,15 @@ def build_kind_attack(threat: KindThreat, attack: str, *, budget: float, env_id:
             _need(victim, key, threat.kind)
             return search_fixed_adversary(victim, env_id, kind=threat.kind, alpha=budget, seed=seed,
                                           eval_seed=eval_seed, **opts)
+        if key == "plan":  # one step of lookahead over the universal ā, which it fits first (takeover_plan)
+            from robust_rl.attacks.takeover_plan import PLAN_TAKEOVERS
+
+            _need(victim, key, threat.kind)
+            fit = {k: v for k, v in threat.suite.get("universal", {}).items()}
+            base = search_fixed_adversary(victim, env_id, kind=threat.kind, alpha=budget, seed=seed,
+                                          eval_seed=eval_seed, **fit)
+            universal = np.asarray(base.adversary.pattern, dtype=np.float64)[0]
+            return PLAN_TAKEOVERS[threat.kind](alpha=budget, seed=seed, universal=universal, **opts)
         if adversary is None:
             raise UserError(f"{threat.kind} learned needs an adversary: the folder the ā trainer wrote "
                             "(robust_rl.train.takeover_adversary) or a callable(obs, actions) -> ā")
@@ -185,6 +194,11 @@ def build_kind_attack(threat: KindThreat, attack: str, *, budget: float, env_id:
             raise UserError("coupled learned needs an adversary folder (trained per step, budget b)")
         inner = make_attack("learned", budget=b, horizon=1, spatial=spatial, adversary=adversary, per_step=True,
                             relative=relative, env_id=env_id, seed=seed, **opts)
+    elif key == "plan":
+        from robust_rl.attacks.coupled_plan import coupled_plan
+
+        return coupled_plan(coupling=budget, step_bound=b, spatial_p=spatial, relative=relative,
+                            initial=threat.param("initial"), seed=seed, **opts)
     else:
         inner = make_attack(key, budget=b, spatial=spatial, relative=relative, seed=seed, **opts)
     return CoupledAttack(attack=inner, budget=budget, step_bound=b, spatial_p=spatial, relative=relative,
