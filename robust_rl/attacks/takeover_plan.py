@@ -13,7 +13,7 @@ universal adversary. The executed action is the kind's own (``PRMDPAttack`` / ``
 step, the mix under NR-MDP), exact in the env's dtype; the real coin stream is one draw per step, as under the
 universal ā, so on the same seed both attacks see the same takeover steps.
 
-Cost per acting step: ``len(candidates) · (tail + 1)`` virtual steps (Hopper: 15 · 61); PR-MDP acts on a fraction α
+Cost per acting step: ``len(candidates) · (tail + 1)`` virtual steps (Hopper: 15 · 201); PR-MDP acts on a fraction α
 of the steps, NR-MDP on all of them.
 """
 
@@ -29,7 +29,7 @@ from robust_rl.errors import UserError
 
 __all__ = ["DEFAULT_TAKEOVER_TAIL", "PlanNRMDPAttack", "PlanPRMDPAttack", "PLAN_TAKEOVERS"]
 
-DEFAULT_TAKEOVER_TAIL = 60
+DEFAULT_TAKEOVER_TAIL = 200
 _PLAN_STREAM = 0x504C
 
 
