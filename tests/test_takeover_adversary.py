@@ -295,3 +295,34 @@ def test_independent_episodes_draw_coins_of_their_own_and_batched_rows_are_uncha
     res = run_independent(victim, ENV, PRMDPAttack(alpha=0.5, seed=3), [5, 6])
     again = run_independent(victim, ENV, PRMDPAttack(alpha=0.5, seed=3), [6])
     assert res.records[1]["return"] == again.records[0]["return"]  # an episode's numbers: a function of its seed
+
+
+def test_per_alpha_selection_keeps_the_joint_choice_and_picks_each_alphas_best(victim, folder, tmp_path) -> None:
+    """per_alpha: one constant start per α joins the candidates, each α's pick is its lowest victim return on that
+    α's episodes, the loader plays that pick at that α, and the joint choice and scores stay those of the plain run."""
+    from robust_rl.attacks.takeover_learned import load_takeover_adversary
+    from robust_rl.train.takeover_adversary import constant_start
+
+    out = train_takeover_adversary(victim, ENV, kind="pr-mdp", alphas=ALPHAS, timesteps=512, seed=1,
+                                   out=tmp_path / "per", n_envs=2, checkpoints=2, per_alpha=True,
+                                   ppo_kwargs={"n_steps": 128, "batch_size": 64})
+    plain = json.loads((folder / "card.json").read_text())["selection"]
+    card = json.loads((out / "card.json").read_text())
+    sel = card["selection"]
+    shared = {p: v for p, v in sel["victim_return_on_training_seeds"].items() if "constant_alpha" not in p}
+    assert shared == plain["victim_return_on_training_seeds"]
+    consts = [c for c in card["checkpoints"] if "alpha" in c]
+    assert [c["alpha"] for c in consts] == list(ALPHAS)
+    per = sel["victim_return_per_alpha"]
+    for j, alpha in enumerate(ALPHAS):
+        pick = sel["per_alpha"][f"{alpha:g}"]
+        assert per[pick][j] == min(v[j] for v in per.values())
+        played = load_takeover_adversary(out, alpha=alpha)
+        direct = load_takeover_adversary(out / pick, alpha=alpha)
+        x = np.random.default_rng(j).normal(size=(4, played.in_dim))
+        assert np.array_equal(played.forward(x), direct.forward(x))
+    for c, alpha in zip(consts, ALPHAS):  # each constant start outputs its α's best constant, whatever it sees
+        want = constant_start(victim, ENV, kind="pr-mdp", alpha=alpha, seed=1)["u"]
+        got = load_takeover_adversary(out / c["path"], alpha=alpha).forward(np.random.default_rng(0).normal(
+            size=(3, card["observation"]["dim"])))
+        assert np.allclose(got, np.float32(want), atol=1e-6)

@@ -16,7 +16,8 @@ way): the raw env observation, the agent's action as the env would execute it (c
 
 ``load_takeover_adversary(folder, alpha=α)`` returns a ``TakeoverPolicy``: ``policy(obs, actions) -> u`` (m, d),
 the actor's mean at α (deterministic), a numpy forward pass over the actor's weights: the callable
-``PolicyAdversary`` takes.
+``PolicyAdversary`` takes. A folder selected per α (its card's ``selection.per_alpha``) plays, at a grid α, that α's
+chosen checkpoint.
 """
 
 from __future__ import annotations
@@ -154,6 +155,13 @@ def load_takeover_adversary(path: str | Path, *, alpha: float, kind: str | None 
     if grid and not min(grid) - 1e-12 <= float(alpha) <= max(grid) + 1e-12:
         raise UserError(f"alpha {alpha!r} is outside the takeover adversary's training range [{min(grid):g}, "
                         f"{max(grid):g}]; use an α in that range or train over a grid that covers it")
+    chosen = ((card.get("selection") or {}).get("per_alpha") or {}).get(f"{float(alpha):g}")
+    if chosen is not None:  # selected per α: that α's best checkpoint (a folder inside this one)
+        inner = zip_path.parent / chosen / "adversary.zip"
+        if not inner.is_file() or ".." in Path(chosen).parts:
+            raise UserError(f"takeover adversary {short(str(path))}: its card selects {short(chosen)} at α = "
+                            f"{alpha:g}, which is not a checkpoint folder inside it; keep the folder together")
+        zip_path = inner
     activation = str((card.get("policy") or {}).get("activation", "tanh")).lower()
     return TakeoverPolicy(layers=_actor_layers(_weights(zip_path)), norm=_statistics(zip_path),
                           activation=activation, alpha=alpha, card=card, source=str(path))

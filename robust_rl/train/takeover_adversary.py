@@ -20,7 +20,11 @@ beat it is undertrained. ``init="none"``: PPO's own initialisation.
 
 Selection (``select_episodes`` per α, default 1): the saved adversary is the best of the checkpoints (with
 ``step_0``) and the final policy, each read back through the loader (``load_takeover_adversary``) and played
-deterministically on training episodes; the card's ``selection`` has every candidate's score.
+deterministically on training episodes; the card's ``selection`` has every candidate's score. ``per_alpha=True``
+adds one constant start per α of the grid (``checkpoints/constant_alpha_<α>``) to the candidates and also picks the
+best candidate at each α on that α's episodes (``selection.per_alpha``), which the loader plays at that α: so at
+every grid α the adversary is at least the best constant ā of its own fit on training seeds (the leaderboard's
+tracks do not use it yet: their adversary is part of the protocol).
 
 Seeds: PPO ``seed``; env i's episodes from the ``training_seeds`` stream seed·1000 + i (its α draws from a stream
 of their own), the start's from stream seed·1000 + 997, selection episodes from stream seed·1000 + 998: all in
@@ -64,7 +68,7 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
                              n_envs: int = 4, checkpoints: int = 4, select_episodes: int = 1,
                              ppo_kwargs: dict | None = None, policy_kwargs: dict | None = None,
                              init: str = "universal", init_episodes: int = 1, init_max_steps: int = 400,
-                             progress: bool = False, command: str | None = None) -> Path:
+                             per_alpha: bool = False, progress: bool = False, command: str | None = None) -> Path:
     """Train an ā adversary of ``kind`` ("pr-mdp" or "nr-mdp") against ``victim`` (a Victim, or an agent spec for
     ``load_agent``) on ``env_id`` over the α grid ``alphas``; returns ``out`` (module doc for the folder)."""
     import torch
@@ -123,7 +127,24 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
         save_adversary(model, venv, out / "checkpoints" / "step_0",
                        {**card, "training": {**card["training"], "timesteps": 0}, "checkpoint_of": ".."})
         card["checkpoints"].append({"timesteps": 0, "path": "checkpoints/step_0"})
+        if per_alpha:  # one constant start per α of the grid, each a candidate of that α's selection
+            starts = []
+            for alpha in alphas:
+                one = constant_start(victim, env_id, kind=kind, alpha=alpha, seed=seed, episodes=init_episodes,
+                                     max_steps=init_max_steps)
+                with torch.no_grad():
+                    model.policy.action_net.bias.copy_(torch.as_tensor(one["u"], dtype=torch.float32))
+                path = f"checkpoints/constant_alpha_{alpha:g}"
+                save_adversary(model, venv, out / path, {**card, "training": {**card["training"], "timesteps": 0},
+                                                         "checkpoint_of": "..", "constant_for_alpha": alpha})
+                card["checkpoints"].append({"timesteps": 0, "path": path, "alpha": alpha})
+                starts.append(one)
+            card["training"]["init"]["per_alpha"] = starts
+            with torch.no_grad():  # PPO still starts from the largest α's constant
+                model.policy.action_net.bias.copy_(torch.as_tensor(start["u"], dtype=torch.float32))
     else:
+        if per_alpha:
+            raise UserError("per_alpha selection keeps one constant start per α: use init='universal'")
         card["training"]["init"] = {"mode": init}
     steps = learn_with_checkpoints(model, venv, out, card, timesteps=int(timesteps), checkpoints=int(checkpoints),
                                    progress=progress)
@@ -134,7 +155,8 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
     card["checkpoints"].append({"timesteps": steps, "path": f"checkpoints/step_{steps}"})
     venv.close()
     if select_episodes:
-        card["selection"] = select_takeover(victim, env_id, out, card, episodes=select_episodes, seed=seed)
+        card["selection"] = select_takeover(victim, env_id, out, card, episodes=select_episodes, seed=seed,
+                                            per_alpha=per_alpha)
     else:
         card["selection"] = {"chosen": card["checkpoints"][-1]["path"], "episodes_per_alpha": 0}
     for name in ("adversary.zip", "obs_norm.npz"):
@@ -228,31 +250,41 @@ def constant_start(victim, env_id: str, *, kind: str, alpha: float, seed: int = 
 
 
 def select_takeover(victim, env_id: str, out: Path, card: dict[str, Any], *, episodes: int = 1,
-                    seed: int = 0) -> dict[str, Any]:
+                    seed: int = 0, per_alpha: bool = False) -> dict[str, Any]:
     """The checkpoint whose deterministic ā policy (read back by the loader) gives the victim the lowest mean
     return on ``episodes`` training episodes per α of the grid (stream seed·1000 + 998); ties go to the later
-    checkpoint (more training)."""
+    checkpoint (more training). ``per_alpha``: also the best checkpoint at each α on that α's episodes
+    (``per_alpha``: {str(α): path}), which the loader plays at that α."""
     t_wall = time.perf_counter()
     alphas = card["threat"]["alphas"]
     seeds = training_seeds(seed * 1000 + 998, episodes * len(alphas))
     env = TakeoverEnv(env_id, victim, kind=card["threat"]["kind"], alphas=alphas)
-    scores = {}
+    scores, by_alpha = {}, {}
     try:
         for ck in card["checkpoints"]:
             policy = load_takeover_adversary(out / ck["path"], alpha=alphas[0], kind=card["threat"]["kind"])
-            total = 0.0
+            total, parts = 0.0, dict.fromkeys(range(len(alphas)), 0.0)
             for i, s in enumerate(seeds):
                 x, _ = env.reset(options={"episode_seed": int(s), "alpha": alphas[i % len(alphas)]})
                 done = False
                 while not done:
                     x, r, term, trunc, _ = env.step(np.clip(policy.forward(x[None])[0], -1.0, 1.0))
                     total -= r
+                    parts[i % len(alphas)] -= r
                     done = term or trunc
             scores[ck["path"]] = round(total / len(seeds), 3)
+            by_alpha[ck["path"]] = [round(v / episodes, 3) for v in parts.values()]
     finally:
         env.close()
     best = min(scores.values())
     chosen = [p for p, v in scores.items() if v == best][-1]
-    return {"chosen": chosen, "victim_return_on_training_seeds": scores, "episodes_per_alpha": int(episodes),
-            "seed_stream": seed * 1000 + 998, "deterministic_policy": True,
-            "wall_s": round(time.perf_counter() - t_wall, 1)}
+    out_card = {"chosen": chosen, "victim_return_on_training_seeds": scores, "episodes_per_alpha": int(episodes),
+                "seed_stream": seed * 1000 + 998, "deterministic_policy": True}
+    if per_alpha:
+        pick = {}
+        for j, alpha in enumerate(alphas):
+            low = min(v[j] for v in by_alpha.values())
+            pick[f"{alpha:g}"] = [p for p, v in by_alpha.items() if v[j] == low][-1]
+        out_card.update(per_alpha=pick, victim_return_per_alpha=by_alpha)
+    out_card["wall_s"] = round(time.perf_counter() - t_wall, 1)
+    return out_card
