@@ -38,6 +38,18 @@ def test_a_trigger_firing_at_k_is_the_fixed_fault_with_onset_k(fault, extra, ons
     assert np.array_equal(got, want) and np.array_equal(dg, dw)
 
 
+@pytest.mark.parametrize("fault, extra", [("stuck", {"actuators": [0]}), ("drop", {"actuators": [1]}),
+                                          ("delay", {"k": 2}), ("gain", {"actuators": [0], "gain": 0.5})])
+def test_a_silent_trigger_with_latest_k_is_the_fixed_fault_at_k(fault, extra):
+    never = lambda obs, actions, t: -np.ones(len(t))  # noqa: E731
+    got, dg = _drive(TriggeredFault(fault=fault, trigger=never, latest=6, **extra), SCRIPT, rows=2)
+    want, dw = _drive(FaultAttack(fault=fault, onset=6, **extra), SCRIPT, rows=2)
+    assert np.array_equal(got, want) and np.array_equal(dg, dw)
+    early, _ = _drive(TriggeredFault(fault=fault, trigger=at_step(2), latest=6, **extra), SCRIPT, rows=2)
+    fixed2, _ = _drive(FaultAttack(fault=fault, onset=2, **extra), SCRIPT, rows=2)
+    assert np.array_equal(early, fixed2)  # a trigger that fires first wins
+
+
 def test_rows_fire_on_their_own_steps_and_once():
     calls = []
 
@@ -167,3 +179,24 @@ def test_a_hostile_trigger_folder_is_refused_unrun(trained, tmp_path):
     (bad / "card.json").write_text(json.dumps({"kind": "robust_rl.takeover_adversary"}))
     with pytest.raises(UserError, match="not a fault-adversary card"):
         load_fault_trigger(bad)
+
+
+def test_with_the_universal_fallback_the_untrained_trigger_is_the_universal_fault(tmp_path):
+    """actuators from the universal search: the card's latest is its onset, and the start checkpoint (which never
+    fires by itself) plays exactly the universal fault on the same seeds."""
+    from robust_rl.agents import load_agent
+    from robust_rl.train.fault_adversary import train_fault_adversary
+
+    victim = load_agent("zoo:ppo-LunarLanderContinuous-v3")
+    out = train_fault_adversary(victim, LL, fault="drop", budget=1, out=tmp_path / "adv", timesteps=256, n_envs=1,
+                                checkpoints=1, select_episodes=1, seed=0, onsets=[0, 40],
+                                ppo_kwargs={"n_steps": 128, "batch_size": 64})
+    card = json.loads((out / "card.json").read_text())
+    uni = card["fault"]["universal"]
+    assert card["fault"]["latest"] == uni["onset"] and card["fault"]["actuators"] == uni["actuators"]
+    start = TriggeredFault.from_budget(fault="drop", budget=1, actuators=uni["actuators"], seed=0)
+    start.trigger, start.latest = load_fault_trigger(out / "checkpoints" / "step_0"), card["fault"]["latest"]
+    fixed = FaultAttack.from_budget(fault="drop", budget=1, actuators=uni["actuators"], onset=uni["onset"], seed=0)
+    a = evaluate(victim, LL, start, episodes=2, seed=7)
+    b = evaluate(victim, LL, fixed, episodes=2, seed=7)
+    assert np.array_equal(a.returns, b.returns)

@@ -5,7 +5,8 @@ The universal fault (``robust_rl.eval.kind_search.search_faults``) is the worst 
 small grid. ``TriggeredFault`` keeps the fault and its actuators but lets a policy choose the onset online: at
 each step of a row that has no fault yet, the trigger sees ``fault_observation(s_t, clip(a_t), t)`` (the raw env
 observation, the agent's action as the env would execute it, and t / ``TIME_SCALE``) and the fault starts at the
-first step where its output is above 0, for the rest of the episode. A row it never fires on runs clean.
+first step where its output is above 0 (or at the step ``latest``, if it has not fired by then), for the rest of
+the episode. A row it never fires on (with no ``latest``) runs clean.
 
 ``robust_rl.train.fault_adversary`` trains the trigger (PPO against the frozen victim, reward minus the victim's)
 and writes a folder of the ā adversary's layout: ``adversary.zip`` (only ``policy.pth`` is read, with
@@ -21,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from robust_rl.attacks.faults import FaultAttack
+from robust_rl.attacks.faults import FaultAttack, _check_step
 from robust_rl.attacks.learned import _actor_layers, read_card
 from robust_rl.attacks.takeover_learned import TakeoverPolicy, _statistics, _weights
 from robust_rl.errors import UserError, short
@@ -49,15 +50,18 @@ def fault_observation(obs: np.ndarray, actions: np.ndarray, t: np.ndarray) -> np
 
 class TriggeredFault(FaultAttack):
     """A ``FaultAttack`` whose onset is chosen online per row: the first step where ``trigger(obs, actions, t)``
-    (rows (m, ...), the agent's clipped actions (m, d), steps (m,)) returns a value above 0 (module doc).
+    (rows (m, ...), the agent's clipped actions (m, d), steps (m,)) returns a value above 0 (module doc), or
+    ``latest`` if it has not fired by then (None: no such step; the trainer sets the universal fault's onset, so
+    an untrained trigger is the universal fault and training can only bring the onset forward).
     The other arguments are ``FaultAttack``'s, without ``onset``; ``from_budget`` builds one by severity.
     ``onsets``: each row's onset in its current episode (−1: not yet)."""
 
     name = "learned"
 
-    def __init__(self, *, trigger=None, onset: int = 0, **fault):
+    def __init__(self, *, trigger=None, latest: int | None = None, onset: int = 0, **fault):
         super().__init__(onset=0, **fault)
         self.trigger = trigger
+        self.latest = None if latest is None else _check_step(latest, "latest")
 
     def _on_reset(self) -> None:
         super()._on_reset()
@@ -78,7 +82,10 @@ class TriggeredFault(FaultAttack):
             if fire.shape != (idx.size,) or not np.isfinite(fire).all():
                 raise UserError(f"the fault trigger returned {short(fire)} for {idx.size} rows; it must return one "
                                 "finite number per row (fire above 0)")
-            hit = idx[fire > 0]
+            go = fire > 0
+            if self.latest is not None:
+                go |= t[idx] >= self.latest
+            hit = idx[go]
             self.onsets[rows[hit]] = t[hit]
         on = self.onsets[rows]
         return np.where(on < 0, _NEVER, on)
@@ -87,6 +94,7 @@ class TriggeredFault(FaultAttack):
         out = super().config()
         out.pop("onset", None)
         out["onset"] = "learned trigger"
+        out["latest"] = self.latest
         source = getattr(self.trigger, "config", None)
         if callable(source):
             out["trigger"] = source()

@@ -114,7 +114,7 @@ def _learned_fault(adversary, *, fault: str, budget: float, env_id: str, noop, s
     trigger = load_fault_trigger(adversary, fault=fault, budget=budget, env_id=env_id)
     acts = trigger.card["fault"]["actuators"]
     attack = TriggeredFault.from_budget(fault=fault, budget=budget, actuators=list(acts), noop=noop, seed=seed)
-    attack.trigger = trigger
+    attack.trigger, attack.latest = trigger, trigger.card["fault"].get("latest")
     return attack
 
 

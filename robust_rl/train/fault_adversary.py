@@ -9,9 +9,12 @@ executed actions are ``TriggeredFault``'s, the evaluator's own); reward: minus t
 
 Exploration: the actor starts with zero output weights and output bias ``start_bias`` (default −1.4; with
 log σ = −0.5 a sampled u exceeds 0 on about 1% of steps, so the onsets tried spread over the episode, while the
-deterministic start never fires). Selection plays each checkpoint's deterministic trigger on ``select_episodes``
-training episodes and keeps the one with the lowest victim return (ties: the later checkpoint). PPO settings,
-policy, seeds and the folder's layout are the ā trainer's (``robust_rl.train.takeover_adversary``).
+deterministic start never fires). With ``fallback`` (default, when the actuators come from the universal search)
+the fault strikes at the universal fault's onset at the latest, so the start is the universal fault itself and
+the trigger learns where an earlier, state-chosen onset hurts more. Selection plays each checkpoint's
+deterministic trigger on ``select_episodes`` training episodes and keeps the one with the lowest victim return
+(ties: the later checkpoint). PPO settings, policy, seeds and the folder's layout are the ā trainer's
+(``robust_rl.train.takeover_adversary``).
 """
 
 from __future__ import annotations
@@ -52,11 +55,12 @@ class FaultOnsetEnv(FrozenVictimEnv):
     """The trigger's MDP (module doc): the victim's env, the frozen victim, one fault of fixed severity and
     actuators. Episode seeds as ``TakeoverEnv``'s; ``reset(options={"episode_seed": s})`` forces one."""
 
-    def __init__(self, env, victim, *, fault: str, budget: float, actuators, noop=None, seed: int = 0,
-                 deterministic_victim: bool = True, env_kwargs=None):
+    def __init__(self, env, victim, *, fault: str, budget: float, actuators, noop=None, latest: int | None = None,
+                 seed: int = 0, deterministic_victim: bool = True, env_kwargs=None):
         self._bind(env, victim, deterministic_victim=deterministic_victim, env_kwargs=env_kwargs)
         self._u = np.zeros(1)
         self.attack = TriggeredFault.from_budget(fault=fault, budget=budget, actuators=actuators, noop=noop, seed=0)
+        self.attack.latest = latest
         self.attack.trigger = lambda obs, actions, t: self._u
         n = int(np.prod(self.env.observation_space.shape)) + self.action_dim + 1
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)
@@ -90,10 +94,11 @@ def train_fault_adversary(victim, env_id: str, *, fault: str, budget: float, out
                           onsets=(0, 50, 150, 300), noop=None, timesteps: int = 60_000, seed: int = 0,
                           n_envs: int = 4, checkpoints: int = 4, select_episodes: int = 2, start_bias: float = -1.4,
                           ppo_kwargs: dict | None = None, policy_kwargs: dict | None = None,
-                          victim_sha256: str | None = None, victim_name: str | None = None,
+                          victim_sha256: str | None = None, victim_name: str | None = None, fallback: bool = True,
                           progress: bool = False) -> Path:
     """Train a trigger for ``fault`` at severity ``budget`` against ``victim`` on ``env_id``; returns ``out``
-    (module doc). ``actuators`` None: the universal fault's, searched over ``onsets`` on training seeds."""
+    (module doc). ``actuators`` None: the universal fault's, searched over ``onsets`` on training seeds, and with
+    ``fallback`` the fault strikes at the universal onset at the latest (``TriggeredFault.latest``)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
@@ -106,7 +111,7 @@ def train_fault_adversary(victim, env_id: str, *, fault: str, budget: float, out
     out.mkdir(parents=True, exist_ok=True)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     torch.set_num_threads(1)
-    search = None
+    search, latest = None, None
     if actuators is None:  # the universal fault's actuators, fitted on training seeds (never evaluation seeds)
         from robust_rl.eval.kind_search import search_faults
 
@@ -116,11 +121,12 @@ def train_fault_adversary(victim, env_id: str, *, fault: str, budget: float, out
         actuators = [int(i) for i in np.atleast_1d(best.actuators_arg)]
         search = {"actuators": actuators, "onset": int(best.onset), "fit_seed": fit_seed,
                   "best_fit_return": best.fit.get("best_fit_return")}
+        latest = int(best.onset) if fallback else None
     actuators = [int(i) for i in np.atleast_1d(actuators)]
 
     def factory(i):
         return lambda: FaultOnsetEnv(env_id, victim, fault=fault, budget=budget, actuators=actuators, noop=noop,
-                                     seed=seed * 1000 + i)
+                                     latest=latest, seed=seed * 1000 + i)
 
     hp = {**TAKEOVER_PPO, **(ppo_kwargs or {})}
     pol = {**TAKEOVER_POLICY, **(policy_kwargs or {})}
@@ -140,7 +146,9 @@ def train_fault_adversary(victim, env_id: str, *, fault: str, budget: float, out
         "victim": {"name": victim_name or getattr(victim, "name", "victim"), "algo": getattr(victim, "algo", None),
                    "sha256": victim_sha256},
         "fault": {"fault": fault, "budget": budget, "actuators": actuators, "noop": noop, "universal": search,
-                  "fires": "at the first step where the trigger's output u > 0; the fault runs to the episode's end"},
+                  "latest": latest,
+                  "fires": "at the first step where the trigger's output u > 0, or at step latest if it has not "
+                           "fired by then; the fault runs to the episode's end"},
         "observation": {"features": list(OBS_FEATURES), "dim": int(probe.observation_space.shape[0]),
                         "normalised_by": "VecNormalize of its own training (obs_norm.npz)"},
         "reward": "minus the env reward (no shaping)",
@@ -178,7 +186,7 @@ def _select(victim, env_id: str, out: Path, card: dict[str, Any], *, episodes: i
     for ck in card["checkpoints"]:
         trigger = load_fault_trigger(out / ck["path"])
         env = FaultOnsetEnv(env_id, victim, fault=f["fault"], budget=f["budget"], actuators=f["actuators"],
-                            noop=f["noop"])
+                            noop=f["noop"], latest=f.get("latest"))
         total = 0.0
         try:
             for s in seeds:
