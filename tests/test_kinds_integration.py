@@ -212,6 +212,8 @@ def test_in_loop_vecenv_and_threat_wrapper_execute_the_same_actions(tmp_path):
     ({"threat": "pr-mdp", "attack": "mas", "budget": 0.1}, r"'mas' does not apply to pr-mdp"),
     ({"threat": "pr-mdp", "attack": "learned", "budget": 0.1}, r"learned under pr-mdp"),
     ({"threat": "coupled", "attack": "learned", "budget": 0.1}, r"give 'adversary: <folder>'"),
+    ({"threat": "pr-mdp", "attack": "plan", "budget": 0.1}, r"plan under pr-mdp plans on exact copies"),
+    ({"threat": "faults", "attack": "learned", "fault": "drop", "budget": 1}, r"robust_rl\.train\.fault_adversary"),
     ({"threat": "pr-mdp", "attack": "random", "budget": 0.1, "horizon": 5}, r"\['horizon'\] do not apply"),
     ({"threat": "pr-mdp", "attack": "random", "budget": 0.1, "fault": "drop"}, r"fault applies to a faults"),
 ])

@@ -153,6 +153,9 @@ def expand_kind(block: dict[str, Any], threat, where: str = "adversary", *, env_
     if attack not in SUITES[kind]:
         raise RecipeError(f"{where}.attack: {attack!r} does not apply to {kind} ({WHY_NOT[kind]}); use "
                           f"{', '.join(a for a in SUITES[kind] if a != 'learned' or kind == 'coupled')}")
+    if attack == "plan":
+        raise RecipeError(f"{where}.attack: plan under {kind} plans on exact copies of each env with the victim "
+                          "frozen, which the training loop does not give it; use random or universal")
     if attack == "learned" and (kind != "coupled" or out.get("adversary") is None):
         trainer = "fault_adversary" if kind == "faults" else "takeover_adversary"
         fix = ("give 'adversary: <folder>' (a per-step adversary trained for the cap b)" if kind == "coupled" else
