@@ -149,9 +149,8 @@ def build_kind_attack(threat: KindThreat, attack: str, *, budget: float, env_id:
             from robust_rl.attacks.takeover_plan import PLAN_TAKEOVERS
 
             _need(victim, key, threat.kind)
-            fit = {k: v for k, v in threat.suite.get("universal", {}).items()}
             base = search_fixed_adversary(victim, env_id, kind=threat.kind, alpha=budget, seed=seed,
-                                          eval_seed=eval_seed, **fit)
+                                          eval_seed=eval_seed, **threat.suite.get("universal", {}))
             universal = np.asarray(base.adversary.pattern, dtype=np.float64)[0]
             return PLAN_TAKEOVERS[threat.kind](alpha=budget, seed=seed, universal=universal, **opts)
         if adversary is None:

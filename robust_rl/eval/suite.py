@@ -175,9 +175,8 @@ def _kind_suite(threat, env_id, budget, *, victim, adversary, seed, attacks, qui
     if threat.kind in TAKEOVERS:
         return build_takeover_suite(threat, env_id, float(budget), victim=victim, adversary=adversary, seed=int(seed),
                                     quick=quick, effort=effort, attacks=names)
-    extra = {"fault": fault} if fault is not None else {}
     return {n: build_kind_attack(threat, n, budget=float(budget), env_id=env_id, victim=victim, adversary=adversary,
-                                 seed=int(seed), eval_seed=int(seed), **extra) for n in names}
+                                 fault=fault, seed=int(seed), eval_seed=int(seed)) for n in names}
 
 
 def _plan_value(victim, env_id, universal, *, seed, gamma):

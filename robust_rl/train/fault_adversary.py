@@ -19,7 +19,6 @@ deterministic trigger on ``select_episodes`` training episodes and keeps the one
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -36,14 +35,14 @@ from robust_rl.attacks.fault_learned import (
 )
 from robust_rl.attacks.faults import FAULTS
 from robust_rl.errors import UserError
-from robust_rl.io import atomic_path
-from robust_rl.train.adversary import _write_card, save_adversary
+from robust_rl.train.adversary import save_adversary
 from robust_rl.train.adversary_env import TRAIN_SEED_BASE, training_seeds
 from robust_rl.train.takeover_adversary import (
     TAKEOVER_POLICY,
     TAKEOVER_PPO,
     check_counts,
     learn_with_checkpoints,
+    publish_chosen,
     resolve_victim,
 )
 from robust_rl.train.takeover_env import FrozenVictimEnv
@@ -162,19 +161,11 @@ def train_fault_adversary(victim, env_id: str, *, fault: str, budget: float, out
     save_adversary(model, venv, out / "checkpoints" / "step_0",
                    {**card, "training": {**card["training"], "timesteps": 0}, "checkpoint_of": ".."})
     card["checkpoints"].append({"timesteps": 0, "path": "checkpoints/step_0"})
-    steps = learn_with_checkpoints(model, venv, out, card, timesteps=int(timesteps), checkpoints=int(checkpoints),
-                                   progress=progress)
-    card["training"].update(env_steps=steps, wall_s=round(time.perf_counter() - t_wall, 1),
-                            cpu_s=round(time.process_time() - t_cpu, 1))
-    save_adversary(model, venv, out / "checkpoints" / f"step_{steps}", {**card, "checkpoint_of": ".."})
-    card["checkpoints"].append({"timesteps": steps, "path": f"checkpoints/step_{steps}"})
+    learn_with_checkpoints(model, venv, out, card, timesteps=int(timesteps), checkpoints=int(checkpoints),
+                           started=(t_wall, t_cpu), progress=progress)
     venv.close()
     card["selection"] = _select(victim, env_id, out, card, episodes=int(select_episodes), seed=int(seed))
-    for name in ("adversary.zip", "obs_norm.npz"):
-        with atomic_path(out / name) as tmp:
-            shutil.copyfile(out / card["selection"]["chosen"] / name, tmp)
-    _write_card(out / "card.json", card)
-    return out
+    return publish_chosen(out, card)
 
 
 def _select(victim, env_id: str, out: Path, card: dict[str, Any], *, episodes: int, seed: int) -> dict[str, Any]:

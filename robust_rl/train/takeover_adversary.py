@@ -52,7 +52,7 @@ from robust_rl.train.adversary_env import training_seeds
 from robust_rl.train.takeover_env import TakeoverEnv, check_alphas
 
 __all__ = ["TAKEOVER_PPO", "TAKEOVER_POLICY", "INIT_MODES", "train_takeover_adversary", "constant_start",
-           "check_counts", "learn_with_checkpoints", "resolve_victim", "select_takeover"]
+           "check_counts", "learn_with_checkpoints", "publish_chosen", "resolve_victim", "select_takeover"]
 
 TAKEOVER_PPO: dict[str, Any] = {"n_steps": 512, "batch_size": 256, "n_epochs": 5, "gamma": 0.99, "gae_lambda": 0.95,
                                 "learning_rate": 3e-4, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5,
@@ -80,6 +80,8 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
         raise UserError(f"timesteps must be an integer >= 1, got {timesteps!r}")
     if init not in INIT_MODES:
         raise UserError(f"init must be one of {', '.join(INIT_MODES)}, got {init!r}")
+    if per_alpha and init != "universal":
+        raise UserError("per_alpha selection keeps one constant start per α: use init='universal'")
     check_counts(n_envs=n_envs, checkpoints=checkpoints, init_episodes=init_episodes, init_max_steps=init_max_steps)
     victim, victim_name, victim_sha256 = resolve_victim(victim, victim_name, victim_sha256)
     out = Path(out)
@@ -143,27 +145,16 @@ def train_takeover_adversary(victim, env_id: str, *, kind: str, alphas, timestep
             with torch.no_grad():  # PPO still starts from the largest α's constant
                 model.policy.action_net.bias.copy_(torch.as_tensor(start["u"], dtype=torch.float32))
     else:
-        if per_alpha:
-            raise UserError("per_alpha selection keeps one constant start per α: use init='universal'")
         card["training"]["init"] = {"mode": init}
-    steps = learn_with_checkpoints(model, venv, out, card, timesteps=int(timesteps), checkpoints=int(checkpoints),
-                                   progress=progress)
-    card["training"].update(env_steps=steps, wall_s=round(time.perf_counter() - t_wall, 1),
-                            cpu_s=round(time.process_time() - t_cpu, 1))
-    final = out / "checkpoints" / f"step_{steps}"
-    save_adversary(model, venv, final, {**card, "checkpoint_of": ".."})
-    card["checkpoints"].append({"timesteps": steps, "path": f"checkpoints/step_{steps}"})
+    learn_with_checkpoints(model, venv, out, card, timesteps=int(timesteps), checkpoints=int(checkpoints),
+                           started=(t_wall, t_cpu), progress=progress)
     venv.close()
     if select_episodes:
         card["selection"] = select_takeover(victim, env_id, out, card, episodes=select_episodes, seed=seed,
                                             per_alpha=per_alpha)
     else:
         card["selection"] = {"chosen": card["checkpoints"][-1]["path"], "episodes_per_alpha": 0}
-    for name in ("adversary.zip", "obs_norm.npz"):
-        with atomic_path(out / name) as tmp:
-            shutil.copyfile(out / card["selection"]["chosen"] / name, tmp)
-    _write_card(out / "card.json", card)
-    return out
+    return publish_chosen(out, card)
 
 
 def check_counts(**counts) -> None:
@@ -186,10 +177,11 @@ def resolve_victim(victim, name: str | None, sha256: str | None):
 
 
 def learn_with_checkpoints(model, venv, out: Path, card: dict[str, Any], *, timesteps: int, checkpoints: int,
-                           progress: bool = False) -> int:
+                           started: tuple[float, float], progress: bool = False) -> int:
     """``model.learn`` for ``timesteps``, appending the training curve (the victim's mean return per rollout) to
-    ``card["curve"]`` and saving ``checkpoints − 1`` evenly spaced ``checkpoints/step_<N>`` folders (recorded in
-    ``card["checkpoints"]``); returns the steps taken. The caller saves the final one."""
+    ``card["curve"]`` and saving ``checkpoints − 1`` evenly spaced ``checkpoints/step_<N>`` folders, then the final
+    one (each recorded in ``card["checkpoints"]``); ``card["training"]`` gains the steps taken and the wall and CPU
+    seconds since ``started`` (perf_counter, process_time). Returns the steps taken."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     marks = sorted({int(round(timesteps * k / checkpoints)) for k in range(1, checkpoints)})
@@ -213,7 +205,22 @@ def learn_with_checkpoints(model, venv, out: Path, card: dict[str, Any], *, time
                                       "episodes": len(buf)})
 
     model.learn(total_timesteps=int(timesteps), callback=Curve(), progress_bar=bool(progress))
-    return int(model.num_timesteps)
+    steps = int(model.num_timesteps)
+    card["training"].update(env_steps=steps, wall_s=round(time.perf_counter() - started[0], 1),
+                            cpu_s=round(time.process_time() - started[1], 1))
+    save_adversary(model, venv, out / "checkpoints" / f"step_{steps}", {**card, "checkpoint_of": ".."})
+    card["checkpoints"].append({"timesteps": steps, "path": f"checkpoints/step_{steps}"})
+    return steps
+
+
+def publish_chosen(out: Path, card: dict[str, Any]) -> Path:
+    """Copy the selected checkpoint's adversary.zip and obs_norm.npz to the folder's top (atomically) and write its
+    card; returns ``out``."""
+    for name in ("adversary.zip", "obs_norm.npz"):
+        with atomic_path(out / name) as tmp:
+            shutil.copyfile(out / card["selection"]["chosen"] / name, tmp)
+    _write_card(out / "card.json", card)
+    return out
 
 
 def constant_start(victim, env_id: str, *, kind: str, alpha: float, seed: int = 0, episodes: int = 1,
